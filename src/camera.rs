@@ -1,0 +1,219 @@
+//! Pinhole camera model with Brown-Conrady distortion, in the OpenCV convention.
+//!
+//! Camera frame: x right, y down, z forward, origin at the optical centre, metres. Pixel
+//! coordinates: x right, y down, `(0, 0)` at the centre of the top-left pixel (OpenCV, and
+//! librealsense's `rs2_project_point_to_pixel`).
+
+use crate::math::{Vec2, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// Depth unit of the D435's Z16 stream, metres per count.
+pub const D435_DEPTH_SCALE: f32 = 0.001;
+
+/// Brown-Conrady (OpenCV "plumb bob") distortion: radial `k1, k2, k3`, tangential `p1, p2`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Distortion {
+    /// Radial r^2 coefficient.
+    pub k1: f32,
+    /// Radial r^4 coefficient.
+    pub k2: f32,
+    /// Tangential coefficient 1.
+    pub p1: f32,
+    /// Tangential coefficient 2.
+    pub p2: f32,
+    /// Radial r^6 coefficient.
+    pub k3: f32,
+}
+
+impl Distortion {
+    /// True when every coefficient is zero.
+    pub fn is_zero(&self) -> bool {
+        *self == Distortion::default()
+    }
+
+    /// Distorts normalised image coordinates `(x/z, y/z)`.
+    pub fn apply(&self, n: Vec2) -> Vec2 {
+        let (x, y) = (n.x, n.y);
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+        Vec2::new(
+            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
+            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
+        )
+    }
+
+    /// Inverts [`Distortion::apply`] by fixed-point iteration (converges for the moderate
+    /// distortion of depth-camera colour lenses).
+    pub fn remove(&self, d: Vec2) -> Vec2 {
+        if self.is_zero() {
+            return d;
+        }
+        let mut n = d;
+        for _ in 0..50 {
+            let err = self.apply(n) - d;
+            if err.norm() < 1e-9 {
+                break;
+            }
+            n -= err;
+        }
+        n
+    }
+}
+
+/// Pinhole intrinsics with image size and distortion.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Intrinsics {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Focal length along x, pixels.
+    pub fx: f32,
+    /// Focal length along y, pixels.
+    pub fy: f32,
+    /// Principal point x, pixels.
+    pub cx: f32,
+    /// Principal point y, pixels.
+    pub cy: f32,
+    /// Lens distortion.
+    #[serde(default)]
+    pub distortion: Distortion,
+}
+
+/// Why intrinsics were rejected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CameraError {
+    /// A parameter is out of range.
+    #[error("invalid camera intrinsics: {0}")]
+    Invalid(String),
+}
+
+impl Default for Intrinsics {
+    fn default() -> Self {
+        Intrinsics::d435_colour()
+    }
+}
+
+impl Intrinsics {
+    /// The Intel RealSense D435 colour stream at 848x480 (the paper's camera).
+    pub fn d435_colour() -> Intrinsics {
+        Intrinsics {
+            width: 848,
+            height: 480,
+            fx: 622.084,
+            fy: 622.154,
+            cx: 426.034,
+            cy: 245.07,
+            distortion: Distortion::default(),
+        }
+    }
+
+    /// Checks that sizes and focal lengths are positive and everything is finite.
+    pub fn validate(&self) -> Result<(), CameraError> {
+        if self.width == 0 || self.height == 0 || self.width > 16384 || self.height > 16384 {
+            return Err(CameraError::Invalid(format!(
+                "image size {}x{} must be between 1 and 16384 on each side",
+                self.width, self.height
+            )));
+        }
+        let vals = [self.fx, self.fy, self.cx, self.cy, self.distortion.k1, self.distortion.k2, self.distortion.p1, self.distortion.p2, self.distortion.k3];
+        if vals.iter().any(|v| !v.is_finite()) || self.fx <= 0.0 || self.fy <= 0.0 {
+            return Err(CameraError::Invalid("focal lengths must be positive and all values finite".into()));
+        }
+        Ok(())
+    }
+
+    /// Projects a camera-frame point (metres) to pixel coordinates; `None` behind the camera.
+    pub fn project(&self, p: &Vec3) -> Option<Vec2> {
+        if p.z <= 0.0 {
+            return None;
+        }
+        let n = self.distortion.apply(Vec2::new(p.x / p.z, p.y / p.z));
+        Some(Vec2::new(self.fx * n.x + self.cx, self.fy * n.y + self.cy))
+    }
+
+    /// The camera-frame point at pixel `px` whose z is `depth` metres.
+    pub fn unproject(&self, px: &Vec2, depth: f32) -> Vec3 {
+        let d = Vec2::new((px.x - self.cx) / self.fx, (px.y - self.cy) / self.fy);
+        let n = self.distortion.remove(d);
+        Vec3::new(n.x * depth, n.y * depth, depth)
+    }
+
+    /// True when pixel coordinates lie inside the image (pixel centres from 0 to size-1, with
+    /// half a pixel of border).
+    pub fn contains(&self, px: &Vec2) -> bool {
+        px.x >= -0.5 && px.y >= -0.5 && px.x < self.width as f32 - 0.5 && px.y < self.height as f32 - 0.5
+    }
+
+    /// The same camera with the image resized to `width x height` (focal lengths and principal
+    /// point scaled; pixel centres stay aligned).
+    pub fn scaled(&self, width: u32, height: u32) -> Intrinsics {
+        let sx = width as f32 / self.width as f32;
+        let sy = height as f32 / self.height as f32;
+        Intrinsics {
+            width,
+            height,
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: (self.cx + 0.5) * sx - 0.5,
+            cy: (self.cy + 0.5) * sy - 0.5,
+            distortion: self.distortion,
+        }
+    }
+
+    /// Horizontal field of view, radians.
+    pub fn fov_x(&self) -> f32 {
+        2.0 * (self.width as f32 / (2.0 * self.fx)).atan()
+    }
+}
+
+/// A raw depth sample (u16 counts, 0 = no data) in metres; `None` for no data.
+pub fn depth_to_metres(raw: u16, scale: f32) -> Option<f32> {
+    (raw != 0).then(|| f32::from(raw) * scale)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn d435_defaults() {
+        let k = Intrinsics::d435_colour();
+        assert_eq!((k.width, k.height), (848, 480));
+        assert_eq!((k.fx, k.fy, k.cx, k.cy), (622.084, 622.154, 426.034, 245.07));
+        assert!(k.validate().is_ok());
+        assert!((k.fov_x().to_degrees() - 68.57).abs() < 0.1);
+    }
+
+    #[test]
+    fn project_unproject_round_trip_with_distortion() {
+        let mut k = Intrinsics::d435_colour();
+        k.distortion = Distortion { k1: -0.05, k2: 0.02, p1: 0.001, p2: -0.0005, k3: 0.0 };
+        for p in [Vec3::new(0.0, 0.0, 0.5), Vec3::new(0.1, -0.07, 0.4), Vec3::new(-0.2, 0.12, 0.7)] {
+            let px = k.project(&p).unwrap();
+            let back = k.unproject(&px, p.z);
+            assert!((back - p).norm() < 1e-5, "{p} -> {px} -> {back}");
+        }
+        assert!(k.project(&Vec3::new(0.0, 0.0, -1.0)).is_none());
+    }
+
+    #[test]
+    fn centre_projects_to_principal_point() {
+        let k = Intrinsics::d435_colour();
+        let px = k.project(&Vec3::new(0.0, 0.0, 1.0)).unwrap();
+        assert_eq!(px, Vec2::new(k.cx, k.cy));
+        let s = k.scaled(424, 240);
+        assert!((s.fx - k.fx / 2.0).abs() < 1e-4);
+        assert_eq!(depth_to_metres(0, D435_DEPTH_SCALE), None);
+        assert_eq!(depth_to_metres(500, D435_DEPTH_SCALE), Some(0.5));
+    }
+
+    #[test]
+    fn invalid_intrinsics_rejected() {
+        let mut k = Intrinsics::d435_colour();
+        k.fx = 0.0;
+        assert!(k.validate().is_err());
+        k.fx = f32::NAN;
+        assert!(k.validate().is_err());
+    }
+}

@@ -1,0 +1,15 @@
+//! vrprops: turn a real object, rigid or soft, into a tracked virtual prop for VR and AR.
+//!
+//! The crate is laid out by pipeline stage (see `DESIGN.md` and the README): [`mesh`] imports
+//! and exports triangle meshes, [`camera`] is the pinhole camera model shared by rendering and
+//! tracking, [`math`] holds the nalgebra aliases. Later stages (fem, align, blendshape, render,
+//! vision, dataset, train, track, capture, prop, ffi) arrive as their own modules.
+//!
+//! Unsafe code is denied everywhere; only the C boundary (`ffi`) will be allowed it.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod camera;
+pub mod fsio;
+pub mod math;
+pub mod mesh;
