@@ -116,9 +116,21 @@ impl Intrinsics {
                 self.width, self.height
             )));
         }
-        let vals = [self.fx, self.fy, self.cx, self.cy, self.distortion.k1, self.distortion.k2, self.distortion.p1, self.distortion.p2, self.distortion.k3];
+        let vals = [
+            self.fx,
+            self.fy,
+            self.cx,
+            self.cy,
+            self.distortion.k1,
+            self.distortion.k2,
+            self.distortion.p1,
+            self.distortion.p2,
+            self.distortion.k3,
+        ];
         if vals.iter().any(|v| !v.is_finite()) || self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err(CameraError::Invalid("focal lengths must be positive and all values finite".into()));
+            return Err(CameraError::Invalid(
+                "focal lengths must be positive and all values finite".into(),
+            ));
         }
         Ok(())
     }
@@ -142,7 +154,10 @@ impl Intrinsics {
     /// True when pixel coordinates lie inside the image (pixel centres from 0 to size-1, with
     /// half a pixel of border).
     pub fn contains(&self, px: &Vec2) -> bool {
-        px.x >= -0.5 && px.y >= -0.5 && px.x < self.width as f32 - 0.5 && px.y < self.height as f32 - 0.5
+        px.x >= -0.5
+            && px.y >= -0.5
+            && px.x < self.width as f32 - 0.5
+            && px.y < self.height as f32 - 0.5
     }
 
     /// The same camera with the image resized to `width x height` (focal lengths and principal
@@ -180,7 +195,10 @@ mod tests {
     fn d435_defaults() {
         let k = Intrinsics::d435_colour();
         assert_eq!((k.width, k.height), (848, 480));
-        assert_eq!((k.fx, k.fy, k.cx, k.cy), (622.084, 622.154, 426.034, 245.07));
+        assert_eq!(
+            (k.fx, k.fy, k.cx, k.cy),
+            (622.084, 622.154, 426.034, 245.07)
+        );
         assert!(k.validate().is_ok());
         assert!((k.fov_x().to_degrees() - 68.57).abs() < 0.1);
     }
@@ -188,8 +206,18 @@ mod tests {
     #[test]
     fn project_unproject_round_trip_with_distortion() {
         let mut k = Intrinsics::d435_colour();
-        k.distortion = Distortion { k1: -0.05, k2: 0.02, p1: 0.001, p2: -0.0005, k3: 0.0 };
-        for p in [Vec3::new(0.0, 0.0, 0.5), Vec3::new(0.1, -0.07, 0.4), Vec3::new(-0.2, 0.12, 0.7)] {
+        k.distortion = Distortion {
+            k1: -0.05,
+            k2: 0.02,
+            p1: 0.001,
+            p2: -0.0005,
+            k3: 0.0,
+        };
+        for p in [
+            Vec3::new(0.0, 0.0, 0.5),
+            Vec3::new(0.1, -0.07, 0.4),
+            Vec3::new(-0.2, 0.12, 0.7),
+        ] {
             let px = k.project(&p).unwrap();
             let back = k.unproject(&px, p.z);
             assert!((back - p).norm() < 1e-5, "{p} -> {px} -> {back}");

@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use vrprops::mesh::{self, demo::DemoObject, ImportOptions, MeshReport};
 
 #[derive(Parser)]
@@ -12,7 +12,7 @@ struct Cli {
     command: Command,
 }
 
-#[derive(clap::Args, Clone, Copy)]
+#[derive(clap::Args, Clone)]
 struct ImportArgs {
     /// Multiply every coordinate by this factor (0.001 for a scan in millimetres).
     #[arg(long, default_value_t = 1.0)]
@@ -20,11 +20,18 @@ struct ImportArgs {
     /// Move the bounding-box centre to the origin.
     #[arg(long)]
     recentre: bool,
+    /// Base-colour texture image (PNG/JPEG) for a mesh whose file names none (OBJ without MTL).
+    #[arg(long)]
+    texture: Option<PathBuf>,
 }
 
 impl From<ImportArgs> for ImportOptions {
     fn from(a: ImportArgs) -> Self {
-        ImportOptions { scale: a.scale, recentre: a.recentre }
+        ImportOptions {
+            scale: a.scale,
+            recentre: a.recentre,
+            texture: a.texture,
+        }
     }
 }
 
@@ -66,7 +73,7 @@ enum Command {
     },
 }
 
-fn load(path: &PathBuf, import: ImportArgs) -> Result<mesh::Mesh> {
+fn load(path: &Path, import: ImportArgs) -> Result<mesh::Mesh> {
     let imported = mesh::load(path, &import.into())?;
     for w in &imported.warnings {
         eprintln!("warning: {w}");
@@ -86,10 +93,19 @@ fn run(cli: Cli) -> Result<()> {
                 print!("{}", report.to_text());
             }
         }
-        Command::Import { mesh, output, import } => {
+        Command::Import {
+            mesh,
+            output,
+            import,
+        } => {
             let m = load(&mesh, import)?;
             mesh::save(&m, &output).with_context(|| format!("writing {}", output.display()))?;
-            eprintln!("wrote {} ({} positions, {} triangles)", output.display(), m.positions.len(), m.triangles.len());
+            eprintln!(
+                "wrote {} ({} positions, {} triangles)",
+                output.display(),
+                m.positions.len(),
+                m.triangles.len()
+            );
         }
         Command::DemoObject { object, output } => {
             let d = match object {
@@ -101,7 +117,13 @@ fn run(cli: Cli) -> Result<()> {
                 bail!("'{}' has no extension; use .glb or .ply", output.display());
             }
             mesh::save(&m, &output)?;
-            eprintln!("wrote {} ({}: {} positions, {} triangles)", output.display(), d.name(), m.positions.len(), m.triangles.len());
+            eprintln!(
+                "wrote {} ({}: {} positions, {} triangles)",
+                output.display(),
+                d.name(),
+                m.positions.len(),
+                m.triangles.len()
+            );
         }
     }
     Ok(())

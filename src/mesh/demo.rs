@@ -62,7 +62,12 @@ const fn rgb(r: u8, g: u8, b: u8) -> [u8; 3] {
 }
 
 /// Blue, red, yellow, purple (8-bit sRGB).
-pub const PALETTE: [[u8; 3]; 4] = [rgb(30, 80, 220), rgb(210, 30, 35), rgb(240, 200, 20), rgb(130, 40, 160)];
+pub const PALETTE: [[u8; 3]; 4] = [
+    rgb(30, 80, 220),
+    rgb(210, 30, 35),
+    rgb(240, 200, 20),
+    rgb(130, 40, 160),
+];
 
 /// Colours of the faces +x, -x, +y, -y, +z, -z (indices into [`PALETTE`]).
 pub const FACE_COLOURS: [usize; 6] = [0, 1, 2, 3, 1, 0];
@@ -78,7 +83,14 @@ pub fn grid_box(size: Vec3, cells: [u32; 3], colours: [usize; 6]) -> Mesh {
     };
     let mut lattice: HashMap<[u32; 3], u32> = HashMap::new();
     // (axis, positive side, u axis, v axis) with u x v pointing outwards.
-    let faces = [(0, true, 1, 2), (0, false, 2, 1), (1, true, 2, 0), (1, false, 0, 2), (2, true, 0, 1), (2, false, 1, 0)];
+    let faces = [
+        (0, true, 1, 2),
+        (0, false, 2, 1),
+        (1, true, 2, 0),
+        (1, false, 0, 2),
+        (2, true, 0, 1),
+        (2, false, 1, 0),
+    ];
     for (f, &(axis, positive, u, v)) in faces.iter().enumerate() {
         let colour = PALETTE[colours[f] % PALETTE.len()].map(unorm8);
         let mut normal = Vec3::zeros();
@@ -109,8 +121,10 @@ pub fn grid_box(size: Vec3, cells: [u32; 3], colours: [usize; 6]) -> Mesh {
         let idx = |i: u32, j: u32| base + j * (nu + 1) + i;
         for j in 0..nv {
             for i in 0..nu {
-                mesh.triangles.push([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)]);
-                mesh.triangles.push([idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]);
+                mesh.triangles
+                    .push([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)]);
+                mesh.triangles
+                    .push([idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]);
             }
         }
     }
@@ -154,11 +168,19 @@ mod tests {
         // Rotations mapping the axis-aligned box onto itself are signed permutation matrices with
         // determinant +1 that keep each edge length. Face index of (axis, sign): 2*axis + (sign<0).
         let size = DemoObject::Box.size();
-        let perms = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]];
+        let perms = [
+            [0, 1, 2],
+            [0, 2, 1],
+            [1, 0, 2],
+            [1, 2, 0],
+            [2, 0, 1],
+            [2, 1, 0],
+        ];
         let mut symmetries = 0;
         for p in perms {
             for signs in 0..8u32 {
-                let s: [f32; 3] = std::array::from_fn(|k| if signs >> k & 1 == 1 { -1.0 } else { 1.0 });
+                let s: [f32; 3] =
+                    std::array::from_fn(|k| if signs >> k & 1 == 1 { -1.0 } else { 1.0 });
                 let m = nalgebra::Matrix3::from_fn(|r, c| if p[r] == c { s[r] } else { 0.0 });
                 if (m.determinant() - 1.0).abs() > 1e-6 {
                     continue;
@@ -182,6 +204,9 @@ mod tests {
                 assert_eq!(preserved, identity, "rotation {m} preserves the colouring");
             }
         }
-        assert_eq!(symmetries, 4, "a box with three distinct edge lengths has 4 rotational symmetries");
+        assert_eq!(
+            symmetries, 4,
+            "a box with three distinct edge lengths has 4 rotational symmetries"
+        );
     }
 }

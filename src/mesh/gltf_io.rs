@@ -42,20 +42,42 @@ impl Ctx<'_> {
     }
 
     /// Checks that `acc` is dense, of an allowed type, and lies inside its buffer; returns its count.
-    fn check(&self, acc: &gltf::Accessor, what: &str, types: &[DataType], dims: &[Dimensions]) -> Result<usize, MeshError> {
+    fn check(
+        &self,
+        acc: &gltf::Accessor,
+        what: &str,
+        types: &[DataType],
+        dims: &[Dimensions],
+    ) -> Result<usize, MeshError> {
         let i = acc.index();
         if acc.sparse().is_some() {
-            return Err(self.err(Problem::Unsupported, format!("accessor {i} ({what}) is sparse; re-export without sparse accessors")));
+            return Err(self.err(
+                Problem::Unsupported,
+                format!("accessor {i} ({what}) is sparse; re-export without sparse accessors"),
+            ));
         }
         if !types.contains(&acc.data_type()) || !dims.contains(&acc.dimensions()) {
-            return Err(self.err(Problem::Unsupported, format!("accessor {i} ({what}) is {:?} {:?}, which is not allowed there", acc.data_type(), acc.dimensions())));
+            return Err(self.err(
+                Problem::Unsupported,
+                format!(
+                    "accessor {i} ({what}) is {:?} {:?}, which is not allowed there",
+                    acc.data_type(),
+                    acc.dimensions()
+                ),
+            ));
         }
         let count = acc.count();
         if count == 0 || count > MAX_TRIANGLES * 3 {
-            return Err(self.err(Problem::TooLarge, format!("accessor {i} ({what}) has count {count}")));
+            return Err(self.err(
+                Problem::TooLarge,
+                format!("accessor {i} ({what}) has count {count}"),
+            ));
         }
         let Some(view) = acc.view() else {
-            return Err(self.err(Problem::Unsupported, format!("accessor {i} ({what}) has no bufferView")));
+            return Err(self.err(
+                Problem::Unsupported,
+                format!("accessor {i} ({what}) has no bufferView"),
+            ));
         };
         let elem = acc.size() as u64;
         let stride = view.stride().map_or(elem, |s| s as u64);
@@ -64,18 +86,35 @@ impl Ctx<'_> {
         }
         let need = acc.offset() as u64 + stride * (count as u64 - 1) + elem;
         if need > view.length() as u64 {
-            return Err(self.err(Problem::TooLarge, format!("accessor {i} ({what}) needs {need} bytes but bufferView {} holds {}", view.index(), view.length())));
+            return Err(self.err(
+                Problem::TooLarge,
+                format!(
+                    "accessor {i} ({what}) needs {need} bytes but bufferView {} holds {}",
+                    view.index(),
+                    view.length()
+                ),
+            ));
         }
         let buf_len = self.buffers[view.buffer().index()].len() as u64;
         if view.offset() as u64 + view.length() as u64 > buf_len {
-            return Err(self.err(Problem::Truncated, format!("bufferView {} ends at byte {} of buffer {}, which holds {buf_len}", view.index(), view.offset() + view.length(), view.buffer().index())));
+            return Err(self.err(
+                Problem::Truncated,
+                format!(
+                    "bufferView {} ends at byte {} of buffer {}, which holds {buf_len}",
+                    view.index(),
+                    view.offset() + view.length(),
+                    view.buffer().index()
+                ),
+            ));
         }
         Ok(count)
     }
 
     /// Where element `k` of `acc` lies, for messages.
     fn element_location(&self, acc: &gltf::Accessor, k: usize) -> Location {
-        let (Some(view), Some(bin)) = (acc.view(), self.bin_offset) else { return Location::File };
+        let (Some(view), Some(bin)) = (acc.view(), self.bin_offset) else {
+            return Location::File;
+        };
         if view.buffer().index() != 0 {
             return Location::File;
         }
@@ -83,9 +122,19 @@ impl Ctx<'_> {
         Location::Offset(bin + view.offset() as u64 + acc.offset() as u64 + stride * k as u64)
     }
 
-    fn check_finite(&self, acc: &gltf::Accessor, what: &str, values: &[[f32; 3]]) -> Result<(), MeshError> {
+    fn check_finite(
+        &self,
+        acc: &gltf::Accessor,
+        what: &str,
+        values: &[[f32; 3]],
+    ) -> Result<(), MeshError> {
         if let Some(k) = values.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
-            return Err(MeshError::format(self.path, self.element_location(acc, k), Problem::NonFinite, format!("{what} {k} (accessor {}) is not finite", acc.index())));
+            return Err(MeshError::format(
+                self.path,
+                self.element_location(acc, k),
+                Problem::NonFinite,
+                format!("{what} {k} (accessor {}) is not finite", acc.index()),
+            ));
         }
         Ok(())
     }
@@ -94,21 +143,49 @@ impl Ctx<'_> {
 fn map_gltf_error(e: gltf::Error, path: &Path) -> MeshError {
     use gltf::binary::Error as B;
     match e {
-        gltf::Error::Deserialize(j) => MeshError::format(path, Location::Line(j.line()), if j.is_eof() { Problem::Truncated } else { Problem::Syntax }, format!("invalid glTF JSON at column {}: {j}", j.column())),
+        gltf::Error::Deserialize(j) => MeshError::format(
+            path,
+            Location::Line(j.line()),
+            if j.is_eof() {
+                Problem::Truncated
+            } else {
+                Problem::Syntax
+            },
+            format!("invalid glTF JSON at column {}: {j}", j.column()),
+        ),
         gltf::Error::Binary(b) => {
             let (problem, msg) = match &b {
                 B::Magic(m) => (Problem::BadMagic, format!("not a GLB file (magic {m:?})")),
-                B::Length { .. } | B::ChunkLength { .. } => (Problem::Truncated, format!("GLB is truncated: {b}")),
-                B::Version(v) => (Problem::Unsupported, format!("GLB version {v} is not supported (only 2)")),
+                B::Length { .. } | B::ChunkLength { .. } => {
+                    (Problem::Truncated, format!("GLB is truncated: {b}"))
+                }
+                B::Version(v) => (
+                    Problem::Unsupported,
+                    format!("GLB version {v} is not supported (only 2)"),
+                ),
                 _ => (Problem::Syntax, format!("malformed GLB: {b}")),
             };
             MeshError::format(path, Location::Offset(0), problem, msg)
         }
         gltf::Error::Validation(errs) => {
-            let list: Vec<String> = errs.iter().take(5).map(|(p, e)| format!("{p}: {e}")).collect();
-            MeshError::format(path, Location::File, Problem::Inconsistent, format!("invalid glTF: {}", list.join("; ")))
+            let list: Vec<String> = errs
+                .iter()
+                .take(5)
+                .map(|(p, e)| format!("{p}: {e}"))
+                .collect();
+            MeshError::format(
+                path,
+                Location::File,
+                Problem::Inconsistent,
+                format!("invalid glTF: {}", list.join("; ")),
+            )
         }
-        other => MeshError::format(path, Location::File, Problem::Syntax, format!("cannot read glTF: {other}")),
+        other => MeshError::format(
+            path,
+            Location::File,
+            Problem::Syntax,
+            format!("cannot read glTF: {other}"),
+        ),
     }
 }
 
@@ -122,13 +199,16 @@ fn decode_data_uri(uri: &str) -> Option<Vec<u8>> {
 }
 
 fn percent_decode(s: &str) -> String {
+    fn hex(c: u8) -> Option<u8> {
+        (c as char).to_digit(16).map(|d| d as u8)
+    }
     let b = s.as_bytes();
     let mut out = Vec::with_capacity(b.len());
     let mut i = 0;
     while i < b.len() {
-        if b[i] == b'%' && i + 2 < b.len() + 0 && i + 2 <= b.len() - 1 {
-            if let Ok(v) = u8::from_str_radix(&s[i + 1..i + 3], 16) {
-                out.push(v);
+        if b[i] == b'%' && i + 2 < b.len() {
+            if let (Some(h), Some(l)) = (hex(b[i + 1]), hex(b[i + 2])) {
+                out.push(h * 16 + l);
                 i += 3;
                 continue;
             }
@@ -139,12 +219,29 @@ fn percent_decode(s: &str) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
-fn load_uri(uri: &str, path: &Path, loader: &dyn ResourceLoader, what: &str) -> Result<Vec<u8>, MeshError> {
+fn load_uri(
+    uri: &str,
+    path: &Path,
+    loader: &dyn ResourceLoader,
+    what: &str,
+) -> Result<Vec<u8>, MeshError> {
     if uri.starts_with("data:") {
-        return decode_data_uri(uri).ok_or_else(|| MeshError::format(path, Location::File, Problem::Syntax, format!("{what}: malformed base64 data URI")));
+        return decode_data_uri(uri).ok_or_else(|| {
+            MeshError::format(
+                path,
+                Location::File,
+                Problem::Syntax,
+                format!("{what}: malformed base64 data URI"),
+            )
+        });
     }
     let file = resolve_relative(path, &percent_decode(uri));
-    loader.load(&file).map_err(|source| MeshError::MissingFile { path: path.to_path_buf(), location: Location::File, missing: file, source })
+    loader.load(&file).map_err(|source| MeshError::MissingFile {
+        path: path.to_path_buf(),
+        location: Location::File,
+        missing: file,
+        source,
+    })
 }
 
 struct RawVertex {
@@ -154,15 +251,31 @@ struct RawVertex {
 
 /// Parses a glTF or GLB file held in `bytes`; `path` names it in messages and anchors relative
 /// buffer and image URIs, which `loader` opens.
-pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -> Result<Imported, MeshError> {
+pub fn read_gltf_bytes(
+    bytes: &[u8],
+    path: &Path,
+    loader: &dyn ResourceLoader,
+) -> Result<Imported, MeshError> {
     let is_glb = bytes.starts_with(b"glTF");
     if !is_glb && bytes.iter().find(|b| !b.is_ascii_whitespace()) != Some(&b'{') {
-        return Err(MeshError::format(path, Location::Offset(0), Problem::BadMagic, "neither GLB (magic 'glTF') nor glTF JSON (starts with '{')"));
+        return Err(MeshError::format(
+            path,
+            Location::Offset(0),
+            Problem::BadMagic,
+            "neither GLB (magic 'glTF') nor glTF JSON (starts with '{')",
+        ));
     }
     if !is_glb && std::str::from_utf8(bytes).is_err() {
-        let e = std::str::from_utf8(bytes).err().map_or(0, |e| e.valid_up_to());
+        let e = std::str::from_utf8(bytes)
+            .err()
+            .map_or(0, |e| e.valid_up_to());
         let line = bytes[..e].iter().filter(|&&b| b == b'\n').count() + 1;
-        return Err(MeshError::format(path, Location::Line(line), Problem::NotUtf8, "glTF JSON is not UTF-8"));
+        return Err(MeshError::format(
+            path,
+            Location::Line(line),
+            Problem::NotUtf8,
+            "glTF JSON is not UTF-8",
+        ));
     }
     let mut gltf = gltf::Gltf::from_slice(bytes).map_err(|e| map_gltf_error(e, path))?;
     let bin_offset = if is_glb && bytes.len() >= 20 {
@@ -176,27 +289,57 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
     let mut buffers = Vec::new();
     for b in doc.buffers() {
         let data = match b.source() {
-            gltf::buffer::Source::Bin => gltf.blob.take().ok_or_else(|| MeshError::format(path, Location::File, Problem::Inconsistent, format!("buffer {} refers to the GLB binary chunk, which is missing", b.index())))?,
-            gltf::buffer::Source::Uri(uri) => load_uri(uri, path, loader, &format!("buffer {}", b.index()))?,
+            gltf::buffer::Source::Bin => gltf.blob.take().ok_or_else(|| {
+                MeshError::format(
+                    path,
+                    Location::File,
+                    Problem::Inconsistent,
+                    format!(
+                        "buffer {} refers to the GLB binary chunk, which is missing",
+                        b.index()
+                    ),
+                )
+            })?,
+            gltf::buffer::Source::Uri(uri) => {
+                load_uri(uri, path, loader, &format!("buffer {}", b.index()))?
+            }
         };
         if data.len() < b.length() {
-            return Err(MeshError::format(path, Location::File, Problem::Truncated, format!("buffer {} holds {} bytes but declares {}", b.index(), data.len(), b.length())));
+            return Err(MeshError::format(
+                path,
+                Location::File,
+                Problem::Truncated,
+                format!(
+                    "buffer {} holds {} bytes but declares {}",
+                    b.index(),
+                    data.len(),
+                    b.length()
+                ),
+            ));
         }
         buffers.push(data);
     }
-    let ctx = Ctx { path, buffers, bin_offset };
+    let ctx = Ctx {
+        path,
+        buffers,
+        bin_offset,
+    };
 
     // Meshes and their world transforms, from the default scene (or every mesh if no scene).
     let mut instances: Vec<(gltf::Mesh, Mat4)> = Vec::new();
     let scene = doc.default_scene().or_else(|| doc.scenes().next());
     match scene {
         Some(scene) => {
-            let mut stack: Vec<(gltf::Node, Mat4, usize)> = scene.nodes().map(|n| (n, Mat4::identity(), 0)).collect();
+            let mut stack: Vec<(gltf::Node, Mat4, usize)> =
+                scene.nodes().map(|n| (n, Mat4::identity(), 0)).collect();
             let mut visited = 0usize;
             while let Some((node, parent, depth)) = stack.pop() {
                 visited += 1;
                 if depth > 64 || visited > 100_000 {
-                    return Err(ctx.err(Problem::Inconsistent, "the node hierarchy is too deep or cyclic"));
+                    return Err(ctx.err(
+                        Problem::Inconsistent,
+                        "the node hierarchy is too deep or cyclic",
+                    ));
                 }
                 let world = parent * Mat4::from(node.transform().matrix());
                 if let Some(m) = node.mesh() {
@@ -223,9 +366,17 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
     let mut index_base = 0u32;
     let mut skipped = 0usize;
     for (mesh, world) in &instances {
-        let names: Option<Vec<String>> = mesh.extras().as_ref().and_then(|x| serde_json::from_str::<Value>(x.get()).ok()).and_then(|v| {
-            v.get("targetNames")?.as_array().map(|a| a.iter().map(|n| n.as_str().unwrap_or("").to_string()).collect())
-        });
+        let names: Option<Vec<String>> = mesh
+            .extras()
+            .as_ref()
+            .and_then(|x| serde_json::from_str::<Value>(x.get()).ok())
+            .and_then(|v| {
+                v.get("targetNames")?.as_array().map(|a| {
+                    a.iter()
+                        .map(|n| n.as_str().unwrap_or("").to_string())
+                        .collect()
+                })
+            });
         let identity = *world == Mat4::identity();
         let lin: Mat3 = world.fixed_view::<3, 3>(0, 0).into_owned();
         let normal_mat = lin.try_inverse().map(|m| m.transpose()).unwrap_or(lin);
@@ -235,18 +386,33 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
                 continue;
             }
             let Some(pos_acc) = prim.get(&Semantic::Positions) else {
-                return Err(ctx.err(Problem::Syntax, format!("mesh {} has a primitive without POSITION", mesh.index())));
+                return Err(ctx.err(
+                    Problem::Syntax,
+                    format!("mesh {} has a primitive without POSITION", mesh.index()),
+                ));
             };
             let n = ctx.check(&pos_acc, "POSITION", &[DataType::F32], &[Dimensions::Vec3])?;
             if raw.len() + n > MAX_VERTICES {
-                return Err(ctx.err(Problem::TooLarge, format!("more than {MAX_VERTICES} vertices")));
+                return Err(ctx.err(
+                    Problem::TooLarge,
+                    format!("more than {MAX_VERTICES} vertices"),
+                ));
             }
             let reader = prim.reader(|b| ctx.buffers.get(b.index()).map(|v| v.as_slice()));
-            let mut positions: Vec<[f32; 3]> = reader.read_positions().ok_or_else(|| ctx.err(Problem::TooLarge, "POSITION accessor out of range"))?.collect();
+            let mut positions: Vec<[f32; 3]> = reader
+                .read_positions()
+                .ok_or_else(|| ctx.err(Problem::TooLarge, "POSITION accessor out of range"))?
+                .collect();
             ctx.check_finite(&pos_acc, "position", &positions)?;
             let count_ok = |acc: &gltf::Accessor, c: usize, what: &str| -> Result<(), MeshError> {
                 if c != n {
-                    return Err(ctx.err(Problem::Inconsistent, format!("accessor {} ({what}) has {c} elements for {n} vertices", acc.index())));
+                    return Err(ctx.err(
+                        Problem::Inconsistent,
+                        format!(
+                            "accessor {} ({what}) has {c} elements for {n} vertices",
+                            acc.index()
+                        ),
+                    ));
                 }
                 Ok(())
             };
@@ -254,24 +420,58 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
             let base = raw.len() as u32;
             match prim.indices() {
                 Some(acc) => {
-                    let c = ctx.check(&acc, "indices", &[DataType::U8, DataType::U16, DataType::U32], &[Dimensions::Scalar])?;
+                    let c = ctx.check(
+                        &acc,
+                        "indices",
+                        &[DataType::U8, DataType::U16, DataType::U32],
+                        &[Dimensions::Scalar],
+                    )?;
                     if c % 3 != 0 {
-                        return Err(ctx.err(Problem::Inconsistent, format!("index accessor {} has {c} indices, not a multiple of 3", acc.index())));
+                        return Err(ctx.err(
+                            Problem::Inconsistent,
+                            format!(
+                                "index accessor {} has {c} indices, not a multiple of 3",
+                                acc.index()
+                            ),
+                        ));
                     }
                     if triangles.len() + c / 3 > MAX_TRIANGLES {
-                        return Err(ctx.err(Problem::TooLarge, format!("more than {MAX_TRIANGLES} triangles")));
+                        return Err(ctx.err(
+                            Problem::TooLarge,
+                            format!("more than {MAX_TRIANGLES} triangles"),
+                        ));
                     }
-                    let idx: Vec<u32> = reader.read_indices().ok_or_else(|| ctx.err(Problem::TooLarge, "index accessor out of range"))?.into_u32().collect();
+                    let idx: Vec<u32> = reader
+                        .read_indices()
+                        .ok_or_else(|| ctx.err(Problem::TooLarge, "index accessor out of range"))?
+                        .into_u32()
+                        .collect();
                     if let Some(k) = idx.iter().position(|&i| i as usize >= n) {
-                        return Err(MeshError::format(path, ctx.element_location(&acc, k), Problem::IndexOutOfRange, format!("index {k} is {} but the primitive has {n} vertices", idx[k])));
+                        return Err(MeshError::format(
+                            path,
+                            ctx.element_location(&acc, k),
+                            Problem::IndexOutOfRange,
+                            format!("index {k} is {} but the primitive has {n} vertices", idx[k]),
+                        ));
                     }
-                    triangles.extend(idx.chunks_exact(3).map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+                    triangles.extend(
+                        idx.chunks_exact(3)
+                            .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+                    );
                 }
                 None => {
                     if n % 3 != 0 {
-                        return Err(ctx.err(Problem::Inconsistent, format!("a non-indexed primitive has {n} vertices, not a multiple of 3")));
+                        return Err(ctx.err(
+                            Problem::Inconsistent,
+                            format!(
+                                "a non-indexed primitive has {n} vertices, not a multiple of 3"
+                            ),
+                        ));
                     }
-                    triangles.extend((0..n as u32 / 3).map(|t| [base + 3 * t, base + 3 * t + 1, base + 3 * t + 2]));
+                    triangles.extend(
+                        (0..n as u32 / 3)
+                            .map(|t| [base + 3 * t, base + 3 * t + 1, base + 3 * t + 2]),
+                    );
                 }
             }
             // Normals.
@@ -279,11 +479,18 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
                 Some(acc) => {
                     let c = ctx.check(&acc, "NORMAL", &[DataType::F32], &[Dimensions::Vec3])?;
                     count_ok(&acc, c, "NORMAL")?;
-                    let v: Vec<[f32; 3]> = reader.read_normals().ok_or_else(|| ctx.err(Problem::TooLarge, "NORMAL accessor out of range"))?.collect();
+                    let v: Vec<[f32; 3]> = reader
+                        .read_normals()
+                        .ok_or_else(|| ctx.err(Problem::TooLarge, "NORMAL accessor out of range"))?
+                        .collect();
                     ctx.check_finite(&acc, "normal", &v)?;
                     normals.extend(v.iter().map(|a| {
                         let n = Vec3::from(*a);
-                        if identity { n } else { (normal_mat * n).try_normalize(1e-30).unwrap_or(n) }
+                        if identity {
+                            n
+                        } else {
+                            (normal_mat * n).try_normalize(1e-30).unwrap_or(n)
+                        }
                     }));
                 }
                 None => all_normals = false,
@@ -302,11 +509,28 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
             }
             match prim.get(&Semantic::TexCoords(uv_set)) {
                 Some(acc) => {
-                    let c = ctx.check(&acc, "TEXCOORD", &[DataType::F32, DataType::U8, DataType::U16], &[Dimensions::Vec2])?;
+                    let c = ctx.check(
+                        &acc,
+                        "TEXCOORD",
+                        &[DataType::F32, DataType::U8, DataType::U16],
+                        &[Dimensions::Vec2],
+                    )?;
                     count_ok(&acc, c, "TEXCOORD")?;
-                    let v: Vec<[f32; 2]> = reader.read_tex_coords(uv_set).ok_or_else(|| ctx.err(Problem::TooLarge, "TEXCOORD accessor out of range"))?.into_f32().collect();
+                    let v: Vec<[f32; 2]> = reader
+                        .read_tex_coords(uv_set)
+                        .ok_or_else(|| {
+                            ctx.err(Problem::TooLarge, "TEXCOORD accessor out of range")
+                        })?
+                        .into_f32()
+                        .collect();
                     if v.iter().any(|a| !(a[0].is_finite() && a[1].is_finite())) {
-                        return Err(ctx.err(Problem::NonFinite, format!("a texture coordinate of accessor {} is not finite", acc.index())));
+                        return Err(ctx.err(
+                            Problem::NonFinite,
+                            format!(
+                                "a texture coordinate of accessor {} is not finite",
+                                acc.index()
+                            ),
+                        ));
                     }
                     uvs.extend(v);
                 }
@@ -314,40 +538,82 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
             }
             match prim.get(&Semantic::Colors(0)) {
                 Some(acc) => {
-                    let c = ctx.check(&acc, "COLOR_0", &[DataType::F32, DataType::U8, DataType::U16], &[Dimensions::Vec3, Dimensions::Vec4])?;
+                    let c = ctx.check(
+                        &acc,
+                        "COLOR_0",
+                        &[DataType::F32, DataType::U8, DataType::U16],
+                        &[Dimensions::Vec3, Dimensions::Vec4],
+                    )?;
                     count_ok(&acc, c, "COLOR_0")?;
-                    let v: Vec<[f32; 3]> = reader.read_colors(0).ok_or_else(|| ctx.err(Problem::TooLarge, "COLOR_0 accessor out of range"))?.into_rgb_f32().collect();
+                    let v: Vec<[f32; 3]> = reader
+                        .read_colors(0)
+                        .ok_or_else(|| ctx.err(Problem::TooLarge, "COLOR_0 accessor out of range"))?
+                        .into_rgb_f32()
+                        .collect();
                     if v.iter().flatten().any(|c| !(0.0..=1.0).contains(c)) {
-                        return Err(ctx.err(Problem::Syntax, format!("COLOR_0 (accessor {}) has values outside [0, 1] or not finite", acc.index())));
+                        return Err(ctx.err(
+                            Problem::Syntax,
+                            format!(
+                                "COLOR_0 (accessor {}) has values outside [0, 1] or not finite",
+                                acc.index()
+                            ),
+                        ));
                     }
                     colours.extend(v.iter().map(|c| c.map(linear_to_srgb)));
                 }
                 None => all_colours = false,
             }
             // Our own position map.
-            let explicit: Option<Vec<u32>> = match prim.get(&Semantic::Extras(POSITION_INDEX.into())) {
-                Some(acc) => {
-                    let c = ctx.check(&acc, "_VRP_POSITION_INDEX", &[DataType::F32], &[Dimensions::Scalar])?;
-                    count_ok(&acc, c, "_VRP_POSITION_INDEX")?;
-                    let it = gltf::accessor::Iter::<f32>::new(acc.clone(), |b| ctx.buffers.get(b.index()).map(|v| v.as_slice())).ok_or_else(|| ctx.err(Problem::TooLarge, "_VRP_POSITION_INDEX accessor out of range"))?;
-                    let v: Vec<f32> = it.collect();
-                    if let Some(k) = v.iter().position(|&x| !(x >= 0.0 && x < MAX_VERTICES as f32 && x.fract() == 0.0)) {
-                        return Err(MeshError::format(path, ctx.element_location(&acc, k), Problem::IndexOutOfRange, format!("_VRP_POSITION_INDEX {k} is {}, not a vertex index", v[k])));
+            let explicit: Option<Vec<u32>> =
+                match prim.get(&Semantic::Extras(POSITION_INDEX.into())) {
+                    Some(acc) => {
+                        let c = ctx.check(
+                            &acc,
+                            "_VRP_POSITION_INDEX",
+                            &[DataType::F32],
+                            &[Dimensions::Scalar],
+                        )?;
+                        count_ok(&acc, c, "_VRP_POSITION_INDEX")?;
+                        let it = gltf::accessor::Iter::<f32>::new(acc.clone(), |b| {
+                            ctx.buffers.get(b.index()).map(|v| v.as_slice())
+                        })
+                        .ok_or_else(|| {
+                            ctx.err(
+                                Problem::TooLarge,
+                                "_VRP_POSITION_INDEX accessor out of range",
+                            )
+                        })?;
+                        let v: Vec<f32> = it.collect();
+                        if let Some(k) = v.iter().position(|&x| {
+                            !(x >= 0.0 && x < MAX_VERTICES as f32 && x.fract() == 0.0)
+                        }) {
+                            return Err(MeshError::format(
+                                path,
+                                ctx.element_location(&acc, k),
+                                Problem::IndexOutOfRange,
+                                format!("_VRP_POSITION_INDEX {k} is {}, not a vertex index", v[k]),
+                            ));
+                        }
+                        Some(v.iter().map(|&x| x as u32 + index_base).collect())
                     }
-                    Some(v.iter().map(|&x| x as u32 + index_base).collect())
-                }
-                None => {
-                    all_index = false;
-                    None
-                }
-            };
+                    None => {
+                        all_index = false;
+                        None
+                    }
+                };
             if let Some(e) = &explicit {
                 index_base = e.iter().map(|&i| i + 1).max().unwrap_or(index_base);
             }
             // Morph targets.
             let targets: Vec<_> = prim.morph_targets().collect();
             if targets.len() > MAX_MORPH_TARGETS {
-                return Err(ctx.err(Problem::TooLarge, format!("{} morph targets exceed the limit of {MAX_MORPH_TARGETS}", targets.len())));
+                return Err(ctx.err(
+                    Problem::TooLarge,
+                    format!(
+                        "{} morph targets exceed the limit of {MAX_MORPH_TARGETS}",
+                        targets.len()
+                    ),
+                ));
             }
             if raw.is_empty() {
                 deltas = vec![Vec::new(); targets.len()];
@@ -358,11 +624,29 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
             for (k, t) in targets.iter().enumerate() {
                 match t.positions() {
                     Some(acc) => {
-                        let c = ctx.check(&acc, "morph target POSITION", &[DataType::F32], &[Dimensions::Vec3])?;
+                        let c = ctx.check(
+                            &acc,
+                            "morph target POSITION",
+                            &[DataType::F32],
+                            &[Dimensions::Vec3],
+                        )?;
                         count_ok(&acc, c, "morph target POSITION")?;
-                        let v: Vec<[f32; 3]> = gltf::accessor::Iter::<[f32; 3]>::new(acc.clone(), |b| ctx.buffers.get(b.index()).map(|v| v.as_slice())).ok_or_else(|| ctx.err(Problem::TooLarge, "morph target accessor out of range"))?.collect();
+                        let v: Vec<[f32; 3]> =
+                            gltf::accessor::Iter::<[f32; 3]>::new(acc.clone(), |b| {
+                                ctx.buffers.get(b.index()).map(|v| v.as_slice())
+                            })
+                            .ok_or_else(|| {
+                                ctx.err(Problem::TooLarge, "morph target accessor out of range")
+                            })?
+                            .collect();
                         ctx.check_finite(&acc, "morph delta", &v)?;
-                        deltas[k].extend(v.iter().map(|d| if identity { *d } else { (lin * Vec3::from(*d)).into() }));
+                        deltas[k].extend(v.iter().map(|d| {
+                            if identity {
+                                *d
+                            } else {
+                                (lin * Vec3::from(*d)).into()
+                            }
+                        }));
                     }
                     None => deltas[k].extend(std::iter::repeat_n([0.0; 3], n)),
                 }
@@ -373,15 +657,23 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
                 }
             }
             for (k, p) in positions.iter().enumerate() {
-                raw.push(RawVertex { position: *p, index: explicit.as_ref().map(|e| e[k]) });
+                raw.push(RawVertex {
+                    position: *p,
+                    index: explicit.as_ref().map(|e| e[k]),
+                });
             }
         }
     }
     if skipped > 0 {
-        warnings.push(format!("'{}': {skipped} non-triangle primitives (points, lines, strips) ignored", path.display()));
+        warnings.push(format!(
+            "'{}': {skipped} non-triangle primitives (points, lines, strips) ignored",
+            path.display()
+        ));
     }
     if triangles.is_empty() {
-        return Err(MeshError::NoFaces { path: path.to_path_buf() });
+        return Err(MeshError::NoFaces {
+            path: path.to_path_buf(),
+        });
     }
 
     // Weld render vertices into positions.
@@ -403,7 +695,10 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
         }
         for (p, s) in slot.iter().enumerate() {
             let Some(f) = s else {
-                return Err(ctx.err(Problem::Inconsistent, format!("_VRP_POSITION_INDEX leaves position {p} unused")));
+                return Err(ctx.err(
+                    Problem::Inconsistent,
+                    format!("_VRP_POSITION_INDEX leaves position {p} unused"),
+                ));
             };
             positions.push(Vec3::from(raw[*f].position));
             first_vertex.push(*f);
@@ -438,7 +733,10 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
     let morph_targets = deltas
         .iter()
         .zip(names)
-        .map(|(d, name)| MorphTarget { name, deltas: first_vertex.iter().map(|&v| Vec3::from(d[v])).collect() })
+        .map(|(d, name)| MorphTarget {
+            name,
+            deltas: first_vertex.iter().map(|&v| Vec3::from(d[v])).collect(),
+        })
         .collect();
     let texture = match image_index {
         Some(i) => Some(load_image(doc, i, &ctx, loader)?),
@@ -462,19 +760,41 @@ pub fn read_gltf_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -
     Ok(Imported { mesh, warnings })
 }
 
-fn load_image(doc: &gltf::Document, index: usize, ctx: &Ctx, loader: &dyn ResourceLoader) -> Result<Texture, MeshError> {
+fn load_image(
+    doc: &gltf::Document,
+    index: usize,
+    ctx: &Ctx,
+    loader: &dyn ResourceLoader,
+) -> Result<Texture, MeshError> {
     let Some(image) = doc.images().nth(index) else {
-        return Err(ctx.err(Problem::IndexOutOfRange, format!("image {index} does not exist")));
+        return Err(ctx.err(
+            Problem::IndexOutOfRange,
+            format!("image {index} does not exist"),
+        ));
     };
     let bytes: Vec<u8> = match image.source() {
         gltf::image::Source::View { view, .. } => {
             let buf = &ctx.buffers[view.buffer().index()];
             let (start, end) = (view.offset(), view.offset().saturating_add(view.length()));
-            buf.get(start..end).ok_or_else(|| ctx.err(Problem::Truncated, format!("image {index}'s bufferView runs past its buffer")))?.to_vec()
+            buf.get(start..end)
+                .ok_or_else(|| {
+                    ctx.err(
+                        Problem::Truncated,
+                        format!("image {index}'s bufferView runs past its buffer"),
+                    )
+                })?
+                .to_vec()
         }
-        gltf::image::Source::Uri { uri, .. } => load_uri(uri, ctx.path, loader, &format!("image {index}"))?,
+        gltf::image::Source::Uri { uri, .. } => {
+            load_uri(uri, ctx.path, loader, &format!("image {index}"))?
+        }
     };
-    decode_texture(&bytes, Path::new(&format!("image {index}")), ctx.path, Location::File)
+    decode_texture(
+        &bytes,
+        Path::new(&format!("image {index}")),
+        ctx.path,
+        Location::File,
+    )
 }
 
 /// PNG bytes of `image` (deterministic: the same pixels give the same bytes).
@@ -507,7 +827,11 @@ impl Bin {
         self.views.len() - 1
     }
     fn vec3(&mut self, values: &[[f32; 3]]) -> usize {
-        let bytes: Vec<u8> = values.iter().flatten().flat_map(|c| c.to_le_bytes()).collect();
+        let bytes: Vec<u8> = values
+            .iter()
+            .flatten()
+            .flat_map(|c| c.to_le_bytes())
+            .collect();
         let view = self.view(&bytes, Some(34962));
         let mut min = [f32::INFINITY; 3];
         let mut max = [f32::NEG_INFINITY; 3];
@@ -522,7 +846,9 @@ impl Bin {
     fn floats(&mut self, values: &[f32], ty: &str, count: usize) -> usize {
         let bytes: Vec<u8> = values.iter().flat_map(|c| c.to_le_bytes()).collect();
         let view = self.view(&bytes, Some(34962));
-        self.accessor(json!({"bufferView": view, "componentType": 5126, "count": count, "type": ty}))
+        self.accessor(
+            json!({"bufferView": view, "componentType": 5126, "count": count, "type": ty}),
+        )
     }
     fn accessor(&mut self, a: Value) -> usize {
         self.accessors.push(a);
@@ -535,13 +861,19 @@ pub fn write_glb_bytes(mesh: &Mesh) -> Result<Vec<u8>, MeshError> {
     mesh.validate()?;
     let nv = mesh.render_vertex_count();
     let mut bin = Bin::default();
-    let render: Vec<[f32; 3]> = mesh.vertex_position.iter().map(|&p| mesh.positions[p as usize].into()).collect();
+    let render: Vec<[f32; 3]> = mesh
+        .vertex_position
+        .iter()
+        .map(|&p| mesh.positions[p as usize].into())
+        .collect();
     let mut attributes = serde_json::Map::new();
     attributes.insert("POSITION".into(), json!(bin.vec3(&render)));
     if let Some(n) = &mesh.normals {
         let n: Vec<[f32; 3]> = n.iter().map(|v| (*v).into()).collect();
         let a = bin.vec3(&n);
-        bin.accessors[a].as_object_mut().map(|o| (o.remove("min"), o.remove("max")));
+        bin.accessors[a]
+            .as_object_mut()
+            .map(|o| (o.remove("min"), o.remove("max")));
         attributes.insert("NORMAL".into(), json!(a));
     }
     if let Some(uv) = &mesh.uvs {
@@ -552,23 +884,41 @@ pub fn write_glb_bytes(mesh: &Mesh) -> Result<Vec<u8>, MeshError> {
         let flat: Vec<f32> = c.iter().flatten().map(|&x| srgb_to_linear(x)).collect();
         attributes.insert("COLOR_0".into(), json!(bin.floats(&flat, "VEC3", nv)));
     }
-    let identity = mesh.positions.len() == nv && mesh.vertex_position.iter().enumerate().all(|(i, &p)| i as u32 == p);
+    let identity = mesh.positions.len() == nv
+        && mesh
+            .vertex_position
+            .iter()
+            .enumerate()
+            .all(|(i, &p)| i as u32 == p);
     if !identity {
         let idx: Vec<f32> = mesh.vertex_position.iter().map(|&p| p as f32).collect();
-        attributes.insert(format!("_{POSITION_INDEX}"), json!(bin.floats(&idx, "SCALAR", nv)));
+        attributes.insert(
+            format!("_{POSITION_INDEX}"),
+            json!(bin.floats(&idx, "SCALAR", nv)),
+        );
     }
-    let idx_bytes: Vec<u8> = mesh.triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+    let idx_bytes: Vec<u8> = mesh
+        .triangles
+        .iter()
+        .flatten()
+        .flat_map(|i| i.to_le_bytes())
+        .collect();
     let idx_view = bin.view(&idx_bytes, Some(34963));
     let indices = bin.accessor(json!({"bufferView": idx_view, "componentType": 5125, "count": mesh.triangles.len() * 3, "type": "SCALAR"}));
     let targets: Vec<Value> = mesh
         .morph_targets
         .iter()
         .map(|t| {
-            let d: Vec<[f32; 3]> = mesh.vertex_position.iter().map(|&p| t.deltas[p as usize].into()).collect();
+            let d: Vec<[f32; 3]> = mesh
+                .vertex_position
+                .iter()
+                .map(|&p| t.deltas[p as usize].into())
+                .collect();
             json!({"POSITION": bin.vec3(&d)})
         })
         .collect();
-    let mut primitive = json!({"attributes": attributes, "indices": indices, "material": 0, "mode": 4});
+    let mut primitive =
+        json!({"attributes": attributes, "indices": indices, "material": 0, "mode": 4});
     let mut mesh_json = json!({"name": "prop", "primitives": []});
     if !targets.is_empty() {
         primitive["targets"] = json!(targets);
@@ -589,7 +939,8 @@ pub fn write_glb_bytes(mesh: &Mesh) -> Result<Vec<u8>, MeshError> {
         let png = encode_png(&t.image)?;
         let view = bin.view(&png, None);
         root["images"] = json!([{"bufferView": view, "mimeType": "image/png"}]);
-        root["samplers"] = json!([{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]);
+        root["samplers"] =
+            json!([{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]);
         root["textures"] = json!([{"sampler": 0, "source": 0}]);
         material["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 0, "texCoord": 0});
     }
@@ -605,7 +956,11 @@ pub fn write_glb_bytes(mesh: &Mesh) -> Result<Vec<u8>, MeshError> {
         js.push(b' ');
     }
     let total = 12 + 8 + js.len() + 8 + bin.data.len();
-    let total32 = u32::try_from(total).map_err(|_| MeshError::Invalid(format!("the GLB would be {total} bytes, over the format's 4 GiB limit")))?;
+    let total32 = u32::try_from(total).map_err(|_| {
+        MeshError::Invalid(format!(
+            "the GLB would be {total} bytes, over the format's 4 GiB limit"
+        ))
+    })?;
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(b"glTF");
     out.extend_from_slice(&2u32.to_le_bytes());
@@ -635,15 +990,30 @@ mod tests {
         assert_eq!(percent_decode("my%20tex.png"), "my tex.png");
         assert_eq!(percent_decode("100%"), "100%");
         assert_eq!(percent_decode("a%2"), "a%2");
+        assert_eq!(percent_decode("é%é"), "é%é");
     }
 
     #[test]
     fn garbage_is_rejected() {
-        let e = read_gltf_bytes(b"glTF\x02\0\0\0\xff\xff\0\0", Path::new("x.glb"), &NoResources).unwrap_err();
+        let e = read_gltf_bytes(
+            b"glTF\x02\0\0\0\xff\xff\0\0",
+            Path::new("x.glb"),
+            &NoResources,
+        )
+        .unwrap_err();
         assert_eq!(e.problem(), Some(Problem::Truncated), "{e}");
         let e = read_gltf_bytes(b"hello", Path::new("x.gltf"), &NoResources).unwrap_err();
         assert_eq!(e.problem(), Some(Problem::BadMagic));
-        let e = read_gltf_bytes(b"{\"asset\": {\"version\": \"2.0\"},\n \"meshes\": [", Path::new("x.gltf"), &NoResources).unwrap_err();
-        assert_eq!((e.problem(), e.location()), (Some(Problem::Truncated), Some(Location::Line(2))), "{e}");
+        let e = read_gltf_bytes(
+            b"{\"asset\": {\"version\": \"2.0\"},\n \"meshes\": [",
+            Path::new("x.gltf"),
+            &NoResources,
+        )
+        .unwrap_err();
+        assert_eq!(
+            (e.problem(), e.location()),
+            (Some(Problem::Truncated), Some(Location::Line(2))),
+            "{e}"
+        );
     }
 }

@@ -79,12 +79,15 @@ pub struct Mesh {
 }
 
 /// Options applied when a mesh file is imported.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ImportOptions {
     /// Factor applied to every coordinate (0.001 for a scan in millimetres).
     pub scale: f32,
     /// Move the bounding-box centre to the origin (off by default: the file's frame is kept).
     pub recentre: bool,
+    /// A base-colour texture image to use instead of (or where the file names none, as for an
+    /// OBJ without MTL) the file's own; needs texture coordinates.
+    pub texture: Option<PathBuf>,
 }
 
 impl Default for ImportOptions {
@@ -92,6 +95,7 @@ impl Default for ImportOptions {
         ImportOptions {
             scale: 1.0,
             recentre: false,
+            texture: None,
         }
     }
 }
@@ -213,6 +217,31 @@ fn apply_options(
             options.scale
         )));
     }
+    if let Some(tex) = &options.texture {
+        if imported.mesh.uvs.is_none() {
+            return Err(MeshError::format(
+                path,
+                Location::File,
+                Problem::Inconsistent,
+                format!(
+                    "a texture ('{}') was given but the mesh has no texture coordinates",
+                    tex.display()
+                ),
+            ));
+        }
+        let bytes = read_limited(tex).map_err(|source| MeshError::Io {
+            path: tex.clone(),
+            source,
+        })?;
+        if imported.mesh.texture.is_some() {
+            imported.warnings.push(format!(
+                "'{}': its own texture is replaced by '{}'",
+                path.display(),
+                tex.display()
+            ));
+        }
+        imported.mesh.texture = Some(decode_texture(&bytes, tex, tex, Location::File)?);
+    }
     let mesh = &mut imported.mesh;
     if options.scale != 1.0 {
         mesh.scale(options.scale);
@@ -250,7 +279,12 @@ pub fn save(mesh: &Mesh, path: &Path) -> Result<(), MeshError> {
         .to_ascii_lowercase();
     match ext.as_str() {
         "glb" => write_glb(mesh, path),
-        "ply" => write_ply(mesh, path, PlyEncoding::BinaryLittleEndian, PlyColour::Uchar),
+        "ply" => write_ply(
+            mesh,
+            path,
+            PlyEncoding::BinaryLittleEndian,
+            PlyColour::Uchar,
+        ),
         _ => Err(MeshError::UnsupportedFormat {
             path: path.to_path_buf(),
             extension: format!("{ext} (writing supports .glb and .ply)"),
@@ -346,18 +380,15 @@ impl Mesh {
         let mut acc = vec![Vec3::zeros(); self.positions.len()];
         for t in &self.triangles {
             let [a, b, c] = t.map(|i| self.vertex_position[i as usize] as usize);
-            let n = (self.positions[b] - self.positions[a]).cross(&(self.positions[c] - self.positions[a]));
+            let n = (self.positions[b] - self.positions[a])
+                .cross(&(self.positions[c] - self.positions[a]));
             acc[a] += n;
             acc[b] += n;
             acc[c] += n;
         }
         self.vertex_position
             .iter()
-            .map(|&p| {
-                acc[p as usize]
-                    .try_normalize(1e-20)
-                    .unwrap_or_else(Vec3::z)
-            })
+            .map(|&p| acc[p as usize].try_normalize(1e-20).unwrap_or_else(Vec3::z))
             .collect()
     }
 
@@ -395,7 +426,11 @@ impl Mesh {
         if self.triangles.is_empty() {
             return Err(MeshError::Invalid("the mesh has no triangles".into()));
         }
-        if let Some(i) = self.positions.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        if let Some(i) = self
+            .positions
+            .iter()
+            .position(|p| !p.iter().all(|c| c.is_finite()))
+        {
             return Err(MeshError::Invalid(format!("position {i} is not finite")));
         }
         let mut used = vec![false; np];
@@ -445,10 +480,11 @@ impl Mesh {
             }
         }
         if let Some(c) = &self.colours {
-            if let Some(i) = c.iter().position(|v| !v.iter().all(|x| (0.0..=1.0).contains(x))) {
-                return Err(MeshError::Invalid(format!(
-                    "colour {i} is outside [0, 1]"
-                )));
+            if let Some(i) = c
+                .iter()
+                .position(|v| !v.iter().all(|x| (0.0..=1.0).contains(x)))
+            {
+                return Err(MeshError::Invalid(format!("colour {i} is outside [0, 1]")));
             }
         }
         if self.texture.is_some() && self.uvs.is_none() {
@@ -504,7 +540,12 @@ impl Texture {
                 .get_pixel(xi.rem_euclid(w) as u32, yi.rem_euclid(h) as u32);
             [p[0] as f32, p[1] as f32, p[2] as f32]
         };
-        let (a, b, c, d) = (px(x0, y0), px(x0 + 1, y0), px(x0, y0 + 1), px(x0 + 1, y0 + 1));
+        let (a, b, c, d) = (
+            px(x0, y0),
+            px(x0 + 1, y0),
+            px(x0, y0 + 1),
+            px(x0 + 1, y0 + 1),
+        );
         let mut out = [0.0; 3];
         for i in 0..3 {
             let top = a[i] + (b[i] - a[i]) * fx;

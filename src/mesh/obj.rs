@@ -6,8 +6,8 @@
 //! the map back to the file's positions.
 
 use super::{
-    decode_texture, resolve_relative, Imported, Location, Mesh, MeshError, Problem,
-    ResourceLoader, MAX_TRIANGLES, MAX_VERTICES,
+    decode_texture, resolve_relative, Imported, Location, Mesh, MeshError, Problem, ResourceLoader,
+    MAX_TRIANGLES, MAX_VERTICES,
 };
 use crate::math::Vec3;
 use std::collections::HashMap;
@@ -98,7 +98,13 @@ fn numbers<const N: usize>(
 }
 
 /// An OBJ index resolved to 0-based (negative indices are relative to the current count).
-fn resolve_index(tok: &str, count: usize, path: &Path, line: usize, what: &str) -> Result<u32, MeshError> {
+fn resolve_index(
+    tok: &str,
+    count: usize,
+    path: &Path,
+    line: usize,
+    what: &str,
+) -> Result<u32, MeshError> {
     let i: i64 = tok.parse().map_err(|_| {
         MeshError::format(
             path,
@@ -174,7 +180,12 @@ pub fn read_obj_bytes(
         match key {
             "v" => {
                 if positions.len() >= MAX_VERTICES {
-                    return Err(MeshError::format(path, loc, Problem::TooLarge, format!("more than {MAX_VERTICES} vertices")));
+                    return Err(MeshError::format(
+                        path,
+                        loc,
+                        Problem::TooLarge,
+                        format!("more than {MAX_VERTICES} vertices"),
+                    ));
                 }
                 match toks.len() {
                     3 | 4 => {
@@ -190,16 +201,31 @@ pub fn read_obj_bytes(
                         first_coloured.get_or_insert(line);
                     }
                     n => {
-                        return Err(MeshError::format(path, loc, Problem::Syntax, format!("'v' needs 3 numbers (x y z) or 6 (x y z r g b), found {n}")));
+                        return Err(MeshError::format(
+                            path,
+                            loc,
+                            Problem::Syntax,
+                            format!("'v' needs 3 numbers (x y z) or 6 (x y z r g b), found {n}"),
+                        ));
                     }
                 }
             }
             "vt" => {
                 if toks.is_empty() || toks.len() > 3 {
-                    return Err(MeshError::format(path, loc, Problem::Syntax, format!("'vt' needs 1 to 3 numbers (u v [w]), found {}", toks.len())));
+                    return Err(MeshError::format(
+                        path,
+                        loc,
+                        Problem::Syntax,
+                        format!("'vt' needs 1 to 3 numbers (u v [w]), found {}", toks.len()),
+                    ));
                 }
                 if texcoords.len() >= MAX_VERTICES {
-                    return Err(MeshError::format(path, loc, Problem::TooLarge, format!("more than {MAX_VERTICES} texture coordinates")));
+                    return Err(MeshError::format(
+                        path,
+                        loc,
+                        Problem::TooLarge,
+                        format!("more than {MAX_VERTICES} texture coordinates"),
+                    ));
                 }
                 let u = parse_f32(toks[0], path, line, "texture coordinate")?;
                 let v = match toks.get(1) {
@@ -211,20 +237,40 @@ pub fn read_obj_bytes(
             }
             "vn" => {
                 if toks.len() != 3 {
-                    return Err(MeshError::format(path, loc, Problem::Syntax, format!("'vn' needs 3 numbers, found {}", toks.len())));
+                    return Err(MeshError::format(
+                        path,
+                        loc,
+                        Problem::Syntax,
+                        format!("'vn' needs 3 numbers, found {}", toks.len()),
+                    ));
                 }
                 if normals.len() >= MAX_VERTICES {
-                    return Err(MeshError::format(path, loc, Problem::TooLarge, format!("more than {MAX_VERTICES} normals")));
+                    return Err(MeshError::format(
+                        path,
+                        loc,
+                        Problem::TooLarge,
+                        format!("more than {MAX_VERTICES} normals"),
+                    ));
                 }
                 let [x, y, z] = numbers::<3>(&toks, path, line, "normal")?;
                 normals.push(Vec3::new(x, y, z));
             }
             "f" => {
                 if toks.len() < 3 {
-                    return Err(MeshError::format(path, loc, Problem::Syntax, format!("a face needs at least 3 vertices, found {}", toks.len())));
+                    return Err(MeshError::format(
+                        path,
+                        loc,
+                        Problem::Syntax,
+                        format!("a face needs at least 3 vertices, found {}", toks.len()),
+                    ));
                 }
                 if faces.len() >= MAX_TRIANGLES {
-                    return Err(MeshError::format(path, loc, Problem::TooLarge, format!("more than {MAX_TRIANGLES} faces")));
+                    return Err(MeshError::format(
+                        path,
+                        loc,
+                        Problem::TooLarge,
+                        format!("more than {MAX_TRIANGLES} faces"),
+                    ));
                 }
                 let first = corners.len();
                 for t in &toks {
@@ -233,18 +279,41 @@ pub fn read_obj_bytes(
                     let vt = parts.next().unwrap_or("");
                     let vn = parts.next().unwrap_or("");
                     if parts.next().is_some() {
-                        return Err(MeshError::format(path, loc, Problem::Syntax, format!("face corner '{t}' has more than v/vt/vn")));
+                        return Err(MeshError::format(
+                            path,
+                            loc,
+                            Problem::Syntax,
+                            format!("face corner '{t}' has more than v/vt/vn"),
+                        ));
                     }
                     let vi = resolve_index(v, positions.len(), path, line, "vertex")?;
-                    let ti = if vt.is_empty() { NONE } else { resolve_index(vt, texcoords.len(), path, line, "texture coordinate")? };
-                    let ni = if vn.is_empty() { NONE } else { resolve_index(vn, normals.len(), path, line, "normal")? };
+                    let ti = if vt.is_empty() {
+                        NONE
+                    } else {
+                        resolve_index(vt, texcoords.len(), path, line, "texture coordinate")?
+                    };
+                    let ni = if vn.is_empty() {
+                        NONE
+                    } else {
+                        resolve_index(vn, normals.len(), path, line, "normal")?
+                    };
                     corners.push([vi, ti, ni]);
                 }
-                faces.push(Face { first, len: toks.len(), material: current_material, line });
+                faces.push(Face {
+                    first,
+                    len: toks.len(),
+                    material: current_material,
+                    line,
+                });
             }
             "mtllib" => {
                 if toks.is_empty() {
-                    return Err(MeshError::format(path, loc, Problem::Syntax, "'mtllib' needs a file name"));
+                    return Err(MeshError::format(
+                        path,
+                        loc,
+                        Problem::Syntax,
+                        "'mtllib' needs a file name",
+                    ));
                 }
                 // File names may contain spaces; most exporters write one library per line.
                 mtllibs.push((toks.join(" "), line));
@@ -266,10 +335,15 @@ pub fn read_obj_bytes(
     })?;
 
     if ignored_elements > 0 {
-        warnings.push(format!("'{}': {ignored_elements} line/point elements ignored (a prop is a surface)", path.display()));
+        warnings.push(format!(
+            "'{}': {ignored_elements} line/point elements ignored (a prop is a surface)",
+            path.display()
+        ));
     }
     if faces.is_empty() {
-        return Err(MeshError::NoFaces { path: path.to_path_buf() });
+        return Err(MeshError::NoFaces {
+            path: path.to_path_buf(),
+        });
     }
     // Positive indices may refer forward; check them all now that every vertex is known.
     for f in &faces {
@@ -284,8 +358,15 @@ pub fn read_obj_bytes(
             } else {
                 continue;
             };
-            return Err(MeshError::format(path, Location::Line(f.line), Problem::IndexOutOfRange,
-                format!("{what} index {} is out of range: the file defines {n}", idx as u64 + 1)));
+            return Err(MeshError::format(
+                path,
+                Location::Line(f.line),
+                Problem::IndexOutOfRange,
+                format!(
+                    "{what} index {} is out of range: the file defines {n}",
+                    idx as u64 + 1
+                ),
+            ));
         }
     }
 
@@ -298,13 +379,25 @@ pub fn read_obj_bytes(
     }
     if has_colours {
         let max = vcolours.iter().flatten().fold(0.0f32, |a, &b| a.max(b));
-        let min = vcolours.iter().flatten().fold(f32::INFINITY, |a, &b| a.min(b));
+        let min = vcolours
+            .iter()
+            .flatten()
+            .fold(f32::INFINITY, |a, &b| a.min(b));
         if min < 0.0 || max > 255.0 {
-            return Err(MeshError::format(path, Location::File, Problem::Syntax,
-                format!("vertex colours range from {min} to {max}; they must lie in [0, 1] (or 0-255)")));
+            return Err(MeshError::format(
+                path,
+                Location::File,
+                Problem::Syntax,
+                format!(
+                    "vertex colours range from {min} to {max}; they must lie in [0, 1] (or 0-255)"
+                ),
+            ));
         }
         if max > 1.0 {
-            warnings.push(format!("'{}': vertex colours exceed 1, read as 0-255 values", path.display()));
+            warnings.push(format!(
+                "'{}': vertex colours exceed 1, read as 0-255 values",
+                path.display()
+            ));
             for c in vcolours.iter_mut().flatten() {
                 *c /= 255.0;
             }
@@ -315,12 +408,14 @@ pub fn read_obj_bytes(
     let mut materials: HashMap<String, Material> = HashMap::new();
     for (lib, line) in &mtllibs {
         let mtl_path = resolve_relative(path, lib);
-        let mtl_bytes = loader.load(&mtl_path).map_err(|source| MeshError::MissingFile {
-            path: path.to_path_buf(),
-            location: Location::Line(*line),
-            missing: mtl_path.clone(),
-            source,
-        })?;
+        let mtl_bytes = loader
+            .load(&mtl_path)
+            .map_err(|source| MeshError::MissingFile {
+                path: path.to_path_buf(),
+                location: Location::Line(*line),
+                missing: mtl_path.clone(),
+                source,
+            })?;
         parse_mtl(&mtl_bytes, &mtl_path, &mut materials)?;
     }
     let used: Vec<bool> = {
@@ -348,7 +443,9 @@ pub fn read_obj_bytes(
                 kds[i] = m.kd;
             }
             None if !mtllibs.is_empty() => warnings.push(format!(
-                "'{}': material '{name}' is used but defined in no material library", path.display())),
+                "'{}': material '{name}' is used but defined in no material library",
+                path.display()
+            )),
             None => {}
         }
     }
@@ -360,13 +457,20 @@ pub fn read_obj_bytes(
     let texture = match textures.first() {
         Some((name, mtl_path, line)) => {
             let tex_path = resolve_relative(mtl_path, name);
-            let tex_bytes = loader.load(&tex_path).map_err(|source| MeshError::MissingFile {
-                path: mtl_path.clone(),
-                location: Location::Line(*line),
-                missing: tex_path.clone(),
-                source,
-            })?;
-            Some(decode_texture(&tex_bytes, &tex_path, mtl_path, Location::Line(*line))?)
+            let tex_bytes = loader
+                .load(&tex_path)
+                .map_err(|source| MeshError::MissingFile {
+                    path: mtl_path.clone(),
+                    location: Location::Line(*line),
+                    missing: tex_path.clone(),
+                    source,
+                })?;
+            Some(decode_texture(
+                &tex_bytes,
+                &tex_path,
+                mtl_path,
+                Location::Line(*line),
+            )?)
         }
         None => None,
     };
@@ -384,14 +488,21 @@ pub fn read_obj_bytes(
     let with_vn = corners.iter().filter(|c| c[2] != NONE).count();
     let use_uv = with_uv > 0;
     if use_uv && with_uv < corners.len() {
-        warnings.push(format!("'{}': {} face corners have no texture coordinate; they get (0, 0)", path.display(), corners.len() - with_uv));
+        warnings.push(format!(
+            "'{}': {} face corners have no texture coordinate; they get (0, 0)",
+            path.display(),
+            corners.len() - with_uv
+        ));
     }
     let mut use_vn = with_vn == corners.len();
     if with_vn > 0 && !use_vn {
         warnings.push(format!("'{}': only some face corners have normals; normals dropped (they are recomputed where needed)", path.display()));
     }
     if use_vn && normals.iter().any(|n| n.norm_squared() == 0.0) {
-        warnings.push(format!("'{}': a normal has zero length; normals dropped", path.display()));
+        warnings.push(format!(
+            "'{}': a normal has zero length; normals dropped",
+            path.display()
+        ));
         use_vn = false;
     }
     if texture.is_some() && !use_uv {
@@ -413,7 +524,10 @@ pub fn read_obj_bytes(
     }
     let unused = positions.len() - kept.len();
     if unused > 0 {
-        warnings.push(format!("'{}': {unused} vertices are used by no face and were dropped", path.display()));
+        warnings.push(format!(
+            "'{}': {unused} vertices are used by no face and were dropped",
+            path.display()
+        ));
     }
 
     // Render vertices.
@@ -423,19 +537,30 @@ pub fn read_obj_bytes(
     let mut vnormals = Vec::new();
     let mut colours = Vec::new();
     let mut triangles = Vec::new();
-    triangles.try_reserve(corners.len()).map_err(|e| MeshError::Invalid(e.to_string()))?;
+    triangles
+        .try_reserve(corners.len())
+        .map_err(|e| MeshError::Invalid(e.to_string()))?;
     let mut corner_vertex = Vec::with_capacity(16);
     for f in &faces {
         corner_vertex.clear();
         for c in &corners[f.first..f.first + f.len] {
             let mat = if bake_kd { f.material } else { NONE };
-            let key = [c[0], if use_uv { c[1] } else { NONE }, if use_vn { c[2] } else { NONE }, mat];
+            let key = [
+                c[0],
+                if use_uv { c[1] } else { NONE },
+                if use_vn { c[2] } else { NONE },
+                mat,
+            ];
             let next = vertex_position.len() as u32;
             let v = *key_to_vertex.entry(key).or_insert(next);
             if v == next {
                 vertex_position.push(new_index[c[0] as usize]);
                 if use_uv {
-                    uvs.push(if c[1] == NONE { [0.0, 0.0] } else { texcoords[c[1] as usize] });
+                    uvs.push(if c[1] == NONE {
+                        [0.0, 0.0]
+                    } else {
+                        texcoords[c[1] as usize]
+                    });
                 }
                 if use_vn {
                     vnormals.push(normals[c[2] as usize].normalize());
@@ -443,7 +568,11 @@ pub fn read_obj_bytes(
                 if has_colours {
                     colours.push(vcolours[c[0] as usize]);
                 } else if bake_kd {
-                    colours.push(if mat == NONE { [1.0; 3] } else { kds[mat as usize].unwrap_or([1.0; 3]) });
+                    colours.push(if mat == NONE {
+                        [1.0; 3]
+                    } else {
+                        kds[mat as usize].unwrap_or([1.0; 3])
+                    });
                 }
             }
             corner_vertex.push(v);
@@ -454,7 +583,12 @@ pub fn read_obj_bytes(
         }
     }
     if vertex_position.len() > MAX_VERTICES {
-        return Err(MeshError::format(path, Location::File, Problem::TooLarge, format!("more than {MAX_VERTICES} render vertices")));
+        return Err(MeshError::format(
+            path,
+            Location::File,
+            Problem::TooLarge,
+            format!("more than {MAX_VERTICES} render vertices"),
+        ));
     }
     let mesh = Mesh {
         positions: kept.iter().map(|&i| positions[i]).collect(),
@@ -475,11 +609,16 @@ fn strip_map_options<'a>(toks: &[&'a str]) -> Vec<&'a str> {
     let mut i = 0;
     while i < toks.len() {
         let n = match toks[i] {
-            "-blendu" | "-blendv" | "-cc" | "-clamp" | "-imfchan" | "-type" | "-bm" | "-boost" | "-texres" => 1,
+            "-blendu" | "-blendv" | "-cc" | "-clamp" | "-imfchan" | "-type" | "-bm" | "-boost"
+            | "-texres" => 1,
             "-mm" => 2,
             "-o" | "-s" | "-t" => {
                 let mut k = 0;
-                while k < 3 && toks.get(i + 1 + k).is_some_and(|t| t.parse::<f32>().is_ok()) {
+                while k < 3
+                    && toks
+                        .get(i + 1 + k)
+                        .is_some_and(|t| t.parse::<f32>().is_ok())
+                {
                     k += 1;
                 }
                 k
@@ -491,7 +630,11 @@ fn strip_map_options<'a>(toks: &[&'a str]) -> Vec<&'a str> {
     toks.get(i..).map(|s| s.to_vec()).unwrap_or_default()
 }
 
-fn parse_mtl(bytes: &[u8], path: &Path, out: &mut HashMap<String, Material>) -> Result<(), MeshError> {
+fn parse_mtl(
+    bytes: &[u8],
+    path: &Path,
+    out: &mut HashMap<String, Material>,
+) -> Result<(), MeshError> {
     let mut current: Option<String> = None;
     for_each_line(bytes, path, |line, text| {
         let mut it = text.split_ascii_whitespace();
@@ -505,11 +648,21 @@ fn parse_mtl(bytes: &[u8], path: &Path, out: &mut HashMap<String, Material>) -> 
             }
             "Kd" => {
                 if toks.len() < 3 {
-                    return Err(MeshError::format(path, Location::Line(line), Problem::Syntax, "'Kd' needs 3 numbers (r g b)"));
+                    return Err(MeshError::format(
+                        path,
+                        Location::Line(line),
+                        Problem::Syntax,
+                        "'Kd' needs 3 numbers (r g b)",
+                    ));
                 }
                 let kd = numbers::<3>(&toks, path, line, "diffuse colour")?;
                 if kd.iter().any(|c| !(0.0..=1.0).contains(c)) {
-                    return Err(MeshError::format(path, Location::Line(line), Problem::Syntax, "'Kd' values must lie in [0, 1]"));
+                    return Err(MeshError::format(
+                        path,
+                        Location::Line(line),
+                        Problem::Syntax,
+                        "'Kd' values must lie in [0, 1]",
+                    ));
                 }
                 if let Some(m) = current.as_ref().and_then(|c| out.get_mut(c)) {
                     m.kd = Some(kd);
@@ -518,7 +671,12 @@ fn parse_mtl(bytes: &[u8], path: &Path, out: &mut HashMap<String, Material>) -> 
             "map_Kd" => {
                 let name = strip_map_options(&toks).join(" ");
                 if name.is_empty() {
-                    return Err(MeshError::format(path, Location::Line(line), Problem::Syntax, "'map_Kd' needs a file name"));
+                    return Err(MeshError::format(
+                        path,
+                        Location::Line(line),
+                        Problem::Syntax,
+                        "'map_Kd' needs a file name",
+                    ));
                 }
                 if let Some(m) = current.as_ref().and_then(|c| out.get_mut(c)) {
                     m.map_kd = Some((name, path.to_path_buf(), line));
@@ -551,7 +709,9 @@ mod tests {
 
     #[test]
     fn negative_indices_and_continuations() {
-        let m = parse("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 \\\n -2 -1\n").unwrap().mesh;
+        let m = parse("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 \\\n -2 -1\n")
+            .unwrap()
+            .mesh;
         assert_eq!(m.triangles, vec![[0, 1, 2]]);
     }
 
@@ -565,22 +725,44 @@ mod tests {
     #[test]
     fn errors_carry_lines() {
         let e = parse("v 0 0 0\nv 1 nan 0\n").unwrap_err();
-        assert_eq!((e.problem(), e.location()), (Some(Problem::NonFinite), Some(Location::Line(2))));
+        assert_eq!(
+            (e.problem(), e.location()),
+            (Some(Problem::NonFinite), Some(Location::Line(2)))
+        );
         let e = parse("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n").unwrap_err();
-        assert_eq!((e.problem(), e.location()), (Some(Problem::IndexOutOfRange), Some(Location::Line(4))));
+        assert_eq!(
+            (e.problem(), e.location()),
+            (Some(Problem::IndexOutOfRange), Some(Location::Line(4)))
+        );
         let e = parse("v 0 0 0\nf 0 1 1\n").unwrap_err();
         assert_eq!(e.problem(), Some(Problem::IndexOutOfRange));
         let e = parse("v 0 0 0\nv 1 0 0\n").unwrap_err();
         assert!(matches!(e, MeshError::NoFaces { .. }));
-        let e = read_obj_bytes(b"v 0 0 0\n# caf\xe9\n", Path::new("t.obj"), &NoResources).unwrap_err();
-        assert_eq!((e.problem(), e.location()), (Some(Problem::NotUtf8), Some(Location::Line(2))));
+        let e =
+            read_obj_bytes(b"v 0 0 0\n# caf\xe9\n", Path::new("t.obj"), &NoResources).unwrap_err();
+        assert_eq!(
+            (e.problem(), e.location()),
+            (Some(Problem::NotUtf8), Some(Location::Line(2)))
+        );
         let e = parse("v 0 0 0\nv 1 0 0\nv 0 1 0\nmtllib missing.mtl\nf 1 2 3\n").unwrap_err();
-        assert!(matches!(e, MeshError::MissingFile { location: Location::Line(4), .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                MeshError::MissingFile {
+                    location: Location::Line(4),
+                    ..
+                }
+            ),
+            "{e}"
+        );
     }
 
     #[test]
     fn map_kd_options_are_skipped() {
-        assert_eq!(strip_map_options(&["-s", "1", "1", "1", "-bm", "0.5", "my", "tex.png"]), vec!["my", "tex.png"]);
+        assert_eq!(
+            strip_map_options(&["-s", "1", "1", "1", "-bm", "0.5", "my", "tex.png"]),
+            vec!["my", "tex.png"]
+        );
         assert_eq!(strip_map_options(&["tex.png"]), vec!["tex.png"]);
     }
 }

@@ -110,10 +110,15 @@ struct Header {
 const MAX_HEADER_BYTES: usize = 1 << 20;
 
 fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, MeshError> {
-    let err = |line: usize, p: Problem, m: String| MeshError::format(path, Location::Line(line), p, m);
+    let err =
+        |line: usize, p: Problem, m: String| MeshError::format(path, Location::Line(line), p, m);
     if !bytes.starts_with(b"ply\n") && !bytes.starts_with(b"ply\r\n") {
-        return Err(MeshError::format(path, Location::Offset(0), Problem::BadMagic,
-            "not a PLY file: it must start with the line 'ply'"));
+        return Err(MeshError::format(
+            path,
+            Location::Offset(0),
+            Problem::BadMagic,
+            "not a PLY file: it must start with the line 'ply'",
+        ));
     }
     let mut pos = 0usize;
     let mut line_no = 0usize;
@@ -122,83 +127,189 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, MeshError> {
     let mut texture = None;
     loop {
         if pos >= bytes.len() || pos > MAX_HEADER_BYTES {
-            return Err(err(line_no, Problem::Truncated, "the header has no 'end_header' line; the file is truncated or not PLY".into()));
+            return Err(err(
+                line_no,
+                Problem::Truncated,
+                "the header has no 'end_header' line; the file is truncated or not PLY".into(),
+            ));
         }
-        let end = bytes[pos..].iter().position(|&b| b == b'\n').map(|e| pos + e);
+        let end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map(|e| pos + e);
         let Some(end) = end else {
-            return Err(err(line_no + 1, Problem::Truncated, "the header has no 'end_header' line; the file is truncated".into()));
+            return Err(err(
+                line_no + 1,
+                Problem::Truncated,
+                "the header has no 'end_header' line; the file is truncated".into(),
+            ));
         };
         line_no += 1;
         let raw = &bytes[pos..end];
         let raw = raw.strip_suffix(b"\r").unwrap_or(raw);
         pos = end + 1;
-        let text = std::str::from_utf8(raw).map_err(|_| err(line_no, Problem::NotUtf8, "the header is not UTF-8 text".into()))?;
+        let text = std::str::from_utf8(raw).map_err(|_| {
+            err(
+                line_no,
+                Problem::NotUtf8,
+                "the header is not UTF-8 text".into(),
+            )
+        })?;
         let toks: Vec<&str> = text.split_ascii_whitespace().collect();
         match toks.first().copied() {
             None => {}
             Some("ply") if line_no == 1 => {}
             Some("format") => {
                 if toks.len() != 3 {
-                    return Err(err(line_no, Problem::Syntax, "'format' needs an encoding and a version".into()));
+                    return Err(err(
+                        line_no,
+                        Problem::Syntax,
+                        "'format' needs an encoding and a version".into(),
+                    ));
                 }
                 encoding = Some(match toks[1] {
                     "ascii" => PlyEncoding::Ascii,
                     "binary_little_endian" => PlyEncoding::BinaryLittleEndian,
                     "binary_big_endian" => PlyEncoding::BinaryBigEndian,
-                    other => return Err(err(line_no, Problem::Unsupported, format!("unknown PLY encoding '{other}'"))),
+                    other => {
+                        return Err(err(
+                            line_no,
+                            Problem::Unsupported,
+                            format!("unknown PLY encoding '{other}'"),
+                        ))
+                    }
                 });
                 if toks[2] != "1.0" {
-                    return Err(err(line_no, Problem::Unsupported, format!("PLY version {} is not supported (only 1.0)", toks[2])));
+                    return Err(err(
+                        line_no,
+                        Problem::Unsupported,
+                        format!("PLY version {} is not supported (only 1.0)", toks[2]),
+                    ));
                 }
             }
-            Some("comment") => {
-                if toks.get(1).is_some_and(|t| t.eq_ignore_ascii_case("texturefile")) && toks.len() > 2 {
-                    texture = Some((toks[2..].join(" "), line_no));
-                }
+            Some("comment") if toks.len() > 2 && toks[1].eq_ignore_ascii_case("texturefile") => {
+                texture = Some((toks[2..].join(" "), line_no));
             }
+            Some("comment") => {}
             Some("obj_info") => {}
             Some("element") => {
                 if toks.len() != 3 {
-                    return Err(err(line_no, Problem::Syntax, "'element' needs a name and a count".into()));
+                    return Err(err(
+                        line_no,
+                        Problem::Syntax,
+                        "'element' needs a name and a count".into(),
+                    ));
                 }
-                let count: u64 = toks[2].parse().map_err(|_| err(line_no, Problem::Syntax, format!("element count '{}' is not a non-negative integer", toks[2])))?;
-                let limit = if toks[1] == "face" { MAX_TRIANGLES } else { MAX_VERTICES };
+                let count: u64 = toks[2].parse().map_err(|_| {
+                    err(
+                        line_no,
+                        Problem::Syntax,
+                        format!("element count '{}' is not a non-negative integer", toks[2]),
+                    )
+                })?;
+                let limit = if toks[1] == "face" {
+                    MAX_TRIANGLES
+                } else {
+                    MAX_VERTICES
+                };
                 if count > limit as u64 {
-                    return Err(err(line_no, Problem::TooLarge, format!("{count} '{}' elements exceed the limit of {limit}", toks[1])));
+                    return Err(err(
+                        line_no,
+                        Problem::TooLarge,
+                        format!("{count} '{}' elements exceed the limit of {limit}", toks[1]),
+                    ));
                 }
-                elements.push(Element { name: toks[1].to_string(), count: count as usize, props: Vec::new(), line: line_no });
+                elements.push(Element {
+                    name: toks[1].to_string(),
+                    count: count as usize,
+                    props: Vec::new(),
+                    line: line_no,
+                });
             }
             Some("property") => {
                 let Some(el) = elements.last_mut() else {
-                    return Err(err(line_no, Problem::Syntax, "'property' before any 'element'".into()));
+                    return Err(err(
+                        line_no,
+                        Problem::Syntax,
+                        "'property' before any 'element'".into(),
+                    ));
                 };
                 let kind = if toks.get(1) == Some(&"list") {
                     if toks.len() != 5 {
-                        return Err(err(line_no, Problem::Syntax, "'property list' needs a count type, an item type and a name".into()));
+                        return Err(err(
+                            line_no,
+                            Problem::Syntax,
+                            "'property list' needs a count type, an item type and a name".into(),
+                        ));
                     }
-                    let c = Scalar::parse(toks[2]).ok_or_else(|| err(line_no, Problem::Syntax, format!("unknown type '{}'", toks[2])))?;
-                    let i = Scalar::parse(toks[3]).ok_or_else(|| err(line_no, Problem::Syntax, format!("unknown type '{}'", toks[3])))?;
+                    let c = Scalar::parse(toks[2]).ok_or_else(|| {
+                        err(
+                            line_no,
+                            Problem::Syntax,
+                            format!("unknown type '{}'", toks[2]),
+                        )
+                    })?;
+                    let i = Scalar::parse(toks[3]).ok_or_else(|| {
+                        err(
+                            line_no,
+                            Problem::Syntax,
+                            format!("unknown type '{}'", toks[3]),
+                        )
+                    })?;
                     if c.is_float() {
-                        return Err(err(line_no, Problem::Syntax, "a list count must have an integer type".into()));
+                        return Err(err(
+                            line_no,
+                            Problem::Syntax,
+                            "a list count must have an integer type".into(),
+                        ));
                     }
                     Kind::List(c, i)
                 } else {
                     if toks.len() != 3 {
-                        return Err(err(line_no, Problem::Syntax, "'property' needs a type and a name".into()));
+                        return Err(err(
+                            line_no,
+                            Problem::Syntax,
+                            "'property' needs a type and a name".into(),
+                        ));
                     }
-                    Kind::Scalar(Scalar::parse(toks[1]).ok_or_else(|| err(line_no, Problem::Syntax, format!("unknown type '{}'", toks[1])))?)
+                    Kind::Scalar(Scalar::parse(toks[1]).ok_or_else(|| {
+                        err(
+                            line_no,
+                            Problem::Syntax,
+                            format!("unknown type '{}'", toks[1]),
+                        )
+                    })?)
                 };
                 if el.props.len() >= 256 {
-                    return Err(err(line_no, Problem::TooLarge, "more than 256 properties in one element".into()));
+                    return Err(err(
+                        line_no,
+                        Problem::TooLarge,
+                        "more than 256 properties in one element".into(),
+                    ));
                 }
-                el.props.push(Property { name: toks[toks.len() - 1].to_string(), kind });
+                el.props.push(Property {
+                    name: toks[toks.len() - 1].to_string(),
+                    kind,
+                });
             }
             Some("end_header") => break,
-            Some(other) => return Err(err(line_no, Problem::Syntax, format!("unknown header keyword '{other}'"))),
+            Some(other) => {
+                return Err(err(
+                    line_no,
+                    Problem::Syntax,
+                    format!("unknown header keyword '{other}'"),
+                ))
+            }
         }
     }
-    let encoding = encoding.ok_or_else(|| err(1, Problem::Syntax, "the header has no 'format' line".into()))?;
-    Ok(Header { encoding, elements, texture, body_start: pos })
+    let encoding = encoding
+        .ok_or_else(|| err(1, Problem::Syntax, "the header has no 'format' line".into()))?;
+    Ok(Header {
+        encoding,
+        elements,
+        texture,
+        body_start: pos,
+    })
 }
 
 /// A cursor over the body that reads scalars in the file's encoding.
@@ -235,13 +346,20 @@ impl<'a> Body<'a> {
         loop {
             if self.pos >= self.data.len() {
                 self.line += 1;
-                return Err(self.error(Problem::Truncated, "the file ends before all elements the header announces"));
+                return Err(self.error(
+                    Problem::Truncated,
+                    "the file ends before all elements the header announces",
+                ));
             }
-            let end = self.data[self.pos..].iter().position(|&b| b == b'\n').map_or(self.data.len(), |e| self.pos + e);
+            let end = self.data[self.pos..]
+                .iter()
+                .position(|&b| b == b'\n')
+                .map_or(self.data.len(), |e| self.pos + e);
             let raw = &self.data[self.pos..end];
             self.pos = (end + 1).min(self.data.len());
             self.line += 1;
-            let text = std::str::from_utf8(raw).map_err(|_| self.error(Problem::NotUtf8, "ASCII PLY data is not UTF-8 text"))?;
+            let text = std::str::from_utf8(raw)
+                .map_err(|_| self.error(Problem::NotUtf8, "ASCII PLY data is not UTF-8 text"))?;
             self.tokens.clear();
             self.tokens.extend(text.split_ascii_whitespace());
             self.next_token = 0;
@@ -252,7 +370,13 @@ impl<'a> Body<'a> {
     }
     fn end(&self) -> Result<(), MeshError> {
         if self.encoding == PlyEncoding::Ascii && self.next_token != self.tokens.len() {
-            return Err(self.error(Problem::Syntax, format!("{} values on the line, more than the header's properties", self.tokens.len())));
+            return Err(self.error(
+                Problem::Syntax,
+                format!(
+                    "{} values on the line, more than the header's properties",
+                    self.tokens.len()
+                ),
+            ));
         }
         Ok(())
     }
@@ -260,14 +384,28 @@ impl<'a> Body<'a> {
         match self.encoding {
             PlyEncoding::Ascii => {
                 let Some(tok) = self.tokens.get(self.next_token).copied() else {
-                    return Err(self.error(Problem::Truncated, format!("{} values on the line, fewer than the header's properties", self.tokens.len())));
+                    return Err(self.error(
+                        Problem::Truncated,
+                        format!(
+                            "{} values on the line, fewer than the header's properties",
+                            self.tokens.len()
+                        ),
+                    ));
                 };
                 self.next_token += 1;
                 let v = if t.is_float() {
-                    let v: f64 = tok.parse().map_err(|_| self.error(Problem::Syntax, format!("'{tok}' is not a number")))?;
-                    if t == Scalar::F32 { f64::from(v as f32) } else { v }
+                    let v: f64 = tok.parse().map_err(|_| {
+                        self.error(Problem::Syntax, format!("'{tok}' is not a number"))
+                    })?;
+                    if t == Scalar::F32 {
+                        f64::from(v as f32)
+                    } else {
+                        v
+                    }
                 } else {
-                    let v: i64 = tok.parse().map_err(|_| self.error(Problem::Syntax, format!("'{tok}' is not an integer")))?;
+                    let v: i64 = tok.parse().map_err(|_| {
+                        self.error(Problem::Syntax, format!("'{tok}' is not an integer"))
+                    })?;
                     let (lo, hi): (i64, i64) = match t {
                         Scalar::I8 => (i8::MIN.into(), i8::MAX.into()),
                         Scalar::U8 => (0, u8::MAX.into()),
@@ -277,7 +415,10 @@ impl<'a> Body<'a> {
                         _ => (0, u32::MAX.into()),
                     };
                     if v < lo || v > hi {
-                        return Err(self.error(Problem::Syntax, format!("{v} does not fit the property's type")));
+                        return Err(self.error(
+                            Problem::Syntax,
+                            format!("{v} does not fit the property's type"),
+                        ));
                     }
                     v as f64
                 };
@@ -286,7 +427,12 @@ impl<'a> Body<'a> {
             enc => {
                 let n = t.size();
                 if self.remaining() < n {
-                    return Err(MeshError::format(self.path, Location::Offset(self.pos as u64), Problem::Truncated, "the file ends before all elements the header announces"));
+                    return Err(MeshError::format(
+                        self.path,
+                        Location::Offset(self.pos as u64),
+                        Problem::Truncated,
+                        "the file ends before all elements the header announces",
+                    ));
                 }
                 let mut b = [0u8; 8];
                 b[..n].copy_from_slice(&self.data[self.pos..self.pos + n]);
@@ -319,7 +465,10 @@ impl<'a> Body<'a> {
             _ => n.saturating_mul(item.size()) <= self.remaining(),
         };
         if !fits {
-            return Err(self.error(Problem::Truncated, format!("a list of {n} items runs past the end of the data")));
+            return Err(self.error(
+                Problem::Truncated,
+                format!("a list of {n} items runs past the end of the data"),
+            ));
         }
         Ok(n)
     }
@@ -327,7 +476,14 @@ impl<'a> Body<'a> {
     fn check_count(&self, el: &Element) -> Result<(), MeshError> {
         let min_size: usize = match self.encoding {
             PlyEncoding::Ascii => 2 * el.props.len().max(1),
-            _ => el.props.iter().map(|p| match p.kind { Kind::Scalar(s) => s.size(), Kind::List(c, _) => c.size() }).sum(),
+            _ => el
+                .props
+                .iter()
+                .map(|p| match p.kind {
+                    Kind::Scalar(s) => s.size(),
+                    Kind::List(c, _) => c.size(),
+                })
+                .sum(),
         };
         if el.count.saturating_mul(min_size) > self.remaining() {
             return Err(MeshError::format(self.path, Location::Line(el.line), Problem::TooLarge,
@@ -339,14 +495,25 @@ impl<'a> Body<'a> {
 }
 
 fn find(props: &[Property], names: &[&str]) -> Option<usize> {
-    names.iter().find_map(|n| props.iter().position(|p| p.name == *n && matches!(p.kind, Kind::Scalar(_))))
+    names.iter().find_map(|n| {
+        props
+            .iter()
+            .position(|p| p.name == *n && matches!(p.kind, Kind::Scalar(_)))
+    })
 }
 
 /// Parses a PLY file held in `bytes`; `path` names it in messages and anchors a relative
 /// `TextureFile`, which `loader` opens.
-pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) -> Result<Imported, MeshError> {
+pub fn read_ply_bytes(
+    bytes: &[u8],
+    path: &Path,
+    loader: &dyn ResourceLoader,
+) -> Result<Imported, MeshError> {
     let header = parse_header(bytes, path)?;
-    let header_lines = bytes[..header.body_start].iter().filter(|&&b| b == b'\n').count();
+    let header_lines = bytes[..header.body_start]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count();
     let mut body = Body {
         data: &bytes[header.body_start..],
         pos: 0,
@@ -360,12 +527,23 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
     let warnings = Vec::new();
     let vertex_el = header.elements.iter().find(|e| e.name == "vertex");
     let Some(vertex_el) = vertex_el else {
-        return Err(MeshError::format(path, Location::File, Problem::Syntax, "the header declares no 'vertex' element"));
+        return Err(MeshError::format(
+            path,
+            Location::File,
+            Problem::Syntax,
+            "the header declares no 'vertex' element",
+        ));
     };
     let nverts = vertex_el.count;
     let vp = &vertex_el.props;
-    let (Some(ix), Some(iy), Some(iz)) = (find(vp, &["x"]), find(vp, &["y"]), find(vp, &["z"])) else {
-        return Err(MeshError::format(path, Location::Line(vertex_el.line), Problem::Syntax, "the vertex element lacks x, y and z"));
+    let (Some(ix), Some(iy), Some(iz)) = (find(vp, &["x"]), find(vp, &["y"]), find(vp, &["z"]))
+    else {
+        return Err(MeshError::format(
+            path,
+            Location::Line(vertex_el.line),
+            Problem::Syntax,
+            "the vertex element lacks x, y and z",
+        ));
     };
     let normal = match (find(vp, &["nx"]), find(vp, &["ny"]), find(vp, &["nz"])) {
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
@@ -379,7 +557,10 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
         (Some(a), Some(b), Some(c)) => Some([a, b, c]),
         _ => None,
     };
-    let uv = match (find(vp, &["s", "u", "texture_u", "texture_s"]), find(vp, &["t", "v", "texture_v", "texture_t"])) {
+    let uv = match (
+        find(vp, &["s", "u", "texture_u", "texture_s"]),
+        find(vp, &["t", "v", "texture_v", "texture_t"]),
+    ) {
         (Some(a), Some(b)) => Some([a, b]),
         _ => None,
     };
@@ -402,13 +583,32 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
         let is_vertex = el.name == "vertex";
         let is_face = el.name == "face";
         if is_vertex {
-            xyz.try_reserve_exact(el.count).map_err(|e| MeshError::Invalid(e.to_string()))?;
+            xyz.try_reserve_exact(el.count)
+                .map_err(|e| MeshError::Invalid(e.to_string()))?;
         }
-        let vi_prop = if is_face { el.props.iter().position(|p| (p.name == "vertex_indices" || p.name == "vertex_index") && matches!(p.kind, Kind::List(..))) } else { None };
+        let vi_prop = if is_face {
+            el.props.iter().position(|p| {
+                (p.name == "vertex_indices" || p.name == "vertex_index")
+                    && matches!(p.kind, Kind::List(..))
+            })
+        } else {
+            None
+        };
         if is_face && vi_prop.is_none() {
-            return Err(MeshError::format(path, Location::Line(el.line), Problem::Syntax, "the face element has no 'vertex_indices' list"));
+            return Err(MeshError::format(
+                path,
+                Location::Line(el.line),
+                Problem::Syntax,
+                "the face element has no 'vertex_indices' list",
+            ));
         }
-        let tc_prop = if is_face { el.props.iter().position(|p| p.name == "texcoord" && matches!(p.kind, Kind::List(..))) } else { None };
+        let tc_prop = if is_face {
+            el.props
+                .iter()
+                .position(|p| p.name == "texcoord" && matches!(p.kind, Kind::List(..)))
+        } else {
+            None
+        };
         if tc_prop.is_some() {
             face_has_uv = true;
         }
@@ -425,12 +625,20 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
                         let n = body.list_len(c, item)?;
                         if Some(pi) == vi_prop {
                             if n < 3 {
-                                return Err(body.error(Problem::Syntax, format!("a face with {n} vertices; faces need at least 3")));
+                                return Err(body.error(
+                                    Problem::Syntax,
+                                    format!("a face with {n} vertices; faces need at least 3"),
+                                ));
                             }
                             for _ in 0..n {
                                 let v = body.scalar(item)?;
                                 if !(v >= 0.0 && v < nverts as f64) || v.fract() != 0.0 {
-                                    return Err(body.error(Problem::IndexOutOfRange, format!("face refers to vertex {v}, but there are {nverts}")));
+                                    return Err(body.error(
+                                        Problem::IndexOutOfRange,
+                                        format!(
+                                            "face refers to vertex {v}, but there are {nverts}"
+                                        ),
+                                    ));
                                 }
                                 poly.push(v as u32);
                             }
@@ -438,7 +646,10 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
                             for _ in 0..n {
                                 let v = body.scalar(item)?;
                                 if !v.is_finite() {
-                                    return Err(body.error(Problem::NonFinite, "a texture coordinate is not finite"));
+                                    return Err(body.error(
+                                        Problem::NonFinite,
+                                        "a texture coordinate is not finite",
+                                    ));
                                 }
                                 poly_uv.push(v);
                             }
@@ -454,7 +665,16 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
             if is_vertex {
                 let p = Vec3::new(values[ix] as f32, values[iy] as f32, values[iz] as f32);
                 if !p.iter().all(|c| c.is_finite()) {
-                    return Err(body.error(Problem::NonFinite, format!("vertex {} has a coordinate that is not a finite f32 ({}, {}, {})", xyz.len(), values[ix], values[iy], values[iz])));
+                    return Err(body.error(
+                        Problem::NonFinite,
+                        format!(
+                            "vertex {} has a coordinate that is not a finite f32 ({}, {}, {})",
+                            xyz.len(),
+                            values[ix],
+                            values[iy],
+                            values[iz]
+                        ),
+                    ));
                 }
                 xyz.push(p);
                 if let Some([a, b, c]) = normal {
@@ -468,7 +688,9 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
                     let mut c = [0.0f32; 3];
                     for k in 0..3 {
                         let v = values[ci[k]];
-                        let Kind::Scalar(t) = vp[ci[k]].kind else { unreachable!("find() returns scalars only") };
+                        let Kind::Scalar(t) = vp[ci[k]].kind else {
+                            unreachable!("find() returns scalars only")
+                        };
                         c[k] = match t {
                             Scalar::U8 => unorm8(v as u8),
                             Scalar::U16 => (v / 65535.0) as f32,
@@ -484,29 +706,46 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
                 if let Some([a, b]) = uv {
                     let (s, t) = (values[a], values[b]);
                     if !(s.is_finite() && t.is_finite()) {
-                        return Err(body.error(Problem::NonFinite, "a texture coordinate is not finite"));
+                        return Err(
+                            body.error(Problem::NonFinite, "a texture coordinate is not finite")
+                        );
                     }
                     tex.push([s as f32, (1.0 - t) as f32]);
                 }
                 if let Some(k) = vrp_position {
                     let v = values[k];
                     if !(v >= 0.0 && v < nverts as f64) || v.fract() != 0.0 {
-                        return Err(body.error(Problem::IndexOutOfRange, format!("vrp_position {v} is out of range")));
+                        return Err(body.error(
+                            Problem::IndexOutOfRange,
+                            format!("vrp_position {v} is out of range"),
+                        ));
                     }
                     posidx.push(v as u32);
                 }
             } else if is_face {
                 if tc_prop.is_some() && poly_uv.len() != 2 * poly.len() {
-                    return Err(body.error(Problem::Inconsistent, format!("a face of {} vertices has {} texcoord values (needs {})", poly.len(), poly_uv.len(), 2 * poly.len())));
+                    return Err(body.error(
+                        Problem::Inconsistent,
+                        format!(
+                            "a face of {} vertices has {} texcoord values (needs {})",
+                            poly.len(),
+                            poly_uv.len(),
+                            2 * poly.len()
+                        ),
+                    ));
                 }
                 if faces.len() / 3 + poly.len() - 2 > MAX_TRIANGLES {
-                    return Err(body.error(Problem::TooLarge, format!("more than {MAX_TRIANGLES} triangles")));
+                    return Err(body.error(
+                        Problem::TooLarge,
+                        format!("more than {MAX_TRIANGLES} triangles"),
+                    ));
                 }
                 for k in 1..poly.len() - 1 {
                     for c in [0, k, k + 1] {
                         faces.push(poly[c]);
                         if tc_prop.is_some() {
-                            face_uv.push([poly_uv[2 * c] as f32, (1.0 - poly_uv[2 * c + 1]) as f32]);
+                            face_uv
+                                .push([poly_uv[2 * c] as f32, (1.0 - poly_uv[2 * c + 1]) as f32]);
                         }
                     }
                 }
@@ -517,7 +756,9 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
         // Trailing bytes are tolerated (some writers pad), but not silently ignored in debug logs.
     }
     if faces.is_empty() {
-        return Err(MeshError::NoFaces { path: path.to_path_buf() });
+        return Err(MeshError::NoFaces {
+            path: path.to_path_buf(),
+        });
     }
 
     // PLY vertex -> position.
@@ -529,13 +770,24 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
                 None => pos[p as usize] = Some(xyz[v]),
                 Some(q) if q == xyz[v] => {}
                 Some(_) => {
-                    return Err(MeshError::format(path, Location::File, Problem::Inconsistent,
-                        format!("vertices sharing vrp_position {p} have different coordinates")));
+                    return Err(MeshError::format(
+                        path,
+                        Location::File,
+                        Problem::Inconsistent,
+                        format!("vertices sharing vrp_position {p} have different coordinates"),
+                    ));
                 }
             }
         }
         let positions: Option<Vec<Vec3>> = pos.into_iter().collect();
-        let positions = positions.ok_or_else(|| MeshError::format(path, Location::File, Problem::Inconsistent, "vrp_position values leave gaps"))?;
+        let positions = positions.ok_or_else(|| {
+            MeshError::format(
+                path,
+                Location::File,
+                Problem::Inconsistent,
+                "vrp_position values leave gaps",
+            )
+        })?;
         (positions, posidx)
     } else {
         (xyz, (0..nverts as u32).collect())
@@ -553,7 +805,9 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
         let mut tri = [0u32; 3];
         for (i, (&v, uv)) in faces.iter().zip(&face_uv).enumerate() {
             let next = ply_vertex_of.len() as u32;
-            let r = *key.entry((v, uv[0].to_bits(), uv[1].to_bits())).or_insert(next);
+            let r = *key
+                .entry((v, uv[0].to_bits(), uv[1].to_bits()))
+                .or_insert(next);
             if r == next {
                 ply_vertex_of.push(v);
                 uvs.push(*uv);
@@ -599,12 +853,18 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
     };
     if used.iter().any(|u| !u) {
         let dropped = used.iter().filter(|u| !**u).count();
-        warnings.push(format!("'{}': {dropped} vertices are used by no face and were dropped", path.display()));
+        warnings.push(format!(
+            "'{}': {dropped} vertices are used by no face and were dropped",
+            path.display()
+        ));
         mesh = compact(mesh, &used);
     }
     if let Some(n) = &mut mesh.normals {
         if n.iter().any(|v| v.norm_squared() == 0.0) {
-            warnings.push(format!("'{}': a normal has zero length; normals dropped", path.display()));
+            warnings.push(format!(
+                "'{}': a normal has zero length; normals dropped",
+                path.display()
+            ));
             mesh.normals = None;
         } else {
             for v in n.iter_mut() {
@@ -618,15 +878,25 @@ pub fn read_ply_bytes(bytes: &[u8], path: &Path, loader: &dyn ResourceLoader) ->
     if let Some((name, line)) = &header.texture {
         if mesh.uvs.is_some() {
             let tex_path = resolve_relative(path, name);
-            let tex_bytes = loader.load(&tex_path).map_err(|source| MeshError::MissingFile {
-                path: path.to_path_buf(),
-                location: Location::Line(*line),
-                missing: tex_path.clone(),
-                source,
-            })?;
-            mesh.texture = Some(decode_texture(&tex_bytes, &tex_path, path, Location::Line(*line))?);
+            let tex_bytes = loader
+                .load(&tex_path)
+                .map_err(|source| MeshError::MissingFile {
+                    path: path.to_path_buf(),
+                    location: Location::Line(*line),
+                    missing: tex_path.clone(),
+                    source,
+                })?;
+            mesh.texture = Some(decode_texture(
+                &tex_bytes,
+                &tex_path,
+                path,
+                Location::Line(*line),
+            )?);
         } else {
-            warnings.push(format!("'{}': TextureFile given but no texture coordinates; texture ignored", path.display()));
+            warnings.push(format!(
+                "'{}': TextureFile given but no texture coordinates; texture ignored",
+                path.display()
+            ));
         }
     }
     mesh.validate()?;
@@ -659,7 +929,11 @@ fn compact(mesh: Mesh, used: &[bool]) -> Mesh {
     Mesh {
         positions,
         vertex_position,
-        triangles: mesh.triangles.iter().map(|t| t.map(|v| new_vertex[v as usize])).collect(),
+        triangles: mesh
+            .triangles
+            .iter()
+            .map(|t| t.map(|v| new_vertex[v as usize]))
+            .collect(),
         normals: pick(mesh.normals, &keep),
         uvs: pick(mesh.uvs, &keep),
         colours: pick(mesh.colours, &keep),
@@ -670,17 +944,35 @@ fn compact(mesh: Mesh, used: &[bool]) -> Mesh {
 
 /// Encodes `mesh` as PLY. A texture is referenced as `comment TextureFile texture_name` when
 /// given; the image itself is written by [`write_ply`].
-pub fn write_ply_bytes(mesh: &Mesh, encoding: PlyEncoding, colour: PlyColour, texture_name: Option<&str>) -> Result<Vec<u8>, MeshError> {
+pub fn write_ply_bytes(
+    mesh: &Mesh,
+    encoding: PlyEncoding,
+    colour: PlyColour,
+    texture_name: Option<&str>,
+) -> Result<Vec<u8>, MeshError> {
     mesh.validate()?;
     let nv = mesh.render_vertex_count();
-    let identity = mesh.positions.len() == nv && mesh.vertex_position.iter().enumerate().all(|(i, &p)| i as u32 == p);
+    let identity = mesh.positions.len() == nv
+        && mesh
+            .vertex_position
+            .iter()
+            .enumerate()
+            .all(|(i, &p)| i as u32 == p);
     let mut h = String::from("ply\n");
-    let _ = writeln!(h, "format {} 1.0", match encoding {
-        PlyEncoding::Ascii => "ascii",
-        PlyEncoding::BinaryLittleEndian => "binary_little_endian",
-        PlyEncoding::BinaryBigEndian => "binary_big_endian",
-    });
-    h.push_str(concat!("comment written by vrprops ", env!("CARGO_PKG_VERSION"), "\n"));
+    let _ = writeln!(
+        h,
+        "format {} 1.0",
+        match encoding {
+            PlyEncoding::Ascii => "ascii",
+            PlyEncoding::BinaryLittleEndian => "binary_little_endian",
+            PlyEncoding::BinaryBigEndian => "binary_big_endian",
+        }
+    );
+    h.push_str(concat!(
+        "comment written by vrprops ",
+        env!("CARGO_PKG_VERSION"),
+        "\n"
+    ));
     if let (Some(name), Some(_)) = (texture_name, &mesh.texture) {
         let _ = writeln!(h, "comment TextureFile {name}");
     }
@@ -693,7 +985,11 @@ pub fn write_ply_bytes(mesh: &Mesh, encoding: PlyEncoding, colour: PlyColour, te
         h.push_str("property double s\nproperty double t\n");
     }
     if mesh.colours.is_some() {
-        let t = if colour == PlyColour::Uchar { "uchar" } else { "float" };
+        let t = if colour == PlyColour::Uchar {
+            "uchar"
+        } else {
+            "float"
+        };
         let _ = writeln!(h, "property {t} red\nproperty {t} green\nproperty {t} blue");
     }
     if !identity {
@@ -711,32 +1007,36 @@ pub fn write_ply_bytes(mesh: &Mesh, encoding: PlyEncoding, colour: PlyColour, te
         U32(u32),
     }
     let mut vals: Vec<V> = Vec::new();
-    let mut emit = |out: &mut Vec<u8>, vals: &[V]| {
-        match encoding {
-            PlyEncoding::Ascii => {
-                line.clear();
-                for (i, v) in vals.iter().enumerate() {
-                    if i > 0 {
-                        line.push(' ');
-                    }
-                    let _ = match v {
-                        V::F(x) => write!(line, "{x}"),
-                        V::D(x) => write!(line, "{x}"),
-                        V::U8(x) => write!(line, "{x}"),
-                        V::U32(x) => write!(line, "{x}"),
-                    };
+    let mut emit = |out: &mut Vec<u8>, vals: &[V]| match encoding {
+        PlyEncoding::Ascii => {
+            line.clear();
+            for (i, v) in vals.iter().enumerate() {
+                if i > 0 {
+                    line.push(' ');
                 }
-                line.push('\n');
-                out.extend_from_slice(line.as_bytes());
+                let _ = match v {
+                    V::F(x) => write!(line, "{x}"),
+                    V::D(x) => write!(line, "{x}"),
+                    V::U8(x) => write!(line, "{x}"),
+                    V::U32(x) => write!(line, "{x}"),
+                };
             }
-            enc => {
-                let le = enc == PlyEncoding::BinaryLittleEndian;
-                for v in vals {
-                    match v {
-                        V::F(x) => out.extend_from_slice(&if le { x.to_le_bytes() } else { x.to_be_bytes() }),
-                        V::D(x) => out.extend_from_slice(&if le { x.to_le_bytes() } else { x.to_be_bytes() }),
-                        V::U8(x) => out.push(*x),
-                        V::U32(x) => out.extend_from_slice(&if le { x.to_le_bytes() } else { x.to_be_bytes() }),
+            line.push('\n');
+            out.extend_from_slice(line.as_bytes());
+        }
+        enc => {
+            let le = enc == PlyEncoding::BinaryLittleEndian;
+            for v in vals {
+                match v {
+                    V::F(x) => {
+                        out.extend_from_slice(&if le { x.to_le_bytes() } else { x.to_be_bytes() })
+                    }
+                    V::D(x) => {
+                        out.extend_from_slice(&if le { x.to_le_bytes() } else { x.to_be_bytes() })
+                    }
+                    V::U8(x) => out.push(*x),
+                    V::U32(x) => {
+                        out.extend_from_slice(&if le { x.to_le_bytes() } else { x.to_be_bytes() })
                     }
                 }
             }
@@ -773,8 +1073,16 @@ pub fn write_ply_bytes(mesh: &Mesh, encoding: PlyEncoding, colour: PlyColour, te
 }
 
 /// Writes `mesh` to `path` as PLY (atomically); a texture goes beside it as `STEM_texture.png`.
-pub fn write_ply(mesh: &Mesh, path: &Path, encoding: PlyEncoding, colour: PlyColour) -> Result<(), MeshError> {
-    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mesh".into());
+pub fn write_ply(
+    mesh: &Mesh,
+    path: &Path,
+    encoding: PlyEncoding,
+    colour: PlyColour,
+) -> Result<(), MeshError> {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "mesh".into());
     let tex_name = format!("{stem}_texture.png");
     let bytes = write_ply_bytes(mesh, encoding, colour, Some(&tex_name))?;
     if let Some(t) = &mesh.texture {
@@ -805,7 +1113,10 @@ mod tests {
     fn header_counts_are_checked_against_the_file() {
         let src = b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0";
         let e = read(src).unwrap_err();
-        assert_eq!((e.problem(), e.location()), (Some(Problem::TooLarge), Some(Location::Line(3))));
+        assert_eq!(
+            (e.problem(), e.location()),
+            (Some(Problem::TooLarge), Some(Location::Line(3)))
+        );
         let e = read(b"PLY\n").unwrap_err();
         assert_eq!(e.problem(), Some(Problem::BadMagic));
     }

@@ -83,12 +83,17 @@ impl Topology {
         let diag = mesh.bounding_box().map_or(0.0, |b| b.diagonal());
         let area_eps = (diag * 1e-7).powi(2);
         // Undirected edge -> (uses, uses in a->b direction with a<b).
-        let mut edges: HashMap<(u32, u32), (u32, u32)> = HashMap::with_capacity(mesh.triangles.len() * 3 / 2 + 1);
+        let mut edges: HashMap<(u32, u32), (u32, u32)> =
+            HashMap::with_capacity(mesh.triangles.len() * 3 / 2 + 1);
         let mut degenerate = 0;
         let mut parent: Vec<u32> = (0..np as u32).collect();
         for t in &mesh.triangles {
             let p = t.map(|v| mesh.vertex_position[v as usize]);
-            let (a, b, c) = (mesh.positions[p[0] as usize], mesh.positions[p[1] as usize], mesh.positions[p[2] as usize]);
+            let (a, b, c) = (
+                mesh.positions[p[0] as usize],
+                mesh.positions[p[1] as usize],
+                mesh.positions[p[2] as usize],
+            );
             let area2 = (b - a).cross(&(c - a)).norm_squared() / 4.0;
             if p[0] == p[1] || p[1] == p[2] || p[0] == p[2] || area2 <= area_eps {
                 degenerate += 1;
@@ -123,10 +128,18 @@ impl Topology {
                 _ => non_manifold += 1,
             }
         }
-        let loops = (0..np as u32).filter(|&i| on_boundary[i as usize] && find(&mut bparent, i) == i).count();
-        let components = (0..np as u32).filter(|&i| find(&mut parent, i) == i).count();
+        let loops = (0..np as u32)
+            .filter(|&i| on_boundary[i as usize] && find(&mut bparent, i) == i)
+            .count();
+        let components = (0..np as u32)
+            .filter(|&i| find(&mut parent, i) == i)
+            .count();
         let mut seen: HashMap<[u32; 3], ()> = HashMap::with_capacity(np);
-        let duplicates = mesh.positions.iter().filter(|p| seen.insert(p.map(f32::to_bits).into(), ()).is_some()).count();
+        let duplicates = mesh
+            .positions
+            .iter()
+            .filter(|p| seen.insert(p.map(f32::to_bits).into(), ()).is_some())
+            .count();
         Topology {
             edges: edges.len(),
             boundary_edges: boundary,
@@ -157,7 +170,10 @@ impl MeshReport {
             has_uvs: mesh.uvs.is_some(),
             has_normals: mesh.normals.is_some(),
             has_colours: mesh.colours.is_some(),
-            texture: mesh.texture.as_ref().map(|t| [t.image.width(), t.image.height()]),
+            texture: mesh
+                .texture
+                .as_ref()
+                .map(|t| [t.image.width(), t.image.height()]),
             morph_targets: mesh.morph_targets.iter().map(|t| t.name.clone()).collect(),
             topology: Topology::of(mesh),
         }
@@ -173,22 +189,44 @@ impl MeshReport {
         s += &format!("triangles:          {}\n", self.triangles);
         s += &format!(
             "bounding box (m):   [{:.4}, {:.4}, {:.4}] .. [{:.4}, {:.4}, {:.4}]\n",
-            self.bbox_min[0], self.bbox_min[1], self.bbox_min[2], self.bbox_max[0], self.bbox_max[1], self.bbox_max[2]
+            self.bbox_min[0],
+            self.bbox_min[1],
+            self.bbox_min[2],
+            self.bbox_max[0],
+            self.bbox_max[1],
+            self.bbox_max[2]
         );
-        s += &format!("size (m):           {:.4} x {:.4} x {:.4}\n", self.size[0], self.size[1], self.size[2]);
+        s += &format!(
+            "size (m):           {:.4} x {:.4} x {:.4}\n",
+            self.size[0], self.size[1], self.size[2]
+        );
         s += &format!("uvs:                {}\n", yes(self.has_uvs));
         s += &format!("normals:            {}\n", yes(self.has_normals));
         s += &format!("vertex colours:     {}\n", yes(self.has_colours));
         s += &format!(
             "texture:            {}\n",
-            self.texture.map_or("none".to_string(), |[w, h]| format!("{w}x{h}"))
+            self.texture
+                .map_or("none".to_string(), |[w, h]| format!("{w}x{h}"))
         );
         s += &format!(
             "morph targets:      {}\n",
-            if self.morph_targets.is_empty() { "none".to_string() } else { self.morph_targets.join(", ") }
+            if self.morph_targets.is_empty() {
+                "none".to_string()
+            } else {
+                self.morph_targets.join(", ")
+            }
         );
-        s += &format!("edge-manifold:      {} ({} non-manifold edges)\n", yes(t.edge_manifold), t.non_manifold_edges);
-        s += &format!("watertight:         {} ({} boundary edges in {} loops)\n", yes(t.watertight), t.boundary_edges, t.boundary_loops);
+        s += &format!(
+            "edge-manifold:      {} ({} non-manifold edges)\n",
+            yes(t.edge_manifold),
+            t.non_manifold_edges
+        );
+        s += &format!(
+            "watertight:         {} ({} boundary edges in {} loops)\n",
+            yes(t.watertight),
+            t.boundary_edges,
+            t.boundary_loops
+        );
         s += &format!("oriented:           {}\n", yes(t.consistently_oriented));
         s += &format!("components:         {}\n", t.components);
         s += &format!("degenerate tris:    {}\n", t.degenerate_triangles);
@@ -218,7 +256,15 @@ mod tests {
     fn closed_tetrahedron_is_watertight() {
         let t = Topology::of(&tetra(false));
         assert!(t.watertight && t.edge_manifold && t.consistently_oriented);
-        assert_eq!((t.edges, t.boundary_loops, t.components, t.degenerate_triangles), (6, 0, 1, 0));
+        assert_eq!(
+            (
+                t.edges,
+                t.boundary_loops,
+                t.components,
+                t.degenerate_triangles
+            ),
+            (6, 0, 1, 0)
+        );
     }
 
     #[test]

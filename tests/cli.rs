@@ -1,0 +1,115 @@
+//! The `vrprops` binary: `info`, `import` and `demo-object` as a user runs them.
+
+mod common;
+
+use common::*;
+use std::process::Command;
+
+fn vrprops(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_vrprops"))
+        .args(args)
+        .output()
+        .expect("run vrprops")
+}
+
+fn json_info(path: &str, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["info", path, "--json"];
+    args.extend_from_slice(extra);
+    let out = vrprops(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn info_on_the_test_meshes() {
+    let spot = spot_obj();
+    let tex = spot_texture();
+    let j = json_info(
+        spot.to_str().unwrap(),
+        &["--texture", tex.to_str().unwrap()],
+    );
+    assert_eq!(j["positions"], 2930);
+    assert_eq!(j["render_vertices"], 3225);
+    assert_eq!(j["triangles"], 5856);
+    assert_eq!(j["texture"], serde_json::json!([1024, 1024]));
+    assert_eq!(j["topology"]["watertight"], true);
+    let j = json_info(bob_obj().to_str().unwrap(), &[]);
+    assert_eq!(
+        (j["positions"].as_u64(), j["triangles"].as_u64()),
+        (Some(5344), Some(10688))
+    );
+    assert_eq!(j["has_normals"], true);
+    // Text output, and the millimetre hint for a large mesh.
+    let out = vrprops(&["info", spot.to_str().unwrap(), "--scale", "100"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stderr.contains("--scale 0.001"),
+        "{stderr}"
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("watertight:         yes"));
+}
+
+#[test]
+fn demo_objects_written_and_described() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, size) in [("box", [0.10, 0.07, 0.05]), ("sponge", [0.12, 0.08, 0.04])] {
+        for ext in ["glb", "ply"] {
+            let p = dir.path().join(format!("{name}.{ext}"));
+            let out = vrprops(&["demo-object", name, "-o", p.to_str().unwrap()]);
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let j = json_info(p.to_str().unwrap(), &[]);
+            for k in 0..3 {
+                assert!((j["size"][k].as_f64().unwrap() - size[k]).abs() < 1e-6);
+            }
+            assert_eq!(j["has_colours"], true);
+            assert_eq!(j["topology"]["watertight"], true);
+            assert_eq!(j["topology"]["degenerate_triangles"], 0);
+        }
+    }
+}
+
+#[test]
+fn import_converts_and_errors_are_reported_not_panicked() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_glb = dir.path().join("bob.glb");
+    let out = vrprops(&[
+        "import",
+        bob_obj().to_str().unwrap(),
+        "-o",
+        out_glb.to_str().unwrap(),
+        "--scale",
+        "0.1",
+        "--recentre",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = json_info(out_glb.to_str().unwrap(), &[]);
+    assert_eq!(j["positions"], 5344);
+    assert!(j["size"][0].as_f64().unwrap() < 0.2);
+
+    let bad = dir.path().join("broken.ply");
+    std::fs::write(
+        &bad,
+        "ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nend_header\n1\n",
+    )
+    .unwrap();
+    let out = vrprops(&["info", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.starts_with("error: ") && stderr.contains("broken.ply"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"));
+}

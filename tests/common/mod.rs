@@ -1,0 +1,29 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+/// `../shared` beside the checkout (or `$VRPROPS_SHARED`): the real meshes the tests read.
+pub fn shared() -> PathBuf {
+    let p = std::env::var_os("VRPROPS_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
+    assert!(
+        p.join("meshes").is_dir(),
+        "the test meshes are missing: expected {}/meshes (Spot and Bob); set VRPROPS_SHARED to the shared folder",
+        p.display()
+    );
+    p
+}
+
+pub fn spot_obj() -> PathBuf {
+    shared().join("meshes/spot/spot_triangulated.obj")
+}
+
+pub fn spot_texture() -> PathBuf {
+    shared().join("meshes/spot/spot_texture.png")
+}
+
+pub fn bob_obj() -> PathBuf {
+    shared().join("meshes/bob/bob_tri.obj")
+}
