@@ -5,11 +5,12 @@
 //! tracking, [`math`] holds the nalgebra aliases. Later stages (fem, align, blendshape, render,
 //! vision, dataset, train, track, capture, prop, ffi) arrive as their own modules.
 //!
-//! Unsafe code is denied everywhere; only the C boundary (`ffi`) will be allowed it.
+//! Unsafe code is denied everywhere but the C boundary, [`ffi`].
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod ffi;
 pub mod fsio;
 pub mod math;
 pub mod mesh;

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Installs what a bare machine needs to build and test vrprops. Idempotent; safe to rerun.
+# Today: the Rust toolchain with rustfmt and clippy (Rust >= 1.85). Later stages add their
+# system packages here (ONNX Runtime from PyPI, librealsense test shim, Mono for the C# tests).
+set -euo pipefail
+
+if ! command -v cargo >/dev/null 2>&1; then
+    if [ -x "$HOME/.cargo/bin/cargo" ]; then
+        export PATH="$HOME/.cargo/bin:$PATH"
+    else
+        echo "setup: cargo not found. Install Rust >= 1.85 (https://rustup.rs) and rerun." >&2
+        exit 1
+    fi
+fi
+
+need_component() {
+    if ! cargo "$1" --version >/dev/null 2>&1; then
+        if command -v rustup >/dev/null 2>&1; then
+            echo "setup: installing the Rust component $2" >&2
+            rustup component add "$2"
+        else
+            echo "setup: 'cargo $1' is missing; install the Rust component $2" >&2
+            exit 1
+        fi
+    fi
+}
+need_component fmt rustfmt
+need_component clippy clippy
+
+# Native build tools for crates with C parts.
+if ! command -v cc >/dev/null 2>&1; then
+    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+        apt-get update -qq && apt-get install -y -qq build-essential pkg-config
+    else
+        echo "setup: a C compiler (cc) is needed; install build-essential" >&2
+        exit 1
+    fi
+fi

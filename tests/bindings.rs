@@ -1,0 +1,96 @@
+//! The C boundary as a C or C++ program sees it: the committed header must match what cbindgen
+//! generates from src/ffi (regenerate with `VRPROPS_BLESS=1 cargo test --test bindings`), and a
+//! C program compiled against it and linked to the cdylib must pass.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn generate_header() -> String {
+    let config =
+        cbindgen::Config::from_file(root().join("cbindgen.toml")).expect("read cbindgen.toml");
+    let bindings = cbindgen::Builder::new()
+        .with_src(root().join("src/ffi/mod.rs"))
+        .with_config(config)
+        .generate()
+        .expect("cbindgen generates the header");
+    let mut out = Vec::new();
+    bindings.write(&mut out);
+    String::from_utf8(out).unwrap()
+}
+
+#[test]
+fn committed_header_is_up_to_date() {
+    let generated = generate_header();
+    let path = root().join("include/vrprops.h");
+    if std::env::var_os("VRPROPS_BLESS").is_some() {
+        std::fs::write(&path, &generated).unwrap();
+    }
+    let committed = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        committed == generated,
+        "include/vrprops.h is stale: regenerate it with `VRPROPS_BLESS=1 cargo test --test bindings` and commit it"
+    );
+}
+
+/// The folder holding the cdylib built for this test run (target/<profile>/).
+fn library_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().and_then(Path::parent).unwrap().to_path_buf()
+}
+
+#[test]
+fn c_program_links_and_runs() {
+    let lib = library_dir();
+    assert!(
+        lib.join("libvrprops.so").is_file(),
+        "libvrprops.so not built in {}",
+        lib.display()
+    );
+    let out_dir = tempfile::tempdir().unwrap();
+    let exe = out_dir.path().join("smoke");
+    let status = Command::new("cc")
+        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"])
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(root().join("tests/c/smoke.c"))
+        .arg("-L")
+        .arg(&lib)
+        .arg("-lvrprops")
+        .arg("-o")
+        .arg(&exe)
+        .status()
+        .expect("run cc");
+    assert!(status.success(), "compiling tests/c/smoke.c failed");
+    let out = Command::new(&exe)
+        .env("LD_LIBRARY_PATH", &lib)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("C smoke test passed"));
+}
+
+#[test]
+fn header_compiles_as_cpp() {
+    let status = Command::new("c++")
+        .args([
+            "-std=c++11",
+            "-Wall",
+            "-Werror",
+            "-fsyntax-only",
+            "-x",
+            "c++",
+        ])
+        .arg(root().join("include/vrprops.h"))
+        .status()
+        .expect("run c++");
+    assert!(status.success());
+}
