@@ -189,6 +189,38 @@ fn map_gltf_error(e: gltf::Error, path: &Path) -> MeshError {
     }
 }
 
+/// `gltf::Gltf::from_slice`, minus a panic: gltf-json 1.4.1's primitive validation hook indexes
+/// `accessors[POSITION]` before checking the index, so out-of-range attribute indices are
+/// rejected here first, then the crate's full validation runs.
+fn parse_validated(bytes: &[u8], path: &Path) -> Result<gltf::Gltf, MeshError> {
+    let raw =
+        gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| map_gltf_error(e, path))?;
+    let root = raw.document.into_json();
+    let accessors = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            for (semantic, index) in &prim.attributes {
+                if index.value() >= accessors {
+                    return Err(MeshError::format(
+                        path,
+                        Location::File,
+                        Problem::IndexOutOfRange,
+                        format!(
+                            "meshes[{m}].primitives[{p}].attributes.{semantic:?} refers to accessor {}, but there are {accessors}",
+                            index.value()
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    let document = gltf::Document::from_json(root).map_err(|e| map_gltf_error(e, path))?;
+    Ok(gltf::Gltf {
+        document,
+        blob: raw.blob,
+    })
+}
+
 fn decode_data_uri(uri: &str) -> Option<Vec<u8>> {
     let rest = uri.strip_prefix("data:")?;
     let (meta, data) = rest.split_once(',')?;
@@ -277,7 +309,7 @@ pub fn read_gltf_bytes(
             "glTF JSON is not UTF-8",
         ));
     }
-    let mut gltf = gltf::Gltf::from_slice(bytes).map_err(|e| map_gltf_error(e, path))?;
+    let mut gltf = parse_validated(bytes, path)?;
     let bin_offset = if is_glb && bytes.len() >= 20 {
         let json_len = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as u64;
         Some(20 + json_len + 8)

@@ -207,6 +207,15 @@ fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, MeshError> {
                         format!("element count '{}' is not a non-negative integer", toks[2]),
                     )
                 })?;
+                if matches!(toks[1], "vertex" | "face")
+                    && elements.iter().any(|e| e.name == toks[1])
+                {
+                    return Err(err(
+                        line_no,
+                        Problem::Syntax,
+                        format!("a second '{}' element; a PLY mesh has one", toks[1]),
+                    ));
+                }
                 let limit = if toks[1] == "face" {
                     MAX_TRIANGLES
                 } else {
