@@ -36,3 +36,15 @@ if ! command -v cc >/dev/null 2>&1; then
         exit 1
     fi
 fi
+
+# The Khronos glTF validator (npm), used by tests/gltf_validator.rs to check the GLB files we write.
+if command -v npm >/dev/null 2>&1; then
+    root="$(cd "$(dirname "$0")/.." && pwd)"
+    if [ ! -d "$root/.tools/node/node_modules/gltf-validator" ]; then
+        mkdir -p "$root/.tools/node"
+        npm install --silent --no-audit --no-fund --prefix "$root/.tools/node" gltf-validator@2.0.0-dev.3.10 >/dev/null \
+            || echo "setup: could not install gltf-validator from npm; tests/gltf_validator.rs will skip" >&2
+    fi
+else
+    echo "setup: npm not found; the glTF validator test will skip (install nodejs and npm)" >&2
+fi

@@ -4,4 +4,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export PATH="$HOME/.cargo/bin:$PATH"
+# In CI, a test whose external tool is missing fails instead of skipping.
+if [ "${CI:-}" = true ]; then export VRPROPS_REQUIRE_TOOLS=1; fi
 cargo test --locked --all-targets
