@@ -48,3 +48,9 @@ if command -v npm >/dev/null 2>&1; then
 else
     echo "setup: npm not found; the glTF validator test will skip (install nodejs and npm)" >&2
 fi
+
+# numpy, used by tests/npy_numpy.rs to check that our .npy files are what numpy reads and writes.
+if command -v python3 >/dev/null 2>&1 && ! python3 -c "import numpy" >/dev/null 2>&1; then
+    python3 -m pip install --quiet --disable-pip-version-check numpy \
+        || echo "setup: could not install numpy from PyPI; tests/npy_numpy.rs will skip" >&2
+fi

@@ -14,3 +14,4 @@ pub mod ffi;
 pub mod fsio;
 pub mod math;
 pub mod mesh;
+pub mod npy;

@@ -1,0 +1,258 @@
+//! NumPy `.npy` arrays (format 1.0 written; 1.0, 2.0 and 3.0 read), little-endian f32, C order:
+//! the file format of every array artifact (deformations `[K, V, 3]`, aligned sets, labels).
+//!
+//! The reader never trusts the header: the shape's element count must match the bytes that
+//! follow it exactly, and the count is bounded before anything is allocated.
+
+use std::path::{Path, PathBuf};
+
+/// Errors of reading and writing `.npy` files.
+#[derive(Debug, thiserror::Error)]
+pub enum NpyError {
+    /// The file could not be read or written.
+    #[error("'{path}': {source} (check the path and its permissions)")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The content is not a `.npy` array vrprops can use.
+    #[error("'{path}', byte offset {offset}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// Where the problem is.
+        offset: usize,
+        /// What is wrong and what to do.
+        message: String,
+    },
+    /// The data does not match the shape given to the writer.
+    #[error("array of {len} values does not have shape {shape:?}")]
+    Shape {
+        /// The shape.
+        shape: Vec<usize>,
+        /// The number of values.
+        len: usize,
+    },
+}
+
+/// A dense f32 array in C order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArrayF32 {
+    /// Extent of each axis.
+    pub shape: Vec<usize>,
+    /// `shape.iter().product()` values, last axis fastest.
+    pub data: Vec<f32>,
+}
+
+/// Largest array accepted by the reader, in elements (4 GiB of f32).
+pub const MAX_ELEMENTS: usize = 1 << 30;
+
+const MAGIC: &[u8] = b"\x93NUMPY";
+
+/// Encodes `data` with `shape` as a format 1.0 `.npy` (header padded to 64 bytes, as numpy does).
+pub fn to_bytes(shape: &[usize], data: &[f32]) -> Result<Vec<u8>, NpyError> {
+    let count = shape.iter().try_fold(1usize, |a, &b| a.checked_mul(b));
+    if count != Some(data.len()) {
+        return Err(NpyError::Shape {
+            shape: shape.to_vec(),
+            len: data.len(),
+        });
+    }
+    let dims = match shape.len() {
+        1 => format!("({},)", shape[0]),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {dims}, }}");
+    let total = MAGIC.len() + 2 + 2 + header.len() + 1;
+    header.extend(std::iter::repeat_n(' ', (64 - total % 64) % 64));
+    header.push('\n');
+    let mut out = Vec::with_capacity(10 + header.len() + 4 * data.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&[1, 0]);
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for v in data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    Ok(out)
+}
+
+/// Writes an array to `path` atomically.
+pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), NpyError> {
+    let bytes = to_bytes(shape, data)?;
+    crate::fsio::write_atomic(path, &bytes).map_err(|source| NpyError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Reads an f32 array from `path`.
+pub fn read(path: &Path) -> Result<ArrayF32, NpyError> {
+    let bytes = std::fs::read(path).map_err(|source| NpyError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    from_bytes(&bytes, path)
+}
+
+/// Decodes a `.npy` held in `bytes`; `path` names it in messages.
+pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<ArrayF32, NpyError> {
+    let err = |offset: usize, message: String| NpyError::Format {
+        path: path.to_path_buf(),
+        offset,
+        message,
+    };
+    if !bytes.starts_with(MAGIC) {
+        return Err(err(
+            0,
+            "not a NumPy .npy file (missing the \\x93NUMPY magic)".into(),
+        ));
+    }
+    if bytes.len() < 10 {
+        return Err(err(bytes.len(), "truncated header".into()));
+    }
+    let (header_len, start): (usize, usize) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(err(6, format!("unsupported .npy format version {v}"))),
+    };
+    let end = start
+        .checked_add(header_len)
+        .filter(|&e| e <= bytes.len())
+        .ok_or_else(|| {
+            err(
+                start,
+                format!("header of {header_len} bytes runs past the end of the file"),
+            )
+        })?;
+    let header = std::str::from_utf8(&bytes[start..end])
+        .map_err(|_| err(start, "the header is not text".into()))?;
+    let field = |key: &str| -> Option<&str> {
+        let at = header.find(&format!("'{key}'"))?;
+        let rest = header[at + key.len() + 2..]
+            .trim_start()
+            .strip_prefix(':')?
+            .trim_start();
+        Some(rest)
+    };
+    let descr = field("descr").ok_or_else(|| err(start, "the header has no 'descr'".into()))?;
+    if !(descr.starts_with("'<f4'") || descr.starts_with("'float32'")) {
+        return Err(err(start, format!("dtype {} is not little-endian float32 ('<f4'); convert with numpy: a.astype('<f4')", descr.split(',').next().unwrap_or(""))));
+    }
+    let fortran = field("fortran_order")
+        .ok_or_else(|| err(start, "the header has no 'fortran_order'".into()))?;
+    if !fortran.starts_with("False") {
+        return Err(err(
+            start,
+            "Fortran-order arrays are not supported; save with np.ascontiguousarray".into(),
+        ));
+    }
+    let shape_txt = field("shape").ok_or_else(|| err(start, "the header has no 'shape'".into()))?;
+    let inner = shape_txt
+        .strip_prefix('(')
+        .and_then(|s| s.split(')').next())
+        .ok_or_else(|| err(start, format!("malformed shape {shape_txt}")))?;
+    let mut shape = Vec::new();
+    for d in inner.split(',').map(str::trim).filter(|d| !d.is_empty()) {
+        shape.push(d.parse::<usize>().map_err(|_| {
+            err(
+                start,
+                format!("shape entry '{d}' is not a non-negative integer"),
+            )
+        })?);
+    }
+    let count = shape
+        .iter()
+        .try_fold(1usize, |a, &b| a.checked_mul(b))
+        .filter(|&c| c <= MAX_ELEMENTS)
+        .ok_or_else(|| {
+            err(
+                start,
+                format!("shape {shape:?} is larger than the {MAX_ELEMENTS} elements accepted"),
+            )
+        })?;
+    let body = &bytes[end..];
+    if body.len() != count * 4 {
+        return Err(err(
+            end,
+            format!(
+                "shape {shape:?} needs {} data bytes but the file has {}",
+                count * 4,
+                body.len()
+            ),
+        ));
+    }
+    let data = body
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    Ok(ArrayF32 { shape, data })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_alignment() {
+        for shape in [vec![2usize, 3, 3], vec![5], vec![0, 4], vec![]] {
+            let n: usize = shape.iter().product();
+            let data: Vec<f32> = (0..n).map(|i| i as f32 * 0.5 - 1.0).collect();
+            let b = to_bytes(&shape, &data).unwrap();
+            let header_end = 10 + u16::from_le_bytes([b[8], b[9]]) as usize;
+            assert_eq!(header_end % 64, 0);
+            assert_eq!(b[header_end - 1], b'\n');
+            let a = from_bytes(&b, Path::new("t.npy")).unwrap();
+            assert_eq!((a.shape, a.data), (shape, data));
+        }
+        assert!(to_bytes(&[2, 2], &[1.0]).is_err());
+    }
+
+    fn replace(b: &[u8], from: &str, to: &str) -> Vec<u8> {
+        let at = b
+            .windows(from.len())
+            .position(|w| w == from.as_bytes())
+            .unwrap();
+        [&b[..at], to.as_bytes(), &b[at + from.len()..]].concat()
+    }
+
+    #[test]
+    fn headers_are_not_trusted() {
+        let mut b = to_bytes(&[2, 3], &[0.0; 6]).unwrap();
+        assert!(from_bytes(&b[..b.len() - 1], Path::new("t.npy")).is_err());
+        let s = replace(&b, "(2, 3)", "(9, 3)");
+        assert!(from_bytes(&s, Path::new("t.npy"))
+            .unwrap_err()
+            .to_string()
+            .contains("needs 108 data bytes"));
+        let huge = replace(
+            &b,
+            &format!("(2, 3), }}{}", " ".repeat(17)),
+            "(99999999999999, 99999), }",
+        );
+        assert!(from_bytes(&huge, Path::new("t.npy"))
+            .unwrap_err()
+            .to_string()
+            .contains("larger than"));
+        b[0] = b'X';
+        assert!(from_bytes(&b, Path::new("t.npy")).is_err());
+        let f8 = replace(&to_bytes(&[1], &[0.0]).unwrap(), "<f4", "<f8");
+        assert!(from_bytes(&f8, Path::new("t.npy"))
+            .unwrap_err()
+            .to_string()
+            .contains("float32"));
+    }
+}
