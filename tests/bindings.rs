@@ -44,12 +44,27 @@ fn library_dir() -> PathBuf {
 
 #[test]
 fn c_program_links_and_runs() {
+    // `cargo test` builds the library as an rlib only; the cdylib comes from `cargo build --lib`
+    // (scripts/test.sh runs it first). Refuse a missing or stale one rather than test old code.
     let lib = library_dir();
-    assert!(
-        lib.join("libvrprops.so").is_file(),
-        "libvrprops.so not built in {}",
-        lib.display()
-    );
+    let so = lib.join("libvrprops.so");
+    let built = std::fs::metadata(&so)
+        .and_then(|m| m.modified())
+        .unwrap_or_else(|_| {
+            panic!(
+                "{} is missing: build it with `cargo build --lib` (scripts/test.sh does) and rerun",
+                so.display()
+            )
+        });
+    for entry in std::fs::read_dir(root().join("src/ffi")).unwrap().flatten() {
+        let changed = entry.metadata().unwrap().modified().unwrap();
+        assert!(
+            changed <= built,
+            "{} is older than {}: rebuild it with `cargo build --lib`",
+            so.display(),
+            entry.path().display()
+        );
+    }
     let out_dir = tempfile::tempdir().unwrap();
     let exe = out_dir.path().join("smoke");
     let status = Command::new("cc")
