@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod fem;
 pub mod ffi;
 pub mod fsio;
 pub mod math;

@@ -1,0 +1,398 @@
+//! Quasi-static corotational FEM: Newton-type iterations with the corotated linear tangent
+//! `sum_e R_e K_e R_e^T` (SOFA's "large" hexahedra; the rotation's derivative is left out, as
+//! there), each linear system solved matrix-free by conjugate gradients with a 3x3 block-Jacobi
+//! preconditioner, loads applied in steps, convergence tested on the residual force.
+//!
+//! Threading: a [`Model`] is immutable and `Sync`; one `solve` runs on the calling thread, so
+//! samples are solved in parallel by calling it from several threads.
+
+use super::element::{lame, rotation, stiffness, Ke};
+use super::grid::Grid;
+use super::FemError;
+use nalgebra::{Matrix3, SVector, Vector3};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// An isotropic linear-elastic material (small strains in each element's rotated frame).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Material {
+    /// Young's modulus, Pa.
+    pub young: f64,
+    /// Poisson ratio, in `[0, 0.49]`.
+    pub poisson: f64,
+}
+
+impl Default for Material {
+    /// A soft foam sponge: 100 kPa, Poisson 0.3.
+    fn default() -> Self {
+        Material {
+            young: 1.0e5,
+            poisson: 0.3,
+        }
+    }
+}
+
+impl Material {
+    /// Checks the ranges.
+    pub fn validate(&self) -> Result<(), FemError> {
+        if !(self.young.is_finite() && self.young > 0.0) {
+            return Err(FemError::Invalid(format!(
+                "Young's modulus {} Pa must be positive",
+                self.young
+            )));
+        }
+        if !(0.0..=0.49).contains(&self.poisson) {
+            return Err(FemError::Invalid(format!(
+                "Poisson ratio {} must lie in [0, 0.49]",
+                self.poisson
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Boundary conditions and loads of one solve, per grid node.
+#[derive(Debug, Clone, Default)]
+pub struct Loads {
+    /// Nodes held at their rest position.
+    pub fixed: Vec<bool>,
+    /// Nodes moved to a target position (metres), reached gradually over the load steps.
+    pub prescribed: Vec<(u32, Vector3<f64>)>,
+    /// External force on each node, newtons (empty: none).
+    pub forces: Vec<Vector3<f64>>,
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SolveOptions {
+    /// Load increments.
+    pub load_steps: usize,
+    /// Newton iterations allowed per load step.
+    pub max_newton: usize,
+    /// Converged when the residual force is below this fraction of the load scale.
+    pub tolerance: f64,
+    /// Relative residual at which each CG solve stops.
+    pub cg_tolerance: f64,
+    /// CG iterations allowed per linear solve.
+    pub max_cg: usize,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        SolveOptions {
+            load_steps: 4,
+            max_newton: 100,
+            tolerance: 1e-5,
+            cg_tolerance: 1e-3,
+            max_cg: 4000,
+        }
+    }
+}
+
+/// What a solve cost.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SolveStats {
+    /// Newton iterations over all load steps.
+    pub newton_iterations: usize,
+    /// CG iterations over all linear solves.
+    pub cg_iterations: usize,
+    /// Final residual relative to the load scale.
+    pub residual: f64,
+    /// Seconds spent on rotations and internal forces.
+    pub assembly_seconds: f64,
+    /// Seconds spent in CG.
+    pub solve_seconds: f64,
+}
+
+/// A discretised body ready to solve.
+#[derive(Debug, Clone)]
+pub struct Model {
+    /// The grid.
+    pub grid: Grid,
+    /// The material.
+    pub material: Material,
+    k: Ke,
+}
+
+type V3 = Vector3<f64>;
+
+impl Model {
+    /// A model of `grid` made of `material`.
+    pub fn new(grid: Grid, material: Material) -> Result<Model, FemError> {
+        material.validate()?;
+        let (l, m) = lame(material.young, material.poisson);
+        let k = stiffness(grid.h, l, m);
+        Ok(Model { grid, material, k })
+    }
+
+    fn rotations(&self, x: &[V3]) -> Vec<Matrix3<f64>> {
+        self.grid
+            .elements
+            .iter()
+            .map(|el| rotation(&el.map(|n| x[n as usize]), self.grid.h))
+            .collect()
+    }
+
+    /// Internal elastic force at positions `x` (newtons, per node): `-sum R K (R^T x - X)`.
+    pub fn internal_forces(&self, x: &[V3]) -> Vec<V3> {
+        let rots = self.rotations(x);
+        self.forces_with(x, &rots)
+    }
+
+    fn forces_with(&self, x: &[V3], rots: &[Matrix3<f64>]) -> Vec<V3> {
+        let mut f = vec![V3::zeros(); x.len()];
+        let rest = &self.grid.nodes;
+        for (el, r) in self.grid.elements.iter().zip(rots) {
+            // Displacements in the element's rotated frame, about its centroid: measuring from
+            // the origin instead would leave a spurious second-order stretch |X| theta^2 / 2.
+            let rt = r.transpose();
+            let xc = el.iter().map(|&n| x[n as usize]).sum::<V3>() / 8.0;
+            let rc = el.iter().map(|&n| rest[n as usize]).sum::<V3>() / 8.0;
+            let mut u = SVector::<f64, 24>::zeros();
+            for (a, &n) in el.iter().enumerate() {
+                let n = n as usize;
+                u.fixed_rows_mut::<3>(3 * a)
+                    .copy_from(&(rt * (x[n] - xc) - (rest[n] - rc)));
+            }
+            let fl = self.k * u;
+            for a in 0..8 {
+                f[el[a] as usize] -= r * fl.fixed_rows::<3>(3 * a);
+            }
+        }
+        f
+    }
+
+    fn apply_tangent(&self, v: &[V3], rots: &[Matrix3<f64>], out: &mut [V3]) {
+        out.iter_mut().for_each(|o| *o = V3::zeros());
+        for (el, r) in self.grid.elements.iter().zip(rots) {
+            let rt = r.transpose();
+            let mut u = SVector::<f64, 24>::zeros();
+            for a in 0..8 {
+                u.fixed_rows_mut::<3>(3 * a)
+                    .copy_from(&(rt * v[el[a] as usize]));
+            }
+            let y = self.k * u;
+            for a in 0..8 {
+                out[el[a] as usize] += r * y.fixed_rows::<3>(3 * a);
+            }
+        }
+    }
+
+    fn block_jacobi(&self, rots: &[Matrix3<f64>], n: usize) -> Vec<Matrix3<f64>> {
+        let mut d = vec![Matrix3::zeros(); n];
+        for (el, r) in self.grid.elements.iter().zip(rots) {
+            for a in 0..8 {
+                let kaa: Matrix3<f64> = self.k.fixed_view::<3, 3>(3 * a, 3 * a).into_owned();
+                d[el[a] as usize] += r * kaa * r.transpose();
+            }
+        }
+        d.into_iter()
+            .map(|m| m.try_inverse().unwrap_or_else(Matrix3::zeros))
+            .collect()
+    }
+
+    /// Preconditioned CG on the constrained tangent system; returns the iterations used.
+    fn cg(
+        &self,
+        rots: &[Matrix3<f64>],
+        b: &[V3],
+        free: &[bool],
+        opt: &SolveOptions,
+        x: &mut [V3],
+    ) -> Result<usize, FemError> {
+        let n = b.len();
+        let pinv = self.block_jacobi(rots, n);
+        let dot = |a: &[V3], b: &[V3]| a.iter().zip(b).map(|(p, q)| p.dot(q)).sum::<f64>();
+        x.iter_mut().for_each(|v| *v = V3::zeros());
+        let mut r: Vec<V3> = b
+            .iter()
+            .zip(free)
+            .map(|(v, &f)| if f { *v } else { V3::zeros() })
+            .collect();
+        let b_norm = dot(&r, &r).sqrt();
+        if b_norm == 0.0 {
+            return Ok(0);
+        }
+        let mut z: Vec<V3> = r.iter().zip(&pinv).map(|(v, m)| m * v).collect();
+        let mut p = z.clone();
+        let mut rz = dot(&r, &z);
+        let mut ap = vec![V3::zeros(); n];
+        for it in 1..=opt.max_cg {
+            self.apply_tangent(&p, rots, &mut ap);
+            for (v, &f) in ap.iter_mut().zip(free) {
+                if !f {
+                    *v = V3::zeros();
+                }
+            }
+            let pap = dot(&p, &ap);
+            if pap.is_nan() || pap <= 0.0 {
+                return Err(FemError::Solver(format!("the stiffness is not positive definite (p.Ap = {pap:e}); the body is not held in place or an element inverted")));
+            }
+            let alpha = rz / pap;
+            for i in 0..n {
+                x[i] += p[i] * alpha;
+                r[i] -= ap[i] * alpha;
+            }
+            if dot(&r, &r).sqrt() <= opt.cg_tolerance * b_norm {
+                return Ok(it);
+            }
+            for i in 0..n {
+                z[i] = pinv[i] * r[i];
+            }
+            let rz_new = dot(&r, &z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            for i in 0..n {
+                p[i] = z[i] + p[i] * beta;
+            }
+        }
+        Err(FemError::Solver(format!(
+            "conjugate gradients did not converge in {} iterations",
+            opt.max_cg
+        )))
+    }
+
+    /// Solves for the equilibrium positions (metres, per node) under `loads`.
+    pub fn solve(
+        &self,
+        loads: &Loads,
+        opt: &SolveOptions,
+    ) -> Result<(Vec<V3>, SolveStats), FemError> {
+        let n = self.grid.nodes.len();
+        let mut constrained = vec![false; n];
+        for (i, &f) in loads.fixed.iter().enumerate().take(n) {
+            constrained[i] = f;
+        }
+        for &(i, _) in &loads.prescribed {
+            let c = constrained
+                .get_mut(i as usize)
+                .ok_or_else(|| FemError::Invalid(format!("prescribed node {i} out of range")))?;
+            *c = true;
+        }
+        if !constrained.iter().any(|&c| c) {
+            return Err(FemError::Invalid(
+                "the body is not held anywhere: add a fixed or displaced region".into(),
+            ));
+        }
+        if !loads.forces.is_empty() && loads.forces.len() != n {
+            return Err(FemError::Invalid("one force per node expected".into()));
+        }
+        let free: Vec<bool> = constrained.iter().map(|c| !c).collect();
+        let rest = &self.grid.nodes;
+        let mut x = rest.clone();
+        let mut stats = SolveStats::default();
+        let total_force: f64 = loads
+            .forces
+            .iter()
+            .map(|f| f.norm_squared())
+            .sum::<f64>()
+            .sqrt();
+        let mut reference = total_force;
+        let mut dx = vec![V3::zeros(); n];
+        let steps = opt.load_steps.max(1);
+        for step in 1..=steps {
+            let alpha = step as f64 / steps as f64;
+            for &(i, target) in &loads.prescribed {
+                let i = i as usize;
+                x[i] = rest[i] + (target - rest[i]) * alpha;
+            }
+            let residual = |x: &[V3], rots: &[Matrix3<f64>]| -> (Vec<V3>, f64) {
+                let mut r = self.forces_with(x, rots);
+                for (i, ri) in r.iter_mut().enumerate() {
+                    if constrained[i] {
+                        *ri = V3::zeros();
+                    } else if let Some(f) = loads.forces.get(i) {
+                        *ri += f * alpha;
+                    }
+                }
+                let norm = r.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
+                (r, norm)
+            };
+            let t0 = Instant::now();
+            let mut rots = self.rotations(&x);
+            let (mut r, mut norm) = residual(&x, &rots);
+            stats.assembly_seconds += t0.elapsed().as_secs_f64();
+            reference = reference.max(norm).max(f64::MIN_POSITIVE);
+            let mut converged = norm <= opt.tolerance * reference;
+            let mut it = 0;
+            while !converged {
+                if it == opt.max_newton {
+                    stats.residual = norm / reference;
+                    return Err(FemError::NotConverged {
+                        iterations: stats.newton_iterations,
+                        residual: stats.residual,
+                    });
+                }
+                it += 1;
+                stats.newton_iterations += 1;
+                let t1 = Instant::now();
+                stats.cg_iterations += self.cg(&rots, &r, &free, opt, &mut dx)?;
+                stats.solve_seconds += t1.elapsed().as_secs_f64();
+                // Full steps: a residual-norm line search would reject the right step, because
+                // the first linear step leaves a second-order stretch (theta^2 h) whose force is
+                // large next to a small load although the displacement it needs is tiny.
+                let t2 = Instant::now();
+                for (a, d) in x.iter_mut().zip(&dx) {
+                    *a += d;
+                }
+                rots = self.rotations(&x);
+                (r, norm) = residual(&x, &rots);
+                stats.assembly_seconds += t2.elapsed().as_secs_f64();
+                if std::env::var_os("VRP_FEM_TRACE").is_some() {
+                    eprintln!("step {step} it {it} residual {:.3e}", norm / reference);
+                }
+                if !norm.is_finite() || norm > 1e6 * reference {
+                    return Err(FemError::Solver(
+                        "the solution diverged (an element inverted?); use more load steps".into(),
+                    ));
+                }
+                converged = norm <= opt.tolerance * reference;
+            }
+            stats.residual = norm / reference;
+        }
+        Ok((x, stats))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::demo::grid_box;
+
+    #[test]
+    fn corotated_forces_match_linear_ones_for_small_displacements() {
+        let mesh = grid_box(crate::math::Vec3::new(0.2, 0.02, 0.02), [10, 1, 1], [0; 6]);
+        let model = Model::new(
+            Grid::new(&mesh, 20).unwrap(),
+            Material {
+                young: 1e6,
+                poisson: 0.3,
+            },
+        )
+        .unwrap();
+        let n = model.grid.nodes.len();
+        // A small bending-like displacement field.
+        let x: Vec<V3> = model
+            .grid
+            .nodes
+            .iter()
+            .map(|p| p + V3::new(0.0, 0.0, -1e-3 * (p.x + 0.1).powi(2)))
+            .collect();
+        let f_co = model.internal_forces(&x);
+        let ident = vec![Matrix3::identity(); model.grid.elements.len()];
+        let f_lin = model.forces_with(&x, &ident);
+        let rots = model.rotations(&x);
+        let max_angle = rots
+            .iter()
+            .map(|r| nalgebra::Rotation3::from_matrix_unchecked(*r).angle())
+            .fold(0.0, f64::max);
+        let diff: f64 = (0..n)
+            .map(|i| (f_co[i] - f_lin[i]).norm())
+            .fold(0.0, f64::max);
+        let mag: f64 = (0..n).map(|i| f_lin[i].norm()).fold(0.0, f64::max);
+        assert!(
+            diff < 0.05 * mag,
+            "corotated {diff:e} vs linear {mag:e}, max angle {max_angle}"
+        );
+    }
+}
