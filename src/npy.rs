@@ -52,15 +52,9 @@ pub const MAX_ELEMENTS: usize = 1 << 30;
 
 const MAGIC: &[u8] = b"\x93NUMPY";
 
-/// Encodes `data` with `shape` as a format 1.0 `.npy` (header padded to 64 bytes, as numpy does).
-pub fn to_bytes(shape: &[usize], data: &[f32]) -> Result<Vec<u8>, NpyError> {
-    let count = shape.iter().try_fold(1usize, |a, &b| a.checked_mul(b));
-    if count != Some(data.len()) {
-        return Err(NpyError::Shape {
-            shape: shape.to_vec(),
-            len: data.len(),
-        });
-    }
+/// The format 1.0 header of an f32 C-order array of `shape` (padded to 64 bytes, as numpy
+/// does); the data, `4 * product(shape)` bytes, follows it.
+pub fn header(shape: &[usize]) -> Vec<u8> {
     let dims = match shape.len() {
         1 => format!("({},)", shape[0]),
         _ => format!(
@@ -76,11 +70,25 @@ pub fn to_bytes(shape: &[usize], data: &[f32]) -> Result<Vec<u8>, NpyError> {
     let total = MAGIC.len() + 2 + 2 + header.len() + 1;
     header.extend(std::iter::repeat_n(' ', (64 - total % 64) % 64));
     header.push('\n');
-    let mut out = Vec::with_capacity(10 + header.len() + 4 * data.len());
+    let mut out = Vec::with_capacity(10 + header.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&[1, 0]);
     out.extend_from_slice(&(header.len() as u16).to_le_bytes());
     out.extend_from_slice(header.as_bytes());
+    out
+}
+
+/// Encodes `data` with `shape` as a format 1.0 `.npy`.
+pub fn to_bytes(shape: &[usize], data: &[f32]) -> Result<Vec<u8>, NpyError> {
+    let count = shape.iter().try_fold(1usize, |a, &b| a.checked_mul(b));
+    if count != Some(data.len()) {
+        return Err(NpyError::Shape {
+            shape: shape.to_vec(),
+            len: data.len(),
+        });
+    }
+    let mut out = header(shape);
+    out.reserve(4 * data.len());
     for v in data {
         out.extend_from_slice(&v.to_le_bytes());
     }
