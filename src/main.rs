@@ -108,9 +108,13 @@ enum Command {
         /// Progress display: a bar on a terminal, JSON lines for machines, or none.
         #[arg(long, value_enum, default_value_t = Progress::Bar)]
         progress: Progress,
-        /// Scenario mode: also write the deformed mesh as GLB, for a look.
+        /// Also write deformed meshes as GLB, for a look: scenario mode writes this file; random
+        /// mode writes the first --preview-count samples into this folder as sample_NNNN.glb.
         #[arg(long)]
         preview: Option<PathBuf>,
+        /// Random mode: how many samples --preview writes.
+        #[arg(long, default_value_t = 6)]
+        preview_count: usize,
         #[command(flatten)]
         import: ImportArgs,
     },
@@ -209,6 +213,7 @@ fn run(cli: Cli) -> Result<()> {
             threads,
             progress,
             preview,
+            preview_count,
             import,
         } => {
             let m = load(&mesh, import)?;
@@ -276,6 +281,23 @@ fn run(cli: Cli) -> Result<()> {
                         },
                     )?;
                     bar.finish_and_clear();
+                    if let Some(dir) = &preview {
+                        std::fs::create_dir_all(dir)
+                            .with_context(|| format!("creating {}", dir.display()))?;
+                        let a = vrprops::npy::read(&output)?;
+                        let v = m.positions.len();
+                        for k in 0..preview_count.min(count) {
+                            let row = &a.data[k * v * 3..(k + 1) * v * 3];
+                            let pos = row
+                                .chunks_exact(3)
+                                .map(|c| vrprops::math::Vec3::new(c[0], c[1], c[2]))
+                                .collect();
+                            mesh::save(
+                                &m.with_positions(pos)?,
+                                &dir.join(format!("sample_{k:04}.glb")),
+                            )?;
+                        }
+                    }
                     let p = report.relative_max_displacement_percentiles;
                     eprintln!(
                         "wrote {} ({count} samples, {} failed draws skipped, {} elements, {:.1} samples/s); max displacement / diagonal: min {:.3}, p10 {:.3}, median {:.3}, p90 {:.3}, max {:.3}",

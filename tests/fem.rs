@@ -226,3 +226,180 @@ fn large_bend_keeps_the_volume() {
         100.0 * (v1 / v0 - 1.0)
     );
 }
+
+mod random_mode {
+    use super::*;
+    use vrprops::fem::batch::{mesh_hash, run_random, RandomConfig};
+    use vrprops::fem::random::Intensity;
+    use vrprops::fem::{run_scenario, Scenario};
+    use vrprops::mesh::{self, ImportOptions, Mesh};
+
+    fn config(mesh: &Mesh, count: usize, seed: u64) -> RandomConfig {
+        RandomConfig {
+            count,
+            seed,
+            resolution: 10,
+            material: Material {
+                young: 5e4,
+                poisson: 0.4,
+            },
+            intensity: Intensity::default(),
+            solver: SolveOptions {
+                load_steps: 2,
+                tolerance: 1e-4,
+                ..Default::default()
+            },
+            positions: mesh.positions.len(),
+            mesh_hash: mesh_hash(mesh),
+        }
+    }
+
+    #[test]
+    fn same_seed_same_bytes_and_resume_loses_nothing() {
+        let m = DemoObject::Sponge.mesh();
+        let dir = tempfile::tempdir().unwrap();
+        let a = dir.path().join("a.npy");
+        let b = dir.path().join("b.npy");
+        let c = dir.path().join("c.npy");
+        let ra = run_random(&m, &config(&m, 8, 5), &a, false, &|_, _| {}).unwrap();
+        run_random(&m, &config(&m, 8, 5), &b, false, &|_, _| {}).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        let arr = vrprops::npy::read(&a).unwrap();
+        assert_eq!(arr.shape, vec![8, m.positions.len(), 3]);
+        assert_eq!(ra.failed, 0);
+        // Interrupt a run after its first batch, then resume it.
+        let interrupted = std::panic::catch_unwind(|| {
+            run_random(&m, &config(&m, 8, 5), &c, false, &|done, _| {
+                assert!(done < 2, "interrupted")
+            })
+        });
+        assert!(interrupted.is_err());
+        assert!(!c.exists() && dir.path().join("c.npy.partial").exists());
+        let rc = run_random(&m, &config(&m, 8, 5), &c, true, &|_, _| {}).unwrap();
+        assert_eq!(
+            std::fs::read(&a).unwrap(),
+            std::fs::read(&c).unwrap(),
+            "a resumed run gives the same bytes"
+        );
+        assert!(rc.samples.len() >= 8);
+        // Resuming with other parameters is refused.
+        let d = dir.path().join("d.npy");
+        let _ = std::panic::catch_unwind(|| {
+            run_random(&m, &config(&m, 8, 5), &d, false, &|done, _| {
+                assert!(done < 2)
+            })
+        });
+        let e = run_random(&m, &config(&m, 8, 6), &d, true, &|_, _| {}).unwrap_err();
+        assert!(e.to_string().contains("other parameters"), "{e}");
+        // Another seed, other shapes.
+        let e2 = dir.path().join("e.npy");
+        run_random(&m, &config(&m, 8, 6), &e2, false, &|_, _| {}).unwrap();
+        assert_ne!(std::fs::read(&a).unwrap(), std::fs::read(&e2).unwrap());
+    }
+
+    /// Largest relative change of an edge length between rest and deformed positions.
+    fn max_strain(m: &Mesh, x: &[f32]) -> f64 {
+        let p = |i: usize| Vector3::new(x[3 * i] as f64, x[3 * i + 1] as f64, x[3 * i + 2] as f64);
+        let mut worst = 0.0f64;
+        for t in &m.triangles {
+            for k in 0..3 {
+                let (a, b) = (
+                    m.vertex_position[t[k] as usize] as usize,
+                    m.vertex_position[t[(k + 1) % 3] as usize] as usize,
+                );
+                let rest = (m.positions[a] - m.positions[b]).norm() as f64;
+                worst = worst.max(((p(a) - p(b)).norm() - rest).abs() / rest);
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn spot_and_bob_deform_without_failures_and_never_just_rigidly() {
+        let dir = tempfile::tempdir().unwrap();
+        for path in [
+            common_path("spot/spot_triangulated.obj"),
+            common_path("bob/bob_tri.obj"),
+        ] {
+            let m = mesh::load(
+                &path,
+                &ImportOptions {
+                    scale: 0.1,
+                    ..Default::default()
+                },
+            )
+            .unwrap()
+            .mesh;
+            let out = dir.path().join("d.npy");
+            let r = run_random(&m, &config(&m, 10, 1), &out, false, &|_, _| {}).unwrap();
+            assert_eq!(r.failed, 0, "{}", path.display());
+            let a = vrprops::npy::read(&out).unwrap();
+            let v = m.positions.len();
+            for k in 0..10 {
+                let row = &a.data[k * v * 3..(k + 1) * v * 3];
+                assert!(row.iter().all(|c| c.is_finite()));
+                let s = max_strain(&m, row);
+                assert!(
+                    s > 1e-3,
+                    "sample {k} of {} is (nearly) rigid: max edge strain {s}",
+                    path.display()
+                );
+                assert!(
+                    s < 1.0,
+                    "sample {k} of {} is implausible: max edge strain {s}",
+                    path.display()
+                );
+            }
+            let p = r.relative_max_displacement_percentiles;
+            assert!(p[0] > 0.0 && p[4] < 0.3, "{p:?}");
+        }
+    }
+
+    fn common_path(rel: &str) -> std::path::PathBuf {
+        let shared = std::env::var_os("VRPROPS_SHARED")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| {
+                std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared")
+            });
+        shared.join("meshes").join(rel)
+    }
+
+    #[test]
+    fn scenario_holds_fixed_regions_and_moves_displaced_ones() {
+        let m = DemoObject::Sponge.mesh();
+        let sc = Scenario::from_toml(
+            "[material]\nyoung = 1e5\npoisson = 0.45\n[[fixed]]\nmin = [-0.061, -0.05, -0.03]\nmax = [-0.052, 0.05, 0.03]\n[[displace]]\nmin = [0.052, -0.05, -0.03]\nmax = [0.061, 0.05, 0.03]\ntranslation = [0.0, 0.0, 0.01]\nrotation = { axis = [1.0, 0.0, 0.0], degrees = 30.0 }\n",
+            "t.toml",
+        )
+        .unwrap();
+        let (d, grid) = run_scenario(&m, &sc, Some(12)).unwrap();
+        assert!(grid.elements > 0 && d.stats.residual <= 1e-5);
+        // Vertices at the clamped end stay; vertices at the moved end follow the rotation.
+        let rot = Rotation3::from_axis_angle(&Vector3::x_axis(), 30f64.to_radians());
+        for (p, q) in m.positions.iter().zip(&d.positions) {
+            let (p, q) = (p.cast::<f64>(), q.cast::<f64>());
+            if p.x < -0.0599 {
+                assert!((q - p).norm() < 1e-6, "clamped vertex moved: {p} -> {q}");
+            }
+            if p.x > 0.0599 {
+                let c = Vector3::new(p.x, 0.0, 0.0);
+                let expected = c + rot * (p - c) + Vector3::new(0.0, 0.0, 0.01);
+                assert!(
+                    (q - expected).norm() < 2e-3,
+                    "moved vertex {p} -> {q}, expected {expected}"
+                );
+            }
+        }
+        assert!(d.max_displacement > 0.02);
+        // A region that selects nothing is an error, not a silent no-op.
+        let bad = Scenario::from_toml(
+            "[material]\nyoung = 1e5\npoisson = 0.3\n[[fixed]]\nmin = [1, 1, 1]\nmax = [2, 2, 2]\n",
+            "t.toml",
+        )
+        .unwrap();
+        assert!(run_scenario(&m, &bad, Some(8))
+            .unwrap_err()
+            .to_string()
+            .contains("selects no grid node"));
+    }
+}

@@ -117,6 +117,14 @@ fn partial_paths(out: &Path) -> (PathBuf, PathBuf) {
     )
 }
 
+/// A draw, its solve (surface positions and statistics) and its seconds.
+type DrawOutcome = (
+    u64,
+    Draw,
+    Result<(Vec<Vector3<f64>>, SolveStats), FemError>,
+    f64,
+);
+
 /// Runs random mode. `progress(done, total)` is called after each batch of draws.
 pub fn run_random(
     mesh: &Mesh,
@@ -226,12 +234,7 @@ pub fn run_random(
         }
         let attempts: Vec<u64> = (next_attempt..next_attempt + batch).collect();
         next_attempt += batch;
-        let results: Vec<(
-            u64,
-            Draw,
-            Result<(Vec<Vector3<f64>>, SolveStats), FemError>,
-            f64,
-        )> = attempts
+        let results: Vec<DrawOutcome> = attempts
             .par_iter()
             .map(|&a| {
                 let t = Instant::now();
