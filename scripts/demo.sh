@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on the built-in demo object. Until the later pipeline stages land, this runs the
 # most complete part that exists: build the demo sponge and box, write them as GLB (the format that
-# carries a prop to Unity) and PLY, and check them with `vrprops info`. Output goes to demo/.
+# carries a prop to Unity) and PLY, check them with `vrprops info`, and simulate 200 random
+# deformations of the sponge with the FEM. Output goes to demo/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -15,4 +16,6 @@ for obj in sponge box; do
     "$bin" info "demo/$obj.glb"
     "$bin" info "demo/$obj.glb" --json > "demo/$obj.info.json"
 done
+# The soft sponge, deformed 200 times the way a hand handles it (FEM, random mode).
+"$bin" simulate demo/sponge.glb --count 200 --seed 1 -o demo/deformations.npy --preview demo/samples --preview-count 4
 echo "demo: wrote $(ls demo | tr '\n' ' ')"

@@ -113,3 +113,107 @@ fn import_converts_and_errors_are_reported_not_panicked() {
     );
     assert!(!stderr.contains("panicked"));
 }
+
+#[test]
+fn simulate_scenario_and_random_mode_write_npy_and_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("sponge.glb");
+    assert!(
+        vrprops(&["demo-object", "sponge", "-o", glb.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let scenario = dir.path().join("push.toml");
+    std::fs::write(&scenario, "[material]\nyoung = 1e5\npoisson = 0.3\n[[fixed]]\nmin = [-0.061, -0.05, -0.03]\nmax = [-0.052, 0.05, 0.03]\n[[load]]\nmin = [0.05, -0.05, 0.019]\nmax = [0.061, 0.05, 0.03]\nforce = [0.0, 0.0, -3.0]\n").unwrap();
+    let one = dir.path().join("one.npy");
+    let preview = dir.path().join("one.glb");
+    let out = vrprops(&[
+        "simulate",
+        glb.to_str().unwrap(),
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "-o",
+        one.to_str().unwrap(),
+        "--resolution",
+        "10",
+        "--preview",
+        preview.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let a = vrprops::npy::read(&one).unwrap();
+    assert_eq!(a.shape, vec![1, 1410, 3]);
+    assert!(preview.is_file());
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("simulate.json")).unwrap()).unwrap();
+    assert_eq!(report["scenario"]["material"]["young"], 1e5);
+    assert!(
+        report["samples"][0]["stats"]["newton_iterations"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+
+    let many = dir.path().join("many.npy");
+    let out = vrprops(&[
+        "simulate",
+        glb.to_str().unwrap(),
+        "--count",
+        "4",
+        "--seed",
+        "3",
+        "-o",
+        many.to_str().unwrap(),
+        "--progress",
+        "json",
+        "--resolution",
+        "8",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let last: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!(
+        (last["stage"].as_str(), last["fraction"].as_f64()),
+        (Some("simulate"), Some(1.0))
+    );
+    assert_eq!(vrprops::npy::read(&many).unwrap().shape, vec![4, 1410, 3]);
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("simulate.json")).unwrap()).unwrap();
+    assert_eq!(report["config"]["seed"], 3);
+    assert_eq!(
+        report["samples"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| !s["row"].is_null())
+            .count(),
+        4
+    );
+
+    // A scenario with a typo is an error with its line, not a crash.
+    std::fs::write(
+        &scenario,
+        "[material]\nyoung = 1e5\npoisson = 0.3\n[[fixd]]\n",
+    )
+    .unwrap();
+    let out = vrprops(&[
+        "simulate",
+        glb.to_str().unwrap(),
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "-o",
+        one.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("line 4"),
+        "{stderr}"
+    );
+}

@@ -355,6 +355,30 @@ mod random_mode {
         }
     }
 
+    #[test]
+    fn failed_solves_are_recorded_and_never_written() {
+        let m = DemoObject::Box.mesh();
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("f.npy");
+        let mut cfg = config(&m, 3, 2);
+        cfg.solver = SolveOptions {
+            max_newton: 1,
+            tolerance: 1e-14,
+            load_steps: 1,
+            ..Default::default()
+        };
+        let e = run_random(&m, &cfg, &out, false, &|_, _| {}).unwrap_err();
+        assert!(e.to_string().contains("failed to solve"), "{e}");
+        assert!(!out.exists(), "no output from failed solves");
+        let log = std::fs::read_to_string(dir.path().join("f.npy.partial.jsonl")).unwrap();
+        assert!(
+            log.lines()
+                .skip(1)
+                .all(|l| l.contains("\"row\":null") && l.contains("did not converge")),
+            "{log}"
+        );
+    }
+
     fn common_path(rel: &str) -> std::path::PathBuf {
         let shared = std::env::var_os("VRPROPS_SHARED")
             .map(std::path::PathBuf::from)
@@ -402,4 +426,57 @@ mod random_mode {
             .to_string()
             .contains("selects no grid node"));
     }
+}
+
+#[test]
+fn nearly_incompressible_material_does_not_lock() {
+    // Euler-Bernoulli's deflection does not depend on the Poisson ratio; a locking element would
+    // be several times too stiff at 0.49.
+    let (model, l, b) = beam(
+        40,
+        Material {
+            young: 1.0e6,
+            poisson: 0.49,
+        },
+    );
+    let exact = 1e-3 * l.powi(3) / (3.0 * 1.0e6 * b.powi(4) / 12.0);
+    let (_, d) = cantilever(&model, l, 1e-3, 1, 1e-6);
+    eprintln!("poisson 0.49: tip deflection {d:.4e} m, Euler-Bernoulli {exact:.4e} m");
+    assert!((d - exact).abs() / exact < 0.1, "{d} vs {exact}");
+}
+
+#[test]
+fn damaged_scans_discretise_like_intact_ones() {
+    use vrprops::mesh::{self, ImportOptions};
+    let shared = std::env::var_os("VRPROPS_SHARED")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
+    let intact = mesh::load(
+        &shared.join("meshes/spot/spot_triangulated.obj"),
+        &ImportOptions {
+            scale: 0.1,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .mesh;
+    let mut damaged = intact.clone();
+    // Flip every 40th triangle and drop every 97th (small holes).
+    for (i, t) in damaged.triangles.iter_mut().enumerate() {
+        if i % 40 == 0 {
+            t.swap(1, 2);
+        }
+    }
+    let mut k = 0;
+    damaged.triangles.retain(|_| {
+        k += 1;
+        k % 97 != 0
+    });
+    let a = Grid::new(&intact, 16).unwrap().elements.len();
+    let b = Grid::new(&damaged, 16).unwrap().elements.len();
+    eprintln!("spot at resolution 16: {a} cells intact, {b} cells damaged");
+    assert!(
+        (a as f64 - b as f64).abs() / (a as f64) < 0.03,
+        "{a} vs {b}"
+    );
 }
