@@ -9,6 +9,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod align;
 pub mod camera;
 pub mod fem;
 pub mod ffi;
