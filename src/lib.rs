@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 pub mod align;
+pub mod blendshape;
 pub mod camera;
 pub mod fem;
 pub mod ffi;

@@ -337,11 +337,25 @@ pub enum Reference {
 /// Aligns every sample of `set` (`[K, V, 3]` flattened, metres) to the reference with Kabsch on
 /// the shared vertex order (exact for FEM samples: same vertices, no correspondences to find).
 /// Returns the aligned set and each sample's RMS distance to the reference after alignment.
-pub fn align_set(set: &[f32], v: usize, rest: &[V3], reference: Reference) -> Result<(Vec<f32>, Vec<f64>), AlignError> {
+pub fn align_set(
+    set: &[f32],
+    v: usize,
+    rest: &[V3],
+    reference: Reference,
+) -> Result<(Vec<f32>, Vec<f64>), AlignError> {
     if v == 0 || set.len() % (3 * v) != 0 || rest.len() != v {
-        return Err(AlignError::Invalid(format!("a set of {} values does not hold samples of {v} vertices (the mesh has {})", set.len(), rest.len())));
+        return Err(AlignError::Invalid(format!(
+            "a set of {} values does not hold samples of {v} vertices (the mesh has {})",
+            set.len(),
+            rest.len()
+        )));
     }
-    let sample = |k: usize| -> Vec<V3> { set[k * 3 * v..(k + 1) * 3 * v].chunks_exact(3).map(|c| V3::new(c[0] as f64, c[1] as f64, c[2] as f64)).collect() };
+    let sample = |k: usize| -> Vec<V3> {
+        set[k * 3 * v..(k + 1) * 3 * v]
+            .chunks_exact(3)
+            .map(|c| V3::new(c[0] as f64, c[1] as f64, c[2] as f64))
+            .collect()
+    };
     let target = match reference {
         Reference::Rest => rest.to_vec(),
         Reference::First => sample(0),
@@ -355,8 +369,20 @@ pub fn align_set(set: &[f32], v: usize, rest: &[V3], reference: Reference) -> Re
                 let s = sample(i);
                 let t = kabsch(&s, &target, None)?;
                 let moved: Vec<V3> = s.iter().map(|p| t.apply(p)).collect();
-                let rms = (moved.iter().zip(&target).map(|(a, b)| (a - b).norm_squared()).sum::<f64>() / v as f64).sqrt();
-                Ok((moved.iter().flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(), rms))
+                let rms = (moved
+                    .iter()
+                    .zip(&target)
+                    .map(|(a, b)| (a - b).norm_squared())
+                    .sum::<f64>()
+                    / v as f64)
+                    .sqrt();
+                Ok((
+                    moved
+                        .iter()
+                        .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
+                        .collect(),
+                    rms,
+                ))
             })
             .collect()
     };
