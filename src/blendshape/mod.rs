@@ -97,10 +97,8 @@ pub fn fit(data: &[f32], k: usize, d: usize, opt: &PcaOptions) -> Result<Pca, Bl
             data.len()
         )));
     }
-    if !(opt.variance > 0.0 && opt.variance <= 1.0)
-        || !(0.0..0.9).contains(&opt.held_out)
-        || opt.max_components == 0
-    {
+    let valid = opt.variance > 0.0 && opt.variance <= 1.0 && (0.0..0.9).contains(&opt.held_out);
+    if !valid || opt.max_components == 0 {
         return Err(BlendshapeError::Invalid(
             "variance must lie in (0, 1], held-out in [0, 0.9), max-components >= 1".into(),
         ));
