@@ -2,7 +2,8 @@
 # The main job on the built-in demo object. Until the later pipeline stages land, this runs the
 # most complete part that exists: build the demo sponge and box, write them as GLB (the format that
 # carries a prop to Unity) and PLY, check them with `vrprops info`, and simulate 200 random
-# deformations of the sponge with the FEM. Output goes to demo/.
+# deformations of the sponge with the FEM, align them and build the PCA blendshape model
+# (demo/model.glb, demo/blendshapes.json). Output goes to demo/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -18,4 +19,8 @@ for obj in sponge box; do
 done
 # The soft sponge, deformed 200 times the way a hand handles it (FEM, random mode).
 "$bin" simulate demo/sponge.glb --count 200 --seed 1 -o demo/deformations.npy --preview demo/samples --preview-count 4
+# Aligned (Kabsch on the shared vertex order) and turned into PCA blendshapes (model.glb).
+"$bin" align demo/deformations.npy --mesh demo/sponge.glb -o demo/aligned.npy
+"$bin" blendshapes demo/aligned.npy --mesh demo/sponge.glb -o demo/model.glb
+"$bin" info demo/model.glb
 echo "demo: wrote $(ls demo | tr '\n' ' ')"

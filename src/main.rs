@@ -3,6 +3,8 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
+use vrprops::align::{align_set, icp, Cloud, IcpOptions, Reference};
+use vrprops::blendshape::{fit, model_mesh, PcaOptions};
 use vrprops::fem::batch::{mesh_hash, RandomConfig};
 use vrprops::fem::random::Intensity;
 use vrprops::fem::{self, Scenario};
@@ -118,6 +120,68 @@ enum Command {
         #[command(flatten)]
         import: ImportArgs,
     },
+    /// Rigid alignment: a deformation set sample by sample (`SET --mesh MESH`, Kabsch on the shared
+    /// vertex order by default), or two meshes (`--source A --target B`, ICP-colour by default).
+    Align {
+        /// A deformation set `.npy` `[K, V, 3]` to align (output: the aligned set).
+        set: Option<PathBuf>,
+        /// The prop mesh of the set (its vertex order and colours).
+        #[arg(long)]
+        mesh: Option<PathBuf>,
+        /// Pair mode: the mesh to move.
+        #[arg(long, conflicts_with = "set")]
+        source: Option<PathBuf>,
+        /// Pair mode: the mesh to align to.
+        #[arg(long, requires = "source")]
+        target: Option<PathBuf>,
+        /// Output: aligned `.npy` (set mode) or `transform.json` (pair mode).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Method (default: kabsch for sets, icp-colour for pairs).
+        #[arg(long, value_enum)]
+        method: Option<AlignMethod>,
+        /// Set mode: align each sample to the rest mesh (default: keeps the prop's frame) or to the
+        /// first sample (the paper).
+        #[arg(long, value_enum, default_value_t = AlignReference::Rest)]
+        reference: AlignReference,
+        /// ICP: weight of the position term (per bounding-box diagonal).
+        #[arg(long, default_value_t = 1.0)]
+        alpha: f64,
+        /// ICP-colour: weight of the colour term (per RGB-cube diagonal).
+        #[arg(long, default_value_t = 2.0)]
+        beta: f64,
+        /// ICP: iteration cap.
+        #[arg(long, default_value_t = 100)]
+        max_iterations: usize,
+        #[command(flatten)]
+        import: ImportArgs,
+    },
+    /// PCA blendshapes of an aligned set: `model.glb` (mean mesh + morph targets pc1+, pc1-, ...)
+    /// and `blendshapes.json` beside it.
+    Blendshapes {
+        /// The aligned set `.npy` `[K, V, 3]`.
+        aligned: PathBuf,
+        /// The prop mesh (vertex order, UVs, texture, colours).
+        #[arg(long)]
+        mesh: PathBuf,
+        /// Output GLB.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Fraction of the variance to keep.
+        #[arg(long, default_value_t = 0.90)]
+        variance: f64,
+        /// Cap on the number of components.
+        #[arg(long, default_value_t = 32)]
+        max_components: usize,
+        /// Fraction of samples (the last ones) held out to measure reconstruction.
+        #[arg(long, default_value_t = 0.1)]
+        held_out: f64,
+        /// Seed of the randomised SVD.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        import: ImportArgs,
+    },
     /// Write a built-in demo object (the paper's box, or a soft sponge) as GLB or PLY.
     DemoObject {
         /// Which object.
@@ -134,6 +198,19 @@ fn load(path: &Path, import: ImportArgs) -> Result<mesh::Mesh> {
         eprintln!("warning: {w}");
     }
     Ok(imported.mesh)
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum AlignMethod {
+    Kabsch,
+    IcpColour,
+    Icp,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum AlignReference {
+    Rest,
+    First,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -312,6 +389,133 @@ fn run(cli: Cli) -> Result<()> {
                 serde_json::to_string_pretty(&report)?.as_bytes(),
             )
             .with_context(|| format!("writing {}", json_path.display()))?;
+        }
+        Command::Align {
+            set,
+            mesh: mesh_path,
+            source,
+            target,
+            output,
+            method,
+            reference,
+            alpha,
+            beta,
+            max_iterations,
+            import,
+        } => {
+            let icp_opts = |m: AlignMethod| IcpOptions {
+                alpha,
+                beta: if m == AlignMethod::Icp { 0.0 } else { beta },
+                max_iterations,
+                ..IcpOptions::default()
+            };
+            match (set, source, target) {
+                (Some(set), _, _) => {
+                    let mesh_path = mesh_path.context("set mode needs --mesh (the prop mesh of the set)")?;
+                    let m = load(&mesh_path, import)?;
+                    let a = vrprops::npy::read(&set)?;
+                    let v = m.positions.len();
+                    if a.shape.len() != 3 || a.shape[1] != v || a.shape[2] != 3 {
+                        bail!("{} has shape {:?}; expected [K, {v}, 3] for {}", set.display(), a.shape, mesh_path.display());
+                    }
+                    let rest: Vec<nalgebra::Vector3<f64>> = m.positions.iter().map(|p| p.cast()).collect();
+                    let r = match reference { AlignReference::Rest => Reference::Rest, AlignReference::First => Reference::First };
+                    let t0 = std::time::Instant::now();
+                    let (aligned, rms) = match method.unwrap_or(AlignMethod::Kabsch) {
+                        AlignMethod::Kabsch => align_set(&a.data, v, &rest, r)?,
+                        m_ => {
+                            let reference_cloud = match r {
+                                Reference::Rest => Cloud::from_mesh(&m),
+                                Reference::First => Cloud { points: a.data[..3 * v].chunks_exact(3).map(|c| nalgebra::Vector3::new(c[0] as f64, c[1] as f64, c[2] as f64)).collect(), colours: m.position_colours().unwrap_or_default() },
+                            };
+                            let mut out = Vec::with_capacity(a.data.len());
+                            let mut rms = Vec::new();
+                            for k in 0..a.shape[0] {
+                                let cloud = Cloud { points: a.data[k * 3 * v..(k + 1) * 3 * v].chunks_exact(3).map(|c| nalgebra::Vector3::new(c[0] as f64, c[1] as f64, c[2] as f64)).collect(), colours: reference_cloud.colours.clone() };
+                                let res = icp(&cloud, &reference_cloud, &icp_opts(m_))?;
+                                out.extend(cloud.points.iter().flat_map(|p| { let q = res.transform.apply(p); [q.x as f32, q.y as f32, q.z as f32] }));
+                                rms.push(res.rms);
+                            }
+                            (out, rms)
+                        }
+                    };
+                    vrprops::npy::write(&output, &a.shape, &aligned)?;
+                    let mean_rms = rms.iter().sum::<f64>() / rms.len().max(1) as f64;
+                    eprintln!("wrote {} ({} samples aligned in {:.2} s; mean RMS to the reference {:.3} mm)", output.display(), a.shape[0], t0.elapsed().as_secs_f64(), 1000.0 * mean_rms);
+                }
+                (None, Some(source), Some(target)) => {
+                    let a = load(&source, import.clone())?;
+                    let b = load(&target, import)?;
+                    let m_ = method.unwrap_or(AlignMethod::IcpColour);
+                    if m_ == AlignMethod::Kabsch {
+                        bail!("kabsch needs known correspondences (a deformation set); use --method icp-colour or icp for two meshes");
+                    }
+                    let res = icp(&Cloud::from_mesh(&a), &Cloud::from_mesh(&b), &icp_opts(m_))?;
+                    let j = serde_json::json!({
+                        "source": source, "target": target,
+                        "method": if m_ == AlignMethod::Icp { "icp" } else { "icp-colour" },
+                        "alpha": alpha, "beta": if m_ == AlignMethod::Icp { 0.0 } else { beta },
+                        "matrix": res.transform.rows(), "rms_m": res.rms, "iterations": res.iterations, "fitness": res.fitness,
+                        "rotation_degrees": res.transform.angle_degrees(),
+                    });
+                    vrprops::fsio::write_atomic(&output, serde_json::to_string_pretty(&j)?.as_bytes()).with_context(|| format!("writing {}", output.display()))?;
+                    eprintln!("wrote {} (rotation {:.2} deg, RMS {:.3} mm, {} iterations, fitness {:.3})", output.display(), res.transform.angle_degrees(), 1000.0 * res.rms, res.iterations, res.fitness);
+                }
+                _ => bail!("give a deformation set (SET --mesh MESH) or two meshes (--source A --target B)"),
+            }
+        }
+        Command::Blendshapes {
+            aligned,
+            mesh: mesh_path,
+            output,
+            variance,
+            max_components,
+            held_out,
+            seed,
+            import,
+        } => {
+            let m = load(&mesh_path, import)?;
+            let a = vrprops::npy::read(&aligned)?;
+            let v = m.positions.len();
+            if a.shape.len() != 3 || a.shape[1] != v || a.shape[2] != 3 {
+                bail!(
+                    "{} has shape {:?}; expected [K, {v}, 3] for {}",
+                    aligned.display(),
+                    a.shape,
+                    mesh_path.display()
+                );
+            }
+            let opts = PcaOptions {
+                variance,
+                max_components,
+                held_out,
+                seed,
+                ..PcaOptions::default()
+            };
+            let t0 = std::time::Instant::now();
+            let pca = fit(&a.data, a.shape[0], 3 * v, &opts)?;
+            let seconds = t0.elapsed().as_secs_f64();
+            let model = model_mesh(&m, &pca)?;
+            mesh::save(&model, &output)?;
+            let report = serde_json::json!({
+                "components": pca.components.len(), "sigma_m": pca.sigma,
+                "explained_variance_ratio": pca.explained_variance_ratio, "variance_kept": pca.variance_kept,
+                "total_variance_m2": pca.total_variance,
+                "reconstruction_rms_m": {"train": pca.train_rms, "held_out": if pca.held_out_rms.is_finite() { Some(pca.held_out_rms) } else { None }},
+                "samples": {"train": pca.train_samples, "held_out": pca.held_out_samples},
+                "options": opts, "seconds": seconds, "working_bytes": pca.working_bytes,
+                "target_names": model.morph_targets.iter().map(|t| t.name.clone()).collect::<Vec<_>>(),
+            });
+            let json_path = output.with_file_name("blendshapes.json");
+            vrprops::fsio::write_atomic(
+                &json_path,
+                serde_json::to_string_pretty(&report)?.as_bytes(),
+            )
+            .with_context(|| format!("writing {}", json_path.display()))?;
+            eprintln!(
+                "wrote {} ({} components keep {:.1}% of the variance; reconstruction RMS train {:.3} mm, held-out {:.3} mm; {seconds:.2} s, {:.0} MB working set)",
+                output.display(), pca.components.len(), 100.0 * pca.variance_kept, 1000.0 * pca.train_rms, 1000.0 * pca.held_out_rms, pca.working_bytes as f64 / 1e6
+            );
         }
         Command::DemoObject { object, output } => {
             let d = match object {

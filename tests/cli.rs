@@ -217,3 +217,114 @@ fn simulate_scenario_and_random_mode_write_npy_and_report() {
         "{stderr}"
     );
 }
+
+#[test]
+fn align_and_blendshapes_from_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("sponge.glb");
+    assert!(
+        vrprops(&["demo-object", "sponge", "-o", glb.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let set = dir.path().join("d.npy");
+    let p = |x: &std::path::Path| x.to_str().unwrap().to_string();
+    let out = vrprops(&[
+        "simulate",
+        &p(&glb),
+        "--count",
+        "12",
+        "--seed",
+        "2",
+        "-o",
+        &p(&set),
+        "--resolution",
+        "8",
+        "--progress",
+        "none",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let aligned = dir.path().join("a.npy");
+    let out = vrprops(&["align", &p(&set), "--mesh", &p(&glb), "-o", &p(&aligned)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        vrprops::npy::read(&aligned).unwrap().shape,
+        vec![12, 1410, 3]
+    );
+    let model = dir.path().join("model.glb");
+    let out = vrprops(&[
+        "blendshapes",
+        &p(&aligned),
+        "--mesh",
+        &p(&glb),
+        "-o",
+        &p(&model),
+        "--held-out",
+        "0.2",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("blendshapes.json")).unwrap())
+            .unwrap();
+    let n = report["components"].as_u64().unwrap() as usize;
+    assert!(n >= 1 && report["variance_kept"].as_f64().unwrap() >= 0.9);
+    assert_eq!(report["target_names"].as_array().unwrap().len(), 2 * n);
+    let info = json_info(&p(&model), &[]);
+    assert_eq!(info["morph_targets"][0], "pc1+");
+    // Pair mode: a rotated copy is found again.
+    let rotated = dir.path().join("rot.glb");
+    let mut m = vrprops::mesh::demo::DemoObject::Box.mesh();
+    let r = nalgebra::Rotation3::from_euler_angles(0.2, 0.1, 0.5);
+    for q in &mut m.positions {
+        *q = (r * q.cast::<f64>()).cast::<f32>();
+    }
+    m.normals = None;
+    vrprops::mesh::save(&m, &rotated).unwrap();
+    let boxp = dir.path().join("box.glb");
+    vrprops::mesh::save(&vrprops::mesh::demo::DemoObject::Box.mesh(), &boxp).unwrap();
+    let tj = dir.path().join("t.json");
+    let out = vrprops(&[
+        "align",
+        "--source",
+        &p(&boxp),
+        "--target",
+        &p(&rotated),
+        "-o",
+        &p(&tj),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(&tj).unwrap()).unwrap();
+    let angle = t["rotation_degrees"].as_f64().unwrap();
+    let expected = r.angle().to_degrees();
+    assert!((angle - expected).abs() < 0.5, "{angle} vs {expected}");
+    assert_eq!(t["matrix"][3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
+    // Wrong shapes are refused with a message.
+    let out = vrprops(&[
+        "blendshapes",
+        &p(&aligned),
+        "--mesh",
+        &p(&boxp),
+        "-o",
+        &p(&model),
+    ]);
+    assert!(
+        !out.status.success()
+            && String::from_utf8_lossy(&out.stderr).contains("expected [K, 312, 3]")
+    );
+}

@@ -240,23 +240,30 @@ pub fn icp(source: &Cloud, target: &Cloud, opt: &IcpOptions) -> Result<IcpResult
     };
     for it in 1..=opt.max_iterations.max(1) {
         let moved: Vec<V3> = source.points.iter().map(|p| t.apply(p)).collect();
-        let mut pairs: Vec<(usize, usize, f64)> = Vec::with_capacity(moved.len());
-        for (i, p) in moved.iter().enumerate() {
-            let c = &src_colours[i];
-            let q = key(p, c);
-            let first = tree.nearest_one::<SquaredEuclidean>(&q);
-            let mut best = (first.item as usize, combined(p, c, first.item as usize));
-            if b > 0.0 {
-                let r = best.1;
-                for n in tree.within_unsorted::<SquaredEuclidean>(&q, r * r * (1.0 + 1e-12)) {
-                    let d = combined(p, c, n.item as usize);
-                    if d < best.1 {
-                        best = (n.item as usize, d);
+        let pairs: Vec<(usize, usize, f64)> = {
+            use rayon::prelude::*;
+            moved
+                .par_iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    let c = &src_colours[i];
+                    let q = key(p, c);
+                    let first = tree.nearest_one::<SquaredEuclidean>(&q);
+                    let mut best = (first.item as usize, combined(p, c, first.item as usize));
+                    if b > 0.0 {
+                        let r = best.1;
+                        for n in tree.within_unsorted::<SquaredEuclidean>(&q, r * r * (1.0 + 1e-12))
+                        {
+                            let d = combined(p, c, n.item as usize);
+                            if d < best.1 {
+                                best = (n.item as usize, d);
+                            }
+                        }
                     }
-                }
-            }
-            pairs.push((i, best.0, best.1));
-        }
+                    (i, best.0, best.1)
+                })
+                .collect()
+        };
         let mut ds: Vec<f64> = pairs.iter().map(|p| p.2).collect();
         ds.sort_by(f64::total_cmp);
         let median = ds[ds.len() / 2];
