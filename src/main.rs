@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use vrprops::align::{align_set, icp, Cloud, IcpOptions, Reference};
-use vrprops::blendshape::{fit, model_mesh, PcaOptions};
+use vrprops::blendshape::{fit, model_mesh, validate_rig, PcaOptions};
 use vrprops::fem::batch::{mesh_hash, RandomConfig};
 use vrprops::fem::random::Intensity;
 use vrprops::fem::{self, Scenario};
@@ -160,10 +160,15 @@ enum Command {
     /// and `blendshapes.json` beside it.
     Blendshapes {
         /// The aligned set `.npy` `[K, V, 3]`.
-        aligned: PathBuf,
+        #[arg(required_unless_present = "from_gltf")]
+        aligned: Option<PathBuf>,
         /// The prop mesh (vertex order, UVs, texture, colours).
-        #[arg(long)]
-        mesh: PathBuf,
+        #[arg(long, required_unless_present = "from_gltf")]
+        mesh: Option<PathBuf>,
+        /// Use an artist-made rig instead: a glTF/GLB that already has morph targets (validated and
+        /// copied to the output).
+        #[arg(long, conflicts_with_all = ["aligned", "mesh"])]
+        from_gltf: Option<PathBuf>,
         /// Output GLB.
         #[arg(short, long)]
         output: PathBuf,
@@ -465,6 +470,26 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Blendshapes {
+            from_gltf: Some(rig),
+            output,
+            import,
+            ..
+        } => {
+            let m = load(&rig, import)?;
+            let report = validate_rig(&m)?;
+            mesh::save(&m, &output)?;
+            let json_path = output.with_file_name("blendshapes.json");
+            let j = serde_json::json!({"source": rig, "artist_rig": true, "target_names": report.target_names, "max_displacement_m": report.max_displacement});
+            vrprops::fsio::write_atomic(&json_path, serde_json::to_string_pretty(&j)?.as_bytes())
+                .with_context(|| format!("writing {}", json_path.display()))?;
+            eprintln!(
+                "wrote {} (artist rig with {} morph targets: {})",
+                output.display(),
+                report.target_names.len(),
+                report.target_names.join(", ")
+            );
+        }
+        Command::Blendshapes {
             aligned,
             mesh: mesh_path,
             output,
@@ -473,7 +498,11 @@ fn run(cli: Cli) -> Result<()> {
             held_out,
             seed,
             import,
+            ..
         } => {
+            let (Some(aligned), Some(mesh_path)) = (aligned, mesh_path) else {
+                bail!("give ALIGNED --mesh MESH, or --from-gltf RIG")
+            };
             let m = load(&mesh_path, import)?;
             let a = vrprops::npy::read(&aligned)?;
             let v = m.positions.len();

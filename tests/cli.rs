@@ -328,3 +328,48 @@ fn align_and_blendshapes_from_the_command_line() {
             && String::from_utf8_lossy(&out.stderr).contains("expected [K, 312, 3]")
     );
 }
+
+#[test]
+fn artist_rigs_are_validated() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |x: &std::path::Path| x.to_str().unwrap().to_string();
+    let mut m = vrprops::mesh::demo::DemoObject::Sponge.mesh();
+    let squash: Vec<vrprops::math::Vec3> = m
+        .positions
+        .iter()
+        .map(|q| vrprops::math::Vec3::new(0.0, 0.0, -0.3 * q.z))
+        .collect();
+    m.morph_targets = vec![vrprops::mesh::MorphTarget {
+        name: "squash".into(),
+        deltas: squash,
+    }];
+    let rig = dir.path().join("rig.glb");
+    vrprops::mesh::save(&m, &rig).unwrap();
+    let out_glb = dir.path().join("model.glb");
+    let out = vrprops(&["blendshapes", "--from-gltf", &p(&rig), "-o", &p(&out_glb)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("blendshapes.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["target_names"], serde_json::json!(["squash"]));
+    // A mesh without targets, and a target that moves nothing, are refused.
+    let plain = dir.path().join("plain.glb");
+    vrprops::mesh::save(&vrprops::mesh::demo::DemoObject::Sponge.mesh(), &plain).unwrap();
+    let out = vrprops(&["blendshapes", "--from-gltf", &p(&plain), "-o", &p(&out_glb)]);
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("no morph targets")
+    );
+    m.morph_targets[0]
+        .deltas
+        .iter_mut()
+        .for_each(|d| *d = vrprops::math::Vec3::zeros());
+    vrprops::mesh::save(&m, &rig).unwrap();
+    let out = vrprops(&["blendshapes", "--from-gltf", &p(&rig), "-o", &p(&out_glb)]);
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("moves no vertex")
+    );
+}

@@ -256,3 +256,47 @@ pub fn model_mesh(rest: &Mesh, pca: &Pca) -> Result<Mesh, BlendshapeError> {
 pub fn pair_weights(a: f64) -> (f64, f64) {
     ((a / 2.0).clamp(0.0, 1.0), (-a / 2.0).clamp(0.0, 1.0))
 }
+
+/// What an artist-made rig (a mesh that already has morph targets) offers the tracker.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RigReport {
+    /// Target names, in order.
+    pub target_names: Vec<String>,
+    /// Largest vertex displacement of each target at weight 1, metres.
+    pub max_displacement: Vec<f64>,
+}
+
+/// Validates the morph targets of an artist-made rig: at least one, unique non-empty names, each
+/// moving some vertex (a target that moves nothing cannot be tracked).
+pub fn validate_rig(mesh: &Mesh) -> Result<RigReport, BlendshapeError> {
+    mesh.validate()?;
+    if mesh.morph_targets.is_empty() {
+        return Err(BlendshapeError::Invalid(
+            "the glTF has no morph targets; build blendshapes from FEM samples instead".into(),
+        ));
+    }
+    let mut names = std::collections::HashSet::new();
+    let mut max_displacement = Vec::new();
+    let diag = mesh.bounding_box().map_or(1.0, |b| f64::from(b.diagonal()));
+    for t in &mesh.morph_targets {
+        if t.name.trim().is_empty() || !names.insert(t.name.clone()) {
+            return Err(BlendshapeError::Invalid(format!("morph target name '{}' is empty or repeated; name every target uniquely (mesh.extras.targetNames)", t.name)));
+        }
+        let m = t
+            .deltas
+            .iter()
+            .map(|d| f64::from(d.norm()))
+            .fold(0.0, f64::max);
+        if m <= 1e-6 * diag {
+            return Err(BlendshapeError::Invalid(format!(
+                "morph target '{}' moves no vertex",
+                t.name
+            )));
+        }
+        max_displacement.push(m);
+    }
+    Ok(RigReport {
+        target_names: mesh.morph_targets.iter().map(|t| t.name.clone()).collect(),
+        max_displacement,
+    })
+}
