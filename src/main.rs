@@ -449,13 +449,14 @@ fn run(cli: Cli) -> Result<()> {
                     eprintln!("wrote {} ({} samples aligned in {:.2} s; mean RMS to the reference {:.3} mm)", output.display(), a.shape[0], t0.elapsed().as_secs_f64(), 1000.0 * mean_rms);
                 }
                 (None, Some(source), Some(target)) => {
-                    let a = load(&source, import.clone())?;
-                    let b = load(&target, import)?;
+                    let opts: ImportOptions = import.into();
+                    let a = Cloud::load(&source, &opts)?;
+                    let b = Cloud::load(&target, &opts)?;
                     let m_ = method.unwrap_or(AlignMethod::IcpColour);
                     if m_ == AlignMethod::Kabsch {
                         bail!("kabsch needs known correspondences (a deformation set); use --method icp-colour or icp for two meshes");
                     }
-                    let res = icp(&Cloud::from_mesh(&a), &Cloud::from_mesh(&b), &icp_opts(m_))?;
+                    let res = icp(&a, &b, &icp_opts(m_))?;
                     let j = serde_json::json!({
                         "source": source, "target": target,
                         "method": if m_ == AlignMethod::Icp { "icp" } else { "icp-colour" },

@@ -104,3 +104,47 @@ fn spot_with_texture_under_random_rotation_and_noise() {
         assert!(err < 1.0, "rotation error {err} deg");
     }
 }
+
+#[test]
+fn coloured_ply_point_clouds_align_to_meshes() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut m = grid_box(Vec3::new(0.1, 0.1, 0.05), [10, 10, 5], [0, 1, 2, 3, 0, 0]);
+    let normals = m.normals.clone().unwrap();
+    for (c, n) in m.colours.as_mut().unwrap().iter_mut().zip(&normals) {
+        if n.z.abs() > 0.5 {
+            *c = [0.5; 3];
+        }
+    }
+    let mesh_path = dir.path().join("prism.glb");
+    mesh::save(&m, &mesh_path).unwrap();
+    // A scanner-style cloud: vertices only, rotated 90 degrees, 8-bit colours.
+    let source = Cloud::from_mesh(&m);
+    let r = Rotation3::from_axis_angle(&Vector3::z_axis(), 90f64.to_radians());
+    let mut ply = format!("ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n", source.points.len());
+    for (p, c) in source.points.iter().zip(&source.colours) {
+        let q = r * p;
+        ply += &format!(
+            "{} {} {} {} {} {}\n",
+            q.x as f32,
+            q.y as f32,
+            q.z as f32,
+            (c[0] * 255.0).round(),
+            (c[1] * 255.0).round(),
+            (c[2] * 255.0).round()
+        );
+    }
+    let cloud_path = dir.path().join("scan.ply");
+    std::fs::write(&cloud_path, ply).unwrap();
+    let cloud = Cloud::load(&cloud_path, &ImportOptions::default()).unwrap();
+    assert_eq!(cloud.points.len(), source.points.len());
+    assert_eq!(cloud.colours.len(), cloud.points.len());
+    let target = Cloud::load(&mesh_path, &ImportOptions::default()).unwrap();
+    let res = icp(&cloud, &target, &IcpOptions::default()).unwrap();
+    // The cloud was the prism turned by +90 degrees; aligning it back is a -90 degree turn.
+    let err = vrprops::align::Rigid {
+        rotation: res.transform.rotation * r.into_inner(),
+        translation: Vector3::zeros(),
+    }
+    .angle_degrees();
+    assert!(err < 1.0, "rotation error {err} deg");
+}

@@ -119,6 +119,31 @@ pub struct Cloud {
 }
 
 impl Cloud {
+    /// Reads a cloud: a PLY point cloud or mesh (its vertices, with colours), or any mesh format
+    /// (its positions, coloured by texture or vertex colours); `options` as for mesh import.
+    pub fn load(
+        path: &std::path::Path,
+        options: &crate::mesh::ImportOptions,
+    ) -> Result<Cloud, crate::mesh::MeshError> {
+        let is_ply = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("ply"));
+        if !is_ply {
+            return Ok(Cloud::from_mesh(&crate::mesh::load(path, options)?.mesh));
+        }
+        let bytes = std::fs::read(path).map_err(|source| crate::mesh::MeshError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let (points, colours) = crate::mesh::read_ply_points(&bytes, path, &crate::mesh::FsLoader)?;
+        let s = f64::from(options.scale);
+        Ok(Cloud {
+            points: points.iter().map(|p| p.cast::<f64>() * s).collect(),
+            colours: colours.unwrap_or_default(),
+        })
+    }
+
     /// The positions of a mesh with their colours (texture at the UVs or vertex colours).
     pub fn from_mesh(mesh: &crate::mesh::Mesh) -> Cloud {
         Cloud {

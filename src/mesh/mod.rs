@@ -21,7 +21,9 @@ pub use colour::{linear_to_srgb, srgb_to_linear, to_unorm8, unorm8};
 pub use error::{Location, MeshError, Problem};
 pub use gltf_io::{read_gltf_bytes, write_glb, write_glb_bytes};
 pub use obj::read_obj_bytes;
-pub use ply::{read_ply_bytes, write_ply, write_ply_bytes, PlyColour, PlyEncoding};
+pub use ply::{
+    read_ply_bytes, read_ply_points, write_ply, write_ply_bytes, PlyColour, PlyEncoding, PointCloud,
+};
 pub use topology::{MeshReport, Topology};
 
 use crate::math::{Aabb, Vec3};

@@ -518,6 +518,42 @@ pub fn read_ply_bytes(
     path: &Path,
     loader: &dyn ResourceLoader,
 ) -> Result<Imported, MeshError> {
+    match read_ply_any(bytes, path, loader, false)? {
+        PlyContent::Mesh(m) => Ok(m),
+        PlyContent::Points(..) => Err(MeshError::NoFaces {
+            path: path.to_path_buf(),
+        }),
+    }
+}
+
+/// A point cloud (metres) with optional sRGB colours.
+pub type PointCloud = (Vec<Vec3>, Option<Vec<[f32; 3]>>);
+
+/// Reads the vertices of a PLY file as a point cloud (faces, if any, are ignored): what scanners
+/// and depth cameras write. Colours are per point when the file has them (for a textured mesh,
+/// the texture sampled at each position).
+pub fn read_ply_points(
+    bytes: &[u8],
+    path: &Path,
+    loader: &dyn ResourceLoader,
+) -> Result<PointCloud, MeshError> {
+    match read_ply_any(bytes, path, loader, true)? {
+        PlyContent::Points(p, c) => Ok((p, c)),
+        PlyContent::Mesh(m) => Ok((m.mesh.positions.clone(), m.mesh.position_colours())),
+    }
+}
+
+enum PlyContent {
+    Mesh(Imported),
+    Points(Vec<Vec3>, Option<Vec<[f32; 3]>>),
+}
+
+fn read_ply_any(
+    bytes: &[u8],
+    path: &Path,
+    loader: &dyn ResourceLoader,
+    points_ok: bool,
+) -> Result<PlyContent, MeshError> {
     let header = parse_header(bytes, path)?;
     let header_lines = bytes[..header.body_start]
         .iter()
@@ -764,6 +800,9 @@ pub fn read_ply_bytes(
     if body.encoding != PlyEncoding::Ascii && body.remaining() > 0 {
         // Trailing bytes are tolerated (some writers pad), but not silently ignored in debug logs.
     }
+    if faces.is_empty() && points_ok && !xyz.is_empty() {
+        return Ok(PlyContent::Points(xyz, colour.map(|_| col)));
+    }
     if faces.is_empty() {
         return Err(MeshError::NoFaces {
             path: path.to_path_buf(),
@@ -909,7 +948,7 @@ pub fn read_ply_bytes(
         }
     }
     mesh.validate()?;
-    Ok(Imported { mesh, warnings })
+    Ok(PlyContent::Mesh(Imported { mesh, warnings }))
 }
 
 /// Keeps the render vertices flagged in `used` (and the positions they use), renumbering.
