@@ -1,6 +1,8 @@
 //! FEM validation against known answers: rigid motions, the patch test, Euler-Bernoulli
 //! cantilever deflection, and volume preservation in a large bend.
 
+mod common;
+
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use vrprops::fem::{Grid, Loads, Material, Model, SolveOptions};
 use vrprops::math::Vec3;
@@ -317,10 +319,7 @@ mod random_mode {
     #[test]
     fn spot_and_bob_deform_without_failures_and_never_just_rigidly() {
         let dir = tempfile::tempdir().unwrap();
-        for path in [
-            common_path("spot/spot_triangulated.obj"),
-            common_path("bob/bob_tri.obj"),
-        ] {
+        for path in [crate::common::spot_obj(), crate::common::bob_obj()] {
             let m = mesh::load(
                 &path,
                 &ImportOptions {
@@ -377,15 +376,6 @@ mod random_mode {
                 .all(|l| l.contains("\"row\":null") && l.contains("did not converge")),
             "{log}"
         );
-    }
-
-    fn common_path(rel: &str) -> std::path::PathBuf {
-        let shared = std::env::var_os("VRPROPS_SHARED")
-            .map(std::path::PathBuf::from)
-            .unwrap_or_else(|| {
-                std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared")
-            });
-        shared.join("meshes").join(rel)
     }
 
     #[test]
@@ -448,11 +438,8 @@ fn nearly_incompressible_material_does_not_lock() {
 #[test]
 fn damaged_scans_discretise_like_intact_ones() {
     use vrprops::mesh::{self, ImportOptions};
-    let shared = std::env::var_os("VRPROPS_SHARED")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"));
     let intact = mesh::load(
-        &shared.join("meshes/spot/spot_triangulated.obj"),
+        &common::spot_obj(),
         &ImportOptions {
             scale: 0.1,
             ..Default::default()
