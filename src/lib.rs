@@ -18,3 +18,4 @@ pub mod fsio;
 pub mod math;
 pub mod mesh;
 pub mod npy;
+pub mod render;

@@ -187,6 +187,31 @@ enum Command {
         #[command(flatten)]
         import: ImportArgs,
     },
+    /// Render a prop at a pose as the D435 colour camera sees it (RGB, optional depth and mask).
+    Render {
+        /// The model (GLB with morph targets, or any mesh).
+        model: PathBuf,
+        /// Object-to-camera rotation as a quaternion qx,qy,qz,qw (normalised here).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_values_t = [0.0, 0.0, 0.0, 1.0])]
+        rotation: Vec<f32>,
+        /// Object-to-camera translation x,y,z in metres (camera frame: x right, y down, z forward).
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_values_t = [0.0, 0.0, 0.5])]
+        translation: Vec<f32>,
+        /// Morph-target weights w1,w2,... in [0, 1].
+        #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+        weights: Vec<f32>,
+        /// Output RGB PNG.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Output 16-bit depth PNG (millimetres).
+        #[arg(long)]
+        depth: Option<PathBuf>,
+        /// Output mask PNG.
+        #[arg(long)]
+        mask: Option<PathBuf>,
+        #[command(flatten)]
+        import: ImportArgs,
+    },
     /// Write a built-in demo object (the paper's box, or a soft sponge) as GLB or PLY.
     DemoObject {
         /// Which object.
@@ -545,6 +570,75 @@ fn run(cli: Cli) -> Result<()> {
             eprintln!(
                 "wrote {} ({} components keep {:.1}% of the variance; reconstruction RMS train {:.3} mm, held-out {:.3} mm; {seconds:.2} s, {:.0} MB working set)",
                 output.display(), pca.components.len(), 100.0 * pca.variance_kept, 1000.0 * pca.train_rms, 1000.0 * pca.held_out_rms, pca.working_bytes as f64 / 1e6
+            );
+        }
+        Command::Render {
+            model,
+            rotation,
+            translation,
+            weights,
+            output,
+            depth,
+            mask,
+            import,
+        } => {
+            if rotation.len() != 4 || translation.len() != 3 {
+                bail!("--rotation takes qx,qy,qz,qw and --translation x,y,z");
+            }
+            let m = load(&model, import)?;
+            let q = nalgebra::Quaternion::new(rotation[3], rotation[0], rotation[1], rotation[2]);
+            if !(q.norm() > 1e-6 && q.norm().is_finite()) {
+                bail!("--rotation {rotation:?} is not a rotation quaternion (qx,qy,qz,qw)");
+            }
+            let pose = vrprops::render::Pose {
+                rotation: vrprops::math::Quat::from_quaternion(q),
+                translation: vrprops::math::Vec3::new(
+                    translation[0],
+                    translation[1],
+                    translation[2],
+                ),
+            };
+            let k = vrprops::camera::Intrinsics::d435_colour();
+            let p = vrprops::render::deform(&m, &weights)?;
+            let f = vrprops::render::render(
+                &m,
+                Some(&p),
+                &pose,
+                &k,
+                &vrprops::render::RenderOptions::default(),
+            )?;
+            let save = |path: &Path, img: image::DynamicImage| -> Result<()> {
+                let mut bytes = Vec::new();
+                img.write_to(
+                    &mut std::io::Cursor::new(&mut bytes),
+                    image::ImageFormat::Png,
+                )?;
+                vrprops::fsio::write_atomic(path, &bytes)
+                    .with_context(|| format!("writing {}", path.display()))
+            };
+            let rgb = image::RgbImage::from_raw(f.width, f.height, f.rgb.clone())
+                .context("frame size")?;
+            save(&output, rgb.into())?;
+            if let Some(d) = depth {
+                let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(
+                    f.width,
+                    f.height,
+                    f.depth.clone(),
+                )
+                .context("frame size")?;
+                save(&d, image::DynamicImage::ImageLuma16(img))?;
+            }
+            if let Some(mk) = mask {
+                let img = image::GrayImage::from_raw(f.width, f.height, f.mask.clone())
+                    .context("frame size")?;
+                save(&mk, img.into())?;
+            }
+            let covered = f.mask.iter().filter(|&&v| v != 0).count();
+            eprintln!(
+                "wrote {} ({}x{}, {covered} object pixels)",
+                output.display(),
+                f.width,
+                f.height
             );
         }
         Command::DemoObject { object, output } => {

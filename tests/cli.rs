@@ -373,3 +373,59 @@ fn artist_rigs_are_validated() {
         !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("moves no vertex")
     );
 }
+
+#[test]
+fn render_writes_rgb_depth_and_mask() {
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("box.glb");
+    assert!(
+        vrprops(&["demo-object", "box", "-o", glb.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let (rgb, depth, mask) = (
+        dir.path().join("rgb.png"),
+        dir.path().join("depth.png"),
+        dir.path().join("mask.png"),
+    );
+    let out = vrprops(&[
+        "render",
+        glb.to_str().unwrap(),
+        "--rotation",
+        "0,0,0,1",
+        "--translation",
+        "0.01,-0.02,0.5",
+        "-o",
+        rgb.to_str().unwrap(),
+        "--depth",
+        depth.to_str().unwrap(),
+        "--mask",
+        mask.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let d = image::open(&depth).unwrap().into_luma16();
+    assert_eq!(d.dimensions(), (848, 480));
+    let centre = vrprops::camera::Intrinsics::d435_colour()
+        .project(&vrprops::math::Vec3::new(0.01, -0.02, 0.475))
+        .unwrap();
+    assert_eq!(
+        d.get_pixel(centre.x.round() as u32, centre.y.round() as u32)[0],
+        475
+    );
+    let m = image::open(&mask).unwrap().into_luma8();
+    assert_eq!(m.get_pixel(0, 0)[0], 0);
+    assert!(image::open(&rgb).unwrap().into_rgb8().dimensions() == (848, 480));
+    let out = vrprops(&[
+        "render",
+        glb.to_str().unwrap(),
+        "--rotation",
+        "0,0,0",
+        "-o",
+        rgb.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("qx,qy,qz,qw"));
+}

@@ -1,0 +1,283 @@
+//! CPU rasteriser for synthetic RGB-D frames: what a depth camera sees of a prop at a pose.
+//!
+//! Pinhole camera from [`crate::camera::Intrinsics`] (distortion applied per vertex), z-buffer,
+//! perspective-correct interpolation, base-colour texture with bilinear filtering or vertex
+//! colours, back faces culled, Lambert + ambient shading in linear light with a movable
+//! directional light. Output: RGB8, depth in u16 millimetres (0 = no object, like the D435) and
+//! the object mask. Pixel centres sit at integer pixel coordinates (OpenCV).
+//!
+//! Frames: `pose` maps the mesh frame to the camera frame (`x_cam = R x + T`, OpenCV camera axes).
+//! Threading: [`render`] runs on the calling thread and allocates only its output; render many
+//! frames in parallel with [`render_batch`].
+
+use crate::camera::Intrinsics;
+use crate::math::{Quat, Vec2, Vec3};
+use crate::mesh::{linear_to_srgb, srgb_to_linear, Mesh};
+use rayon::prelude::*;
+
+/// Errors of rendering.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    /// Unusable input.
+    #[error("cannot render: {0}")]
+    Invalid(String),
+}
+
+/// Object-to-camera pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    /// Rotation (mesh frame to camera frame).
+    pub rotation: Quat,
+    /// Translation, metres, camera frame.
+    pub translation: Vec3,
+}
+
+/// Lighting and background.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderOptions {
+    /// Direction towards the light, camera frame (normalised here).
+    pub light: Vec3,
+    /// Ambient term, fraction of the albedo.
+    pub ambient: f32,
+    /// Diffuse term, fraction of the albedo.
+    pub diffuse: f32,
+    /// Background colour, sRGB 8-bit (a green screen by default).
+    pub background: [u8; 3],
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions {
+            light: Vec3::new(-0.3, -0.6, -1.0),
+            ambient: 0.35,
+            diffuse: 0.75,
+            background: [40, 170, 60],
+        }
+    }
+}
+
+/// A rendered frame, row-major, row 0 at the top.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// RGB8, `3 * width * height` bytes.
+    pub rgb: Vec<u8>,
+    /// Depth, millimetres, 0 where the object is absent.
+    pub depth: Vec<u16>,
+    /// 255 on the object, 0 elsewhere.
+    pub mask: Vec<u8>,
+}
+
+/// Positions of `mesh` deformed by morph-target `weights` (one per target, missing ones 0).
+pub fn deform(mesh: &Mesh, weights: &[f32]) -> Result<Vec<Vec3>, RenderError> {
+    if weights.len() > mesh.morph_targets.len() {
+        return Err(RenderError::Invalid(format!(
+            "{} weights for {} morph targets",
+            weights.len(),
+            mesh.morph_targets.len()
+        )));
+    }
+    if weights.iter().any(|w| !w.is_finite()) {
+        return Err(RenderError::Invalid("a weight is not finite".into()));
+    }
+    let mut p = mesh.positions.clone();
+    for (t, &w) in mesh.morph_targets.iter().zip(weights) {
+        if w != 0.0 {
+            for (q, d) in p.iter_mut().zip(&t.deltas) {
+                *q += d * w;
+            }
+        }
+    }
+    Ok(p)
+}
+
+/// True when some position's render vertices carry different normals (hard edges, as on a box):
+/// such meshes are shaded with face normals, others with smooth normals.
+fn has_hard_edges(mesh: &Mesh) -> bool {
+    let Some(n) = &mesh.normals else { return false };
+    let mut first: Vec<Option<Vec3>> = vec![None; mesh.positions.len()];
+    for (v, &p) in mesh.vertex_position.iter().enumerate() {
+        match first[p as usize] {
+            None => first[p as usize] = Some(n[v]),
+            Some(m) if (m - n[v]).norm() > 1e-3 => return true,
+            _ => {}
+        }
+    }
+    false
+}
+
+/// Renders `mesh` with `positions` (e.g. from [`deform`]; `None`: the mesh's own) at `pose`.
+pub fn render(
+    mesh: &Mesh,
+    positions: Option<&[Vec3]>,
+    pose: &Pose,
+    camera: &Intrinsics,
+    opt: &RenderOptions,
+) -> Result<Frame, RenderError> {
+    camera
+        .validate()
+        .map_err(|e| RenderError::Invalid(e.to_string()))?;
+    let pos = positions.unwrap_or(&mesh.positions);
+    if pos.len() != mesh.positions.len() {
+        return Err(RenderError::Invalid(format!(
+            "{} positions for a mesh of {}",
+            pos.len(),
+            mesh.positions.len()
+        )));
+    }
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut frame = Frame {
+        width: camera.width,
+        height: camera.height,
+        rgb: Vec::new(),
+        depth: vec![0; w * h],
+        mask: vec![0; w * h],
+    };
+    frame.rgb = opt
+        .background
+        .iter()
+        .copied()
+        .cycle()
+        .take(3 * w * h)
+        .collect();
+    let mut zbuf = vec![f32::INFINITY; w * h];
+    let r = pose.rotation;
+    let cam: Vec<Vec3> = pos.iter().map(|p| r * p + pose.translation).collect();
+    let proj: Vec<Option<Vec2>> = cam
+        .iter()
+        .map(|p| if p.z > 1e-3 { camera.project(p) } else { None })
+        .collect();
+    let flat = has_hard_edges(mesh);
+    let smooth: Vec<Vec3> = if flat {
+        Vec::new()
+    } else {
+        let mut acc = vec![Vec3::zeros(); cam.len()];
+        for t in &mesh.triangles {
+            let p = t.map(|v| mesh.vertex_position[v as usize] as usize);
+            let n = (cam[p[1]] - cam[p[0]]).cross(&(cam[p[2]] - cam[p[0]]));
+            for &i in &p {
+                acc[i] += n;
+            }
+        }
+        acc.into_iter()
+            .map(|n| n.try_normalize(1e-30).unwrap_or_else(Vec3::z))
+            .collect()
+    };
+    let light = opt.light.try_normalize(1e-12).unwrap_or_else(|| -Vec3::z());
+    let lin: [f32; 256] = std::array::from_fn(|k| srgb_to_linear(k as f32 / 255.0));
+    let to_srgb8 = |l: f32| (linear_to_srgb(l.clamp(0.0, 1.0)) * 255.0).round() as u8;
+    let texture = mesh.texture.as_ref().zip(mesh.uvs.as_ref());
+    for t in &mesh.triangles {
+        let vi = t.map(|v| v as usize);
+        let pi = vi.map(|v| mesh.vertex_position[v] as usize);
+        let (Some(a), Some(b), Some(c)) = (proj[pi[0]], proj[pi[1]], proj[pi[2]]) else {
+            continue;
+        };
+        let (ca, cb, cc) = (cam[pi[0]], cam[pi[1]], cam[pi[2]]);
+        let face_n = (cb - ca).cross(&(cc - ca));
+        if face_n.dot(&ca) >= 0.0 {
+            continue; // back face (or edge-on)
+        }
+        let area = (b - a).perp(&(c - a));
+        if area.abs() < 1e-12 {
+            continue;
+        }
+        let x0 = a.x.min(b.x).min(c.x).ceil().max(0.0) as i64;
+        let x1 = (a.x.max(b.x).max(c.x).floor() as i64).min(w as i64 - 1);
+        let y0 = a.y.min(b.y).min(c.y).ceil().max(0.0) as i64;
+        let y1 = (a.y.max(b.y).max(c.y).floor() as i64).min(h as i64 - 1);
+        if x0 > x1 || y0 > y1 {
+            continue;
+        }
+        let fnorm = face_n.normalize();
+        let iz = [1.0 / ca.z, 1.0 / cb.z, 1.0 / cc.z];
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let p = Vec2::new(x as f32, y as f32);
+                let l0 = (c - b).perp(&(p - b)) / area;
+                let l1 = (a - c).perp(&(p - c)) / area;
+                let l2 = 1.0 - l0 - l1;
+                if l0 < 0.0 || l1 < 0.0 || l2 < 0.0 {
+                    continue;
+                }
+                // Perspective-correct weights.
+                let (q0, q1, q2) = (l0 * iz[0], l1 * iz[1], l2 * iz[2]);
+                let s = q0 + q1 + q2;
+                let z = 1.0 / s;
+                let idx = y as usize * w + x as usize;
+                if z >= zbuf[idx] {
+                    continue;
+                }
+                zbuf[idx] = z;
+                let (b0, b1, b2) = (q0 / s, q1 / s, q2 / s);
+                let albedo: [f32; 3] = if let Some((tex, uv)) = texture {
+                    let u = uv[vi[0]][0] * b0 + uv[vi[1]][0] * b1 + uv[vi[2]][0] * b2;
+                    let v = uv[vi[0]][1] * b0 + uv[vi[1]][1] * b1 + uv[vi[2]][1] * b2;
+                    tex.sample_bilinear(u, v)
+                        .map(|c| lin[(c * 255.0).round().clamp(0.0, 255.0) as usize])
+                } else if let Some(col) = &mesh.colours {
+                    let (c0, c1, c2) = (col[vi[0]], col[vi[1]], col[vi[2]]);
+                    std::array::from_fn(|k| srgb_to_linear(c0[k] * b0 + c1[k] * b1 + c2[k] * b2))
+                } else {
+                    [0.5; 3]
+                };
+                let n = if flat {
+                    fnorm
+                } else {
+                    (smooth[pi[0]] * b0 + smooth[pi[1]] * b1 + smooth[pi[2]] * b2)
+                        .try_normalize(1e-12)
+                        .unwrap_or(fnorm)
+                };
+                let shade = opt.ambient + opt.diffuse * n.dot(&light).max(0.0);
+                for (out, a) in frame.rgb[3 * idx..3 * idx + 3].iter_mut().zip(albedo) {
+                    *out = to_srgb8(a * shade);
+                }
+                frame.depth[idx] = (z * 1000.0).round().clamp(1.0, 65535.0) as u16;
+                frame.mask[idx] = 255;
+            }
+        }
+    }
+    Ok(frame)
+}
+
+/// One frame to render in a batch.
+#[derive(Debug, Clone)]
+pub struct Job {
+    /// Morph-target weights.
+    pub weights: Vec<f32>,
+    /// Pose.
+    pub pose: Pose,
+}
+
+/// Renders many frames of `mesh` in parallel (rayon), in the order of `jobs`.
+pub fn render_batch(
+    mesh: &Mesh,
+    jobs: &[Job],
+    camera: &Intrinsics,
+    opt: &RenderOptions,
+) -> Result<Vec<Frame>, RenderError> {
+    jobs.par_iter()
+        .map(|j| {
+            let p = deform(mesh, &j.weights)?;
+            render(mesh, Some(&p), &j.pose, camera, opt)
+        })
+        .collect()
+}
+
+impl Frame {
+    /// Mean pixel position of the mask (Eq. 4), `None` if empty.
+    pub fn mask_centroid(&self) -> Option<Vec2> {
+        let (mut sx, mut sy, mut n) = (0f64, 0f64, 0u64);
+        for (i, &m) in self.mask.iter().enumerate() {
+            if m != 0 {
+                sx += (i % self.width as usize) as f64;
+                sy += (i / self.width as usize) as f64;
+                n += 1;
+            }
+        }
+        (n > 0).then(|| Vec2::new((sx / n as f64) as f32, (sy / n as f64) as f32))
+    }
+}
