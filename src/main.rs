@@ -445,8 +445,8 @@ fn run(cli: Cli) -> Result<()> {
                     let m = load(&mesh_path, import)?;
                     let a = vrprops::npy::read(&set)?;
                     let v = m.positions.len();
-                    if a.shape.len() != 3 || a.shape[1] != v || a.shape[2] != 3 {
-                        bail!("{} has shape {:?}; expected [K, {v}, 3] for {}", set.display(), a.shape, mesh_path.display());
+                    if a.shape.len() != 3 || a.shape[0] == 0 || a.shape[1] != v || a.shape[2] != 3 {
+                        bail!("{} has shape {:?}; expected [K, {v}, 3] with K >= 1 for {}", set.display(), a.shape, mesh_path.display());
                     }
                     let rest: Vec<nalgebra::Vector3<f64>> = m.positions.iter().map(|p| p.cast()).collect();
                     let r = match reference { AlignReference::Rest => Reference::Rest, AlignReference::First => Reference::First };

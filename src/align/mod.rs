@@ -375,7 +375,7 @@ pub fn align_set(
     rest: &[V3],
     reference: Reference,
 ) -> Result<(Vec<f32>, Vec<f64>), AlignError> {
-    if v == 0 || set.len() % (3 * v) != 0 || rest.len() != v {
+    if v == 0 || set.is_empty() || set.len() % (3 * v) != 0 || rest.len() != v {
         return Err(AlignError::Invalid(format!(
             "a set of {} values does not hold samples of {v} vertices (the mesh has {})",
             set.len(),
@@ -426,4 +426,22 @@ pub fn align_set(
         rms.push(e);
     }
     Ok((out, rms))
+}
+
+#[cfg(test)]
+mod set_tests {
+    use super::*;
+
+    #[test]
+    fn empty_or_mismatched_sets_are_errors() {
+        let rest = vec![V3::zeros(), V3::x(), V3::y()];
+        assert!(align_set(&[], 3, &rest, Reference::First).is_err());
+        assert!(align_set(&[0.0; 8], 3, &rest, Reference::Rest).is_err());
+        let one: Vec<f32> = rest
+            .iter()
+            .flat_map(|p| [p.x as f32 + 1.0, p.y as f32, p.z as f32])
+            .collect();
+        let (out, rms) = align_set(&one, 3, &rest, Reference::Rest).unwrap();
+        assert!(rms[0] < 1e-6 && (out[0] - 0.0).abs() < 1e-6);
+    }
 }
