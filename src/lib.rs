@@ -19,3 +19,4 @@ pub mod math;
 pub mod mesh;
 pub mod npy;
 pub mod render;
+pub mod vision;

@@ -1,0 +1,137 @@
+//! The shared preprocessing on rendered frames with what real frames have: noise, blur, a colour
+//! cast. The segmentation must match the renderer's mask, the centroid its centroid, and the
+//! adaptive crop must keep the object's apparent size whatever its distance.
+
+use vrprops::camera::Intrinsics;
+use vrprops::math::{Quat, Vec3};
+use vrprops::mesh::demo::DemoObject;
+use vrprops::render::{render, Frame, Pose, RenderOptions};
+use vrprops::vision::{preprocess, CropRule, Palette};
+
+/// Noise (+-12 per channel, deterministic), a 3x3 box blur and a warm colour cast.
+fn degrade(f: &Frame) -> Vec<u8> {
+    let (w, h) = (f.width as usize, f.height as usize);
+    let mut s = 7u64;
+    let noisy: Vec<f32> = f
+        .rgb
+        .iter()
+        .map(|&v| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            v as f32 + ((s >> 40) % 25) as f32 - 12.0
+        })
+        .collect();
+    let cast = [1.08f32, 0.97, 0.9];
+    let mut out = vec![0u8; noisy.len()];
+    for y in 0..h {
+        for x in 0..w {
+            for k in 0..3 {
+                let mut acc = 0.0;
+                let mut n = 0.0;
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let (xx, yy) = (x as i64 + dx, y as i64 + dy);
+                        if xx >= 0 && yy >= 0 && (xx as usize) < w && (yy as usize) < h {
+                            acc += noisy[3 * (yy as usize * w + xx as usize) + k];
+                            n += 1.0;
+                        }
+                    }
+                }
+                out[3 * (y * w + x) + k] = (acc / n * cast[k]).clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn segmentation_matches_the_rendered_mask_under_noise_blur_and_cast() {
+    let k = Intrinsics::d435_colour();
+    let palette = Palette::demo();
+    for (obj, rot) in [
+        (DemoObject::Box, Quat::from_euler_angles(0.5, 0.7, 0.2)),
+        (DemoObject::Sponge, Quat::from_euler_angles(-0.6, 0.3, 1.1)),
+    ] {
+        let pose = Pose {
+            rotation: rot,
+            translation: Vec3::new(0.03, -0.02, 0.5),
+        };
+        let f = render(&obj.mesh(), None, &pose, &k, &RenderOptions::default()).unwrap();
+        let rgb = degrade(&f);
+        let p = preprocess(&rgb, f.width, f.height, &palette, CropRule::Fixed(384), 128).unwrap();
+        // Compare the flattened mask (any class) with the renderer's mask.
+        let truth = f.mask.iter().filter(|&&m| m != 0).count();
+        let mut inter = 0;
+        let mut union = 0;
+        for (i, &m) in f.mask.iter().enumerate() {
+            let ours = palette
+                .classify([rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]])
+                .is_some();
+            let theirs = m != 0;
+            inter += usize::from(ours && theirs);
+            union += usize::from(ours || theirs);
+        }
+        let iou = inter as f64 / union as f64;
+        let c = f.mask_centroid().unwrap();
+        eprintln!(
+            "{obj:?}: IoU {iou:.4} over {truth} object pixels, centroid off by {:.2} px",
+            (p.centroid - c).norm()
+        );
+        assert!(iou > 0.95, "{obj:?}: IoU {iou}");
+        assert!((p.centroid - c).norm() < 2.0);
+        assert_eq!((p.size, p.image.len()), (128, 128 * 128 * 3));
+        // The crop is centred on the object: its centre pixel is painted, its corner is black.
+        let mid = 3 * (64 * 128 + 64);
+        assert_ne!(&p.image[mid..mid + 3], &[0, 0, 0]);
+        assert_eq!(&p.image[..3], &[0, 0, 0]);
+    }
+}
+
+#[test]
+fn adaptive_crop_keeps_the_apparent_size() {
+    let k = Intrinsics::d435_colour();
+    let palette = Palette::demo();
+    let m = DemoObject::Sponge.mesh();
+    let mut fills = Vec::new();
+    for z in [0.35f32, 0.7] {
+        let pose = Pose {
+            rotation: Quat::from_euler_angles(0.2, 0.3, 0.1),
+            translation: Vec3::new(0.0, 0.0, z),
+        };
+        let f = render(&m, None, &pose, &k, &RenderOptions::default()).unwrap();
+        let adaptive = preprocess(
+            &f.rgb,
+            f.width,
+            f.height,
+            &palette,
+            CropRule::Adaptive(1.2),
+            96,
+        )
+        .unwrap();
+        let fixed = preprocess(
+            &f.rgb,
+            f.width,
+            f.height,
+            &palette,
+            CropRule::Fixed(384),
+            96,
+        )
+        .unwrap();
+        let fill = |p: &vrprops::vision::Preprocessed| {
+            p.image.chunks_exact(3).filter(|c| c != &[0, 0, 0]).count() as f64 / (96.0 * 96.0)
+        };
+        fills.push((z, fill(&adaptive), fill(&fixed), adaptive.crop_side));
+    }
+    eprintln!("{fills:?}");
+    let (near, far) = (fills[0], fills[1]);
+    assert!(
+        (near.1 - far.1).abs() < 0.05,
+        "adaptive crops keep the object's share of the image: {near:?} vs {far:?}"
+    );
+    assert!(near.2 > 2.5 * far.2, "fixed crops do not");
+    assert!(
+        near.3 > 1.8 * far.3,
+        "the crop side (scale label) follows the distance"
+    );
+}
