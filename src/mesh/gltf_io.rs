@@ -916,12 +916,7 @@ pub fn write_glb_bytes(mesh: &Mesh) -> Result<Vec<u8>, MeshError> {
         let flat: Vec<f32> = c.iter().flatten().map(|&x| srgb_to_linear(x)).collect();
         attributes.insert("COLOR_0".into(), json!(bin.floats(&flat, "VEC3", nv)));
     }
-    let identity = mesh.positions.len() == nv
-        && mesh
-            .vertex_position
-            .iter()
-            .enumerate()
-            .all(|(i, &p)| i as u32 == p);
+    let identity = mesh.has_identity_position_map();
     if !identity {
         let idx: Vec<f32> = mesh.vertex_position.iter().map(|&p| p as f32).collect();
         attributes.insert(

@@ -309,6 +309,17 @@ impl Mesh {
         self.vertex_position.len()
     }
 
+    /// True when render vertex `i` is position `i` for every `i` (no seams): writers then need
+    /// not store the render-vertex-to-position map.
+    pub fn has_identity_position_map(&self) -> bool {
+        self.positions.len() == self.vertex_position.len()
+            && self
+                .vertex_position
+                .iter()
+                .enumerate()
+                .all(|(i, &p)| i as u32 == p)
+    }
+
     /// The position of each render vertex.
     pub fn render_positions(&self) -> Vec<Vec3> {
         self.vertex_position

@@ -1000,12 +1000,7 @@ pub fn write_ply_bytes(
 ) -> Result<Vec<u8>, MeshError> {
     mesh.validate()?;
     let nv = mesh.render_vertex_count();
-    let identity = mesh.positions.len() == nv
-        && mesh
-            .vertex_position
-            .iter()
-            .enumerate()
-            .all(|(i, &p)| i as u32 == p);
+    let identity = mesh.has_identity_position_map();
     let mut h = String::from("ply\n");
     let _ = writeln!(
         h,
