@@ -19,4 +19,5 @@ pub mod math;
 pub mod mesh;
 pub mod npy;
 pub mod render;
+pub mod rng;
 pub mod vision;

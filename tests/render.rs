@@ -147,3 +147,210 @@ fn textured_mesh_shows_its_texture() {
         (d.iter().min(), d.iter().max())
     );
 }
+
+/// Signed distance (pixels) of `p` from the convex polygon `poly` (counter-clockwise or
+/// clockwise): negative inside.
+fn signed_distance(poly: &[[f64; 2]], p: [f64; 2]) -> f64 {
+    let n = poly.len();
+    let area: f64 = (0..n)
+        .map(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum();
+    let orient = area.signum();
+    let mut inside = true;
+    let mut best = f64::INFINITY;
+    for i in 0..n {
+        let (a, b) = (poly[i], poly[(i + 1) % n]);
+        let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+        let len = (ex * ex + ey * ey).sqrt();
+        let cross = orient * (ex * (p[1] - a[1]) - ey * (p[0] - a[0])) / len;
+        if cross < 0.0 {
+            inside = false;
+        }
+        // Distance to the segment.
+        let t = (((p[0] - a[0]) * ex + (p[1] - a[1]) * ey) / (len * len)).clamp(0.0, 1.0);
+        let (dx, dy) = (p[0] - a[0] - t * ex, p[1] - a[1] - t * ey);
+        best = best.min((dx * dx + dy * dy).sqrt());
+    }
+    if inside {
+        -best
+    } else {
+        best
+    }
+}
+
+fn convex_hull(mut pts: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    pts.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut hull: Vec<[f64; 2]> = Vec::new();
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &[f64; 2]>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
+        for &p in iter {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+#[test]
+fn box_silhouette_and_depth_match_the_analytic_projection() {
+    let m = DemoObject::Box.mesh();
+    let k = Intrinsics::d435_colour();
+    let half = [0.05f64, 0.035, 0.025];
+    for (i, (rot, t)) in [
+        (
+            Quat::from_euler_angles(0.4, 0.6, 0.25),
+            Vec3::new(0.02, -0.01, 0.45),
+        ),
+        (
+            Quat::from_euler_angles(-0.9, 0.2, 1.3),
+            Vec3::new(-0.08, 0.05, 0.7),
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let pose = Pose {
+            rotation: rot,
+            translation: t,
+        };
+        let f = render(&m, None, &pose, &k, &RenderOptions::default()).unwrap();
+        // Projected corners and their convex hull: the analytic silhouette.
+        let r = rot.to_rotation_matrix();
+        let r64 = r.matrix().map(f64::from);
+        let t64 = t.map(f64::from);
+        let mut corners = Vec::new();
+        for sx in [-1.0, 1.0] {
+            for sy in [-1.0, 1.0] {
+                for sz in [-1.0, 1.0] {
+                    let p = nalgebra::Vector3::new(sx * half[0], sy * half[1], sz * half[2]);
+                    let c = r64 * p + t64;
+                    corners.push([
+                        f64::from(k.fx) * c.x / c.z + f64::from(k.cx),
+                        f64::from(k.fy) * c.y / c.z + f64::from(k.cy),
+                    ]);
+                }
+            }
+        }
+        let hull = convex_hull(corners);
+        let (mut checked, mut worst_depth) = (0usize, 0f64);
+        for y in 0..k.height as usize {
+            for x in 0..k.width as usize {
+                let d = signed_distance(&hull, [x as f64, y as f64]);
+                let masked = f.mask[y * 848 + x] != 0;
+                if d < -1.0 {
+                    assert!(
+                        masked,
+                        "pose {i}: pixel ({x}, {y}) {d:.2} px inside is not drawn"
+                    );
+                } else if d > 1.0 {
+                    assert!(
+                        !masked,
+                        "pose {i}: pixel ({x}, {y}) {d:.2} px outside is drawn"
+                    );
+                }
+                if masked {
+                    // Ray-box slab intersection in the box frame: the analytic depth.
+                    let dir_cam = nalgebra::Vector3::new(
+                        (x as f64 - f64::from(k.cx)) / f64::from(k.fx),
+                        (y as f64 - f64::from(k.cy)) / f64::from(k.fy),
+                        1.0,
+                    );
+                    let o = r64.transpose() * (-t64);
+                    let dir = r64.transpose() * dir_cam;
+                    let (mut tn, mut tf) = (f64::NEG_INFINITY, f64::INFINITY);
+                    for a in 0..3 {
+                        let (t1, t2) = ((-half[a] - o[a]) / dir[a], (half[a] - o[a]) / dir[a]);
+                        tn = tn.max(t1.min(t2));
+                        tf = tf.min(t1.max(t2));
+                    }
+                    if tn <= tf {
+                        let err = (f64::from(f.depth[y * 848 + x]) - 1000.0 * tn).abs();
+                        worst_depth = worst_depth.max(err);
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        eprintln!("pose {i}: {checked} depth pixels, worst depth error {worst_depth:.3} mm");
+        assert!(checked > 5000);
+        assert!(
+            worst_depth <= 1.0,
+            "pose {i}: depth off by {worst_depth} mm"
+        );
+    }
+}
+
+#[test]
+fn textured_quad_reproduces_its_texture() {
+    // A fronto-parallel quad that maps its 256x256 texture one texel per pixel, texel centres
+    // on pixel centres, lit with ambient 1 only: the image must be the texture.
+    let k = Intrinsics::d435_colour();
+    let tex = image::imageops::resize(
+        &image::open(common::spot_texture()).unwrap().to_rgb8(),
+        256,
+        256,
+        image::imageops::FilterType::Triangle,
+    );
+    let z = 0.5f32;
+    let (left, top) = (300.0 - 0.5, 100.0 - 0.5);
+    let xw = |px: f32| (px - k.cx) * z / k.fx;
+    let yw = |py: f32| (py - k.cy) * z / k.fy;
+    let (x0, x1, y0, y1) = (xw(left), xw(left + 256.0), yw(top), yw(top + 256.0));
+    let quad = mesh::Mesh {
+        positions: vec![
+            Vec3::new(x0, y0, 0.0),
+            Vec3::new(x1, y0, 0.0),
+            Vec3::new(x1, y1, 0.0),
+            Vec3::new(x0, y1, 0.0),
+        ],
+        vertex_position: vec![0, 1, 2, 3],
+        // Counter-clockwise seen from the camera (at -z in the quad's frame): y is down.
+        triangles: vec![[0, 2, 1], [0, 3, 2]],
+        normals: None,
+        uvs: Some(vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]),
+        colours: None,
+        texture: Some(mesh::Texture { image: tex.clone() }),
+        morph_targets: vec![],
+    };
+    let opt = RenderOptions {
+        ambient: 1.0,
+        diffuse: 0.0,
+        ..RenderOptions::default()
+    };
+    let pose = Pose {
+        rotation: Quat::identity(),
+        translation: Vec3::new(0.0, 0.0, z),
+    };
+    let f = render(&quad, None, &pose, &k, &opt).unwrap();
+    let mut se = 0f64;
+    for v in 0..256u32 {
+        for u in 0..256u32 {
+            let p = px(&f, 300 + u as usize, 100 + v as usize);
+            let t = tex.get_pixel(u, v).0;
+            for c in 0..3 {
+                se += (f64::from(p[c]) - f64::from(t[c])).powi(2);
+            }
+        }
+    }
+    let mse = se / (256.0 * 256.0 * 3.0);
+    let psnr = 10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10();
+    eprintln!("textured quad: MSE {mse:.4}, PSNR {psnr:.1} dB");
+    assert!(psnr > 45.0, "PSNR {psnr} dB");
+    assert_eq!(f.depth[(100 + 128) * 848 + 300 + 128], 500);
+}

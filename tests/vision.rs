@@ -6,7 +6,12 @@ use vrprops::camera::Intrinsics;
 use vrprops::math::{Quat, Vec3};
 use vrprops::mesh::demo::DemoObject;
 use vrprops::render::{render, Frame, Pose, RenderOptions};
-use vrprops::vision::{preprocess, CropRule, Palette};
+use vrprops::vision::{
+    calibrate_from_frame, calibrate_from_mesh, preprocess, segment, CalibrateOptions, Classifier,
+    CropRule, Palette,
+};
+
+mod common;
 
 /// Noise (+-12 per channel, deterministic), a 3x3 box blur and a warm colour cast.
 fn degrade(f: &Frame) -> Vec<u8> {
@@ -45,53 +50,123 @@ fn degrade(f: &Frame) -> Vec<u8> {
     out
 }
 
-#[test]
-fn segmentation_matches_the_rendered_mask_under_noise_blur_and_cast() {
-    let k = Intrinsics::d435_colour();
-    let palette = Palette::demo();
-    for (obj, rot) in [
-        (DemoObject::Box, Quat::from_euler_angles(0.5, 0.7, 0.2)),
-        (DemoObject::Sponge, Quat::from_euler_angles(-0.6, 0.3, 1.1)),
-    ] {
-        let pose = Pose {
-            rotation: rot,
-            translation: Vec3::new(0.03, -0.02, 0.5),
-        };
-        let f = render(&obj.mesh(), None, &pose, &k, &RenderOptions::default()).unwrap();
-        let rgb = degrade(&f);
-        let p = preprocess(&rgb, f.width, f.height, &palette, CropRule::Fixed(384), 128).unwrap();
-        // Compare the flattened mask (any class) with the renderer's mask.
-        let truth = f.mask.iter().filter(|&&m| m != 0).count();
-        let mut inter = 0;
-        let mut union = 0;
-        for (i, &m) in f.mask.iter().enumerate() {
-            let ours = palette
-                .classify([rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]])
-                .is_some();
-            let theirs = m != 0;
-            inter += usize::from(ours && theirs);
-            union += usize::from(ours || theirs);
-        }
-        let iou = inter as f64 / union as f64;
-        let c = f.mask_centroid().unwrap();
-        eprintln!(
-            "{obj:?}: IoU {iou:.4} over {truth} object pixels, centroid off by {:.2} px",
-            (p.centroid - c).norm()
-        );
-        assert!(iou > 0.95, "{obj:?}: IoU {iou}");
-        assert!((p.centroid - c).norm() < 2.0);
-        assert_eq!((p.size, p.image.len()), (128, 128 * 128 * 3));
-        // The crop is centred on the object: its centre pixel is painted, its corner is black.
-        let mid = 3 * (64 * 128 + 64);
-        assert_ne!(&p.image[mid..mid + 3], &[0, 0, 0]);
-        assert_eq!(&p.image[..3], &[0, 0, 0]);
+fn iou(a: &[u8], b: &[u8]) -> f64 {
+    let (mut inter, mut union) = (0usize, 0usize);
+    for (&x, &y) in a.iter().zip(b) {
+        inter += usize::from(x != 0 && y != 0);
+        union += usize::from(x != 0 || y != 0);
     }
+    inter as f64 / union.max(1) as f64
+}
+
+fn spot() -> vrprops::mesh::Mesh {
+    vrprops::mesh::load(
+        &common::spot_obj(),
+        &vrprops::mesh::ImportOptions {
+            scale: 0.12,
+            recentre: true,
+            texture: Some(common::spot_texture()),
+        },
+    )
+    .unwrap()
+    .mesh
+}
+
+#[test]
+fn segmentation_matches_the_rendered_mask_under_noise_blur_cast_and_light() {
+    let k = Intrinsics::d435_colour();
+    let demo = Classifier::new(&Palette::demo()).unwrap();
+    let spot = spot();
+    let spot_palette = calibrate_from_mesh(&spot, &CalibrateOptions::default()).unwrap();
+    eprintln!("spot palette: {:?}", spot_palette.palette.classes);
+    let spot_cls = Classifier::new(&spot_palette.palette).unwrap();
+    let lights = [
+        RenderOptions::default(),
+        RenderOptions {
+            light: Vec3::new(0.7, 0.2, -0.5),
+            ambient: 0.25,
+            diffuse: 0.9,
+            light_colour: [1.05, 1.0, 0.85],
+            ..RenderOptions::default()
+        },
+    ];
+    for (obj, mesh, cls, rot) in [
+        (
+            "box",
+            DemoObject::Box.mesh(),
+            &demo,
+            Quat::from_euler_angles(0.5, 0.7, 0.2),
+        ),
+        (
+            "sponge",
+            DemoObject::Sponge.mesh(),
+            &demo,
+            Quat::from_euler_angles(-0.6, 0.3, 1.1),
+        ),
+        (
+            "spot",
+            spot.clone(),
+            &spot_cls,
+            Quat::from_euler_angles(0.3, 2.2, 0.4),
+        ),
+    ] {
+        for light in &lights {
+            let pose = Pose {
+                rotation: rot,
+                translation: Vec3::new(0.03, -0.02, 0.5),
+            };
+            let f = render(&mesh, None, &pose, &k, light).unwrap();
+            let rgb = degrade(&f);
+            let p = preprocess(&rgb, f.width, f.height, cls, CropRule::Fixed(384), 128).unwrap();
+            let ours = segment(&rgb, cls);
+            let iou = iou(&ours, &f.mask);
+            let c = f.mask_centroid().unwrap();
+            let truth = f.mask.iter().filter(|&&m| m != 0).count();
+            eprintln!(
+                "{obj}: IoU {iou:.4} over {truth} object pixels, centroid off by {:.2} px",
+                (p.centroid - c).norm()
+            );
+            assert!(iou > 0.98, "{obj}: IoU {iou}");
+            assert!((p.centroid - c).norm() < 1.0);
+            assert_eq!((p.size, p.image.len()), (128, 128 * 128 * 3));
+            // The crop is centred on the object: its centre pixel is painted, its corner black.
+            let mid = 3 * (64 * 128 + 64);
+            assert_ne!(&p.image[mid..mid + 3], &[0, 0, 0]);
+            assert_eq!(&p.image[..3], &[0, 0, 0]);
+        }
+    }
+}
+
+#[test]
+fn a_palette_calibrated_from_a_frame_segments_the_object() {
+    let k = Intrinsics::d435_colour();
+    let spot = spot();
+    let pose = Pose {
+        rotation: Quat::from_euler_angles(0.1, 2.6, 0.2),
+        translation: Vec3::new(0.0, 0.0, 0.45),
+    };
+    let f = render(&spot, None, &pose, &k, &RenderOptions::default()).unwrap();
+    let rgb = degrade(&f);
+    let cal =
+        calibrate_from_frame(&rgb, f.width, f.height, None, &CalibrateOptions::default()).unwrap();
+    eprintln!("from frame: {:?}", cal.palette.classes);
+    let cls = Classifier::new(&cal.palette).unwrap();
+    // A different view of the same object.
+    let pose2 = Pose {
+        rotation: Quat::from_euler_angles(-0.4, 1.0, 0.3),
+        translation: Vec3::new(0.05, 0.02, 0.6),
+    };
+    let f2 = render(&spot, None, &pose2, &k, &RenderOptions::default()).unwrap();
+    let rgb2 = degrade(&f2);
+    let iou = iou(&segment(&rgb2, &cls), &f2.mask);
+    eprintln!("IoU with the frame-calibrated palette: {iou:.4}");
+    assert!(iou > 0.97, "{iou}");
 }
 
 #[test]
 fn adaptive_crop_keeps_the_apparent_size() {
     let k = Intrinsics::d435_colour();
-    let palette = Palette::demo();
+    let palette = Classifier::new(&Palette::demo()).unwrap();
     let m = DemoObject::Sponge.mesh();
     let mut fills = Vec::new();
     for z in [0.35f32, 0.7] {

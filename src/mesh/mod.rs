@@ -538,32 +538,41 @@ impl Mesh {
 impl Texture {
     /// Bilinear sample at `(u, v)` (glTF convention, repeat wrapping), sRGB `[0, 1]`.
     pub fn sample_bilinear(&self, u: f32, v: f32) -> [f32; 3] {
-        let (w, h) = (self.image.width() as i64, self.image.height() as i64);
-        if w == 0 || h == 0 {
+        let (w, h) = (self.image.width() as usize, self.image.height() as usize);
+        if w == 0 || h == 0 || !u.is_finite() || !v.is_finite() {
             return [0.0; 3];
         }
         let x = u.rem_euclid(1.0) * w as f32 - 0.5;
         let y = v.rem_euclid(1.0) * h as f32 - 0.5;
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = (x - x0, y - y0);
-        let (x0, y0) = (x0 as i64, y0 as i64);
-        let px = |xi: i64, yi: i64| {
-            let p = self
-                .image
-                .get_pixel(xi.rem_euclid(w) as u32, yi.rem_euclid(h) as u32);
-            [p[0] as f32, p[1] as f32, p[2] as f32]
+        let (xf, yf) = (x.floor(), y.floor());
+        let (fx, fy) = (x - xf, y - yf);
+        // Repeat wrapping: floor is in [-1, w - 1], so one conditional add/wrap suffices.
+        let wrap = |i: f32, n: usize| -> (usize, usize) {
+            let i = i as i64;
+            let a = if i < 0 {
+                n - 1
+            } else {
+                (i as usize).min(n - 1)
+            };
+            let b = if a + 1 >= n { 0 } else { a + 1 };
+            (a, b)
         };
-        let (a, b, c, d) = (
-            px(x0, y0),
-            px(x0 + 1, y0),
-            px(x0, y0 + 1),
-            px(x0 + 1, y0 + 1),
-        );
+        let (x0, x1) = wrap(xf, w);
+        let (y0, y1) = wrap(yf, h);
+        let raw = self.image.as_raw();
+        let px = |xi: usize, yi: usize| -> [f32; 3] {
+            let o = 3 * (yi * w + xi);
+            match raw.get(o..o + 3) {
+                Some(p) => [f32::from(p[0]), f32::from(p[1]), f32::from(p[2])],
+                None => [0.0; 3],
+            }
+        };
+        let (a, b, c, d) = (px(x0, y0), px(x1, y0), px(x0, y1), px(x1, y1));
         let mut out = [0.0; 3];
         for i in 0..3 {
             let top = a[i] + (b[i] - a[i]) * fx;
             let bot = c[i] + (d[i] - c[i]) * fx;
-            out[i] = (top + (bot - top) * fy) / 255.0;
+            out[i] = (top + (bot - top) * fy) * (1.0 / 255.0);
         }
         out
     }

@@ -43,6 +43,8 @@ pub struct RenderOptions {
     pub diffuse: f32,
     /// Background colour, sRGB 8-bit (a green screen by default).
     pub background: [u8; 3],
+    /// Colour of the light, linear RGB multipliers of ambient and diffuse (white: `[1, 1, 1]`).
+    pub light_colour: [f32; 3],
 }
 
 impl Default for RenderOptions {
@@ -52,6 +54,7 @@ impl Default for RenderOptions {
             ambient: 0.35,
             diffuse: 0.75,
             background: [40, 170, 60],
+            light_colour: [1.0; 3],
         }
     }
 }
@@ -109,7 +112,38 @@ fn has_hard_edges(mesh: &Mesh) -> bool {
     false
 }
 
+/// sRGB 8-bit level to linear `[0, 1]`.
+fn srgb8_to_linear_table() -> &'static [f32; 256] {
+    static T: std::sync::OnceLock<[f32; 256]> = std::sync::OnceLock::new();
+    T.get_or_init(|| std::array::from_fn(|k| srgb_to_linear(k as f32 / 255.0)))
+}
+
+/// Entries of the linear-to-sRGB8 table: fine enough that the result is the correctly rounded
+/// level or its neighbour (the sRGB curve's steepest slope is 12.92 at 0).
+const TO_SRGB_STEPS: usize = 1 << 14;
+
+/// Linear `[0, 1]` (index `l * (TO_SRGB_STEPS - 1)`) to sRGB 8-bit.
+fn linear_to_srgb8_table() -> &'static [u8] {
+    static T: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    T.get_or_init(|| {
+        (0..TO_SRGB_STEPS)
+            .map(|i| {
+                let l = i as f32 / (TO_SRGB_STEPS - 1) as f32;
+                (linear_to_srgb(l) * 255.0).round().clamp(0.0, 255.0) as u8
+            })
+            .collect()
+    })
+}
+
+#[inline]
+fn to_srgb8(table: &[u8], l: f32) -> u8 {
+    let i = (l.clamp(0.0, 1.0) * (TO_SRGB_STEPS - 1) as f32 + 0.5) as usize;
+    table.get(i).copied().unwrap_or(255)
+}
+
 /// Renders `mesh` with `positions` (e.g. from [`deform`]; `None`: the mesh's own) at `pose`.
+///
+/// Allocates the frame; use [`render_into`] to reuse one.
 pub fn render(
     mesh: &Mesh,
     positions: Option<&[Vec3]>,
@@ -117,6 +151,30 @@ pub fn render(
     camera: &Intrinsics,
     opt: &RenderOptions,
 ) -> Result<Frame, RenderError> {
+    let mut frame = Frame {
+        width: 0,
+        height: 0,
+        rgb: Vec::new(),
+        depth: Vec::new(),
+        mask: Vec::new(),
+    };
+    let mut zbuf = Vec::new();
+    render_into(mesh, positions, pose, camera, opt, &mut frame, &mut zbuf)?;
+    Ok(frame)
+}
+
+/// Renders into `frame` (resized to the camera's image size), reusing its buffers and the
+/// z-buffer scratch `zbuf` (camera-frame z per pixel, metres), so that a loop allocates nothing
+/// per frame but small per-vertex arrays.
+pub fn render_into(
+    mesh: &Mesh,
+    positions: Option<&[Vec3]>,
+    pose: &Pose,
+    camera: &Intrinsics,
+    opt: &RenderOptions,
+    frame: &mut Frame,
+    zbuf: &mut Vec<f32>,
+) -> Result<(), RenderError> {
     camera
         .validate()
         .map_err(|e| RenderError::Invalid(e.to_string()))?;
@@ -129,21 +187,18 @@ pub fn render(
         )));
     }
     let (w, h) = (camera.width as usize, camera.height as usize);
-    let mut frame = Frame {
-        width: camera.width,
-        height: camera.height,
-        rgb: Vec::new(),
-        depth: vec![0; w * h],
-        mask: vec![0; w * h],
-    };
-    frame.rgb = opt
-        .background
-        .iter()
-        .copied()
-        .cycle()
-        .take(3 * w * h)
-        .collect();
-    let mut zbuf = vec![f32::INFINITY; w * h];
+    frame.width = camera.width;
+    frame.height = camera.height;
+    frame.rgb.resize(3 * w * h, 0);
+    for px in frame.rgb.chunks_exact_mut(3) {
+        px.copy_from_slice(&opt.background);
+    }
+    frame.depth.clear();
+    frame.depth.resize(w * h, 0);
+    frame.mask.clear();
+    frame.mask.resize(w * h, 0);
+    zbuf.clear();
+    zbuf.resize(w * h, f32::INFINITY);
     let r = pose.rotation;
     let cam: Vec<Vec3> = pos.iter().map(|p| r * p + pose.translation).collect();
     let proj: Vec<Option<Vec2>> = cam
@@ -167,9 +222,18 @@ pub fn render(
             .collect()
     };
     let light = opt.light.try_normalize(1e-12).unwrap_or_else(|| -Vec3::z());
-    let lin: [f32; 256] = std::array::from_fn(|k| srgb_to_linear(k as f32 / 255.0));
-    let to_srgb8 = |l: f32| (linear_to_srgb(l.clamp(0.0, 1.0)) * 255.0).round() as u8;
+    let lin = srgb8_to_linear_table();
+    let out_table = linear_to_srgb8_table();
     let texture = mesh.texture.as_ref().zip(mesh.uvs.as_ref());
+    // Vertex colours interpolated in linear light.
+    let colours: Option<Vec<[f32; 3]>> = if texture.is_some() {
+        None
+    } else {
+        mesh.colours
+            .as_ref()
+            .map(|c| c.iter().map(|c| c.map(srgb_to_linear)).collect())
+    };
+    let lc = opt.light_colour;
     for t in &mesh.triangles {
         let vi = t.map(|v| v as usize);
         let pi = vi.map(|v| mesh.vertex_position[v] as usize);
@@ -194,11 +258,12 @@ pub fn render(
         }
         let fnorm = face_n.normalize();
         let iz = [1.0 / ca.z, 1.0 / cb.z, 1.0 / cc.z];
+        let inv_area = 1.0 / area;
         for y in y0..=y1 {
             for x in x0..=x1 {
                 let p = Vec2::new(x as f32, y as f32);
-                let l0 = (c - b).perp(&(p - b)) / area;
-                let l1 = (a - c).perp(&(p - c)) / area;
+                let l0 = (c - b).perp(&(p - b)) * inv_area;
+                let l1 = (a - c).perp(&(p - c)) * inv_area;
                 let l2 = 1.0 - l0 - l1;
                 if l0 < 0.0 || l1 < 0.0 || l2 < 0.0 {
                     continue;
@@ -217,10 +282,10 @@ pub fn render(
                     let u = uv[vi[0]][0] * b0 + uv[vi[1]][0] * b1 + uv[vi[2]][0] * b2;
                     let v = uv[vi[0]][1] * b0 + uv[vi[1]][1] * b1 + uv[vi[2]][1] * b2;
                     tex.sample_bilinear(u, v)
-                        .map(|c| lin[(c * 255.0).round().clamp(0.0, 255.0) as usize])
-                } else if let Some(col) = &mesh.colours {
+                        .map(|c| lin[((c * 255.0 + 0.5) as usize).min(255)])
+                } else if let Some(col) = &colours {
                     let (c0, c1, c2) = (col[vi[0]], col[vi[1]], col[vi[2]]);
-                    std::array::from_fn(|k| srgb_to_linear(c0[k] * b0 + c1[k] * b1 + c2[k] * b2))
+                    std::array::from_fn(|k| c0[k] * b0 + c1[k] * b1 + c2[k] * b2)
                 } else {
                     [0.5; 3]
                 };
@@ -232,15 +297,15 @@ pub fn render(
                         .unwrap_or(fnorm)
                 };
                 let shade = opt.ambient + opt.diffuse * n.dot(&light).max(0.0);
-                for (out, a) in frame.rgb[3 * idx..3 * idx + 3].iter_mut().zip(albedo) {
-                    *out = to_srgb8(a * shade);
+                for k in 0..3 {
+                    frame.rgb[3 * idx + k] = to_srgb8(out_table, albedo[k] * shade * lc[k]);
                 }
                 frame.depth[idx] = (z * 1000.0).round().clamp(1.0, 65535.0) as u16;
                 frame.mask[idx] = 255;
             }
         }
     }
-    Ok(frame)
+    Ok(())
 }
 
 /// One frame to render in a batch.
