@@ -12,6 +12,7 @@
 pub mod align;
 pub mod blendshape;
 pub mod camera;
+pub mod dataset;
 pub mod fem;
 pub mod ffi;
 pub mod fsio;

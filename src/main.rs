@@ -212,6 +212,63 @@ enum Command {
         #[command(flatten)]
         import: ImportArgs,
     },
+    /// Find the object's colour classes (the preprocessing palette) by clustering the colours of
+    /// its texture or vertex colours, or of a captured frame; write it as JSON and a swatch PNG
+    /// (top: the colour under full light, bottom: the paint of flattened images).
+    Palette {
+        /// The model (its texture or vertex colours are clustered); not needed with --frame.
+        model: Option<PathBuf>,
+        /// Calibrate from this RGB frame of the real object in front of the green screen.
+        #[arg(long)]
+        frame: Option<PathBuf>,
+        /// With --frame: a mask PNG of the object's pixels (default: not the border's colour).
+        #[arg(long, requires = "frame")]
+        mask: Option<PathBuf>,
+        /// Most classes.
+        #[arg(long, default_value_t = 8)]
+        max_classes: usize,
+        /// Output palette JSON.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Output swatch PNG.
+        #[arg(long)]
+        swatch: Option<PathBuf>,
+        /// Seed of the colour sampling.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        import: ImportArgs,
+    },
+    /// Segment, flatten, crop and resize one RGB frame with a palette: the network's input, as
+    /// training and tracking make it.
+    Preprocess {
+        /// The RGB frame (PNG/JPEG).
+        image: PathBuf,
+        /// The palette JSON (from `vrprops palette`).
+        #[arg(long)]
+        palette: PathBuf,
+        /// Crop rule: adaptive:FACTOR (default adaptive:1.3) or fixed:PIXELS (the paper: fixed:384).
+        #[arg(long, default_value = "adaptive:1.3")]
+        crop: String,
+        /// Network input side, pixels.
+        #[arg(long, default_value_t = 128)]
+        size: u32,
+        /// Output crop PNG.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Output full-frame mask PNG.
+        #[arg(long)]
+        mask: Option<PathBuf>,
+    },
+    /// Render a synthetic training set (random pose and shape, domain randomisation, shared
+    /// preprocessing): meta.json, images.npy, labels.npy, poses.npy. `dataset merge` joins shards.
+    #[command(args_conflicts_with_subcommands = true)]
+    Dataset {
+        #[command(subcommand)]
+        action: Option<DatasetAction>,
+        #[command(flatten)]
+        args: Box<DatasetArgs>,
+    },
     /// Write a built-in demo object (the paper's box, or a soft sponge) as GLB or PLY.
     DemoObject {
         /// Which object.
@@ -220,6 +277,110 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct DatasetArgs {
+    /// The model: model.glb from `vrprops blendshapes` (a mean mesh with pc1+, pc1-, ...), or
+    /// any mesh (a rigid prop).
+    model: Option<PathBuf>,
+    /// Output directory.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Samples in the whole dataset.
+    #[arg(long, default_value_t = 1000)]
+    count: u64,
+    /// Seed: the same seed gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Settings (TOML, every key optional; see README).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Make only part i of N (zero-based), e.g. 0/4; join the parts with `dataset merge`.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Finish an interrupted run in the same directory.
+    #[arg(long)]
+    resume: bool,
+    /// Also write preview.png beside the dataset: N raw frames next to their network inputs.
+    #[arg(long)]
+    preview: Option<u64>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Progress display.
+    #[arg(long, value_enum, default_value_t = Progress::Bar)]
+    progress: Progress,
+    #[command(flatten)]
+    import: ImportArgs,
+}
+
+#[derive(Subcommand)]
+enum DatasetAction {
+    /// Join shard directories (all of one dataset) into one.
+    Merge {
+        /// The shard directories.
+        #[arg(required = true)]
+        parts: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+}
+
+fn save_png(path: &Path, img: image::DynamicImage) -> Result<()> {
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )?;
+    vrprops::fsio::write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+fn parse_crop(s: &str) -> Result<vrprops::vision::CropRule> {
+    use vrprops::vision::CropRule;
+    match s.split_once(':') {
+        Some(("adaptive", f)) => Ok(CropRule::Adaptive(
+            f.parse()
+                .with_context(|| format!("--crop {s}: bad factor"))?,
+        )),
+        Some(("fixed", p)) => Ok(CropRule::Fixed(
+            p.parse().with_context(|| format!("--crop {s}: bad side"))?,
+        )),
+        _ => bail!("--crop {s}: use adaptive:FACTOR or fixed:PIXELS"),
+    }
+}
+
+fn progress_reporter(
+    stage: &'static str,
+    total: u64,
+    mode: Progress,
+) -> (indicatif::ProgressBar, impl Fn(u64, u64)) {
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{stage} [{{bar:40}}] {{pos}}/{{len}}, {{per_sec}}, ETA {{eta}}"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    if mode != Progress::Bar {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let t0 = std::time::Instant::now();
+    let b = bar.clone();
+    let f = move |done: u64, total: u64| {
+        b.set_position(done);
+        if mode == Progress::Json {
+            let el = t0.elapsed().as_secs_f64();
+            let frac = done as f64 / total.max(1) as f64;
+            let eta = if done > 0 { el / frac - el } else { f64::NAN };
+            println!(
+                "{}",
+                serde_json::json!({"stage": stage, "fraction": frac, "done": done, "total": total, "eta_s": if eta.is_finite() { Some(eta) } else { None }})
+            );
+        }
+    };
+    (bar, f)
 }
 
 fn load(path: &Path, import: ImportArgs) -> Result<mesh::Mesh> {
@@ -607,15 +768,7 @@ fn run(cli: Cli) -> Result<()> {
                 &k,
                 &vrprops::render::RenderOptions::default(),
             )?;
-            let save = |path: &Path, img: image::DynamicImage| -> Result<()> {
-                let mut bytes = Vec::new();
-                img.write_to(
-                    &mut std::io::Cursor::new(&mut bytes),
-                    image::ImageFormat::Png,
-                )?;
-                vrprops::fsio::write_atomic(path, &bytes)
-                    .with_context(|| format!("writing {}", path.display()))
-            };
+            let save = save_png;
             let rgb = image::RgbImage::from_raw(f.width, f.height, f.rgb.clone())
                 .context("frame size")?;
             save(&output, rgb.into())?;
@@ -641,6 +794,179 @@ fn run(cli: Cli) -> Result<()> {
                 f.height
             );
         }
+        Command::Palette {
+            model,
+            frame,
+            mask,
+            max_classes,
+            output,
+            swatch,
+            seed,
+            import,
+        } => {
+            use vrprops::vision::{calibrate_from_frame, calibrate_from_mesh, CalibrateOptions};
+            let opt = CalibrateOptions {
+                max_classes,
+                seed,
+                ..CalibrateOptions::default()
+            };
+            let cal = match (&frame, &model) {
+                (Some(f), _) => {
+                    let img = image::open(f)
+                        .with_context(|| format!("reading {}", f.display()))?
+                        .to_rgb8();
+                    let m = match &mask {
+                        Some(p) => Some(
+                            image::open(p)
+                                .with_context(|| format!("reading {}", p.display()))?
+                                .to_luma8()
+                                .into_raw(),
+                        ),
+                        None => None,
+                    };
+                    calibrate_from_frame(
+                        img.as_raw(),
+                        img.width(),
+                        img.height(),
+                        m.as_deref(),
+                        &opt,
+                    )?
+                }
+                (None, Some(m)) => calibrate_from_mesh(&load(m, import)?, &opt)?,
+                (None, None) => bail!("give a MODEL or --frame RGB.png"),
+            };
+            for w in &cal.warnings {
+                eprintln!("warning: {w}");
+            }
+            for (c, share) in cal.palette.classes.iter().zip(&cal.shares) {
+                eprintln!(
+                    "class '{}': albedo #{:02x}{:02x}{:02x}, {:.1}% of the samples, tolerance {:.0} deg",
+                    c.name, c.albedo[0], c.albedo[1], c.albedo[2], 100.0 * share, c.tolerance_deg
+                );
+            }
+            vrprops::fsio::write_atomic(
+                &output,
+                serde_json::to_string_pretty(&cal.palette)?.as_bytes(),
+            )
+            .with_context(|| format!("writing {}", output.display()))?;
+            if let Some(sw) = swatch {
+                save_png(&sw, vrprops::vision::swatch(&cal.palette).into())?;
+            }
+            println!("{}", serde_json::to_string(&cal)?);
+        }
+        Command::Preprocess {
+            image: img_path,
+            palette,
+            crop,
+            size,
+            output,
+            mask,
+        } => {
+            let pal: vrprops::vision::Palette = serde_json::from_slice(
+                &std::fs::read(&palette)
+                    .with_context(|| format!("reading {}", palette.display()))?,
+            )
+            .with_context(|| format!("{}: not a palette JSON", palette.display()))?;
+            let cls = vrprops::vision::Classifier::new(&pal)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", palette.display()))?;
+            let img = image::open(&img_path)
+                .with_context(|| format!("reading {}", img_path.display()))?
+                .to_rgb8();
+            let rule = parse_crop(&crop)?;
+            let p = vrprops::vision::preprocess(
+                img.as_raw(),
+                img.width(),
+                img.height(),
+                &cls,
+                rule,
+                size,
+            )?;
+            save_png(
+                &output,
+                image::RgbImage::from_raw(size, size, p.image.clone())
+                    .context("crop size")?
+                    .into(),
+            )?;
+            if let Some(m) = mask {
+                let seg = vrprops::vision::segment(img.as_raw(), &cls);
+                save_png(
+                    &m,
+                    image::GrayImage::from_raw(img.width(), img.height(), seg)
+                        .context("mask size")?
+                        .into(),
+                )?;
+            }
+            println!(
+                "{}",
+                serde_json::json!({"centroid": [p.centroid.x, p.centroid.y], "crop_side": p.crop_side, "object_pixels": p.object_pixels})
+            );
+        }
+        Command::Dataset { action, args } => match action {
+            Some(DatasetAction::Merge { parts, output }) => {
+                let m = vrprops::dataset::merge(&parts, &output)?;
+                eprintln!(
+                    "merged {} shards into {} ({} samples)",
+                    parts.len(),
+                    output.display(),
+                    m.count
+                );
+            }
+            None => {
+                let DatasetArgs {
+                    model,
+                    output,
+                    count,
+                    seed,
+                    config,
+                    shard,
+                    resume,
+                    preview,
+                    threads,
+                    progress,
+                    import,
+                } = *args;
+                let (Some(model), Some(output)) = (model, output) else {
+                    bail!("give the MODEL and -o DIR (or `dataset merge PARTS.. -o DIR`)");
+                };
+                if let Some(t) = threads {
+                    rayon::ThreadPoolBuilder::new()
+                        .num_threads(t)
+                        .build_global()
+                        .context("setting --threads")?;
+                }
+                let cfg = match &config {
+                    Some(p) => vrprops::dataset::DatasetConfig::from_toml(p)?,
+                    None => vrprops::dataset::DatasetConfig::default(),
+                };
+                let m = load(&model, import)?;
+                let shard = shard
+                    .as_deref()
+                    .map(vrprops::dataset::Shard::parse)
+                    .transpose()?;
+                let g = vrprops::dataset::Generator::new(&m, &cfg, seed)?;
+                let n = shard.map_or(count, |s| {
+                    let r = s.range(count);
+                    r.end - r.start
+                });
+                let (bar, report) = progress_reporter("dataset", n, progress);
+                let r =
+                    vrprops::dataset::write_dataset(&g, count, &output, shard, resume, &report)?;
+                bar.finish_and_clear();
+                if let Some(k) = preview {
+                    let sheet = vrprops::dataset::preview_sheet(&g, k.min(64), 160)?;
+                    save_png(&output.join("preview.png"), sheet.into())?;
+                }
+                eprintln!(
+                    "wrote {} ({} samples, {} resumed, {:.1} samples/s, {} parameters)",
+                    output.display(),
+                    r.samples,
+                    r.resumed,
+                    r.samples_per_second,
+                    g.parameter_names().len()
+                );
+                println!("{}", serde_json::to_string(&r)?);
+            }
+        },
         Command::DemoObject { object, output } => {
             let d = match object {
                 DemoName::Box => DemoObject::Box,

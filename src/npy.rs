@@ -55,6 +55,11 @@ const MAGIC: &[u8] = b"\x93NUMPY";
 /// The format 1.0 header of an f32 C-order array of `shape` (padded to 64 bytes, as numpy
 /// does); the data, `4 * product(shape)` bytes, follows it.
 pub fn header(shape: &[usize]) -> Vec<u8> {
+    header_dtype("<f4", shape)
+}
+
+/// The format 1.0 header of a C-order array of dtype `descr` (`<f4`, `|u1`) and `shape`.
+pub fn header_dtype(descr: &str, shape: &[usize]) -> Vec<u8> {
     let dims = match shape.len() {
         1 => format!("({},)", shape[0]),
         _ => format!(
@@ -66,7 +71,7 @@ pub fn header(shape: &[usize]) -> Vec<u8> {
                 .join(", ")
         ),
     };
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {dims}, }}");
+    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {dims}, }}");
     let total = MAGIC.len() + 2 + 2 + header.len() + 1;
     header.extend(std::iter::repeat_n(' ', (64 - total % 64) % 64));
     header.push('\n');
@@ -115,6 +120,63 @@ pub fn read(path: &Path) -> Result<ArrayF32, NpyError> {
 
 /// Decodes a `.npy` held in `bytes`; `path` names it in messages.
 pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<ArrayF32, NpyError> {
+    let (shape, end) = parse(bytes, path, Dtype::F32)?;
+    let data = bytes[end..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    Ok(ArrayF32 { shape, data })
+}
+
+/// A dense u8 array in C order (images).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArrayU8 {
+    /// Extent of each axis.
+    pub shape: Vec<usize>,
+    /// `shape.iter().product()` values, last axis fastest.
+    pub data: Vec<u8>,
+}
+
+/// Decodes a `.npy` of dtype `|u1` held in `bytes`.
+pub fn u8_from_bytes(bytes: &[u8], path: &Path) -> Result<ArrayU8, NpyError> {
+    let (shape, end) = parse(bytes, path, Dtype::U8)?;
+    Ok(ArrayU8 {
+        shape,
+        data: bytes[end..].to_vec(),
+    })
+}
+
+/// Reads a u8 array from `path`.
+pub fn read_u8(path: &Path) -> Result<ArrayU8, NpyError> {
+    let bytes = std::fs::read(path).map_err(|source| NpyError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    u8_from_bytes(&bytes, path)
+}
+
+/// Encodes u8 `data` with `shape` as a format 1.0 `.npy` of dtype `|u1`.
+pub fn u8_to_bytes(shape: &[usize], data: &[u8]) -> Result<Vec<u8>, NpyError> {
+    let count = shape.iter().try_fold(1usize, |a, &b| a.checked_mul(b));
+    if count != Some(data.len()) {
+        return Err(NpyError::Shape {
+            shape: shape.to_vec(),
+            len: data.len(),
+        });
+    }
+    let mut out = header_dtype("|u1", shape);
+    out.extend_from_slice(data);
+    Ok(out)
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Dtype {
+    F32,
+    U8,
+}
+
+/// Checks the header: the shape and the offset of the data.
+fn parse(bytes: &[u8], path: &Path, dtype: Dtype) -> Result<(Vec<usize>, usize), NpyError> {
     let err = |offset: usize, message: String| NpyError::Format {
         path: path.to_path_buf(),
         offset,
@@ -157,8 +219,26 @@ pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<ArrayF32, NpyError> {
         Some(rest)
     };
     let descr = field("descr").ok_or_else(|| err(start, "the header has no 'descr'".into()))?;
-    if !(descr.starts_with("'<f4'") || descr.starts_with("'float32'")) {
-        return Err(err(start, format!("dtype {} is not little-endian float32 ('<f4'); convert with numpy: a.astype('<f4')", descr.split(',').next().unwrap_or(""))));
+    let (ok, width, want) = match dtype {
+        Dtype::F32 => (
+            descr.starts_with("'<f4'") || descr.starts_with("'float32'"),
+            4,
+            "little-endian float32 ('<f4'); convert with numpy: a.astype('<f4')",
+        ),
+        Dtype::U8 => (
+            descr.starts_with("'|u1'") || descr.starts_with("'uint8'"),
+            1,
+            "uint8 ('|u1'); convert with numpy: a.astype('u1')",
+        ),
+    };
+    if !ok {
+        return Err(err(
+            start,
+            format!(
+                "dtype {} is not {want}",
+                descr.split(',').next().unwrap_or("")
+            ),
+        ));
     }
     let fortran = field("fortran_order")
         .ok_or_else(|| err(start, "the header has no 'fortran_order'".into()))?;
@@ -193,21 +273,17 @@ pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<ArrayF32, NpyError> {
             )
         })?;
     let body = &bytes[end..];
-    if body.len() != count * 4 {
+    if body.len() != count * width {
         return Err(err(
             end,
             format!(
                 "shape {shape:?} needs {} data bytes but the file has {}",
-                count * 4,
+                count * width,
                 body.len()
             ),
         ));
     }
-    let data = body
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    Ok(ArrayF32 { shape, data })
+    Ok((shape, end))
 }
 
 #[cfg(test)]
@@ -227,6 +303,12 @@ mod tests {
             assert_eq!((a.shape, a.data), (shape, data));
         }
         assert!(to_bytes(&[2, 2], &[1.0]).is_err());
+        let img: Vec<u8> = (0..24).collect();
+        let b = u8_to_bytes(&[2, 2, 2, 3], &img).unwrap();
+        let a = u8_from_bytes(&b, Path::new("i.npy")).unwrap();
+        assert_eq!((a.shape, a.data), (vec![2, 2, 2, 3], img));
+        assert!(from_bytes(&b, Path::new("i.npy")).is_err(), "u8 is not f32");
+        assert!(u8_from_bytes(&b[..b.len() - 1], Path::new("i.npy")).is_err());
     }
 
     fn replace(b: &[u8], from: &str, to: &str) -> Vec<u8> {

@@ -173,6 +173,7 @@ pub fn calibrate_from_frame(
     let bg_class = ColourClass::background(bg);
     let probe = Palette {
         background: bg_class.clone(),
+        exclude: Vec::new(),
         classes: vec![ColourClass::around("probe", [128, 128, 128])],
         min_intensity: 0.004,
     };
@@ -365,8 +366,24 @@ fn cluster(samples: &[[f32; 3]], opt: &CalibrateOptions) -> Result<Calibration, 
         });
         shares.push(g.n as f32 / total);
     }
+    // Skin is excluded unless the object has a skin-like colour of its own.
+    let skin = ColourClass::skin();
+    let skin_lin = linear(skin.albedo);
+    let mut exclude = vec![skin.clone()];
+    for c in &classes {
+        let a = angle_deg(linear(c.albedo), skin_lin);
+        if a < skin.tolerance_deg + 2.0 {
+            warnings.push(format!(
+                "class '{}' is skin-coloured ({a:.0} deg from skin): hands holding the object \
+                 will be taken for it",
+                c.name
+            ));
+            exclude.clear();
+        }
+    }
     let palette = Palette {
         background,
+        exclude,
         classes,
         min_intensity: 0.004,
     };

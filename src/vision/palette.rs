@@ -5,7 +5,7 @@
 //! between `p` and `a` (in linear RGB, independent of `t`) is within the class's tolerance and the
 //! least-squares shade `t = p.a / a.a` lies in the class's range. Achromatic classes (white, grey,
 //! black) share a direction and are told apart by `t`. Among the classes that accept a pixel the
-//! one with the lowest score `angle / tolerance + 0.5 |ln(t / 0.8)|` wins; when that is the
+//! one with the lowest score `angle + 4 |ln(t / 0.8)|` (degrees) wins; when that is the
 //! background, or none accepts, the pixel is not the object. Blurred edges, mixtures of object and
 //! background, thus go to whichever they are nearer, which puts the boundary where the pixel is
 //! half covered, as the renderer's mask does.
@@ -37,6 +37,9 @@ pub struct ColourClass {
 pub struct Palette {
     /// The background class (never part of the object).
     pub background: ColourClass,
+    /// Colours that are never the object either (skin: the hands that hold it).
+    #[serde(default)]
+    pub exclude: Vec<ColourClass>,
     /// Object classes (at most 254).
     pub classes: Vec<ColourClass>,
     /// Pixels darker than this (mean of the linear channels) belong to no class.
@@ -84,6 +87,18 @@ impl ColourClass {
         }
     }
 
+    /// Human skin (the hands holding the prop), from light to dark skin tones: never the
+    /// object unless a palette drops it.
+    pub fn skin() -> ColourClass {
+        ColourClass {
+            name: "skin".into(),
+            albedo: [224, 172, 140],
+            tolerance_deg: 12.0,
+            shade: [0.1, 2.5],
+            paint: [0, 0, 0],
+        }
+    }
+
     /// Checks the class's numbers.
     pub fn validate(&self) -> Result<(), String> {
         let ok = self.tolerance_deg.is_finite()
@@ -120,7 +135,7 @@ impl ColourClass {
             return None;
         }
         let ang = angle_deg(p, a);
-        (ang <= self.tolerance_deg).then(|| ang / self.tolerance_deg + 0.5 * (t / 0.8).ln().abs())
+        (ang <= self.tolerance_deg).then(|| ang + 4.0 * (t / 0.8).ln().abs())
     }
 }
 
@@ -140,6 +155,7 @@ impl Palette {
         let names = ["blue", "red", "yellow", "purple"];
         Palette {
             background: ColourClass::background(crate::render::RenderOptions::default().background),
+            exclude: vec![ColourClass::skin()],
             classes: crate::mesh::demo::PALETTE
                 .iter()
                 .zip(names)
@@ -161,6 +177,9 @@ impl Palette {
             return Err(format!("min_intensity {} must be >= 0", self.min_intensity));
         }
         self.background.validate()?;
+        for c in &self.exclude {
+            c.validate()?;
+        }
         for c in &self.classes {
             c.validate()?;
             if c.paint == [0, 0, 0] {
@@ -185,6 +204,13 @@ impl Palette {
             return None;
         }
         let mut best: Option<(Option<usize>, f32)> = self.background.score(p).map(|s| (None, s));
+        for k in &self.exclude {
+            if let Some(s) = k.score(p) {
+                if best.is_none_or(|(_, bs)| s < bs) {
+                    best = Some((None, s));
+                }
+            }
+        }
         for (i, k) in self.classes.iter().enumerate() {
             if let Some(s) = k.score(p) {
                 if best.is_none_or(|(_, bs)| s < bs) {
@@ -197,8 +223,13 @@ impl Palette {
         }
         let g = linear(self.background.albedo);
         let pn = dot(p, p).sqrt();
-        let mut mix: Option<(usize, f32)> = None;
-        for (i, k) in self.classes.iter().enumerate() {
+        let mut mix: Option<(Option<usize>, f32)> = None;
+        let candidates = self
+            .exclude
+            .iter()
+            .map(|k| (None, k))
+            .chain(self.classes.iter().enumerate().map(|(i, k)| (Some(i), k)));
+        for (i, k) in candidates {
             let a = linear(k.albedo);
             let Some((x, y, res)) = split(p, a, g) else {
                 continue;
@@ -210,7 +241,7 @@ impl Palette {
                 mix = Some((i, res));
             }
         }
-        mix.map(|m| m.0)
+        mix.and_then(|m| m.0)
     }
 }
 
@@ -332,6 +363,14 @@ mod tests {
         assert_eq!(p.classify([40, 170, 60]), None, "green screen");
         assert_eq!(p.classify([12, 60, 20]), None, "green screen in shadow");
         assert_eq!(p.classify([3, 3, 3]), None, "black");
+        for skin in [
+            [255, 219, 186],
+            [214, 164, 128],
+            [141, 94, 62],
+            [96, 62, 42],
+        ] {
+            assert_eq!(p.classify(skin), None, "skin {skin:?}");
+        }
         assert_eq!(lut.paint(0), [0, 0, 0]);
         assert_eq!(lut.paint(1), crate::mesh::demo::PALETTE[0]);
     }
