@@ -104,7 +104,7 @@ impl Default for Randomisation {
             light_angle_deg: Effect::new(1.0, 0.0, 70.0),
             diffuse: Effect::new(1.0, 0.5, 0.95),
             ambient: Effect::new(1.0, 0.2, 0.5),
-            colour_temperature_k: Effect::new(0.8, 3500.0, 7500.0),
+            colour_temperature_k: Effect::new(0.6, 4500.0, 8000.0),
             background: crate::render::RenderOptions::default().background,
             background_gain: Effect::new(1.0, 0.7, 1.2),
             background_tint: Effect::new(0.5, 0.0, 0.08),
@@ -291,18 +291,23 @@ fn normal_table() -> &'static [f32] {
 /// an occluder hid (the frame's mask is cleared there).
 pub(crate) fn apply(frame: &mut Frame, looks: &Looks, rng: &mut Rng, roi: Roi) -> usize {
     let (w, h) = (frame.width as usize, frame.height as usize);
-    // Object box.
+    // Object box and centroid.
     let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
-    for (i, &m) in frame.mask.iter().enumerate() {
-        if m != 0 {
-            let (x, y) = (i % w, i / w);
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
+    let (mut sx, mut sy, mut n) = (0u64, 0u64, 0u64);
+    for (y, row) in frame.mask.chunks_exact(w).enumerate() {
+        for (x, &m) in row.iter().enumerate() {
+            if m != 0 {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+                sx += x as u64;
+                sy += y as u64;
+                n += 1;
+            }
         }
     }
-    if x0 > x1 {
+    if n == 0 {
         return 0;
     }
     let extent = (x1 - x0 + 1).max(y1 - y0 + 1) as f32;
@@ -310,14 +315,14 @@ pub(crate) fn apply(frame: &mut Frame, looks: &Looks, rng: &mut Rng, roi: Roi) -
         Roi::Fixed(s) => s,
         Roi::Factor(f) => f * extent,
     };
-    let pad = (side / 2.0 + 3.0 * looks.blur + 4.0) as usize;
-    let (cx, cy) = ((x0 + x1) / 2, (y0 + y1) / 2);
-    let half_w = (x1 - x0) / 2 + pad;
-    let half_h = (y1 - y0) / 2 + pad;
-    let rx0 = cx.saturating_sub(half_w);
-    let ry0 = cy.saturating_sub(half_h);
-    let rx1 = (cx + half_w).min(w - 1);
-    let ry1 = (cy + half_h).min(h - 1);
+    // The crop is centred on the (visible) mask centroid; an occluder can move that by about a
+    // quarter of the extent. Blur reads 3 sigma beyond.
+    let half = side / 2.0 + extent / 4.0 + 3.0 * looks.blur + 4.0;
+    let (cx, cy) = (sx as f32 / n as f32, sy as f32 / n as f32);
+    let clampx = |v: f32| v.clamp(0.0, (w - 1) as f32) as usize;
+    let clampy = |v: f32| v.clamp(0.0, (h - 1) as f32) as usize;
+    let (rx0, rx1) = (clampx(cx - half).min(x0), clampx(cx + half).max(x1));
+    let (ry0, ry1) = (clampy(cy - half).min(y0), clampy(cy + half).max(y1));
     // Background texture.
     if looks.texture > 0.0 {
         let cell = 24usize;
@@ -354,8 +359,9 @@ pub(crate) fn apply(frame: &mut Frame, looks: &Looks, rng: &mut Rng, roi: Roi) -
     if looks.exposure != 1.0 || looks.white_balance != [1.0; 3] {
         let tables: [[u8; 256]; 3] = std::array::from_fn(|c| {
             std::array::from_fn(|v| {
-                let l = srgb_to_linear(v as f32 / 255.0) * looks.exposure * looks.white_balance[c];
-                (linear_to_srgb(l.clamp(0.0, 1.0)) * 255.0).round() as u8
+                let l =
+                    crate::render::decode_srgb8(v as u8) * looks.exposure * looks.white_balance[c];
+                crate::render::encode_srgb8(l)
             })
         });
         for y in ry0..=ry1 {
@@ -388,41 +394,57 @@ pub(crate) fn apply(frame: &mut Frame, looks: &Looks, rng: &mut Rng, roi: Roi) -
     hidden
 }
 
-/// Separable Gaussian blur of the region `r` (inclusive `[x0, y0, x1, y1]`).
+/// Separable Gaussian blur of the region `r` (inclusive `[x0, y0, x1, y1]`), edges clamped to
+/// the region.
 fn blur(frame: &mut Frame, sigma: f32, r: [usize; 4]) {
     let w = frame.width as usize;
-    let rad = (2.5 * sigma).ceil().clamp(1.0, 20.0) as i64;
-    let k: Vec<f32> = (-rad..=rad)
-        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+    let rad = (2.5 * sigma).ceil().clamp(1.0, 20.0) as usize;
+    let k: Vec<f32> = (0..=2 * rad)
+        .map(|i| {
+            let d = i as f32 - rad as f32;
+            (-(d * d) / (2.0 * sigma * sigma)).exp()
+        })
         .collect();
     let s: f32 = k.iter().sum();
     let k: Vec<f32> = k.iter().map(|v| v / s).collect();
     let (rw, rh) = (r[2] - r[0] + 1, r[3] - r[1] + 1);
+    // Horizontal pass: each row padded by `rad` clamped pixels, into `tmp` (f32, interleaved).
     let mut tmp = vec![0f32; rw * rh * 3];
-    // Horizontal pass into tmp (clamped at the region's edges).
+    let mut line = vec![0f32; (rw + 2 * rad) * 3];
     for y in 0..rh {
-        for x in 0..rw {
+        let src = &frame.rgb[3 * ((r[1] + y) * w + r[0])..3 * ((r[1] + y) * w + r[2] + 1)];
+        for (i, px) in line.chunks_exact_mut(3).enumerate() {
+            let x = i.saturating_sub(rad).min(rw - 1);
             for c in 0..3 {
-                let mut acc = 0.0;
-                for (j, kv) in k.iter().enumerate() {
-                    let xx = (x as i64 + j as i64 - rad).clamp(0, rw as i64 - 1) as usize;
-                    acc += kv * f32::from(frame.rgb[3 * ((r[1] + y) * w + r[0] + xx) + c]);
-                }
-                tmp[3 * (y * rw + x) + c] = acc;
+                px[c] = f32::from(src[3 * x + c]);
             }
         }
-    }
-    for y in 0..rh {
-        for x in 0..rw {
-            for c in 0..3 {
-                let mut acc = 0.0;
-                for (j, kv) in k.iter().enumerate() {
-                    let yy = (y as i64 + j as i64 - rad).clamp(0, rh as i64 - 1) as usize;
-                    acc += kv * tmp[3 * (yy * rw + x) + c];
-                }
-                frame.rgb[3 * ((r[1] + y) * w + r[0] + x) + c] =
-                    acc.round().clamp(0.0, 255.0) as u8;
+        let out = &mut tmp[3 * y * rw..3 * (y + 1) * rw];
+        for (x, o) in out.chunks_exact_mut(3).enumerate() {
+            let mut acc = [0f32; 3];
+            for (j, &kv) in k.iter().enumerate() {
+                let p = &line[3 * (x + j)..3 * (x + j) + 3];
+                acc[0] += kv * p[0];
+                acc[1] += kv * p[1];
+                acc[2] += kv * p[2];
             }
+            o.copy_from_slice(&acc);
+        }
+    }
+    // Vertical pass, row by row, accumulating whole rows.
+    let mut acc = vec![0f32; rw * 3];
+    for y in 0..rh {
+        acc.iter_mut().for_each(|v| *v = 0.0);
+        for (j, &kv) in k.iter().enumerate() {
+            let yy = (y + j).saturating_sub(rad).min(rh - 1);
+            let row = &tmp[3 * yy * rw..3 * (yy + 1) * rw];
+            for (a, &v) in acc.iter_mut().zip(row) {
+                *a += kv * v;
+            }
+        }
+        let dst = &mut frame.rgb[3 * ((r[1] + y) * w + r[0])..3 * ((r[1] + y) * w + r[2] + 1)];
+        for (d, &a) in dst.iter_mut().zip(&acc) {
+            *d = (a + 0.5).clamp(0.0, 255.0) as u8;
         }
     }
 }
@@ -480,9 +502,33 @@ fn occlude(frame: &mut Frame, rng: &mut Rng, size: f32, obj: [usize; 4], roi: [u
         .saturating_sub(30 + rng.index(40) as u16)
         .max(1);
     let lin = skin.map(|c| srgb_to_linear(f32::from(c) / 255.0));
+    // Only the hand's bounding box needs visiting.
+    let mut bx = (palm.0 - palm_r, palm.0 + palm_r);
+    let mut by = (palm.1 - palm_r, palm.1 + palm_r);
+    for &(a, b) in &fingers {
+        bx = (
+            bx.0.min(a.0.min(b.0) - finger_r),
+            bx.1.max(a.0.max(b.0) + finger_r),
+        );
+        by = (
+            by.0.min(a.1.min(b.1) - finger_r),
+            by.1.max(a.1.max(b.1) + finger_r),
+        );
+    }
+    let span = |lo: f32, hi: f32, a: usize, b: usize| -> Option<(usize, usize)> {
+        let l = (lo.floor().max(a as f32)) as usize;
+        let h = (hi.ceil().min(b as f32)) as usize;
+        (hi >= a as f32 && lo <= b as f32 && l <= h).then_some((l, h))
+    };
+    let (Some((hx0, hx1)), Some((hy0, hy1))) = (
+        span(bx.0, bx.1, roi[0], roi[2]),
+        span(by.0, by.1, roi[1], roi[3]),
+    ) else {
+        return 0;
+    };
     let mut hidden = 0;
-    for y in roi[1]..=roi[3] {
-        for x in roi[0]..=roi[2] {
+    for y in hy0..=hy1 {
+        for x in hx0..=hx1 {
             let (px, py) = (x as f32, y as f32);
             // Palm: an ellipse elongated along d.
             let (ux, uy) = (px - palm.0, py - palm.1);
@@ -512,7 +558,7 @@ fn occlude(frame: &mut Frame, rng: &mut Rng, size: f32, obj: [usize; 4], roi: [u
                 }
                 frame.depth[i] = depth_mm;
                 for (o, l) in frame.rgb[3 * i..3 * i + 3].iter_mut().zip(lin) {
-                    *o = (linear_to_srgb((l * shade * 0.9).clamp(0.0, 1.0)) * 255.0).round() as u8;
+                    *o = crate::render::encode_srgb8(l * shade * 0.9);
                 }
             }
         }

@@ -135,6 +135,19 @@ fn linear_to_srgb8_table() -> &'static [u8] {
     })
 }
 
+/// Linear `[0, 1]` (clamped) to sRGB 8-bit through a table: the correctly rounded level or its
+/// neighbour, without a `powf`.
+#[inline]
+pub fn encode_srgb8(l: f32) -> u8 {
+    to_srgb8(linear_to_srgb8_table(), l)
+}
+
+/// sRGB 8-bit to linear `[0, 1]` through a table.
+#[inline]
+pub fn decode_srgb8(v: u8) -> f32 {
+    srgb8_to_linear_table()[v as usize]
+}
+
 #[inline]
 fn to_srgb8(table: &[u8], l: f32) -> u8 {
     let i = (l.clamp(0.0, 1.0) * (TO_SRGB_STEPS - 1) as f32 + 0.5) as usize;

@@ -318,6 +318,16 @@ fn cluster(samples: &[[f32; 3]], opt: &CalibrateOptions) -> Result<Calibration, 
     let min_n = (opt.min_share * total).ceil() as usize;
     groups.retain(|g| g.n >= min_n.max(1));
     groups.sort_by_key(|g| std::cmp::Reverse(g.n));
+    // Drop small clusters that are mixtures of two others (texels filtered across a colour
+    // boundary): as classes they would flicker between their neighbours under noise.
+    let mut i = groups.len();
+    while i > 0 {
+        i -= 1;
+        let share = groups[i].n as f32 / total;
+        if share < 0.15 && groups.len() > 2 && is_mixture(&groups, i) {
+            groups.remove(i);
+        }
+    }
     // Final assignment by albedo angle, to size the tolerances and shade ranges.
     let albedos: Vec<[f32; 3]> = groups.iter().map(Group::mean).collect();
     let mut angles: Vec<Vec<f32>> = vec![Vec::new(); groups.len()];
@@ -404,6 +414,38 @@ impl Group {
     fn mean(&self) -> [f32; 3] {
         self.sum.map(|s| (s / self.n.max(1) as f64) as f32)
     }
+}
+
+/// True when the mean of `groups[i]` is `t m_a + (1 - t) m_b` for two other groups, `t` in
+/// `[0.15, 0.85]`, within 4% of its norm.
+fn is_mixture(groups: &[Group], i: usize) -> bool {
+    let c = groups[i].mean();
+    let norm = c.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-6);
+    for a in 0..groups.len() {
+        for b in a + 1..groups.len() {
+            if a == i || b == i {
+                continue;
+            }
+            let (ma, mb) = (groups[a].mean(), groups[b].mean());
+            let d: [f32; 3] = std::array::from_fn(|k| ma[k] - mb[k]);
+            let dd: f32 = d.iter().map(|v| v * v).sum();
+            if dd <= 1e-9 {
+                continue;
+            }
+            let t = (0..3).map(|k| (c[k] - mb[k]) * d[k]).sum::<f32>() / dd;
+            if !(0.15..=0.85).contains(&t) {
+                continue;
+            }
+            let r: f32 = (0..3)
+                .map(|k| (c[k] - mb[k] - t * d[k]).powi(2))
+                .sum::<f32>()
+                .sqrt();
+            if r <= 0.04 * norm {
+                return true;
+            }
+        }
+    }
+    false
 }
 
 fn nearest(centres: &[[f32; 4]], f: &[f32; 4]) -> usize {

@@ -27,3 +27,31 @@ pub fn spot_texture() -> PathBuf {
 pub fn bob_obj() -> PathBuf {
     shared().join("meshes/bob/bob_tri.obj")
 }
+
+/// Spot, 12 cm long, centred, with its texture.
+pub fn spot_mesh() -> vrprops::mesh::Mesh {
+    vrprops::mesh::load(
+        &spot_obj(),
+        &vrprops::mesh::ImportOptions {
+            scale: 0.12,
+            recentre: true,
+            texture: Some(spot_texture()),
+        },
+    )
+    .expect("spot")
+    .mesh
+}
+
+/// Bob, 8 cm scale, centred (its MTL names the texture).
+pub fn bob_mesh() -> vrprops::mesh::Mesh {
+    vrprops::mesh::load(
+        &bob_obj(),
+        &vrprops::mesh::ImportOptions {
+            scale: 0.08,
+            recentre: true,
+            ..Default::default()
+        },
+    )
+    .expect("bob")
+    .mesh
+}
