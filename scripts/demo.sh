@@ -3,7 +3,8 @@
 # most complete part that exists: build the demo sponge and box, write them as GLB (the format that
 # carries a prop to Unity) and PLY, check them with `vrprops info`, and simulate 200 random
 # deformations of the sponge with the FEM, align them and build the PCA blendshape model
-# (demo/model.glb, demo/blendshapes.json). Output goes to demo/.
+# (demo/model.glb, demo/blendshapes.json), its palette and a synthetic dataset (demo/dataset/,
+# contact sheet demo/dataset/preview.png). Output goes to demo/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -23,4 +24,8 @@ done
 "$bin" align demo/deformations.npy --mesh demo/sponge.glb -o demo/aligned.npy
 "$bin" blendshapes demo/aligned.npy --mesh demo/sponge.glb -o demo/model.glb
 "$bin" info demo/model.glb
+# Its colour classes (swatch PNG), then a synthetic training set with a contact sheet.
+"$bin" palette demo/model.glb -o demo/palette.json --swatch demo/palette.png > /dev/null
+rm -rf demo/dataset
+"$bin" dataset demo/model.glb -o demo/dataset --count 2048 --seed 1 --preview 16
 echo "demo: wrote $(ls demo | tr '\n' ' ')"
