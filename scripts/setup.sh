@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what a bare machine needs to build and test vrprops. Idempotent; safe to rerun.
-# Today: the Rust toolchain with rustfmt and clippy (Rust >= 1.85). Later stages add their
-# system packages here (ONNX Runtime from PyPI, librealsense test shim, Mono for the C# tests).
+# The Rust toolchain with rustfmt and clippy (Rust >= 1.85), a C compiler, the glTF validator
+# (npm), numpy and onnx (PyPI), and ONNX Runtime's shared library taken from the PyPI wheel into
+# .tools/onnxruntime/ (the predictor's project-local fallback).
 set -euo pipefail
 
 if ! command -v cargo >/dev/null 2>&1; then
@@ -53,4 +54,38 @@ fi
 if command -v python3 >/dev/null 2>&1 && ! python3 -c "import numpy" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check numpy \
         || echo "setup: could not install numpy from PyPI; tests/npy_numpy.rs will skip" >&2
+fi
+
+# ONNX Runtime: the shared library from the PyPI wheel (no other download works here). The
+# predictor finds it by ORT_DYLIB_PATH, beside the executable/cdylib, then this project copy.
+ORT_VERSION=1.32.0
+root="$(cd "$(dirname "$0")/.." && pwd)"
+ort_lib="$root/.tools/onnxruntime/lib/libonnxruntime.so.$ORT_VERSION"
+if [ ! -f "$ort_lib" ] && command -v python3 >/dev/null 2>&1; then
+    tmp="$(mktemp -d)"
+    if python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+        "onnxruntime==$ORT_VERSION" -d "$tmp" >/dev/null 2>&1; then
+        mkdir -p "$root/.tools/onnxruntime/lib"
+        python3 - "$tmp" "$root/.tools/onnxruntime/lib" <<'PY'
+import sys, zipfile, glob, os
+src, dst = sys.argv[1], sys.argv[2]
+whl = glob.glob(os.path.join(src, "onnxruntime-*.whl"))[0]
+with zipfile.ZipFile(whl) as z:
+    for n in z.namelist():
+        if n.startswith("onnxruntime/capi/libonnxruntime"):
+            out = os.path.join(dst, os.path.basename(n))
+            with z.open(n) as f, open(out + ".part", "wb") as g:
+                g.write(f.read())
+            os.replace(out + ".part", out)
+PY
+    else
+        echo "setup: could not fetch onnxruntime==$ORT_VERSION from PyPI; predictor tests will skip" >&2
+    fi
+    rm -rf "$tmp"
+fi
+
+# onnx (PyPI), used by tests to run onnx.checker on the exported model.
+if command -v python3 >/dev/null 2>&1 && ! python3 -c "import onnx" >/dev/null 2>&1; then
+    python3 -m pip install --quiet --disable-pip-version-check onnx \
+        || echo "setup: could not install onnx from PyPI; the ONNX checker test will skip" >&2
 fi

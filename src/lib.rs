@@ -21,4 +21,7 @@ pub mod mesh;
 pub mod npy;
 pub mod render;
 pub mod rng;
+pub mod track;
+#[cfg(feature = "train")]
+pub mod train;
 pub mod vision;

@@ -269,6 +269,9 @@ enum Command {
         #[command(flatten)]
         args: Box<DatasetArgs>,
     },
+    /// Train the CNN (shape coefficients + rotation) on a dataset directory or on samples
+    /// rendered online, and export model.onnx (needs a build with `--features train`).
+    Train(Box<TrainArgs>),
     /// Write a built-in demo object (the paper's box, or a soft sponge) as GLB or PLY.
     DemoObject {
         /// Which object.
@@ -313,6 +316,223 @@ struct DatasetArgs {
     progress: Progress,
     #[command(flatten)]
     import: ImportArgs,
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// A dataset directory (from `vrprops dataset`).
+    #[arg(long, conflicts_with = "online")]
+    dataset: Option<PathBuf>,
+    /// Render training samples online from this model (model.glb): no image seen twice.
+    #[arg(long)]
+    online: Option<PathBuf>,
+    /// Dataset settings for --online (TOML, as `vrprops dataset --config`); input_size is set
+    /// from the preset.
+    #[arg(long, requires = "online")]
+    dataset_config: Option<PathBuf>,
+    /// Preset: tiny (seconds), compact (CPU default), paper (ResNet-34, 384 px, SGD; for a GPU).
+    #[arg(long, default_value = "compact")]
+    preset: String,
+    /// Output directory (model.onnx, train.json, checkpoint/).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Continue from OUTPUT/checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Initial weights: a torchvision ResNet .pth or .safetensors (ImageNet).
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Override the preset's epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Override the preset's time limit, minutes (0: none).
+    #[arg(long)]
+    time_limit_min: Option<f64>,
+    /// Override the rotation representation: 6d or 9.
+    #[arg(long)]
+    rotation: Option<String>,
+    /// Override the learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Override the batch size.
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Override the training samples per epoch (online).
+    #[arg(long)]
+    epoch_samples: Option<usize>,
+    /// Override the validation samples.
+    #[arg(long)]
+    val_samples: Option<usize>,
+    /// Override the online producer threads.
+    #[arg(long)]
+    producers: Option<usize>,
+    /// Override the network: blocks per stage, e.g. 1,1,1,1 or 2,2,2,2.
+    #[arg(long, value_delimiter = ',')]
+    blocks: Option<Vec<usize>>,
+    /// Override the base width.
+    #[arg(long)]
+    width: Option<usize>,
+    /// Override the input size.
+    #[arg(long)]
+    input_size: Option<usize>,
+    /// Worker threads for training and rendering (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Progress display.
+    #[arg(long, value_enum, default_value_t = Progress::Bar)]
+    progress: Progress,
+}
+
+#[cfg(not(feature = "train"))]
+fn train_cmd(_a: TrainArgs) -> Result<()> {
+    bail!(
+        "this vrprops was built without the trainer; build it with `cargo build --release --features train`"
+    )
+}
+
+#[cfg(feature = "train")]
+fn train_cmd(a: TrainArgs) -> Result<()> {
+    use vrprops::train::{self, Data, TrainConfig};
+    if let Some(t) = a.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .context("setting --threads")?;
+    }
+    let mut cfg = TrainConfig::preset(&a.preset)?;
+    cfg.seed = a.seed;
+    if let Some(e) = a.epochs {
+        cfg.epochs = e;
+    }
+    if let Some(t) = a.time_limit_min {
+        cfg.time_limit_s = (t > 0.0).then_some(t * 60.0);
+    }
+    if let Some(r) = &a.rotation {
+        cfg.rotation = match r.as_str() {
+            "6d" => vrprops::track::RotationRepr::SixD,
+            "9" => vrprops::track::RotationRepr::Matrix9,
+            o => bail!("--rotation {o}: use 6d or 9"),
+        };
+    }
+    if let Some(lr) = a.lr {
+        cfg.optimiser = match cfg.optimiser {
+            train::Optimiser::Adam { .. } => train::Optimiser::Adam { lr },
+            train::Optimiser::Sgd { momentum, .. } => train::Optimiser::Sgd { lr, momentum },
+        };
+    }
+    if let Some(b) = a.batch {
+        cfg.batch = b;
+    }
+    if let Some(v) = a.epoch_samples {
+        cfg.epoch_samples = v;
+    }
+    if let Some(v) = a.val_samples {
+        cfg.val_samples = v;
+    }
+    if let Some(v) = a.producers {
+        cfg.producers = v;
+    }
+    if let Some(b) = &a.blocks {
+        if b.len() != 4 {
+            bail!("--blocks takes four numbers, e.g. 2,2,2,2");
+        }
+        cfg.net.blocks = [b[0], b[1], b[2], b[3]];
+    }
+    if let Some(w) = a.width {
+        cfg.net.width = w;
+    }
+    if let Some(s) = a.input_size {
+        cfg.net.input_size = s;
+    }
+    let data = match (&a.dataset, &a.online) {
+        (Some(d), None) => Data::Offline(d.clone()),
+        (None, Some(m)) => {
+            let mut dc = match &a.dataset_config {
+                Some(p) => vrprops::dataset::DatasetConfig::from_toml(p)?,
+                None => vrprops::dataset::DatasetConfig::default(),
+            };
+            dc.input_size = cfg.net.input_size as u32;
+            let mesh = load(
+                m,
+                ImportArgs {
+                    scale: 1.0,
+                    recentre: false,
+                    texture: None,
+                },
+            )?;
+            Data::Online(std::sync::Arc::new(vrprops::dataset::Generator::new(
+                &mesh, &dc, a.seed,
+            )?))
+        }
+        _ => bail!("give --dataset DIR or --online MODEL.glb"),
+    };
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "train epoch {prefix} [{bar:30}] {pos}/{len} steps, loss {msg}, ETA {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    if a.progress != Progress::Bar {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let json = a.progress == Progress::Json;
+    let t0 = std::time::Instant::now();
+    let epochs = cfg.epochs;
+    let report = train::train(
+        &cfg,
+        data,
+        &a.output,
+        a.resume,
+        a.init.as_deref(),
+        &mut |p| match p {
+            train::Progress::Step {
+                epoch,
+                step,
+                steps,
+                loss,
+            } => {
+                bar.set_length(steps as u64);
+                bar.set_position(step as u64);
+                bar.set_prefix(format!("{epoch}/{epochs}"));
+                bar.set_message(format!("{loss:.4}"));
+                if json && (step % 10 == 0 || step == steps) {
+                    let frac = ((epoch - 1) as f64 + step as f64 / steps as f64) / epochs as f64;
+                    println!(
+                        "{}",
+                        serde_json::json!({"stage": "train", "fraction": frac, "epoch": epoch, "step": step, "steps": steps, "loss": loss, "elapsed_s": t0.elapsed().as_secs_f64()})
+                    );
+                }
+            }
+            train::Progress::Epoch(m) => {
+                bar.suspend(|| {
+                eprintln!(
+                    "epoch {}: train loss {:.4}, val MSE/param {:.4}, rotation median {:.2} deg (p90 {:.2}), weight MAE {:.4}, {:.1} img/s, lr {:.2e}, {:.0} s",
+                    m.epoch, m.train_loss, m.mse_per_param, m.rotation_median_deg, m.rotation_p90_deg,
+                    m.weight_mae.iter().sum::<f32>() / m.weight_mae.len().max(1) as f32,
+                    m.images_per_s, m.lr, m.elapsed_s
+                )
+            });
+                if json {
+                    println!(
+                        "{}",
+                        serde_json::json!({"stage": "train", "epoch_metrics": m})
+                    );
+                }
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+    eprintln!(
+        "wrote {} (best epoch {}, stopped: {})",
+        a.output.join("model.onnx").display(),
+        report.best_epoch,
+        report.stopped
+    );
+    Ok(())
 }
 
 #[derive(Subcommand)]
@@ -967,6 +1187,7 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string(&r)?);
             }
         },
+        Command::Train(a) => train_cmd(*a)?,
         Command::DemoObject { object, output } => {
             let d = match object {
                 DemoName::Box => DemoObject::Box,
