@@ -6,6 +6,7 @@ bash scripts/setup.sh
 export PATH="$HOME/.cargo/bin:$PATH"
 # In CI, a test whose external tool is missing fails instead of skipping.
 if [ "${CI:-}" = true ]; then export VRPROPS_REQUIRE_TOOLS=1; fi
-# The C test links the cdylib, which `cargo test` alone does not build.
-cargo build --locked --lib
-cargo test --locked --all-targets
+# The trainer (burn) is behind the `train` feature; the tests use it, so build everything with it
+# once (the C test links the cdylib, which `cargo test` alone does not build).
+cargo build --locked --lib --features train
+cargo test --locked --all-targets --features train

@@ -381,6 +381,10 @@ struct TrainArgs {
     /// Worker threads for training and rendering (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// With --online: after training, measure model.onnx through ONNX Runtime on this many fresh
+    /// samples of another seed (written to OUTPUT/test.json).
+    #[arg(long, default_value_t = 500)]
+    test_samples: usize,
     /// Progress display.
     #[arg(long, value_enum, default_value_t = Progress::Bar)]
     progress: Progress,
@@ -447,6 +451,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     if let Some(s) = a.input_size {
         cfg.net.input_size = s;
     }
+    let mut test_gen = None;
     let data = match (&a.dataset, &a.online) {
         (Some(d), None) => Data::Offline(d.clone()),
         (None, Some(m)) => {
@@ -463,9 +468,17 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
                     texture: None,
                 },
             )?;
-            Data::Online(std::sync::Arc::new(vrprops::dataset::Generator::new(
-                &mesh, &dc, a.seed,
-            )?))
+            let g = vrprops::dataset::Generator::new(&mesh, &dc, a.seed)?;
+            if a.test_samples > 0 {
+                // The same palette, another seed: samples the network never saw.
+                dc.palette = Some(g.palette().clone());
+                test_gen = Some(vrprops::dataset::Generator::new(
+                    &mesh,
+                    &dc,
+                    a.seed.wrapping_add(1_000_003),
+                )?);
+            }
+            Data::Online(std::sync::Arc::new(g))
         }
         _ => bail!("give --dataset DIR or --online MODEL.glb"),
     };
@@ -532,6 +545,23 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         report.best_epoch,
         report.stopped
     );
+    if let Some(g) = test_gen {
+        let mut p = vrprops::track::Predictor::load(
+            &a.output.join("model.onnx"),
+            &vrprops::track::PredictorOptions { threads: 2 },
+        )?;
+        let m = vrprops::track::eval::evaluate(&mut p, &report.layout, &g, a.test_samples)
+            .map_err(|e| anyhow::anyhow!("test set: {e}"))?;
+        eprintln!(
+            "test set ({} fresh samples, seed {}, ONNX Runtime): MSE per standardised parameter {:.4}, rotation median {:.2} deg (p90 {:.2}), mean weight MAE {:.4}, {:.2} ms per prediction",
+            m.samples, m.seed, m.mse_per_param, m.rotation_median_deg, m.rotation_p90_deg,
+            m.weight_mae.iter().sum::<f32>() / m.weight_mae.len().max(1) as f32, m.predict_ms
+        );
+        let path = a.output.join("test.json");
+        vrprops::fsio::write_atomic(&path, serde_json::to_string_pretty(&m)?.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("{}", serde_json::to_string(&m)?);
+    }
     Ok(())
 }
 

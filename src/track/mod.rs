@@ -1,6 +1,7 @@
 //! The run-time half: prediction through ONNX Runtime ([`predict`]); the tracker (capture,
 //! filtering, background thread) arrives with its issue.
 
+pub mod eval;
 pub mod params;
 pub mod predict;
 

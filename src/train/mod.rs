@@ -985,3 +985,36 @@ pub fn load_init(mut model: ResNet, path: &Path) -> Result<ResNet, TrainError> {
     }
     Ok(model)
 }
+
+/// Training throughput of a network shape, images per second: `steps` optimiser steps of
+/// `batch` random images (after one warm-up step), on the global rayon pool. Returns the
+/// throughput and the untrained model (for export benchmarks).
+pub fn throughput(cfg: &TrainConfig, outputs: usize, steps: usize) -> Result<(f64, ResNet), TrainError> {
+    let mut net = cfg.net.clone();
+    net.outputs = outputs;
+    net.validate().map_err(TrainError::Invalid)?;
+    let dev = Device::flex().autodiff();
+    dev.seed(cfg.seed);
+    let mut model = ResNet::new(&net, &dev);
+    let mut optim: ModuleOptimizer = AdamConfig::new().init();
+    let s = net.input_size;
+    let mut rng = crate::rng::Rng::new(cfg.seed, 0);
+    let loss_fn = MseLoss::new();
+    let mut t0 = std::time::Instant::now();
+    for k in 0..=steps {
+        if k == 1 {
+            t0 = std::time::Instant::now();
+        }
+        let xs: Vec<f32> = (0..cfg.batch * 3 * s * s).map(|_| rng.normal()).collect();
+        let ys: Vec<f32> = (0..cfg.batch * outputs).map(|_| rng.normal()).collect();
+        model = guarded("benchmark step", || {
+            let x = Tensor::<4>::from_data(TensorData::new(xs, [cfg.batch, 3, s, s]), &dev);
+            let y = Tensor::<2>::from_data(TensorData::new(ys, [cfg.batch, outputs]), &dev);
+            let loss = loss_fn.forward(model.clone().forward(x), y, Reduction::Mean);
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            optim.step(1e-3, model.clone(), grads)
+        })?;
+    }
+    let ips = (steps * cfg.batch) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+    Ok((ips, model))
+}
