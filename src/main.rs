@@ -390,6 +390,16 @@ struct TrainArgs {
     progress: Progress,
 }
 
+/// Mean of `v`, 0 when empty (a rigid prop has no weights).
+#[cfg_attr(not(feature = "train"), allow(dead_code))]
+fn mean_or_zero(v: &[f32]) -> f32 {
+    if v.is_empty() {
+        0.0
+    } else {
+        v.iter().sum::<f32>() / v.len() as f32
+    }
+}
+
 #[cfg(not(feature = "train"))]
 fn train_cmd(_a: TrainArgs) -> Result<()> {
     bail!(
@@ -525,7 +535,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
                 eprintln!(
                     "epoch {}: train loss {:.4}, val MSE/param {:.4}, rotation median {:.2} deg (p90 {:.2}), weight MAE {:.4}, {:.1} img/s, lr {:.2e}, {:.0} s",
                     m.epoch, m.train_loss, m.mse_per_param, m.rotation_median_deg, m.rotation_p90_deg,
-                    m.weight_mae.iter().sum::<f32>() / m.weight_mae.len().max(1) as f32,
+                    mean_or_zero(&m.weight_mae),
                     m.images_per_s, m.lr, m.elapsed_s
                 )
             });
@@ -555,7 +565,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         eprintln!(
             "test set ({} fresh samples, seed {}, ONNX Runtime): MSE per standardised parameter {:.4}, rotation median {:.2} deg (p90 {:.2}), mean weight MAE {:.4}, {:.2} ms per prediction",
             m.samples, m.seed, m.mse_per_param, m.rotation_median_deg, m.rotation_p90_deg,
-            m.weight_mae.iter().sum::<f32>() / m.weight_mae.len().max(1) as f32, m.predict_ms
+            mean_or_zero(&m.weight_mae), m.predict_ms
         );
         let path = a.output.join("test.json");
         vrprops::fsio::write_atomic(&path, serde_json::to_string_pretty(&m)?.as_bytes())

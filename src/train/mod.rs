@@ -989,7 +989,11 @@ pub fn load_init(mut model: ResNet, path: &Path) -> Result<ResNet, TrainError> {
 /// Training throughput of a network shape, images per second: `steps` optimiser steps of
 /// `batch` random images (after one warm-up step), on the global rayon pool. Returns the
 /// throughput and the untrained model (for export benchmarks).
-pub fn throughput(cfg: &TrainConfig, outputs: usize, steps: usize) -> Result<(f64, ResNet), TrainError> {
+pub fn throughput(
+    cfg: &TrainConfig,
+    outputs: usize,
+    steps: usize,
+) -> Result<(f64, ResNet), TrainError> {
     let mut net = cfg.net.clone();
     net.outputs = outputs;
     net.validate().map_err(TrainError::Invalid)?;
