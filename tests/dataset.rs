@@ -10,30 +10,6 @@ use vrprops::dataset::{
     merge, preview_sheet, read_dataset, write_dataset, DatasetConfig, Generator, Scratch, Shard,
 };
 use vrprops::math::Vec3;
-use vrprops::mesh::demo::DemoObject;
-use vrprops::mesh::MorphTarget;
-
-/// The demo sponge with one blendshape pair: squash along z / stretch.
-fn soft_sponge() -> vrprops::mesh::Mesh {
-    let mut m = DemoObject::Sponge.mesh();
-    let plus: Vec<Vec3> = m
-        .positions
-        .iter()
-        .map(|p| Vec3::new(0.1 * p.x, 0.0, -0.4 * p.z))
-        .collect();
-    let minus: Vec<Vec3> = plus.iter().map(|d| -d).collect();
-    m.morph_targets = vec![
-        MorphTarget {
-            name: "pc1+".into(),
-            deltas: plus,
-        },
-        MorphTarget {
-            name: "pc1-".into(),
-            deltas: minus,
-        },
-    ];
-    m
-}
 
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
@@ -53,7 +29,7 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn same_seed_same_bytes_and_shards_merge_into_them() {
-    let g = Generator::new(&soft_sponge(), &DatasetConfig::default(), 11).unwrap();
+    let g = Generator::new(&common::soft_sponge(), &DatasetConfig::default(), 11).unwrap();
     let t = tempfile::tempdir().unwrap();
     let (a, b) = (t.path().join("a"), t.path().join("b"));
     let n = 300; // two chunks, the second partial
@@ -78,7 +54,7 @@ fn same_seed_same_bytes_and_shards_merge_into_them() {
     merge(&parts, &merged).unwrap();
     assert_eq!(files(&a), files(&merged), "merged shards, same bytes");
     // Another seed differs; a rerun into a finished directory is refused, a resume is a no-op.
-    let g2 = Generator::new(&soft_sponge(), &DatasetConfig::default(), 12).unwrap();
+    let g2 = Generator::new(&common::soft_sponge(), &DatasetConfig::default(), 12).unwrap();
     let c = t.path().join("c");
     write_dataset(&g2, n, &c, None, false, &|_, _| {}).unwrap();
     assert_ne!(files(&a), files(&c));
@@ -97,7 +73,7 @@ fn same_seed_same_bytes_and_shards_merge_into_them() {
 
 #[test]
 fn labels_match_the_shape_and_pose_rendered() {
-    let g = Generator::new(&soft_sponge(), &DatasetConfig::default(), 5).unwrap();
+    let g = Generator::new(&common::soft_sponge(), &DatasetConfig::default(), 5).unwrap();
     let t = tempfile::tempdir().unwrap();
     let d = t.path().join("d");
     write_dataset(&g, 200, &d, None, false, &|_, _| {}).unwrap();
@@ -230,7 +206,7 @@ fn contact_sheets_of_spot_bob_and_the_sponge() {
     for (name, m) in [
         ("spot", common::spot_mesh()),
         ("bob", common::bob_mesh()),
-        ("sponge", soft_sponge()),
+        ("sponge", common::soft_sponge()),
     ] {
         let g = Generator::new(&m, &DatasetConfig::default(), 1).unwrap();
         eprintln!(

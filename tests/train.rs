@@ -3,43 +3,21 @@
 //! passes onnx.checker and ONNX Runtime gives burn's outputs, ImageNet-style initial weights load.
 #![cfg(feature = "train")]
 
+mod common;
+
 use burn::module::Module;
 use std::path::Path;
 use std::sync::Arc;
 use vrprops::dataset::{DatasetConfig, Generator};
-use vrprops::math::Vec3;
-use vrprops::mesh::demo::DemoObject;
-use vrprops::mesh::MorphTarget;
 use vrprops::track::{image_to_chw, Predictor, PredictorOptions};
 use vrprops::train::{self, Data, NetConfig, ResNet, TrainConfig};
-
-fn soft_sponge() -> vrprops::mesh::Mesh {
-    let mut m = DemoObject::Sponge.mesh();
-    let plus: Vec<Vec3> = m
-        .positions
-        .iter()
-        .map(|p| Vec3::new(0.1 * p.x, 0.0, -0.4 * p.z))
-        .collect();
-    let minus: Vec<Vec3> = plus.iter().map(|d| -d).collect();
-    m.morph_targets = vec![
-        MorphTarget {
-            name: "pc1+".into(),
-            deltas: plus,
-        },
-        MorphTarget {
-            name: "pc1-".into(),
-            deltas: minus,
-        },
-    ];
-    m
-}
 
 fn tiny_generator(seed: u64) -> Arc<Generator> {
     let cfg = DatasetConfig {
         input_size: 64,
         ..DatasetConfig::default()
     };
-    Arc::new(Generator::new(&soft_sponge(), &cfg, seed).unwrap())
+    Arc::new(Generator::new(&common::soft_sponge(), &cfg, seed).unwrap())
 }
 
 #[test]

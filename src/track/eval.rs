@@ -30,15 +30,17 @@ pub struct TestMetrics {
     pub predict_ms: f64,
 }
 
-fn rotation_of(names: &[String], row: &[f32]) -> Result<Mat3, String> {
+/// The row-major rotation `r00..r22` of a dataset label row, given the label names.
+pub fn rotation_of(names: &[String], row: &[f32]) -> Result<Mat3, String> {
     let mut m = [0f32; 9];
     for (k, v) in m.iter_mut().enumerate() {
         let n = format!("r{}{}", k / 3, k % 3);
         let i = names
             .iter()
             .position(|x| *x == n)
+            .and_then(|i| row.get(i))
             .ok_or_else(|| format!("the labels have no column '{n}'"))?;
-        *v = row[i];
+        *v = *i;
     }
     Ok(Mat3::from_row_slice(&m))
 }

@@ -305,16 +305,7 @@ struct Val {
 }
 
 fn rotation_of(names: &[String], row: &[f32]) -> Result<crate::math::Mat3, TrainError> {
-    let mut m = [0f32; 9];
-    for (k, v) in m.iter_mut().enumerate() {
-        let n = format!("r{}{}", k / 3, k % 3);
-        let i = names
-            .iter()
-            .position(|x| *x == n)
-            .ok_or_else(|| TrainError::Invalid(format!("the labels have no column '{n}'")))?;
-        *v = row[i];
-    }
-    Ok(crate::math::Mat3::from_row_slice(&m))
+    crate::track::eval::rotation_of(names, row).map_err(TrainError::Invalid)
 }
 
 /// Runs `f` turning a panic inside burn into an error.
@@ -652,7 +643,8 @@ pub fn train(
     let loss_fn = MseLoss::new();
     let per = 3 * size * size;
     let mut stopped = String::from("epochs done");
-    'epochs: for epoch in start_epoch..=cfg.epochs {
+    let mut timed_out = false;
+    for epoch in start_epoch..=cfg.epochs {
         let lr = cfg.lr(epoch - 1);
         let t_epoch = std::time::Instant::now();
         let order = offline
@@ -728,32 +720,8 @@ pub fn train(
                 .is_some_and(|l| elapsed0 + t_start.elapsed().as_secs_f64() > l)
             {
                 stopped = format!("time limit ({} s)", cfg.time_limit_s.unwrap_or(0.0));
-                let m = evaluate(
-                    &model,
-                    &layout,
-                    &val,
-                    size,
-                    epoch,
-                    lr,
-                    loss_sum / done as f64,
-                    done * cfg.batch,
-                    t_epoch,
-                    elapsed0 + t_start.elapsed().as_secs_f64(),
-                )?;
-                finish_epoch(
-                    &mut report,
-                    m,
-                    &mut best,
-                    &mut stale,
-                    &model,
-                    &optim,
-                    out,
-                    &ckpt,
-                    &settings,
-                    online.as_ref().map(|o| o.next),
-                    progress,
-                )?;
-                break 'epochs;
+                timed_out = true;
+                break;
             }
         }
         let m = evaluate(
@@ -781,6 +749,9 @@ pub fn train(
             online.as_ref().map(|o| o.next),
             progress,
         )?;
+        if timed_out {
+            break;
+        }
         if cfg.patience > 0 && stale >= cfg.patience {
             stopped = format!("no improvement for {} epochs", cfg.patience);
             break;

@@ -55,3 +55,25 @@ pub fn bob_mesh() -> vrprops::mesh::Mesh {
     .expect("bob")
     .mesh
 }
+
+/// The demo sponge with one blendshape pair: squash along z / stretch.
+pub fn soft_sponge() -> vrprops::mesh::Mesh {
+    let mut m = vrprops::mesh::demo::DemoObject::Sponge.mesh();
+    let plus: Vec<vrprops::math::Vec3> = m
+        .positions
+        .iter()
+        .map(|p| vrprops::math::Vec3::new(0.1 * p.x, 0.0, -0.4 * p.z))
+        .collect();
+    let minus: Vec<vrprops::math::Vec3> = plus.iter().map(|d| -d).collect();
+    m.morph_targets = vec![
+        vrprops::mesh::MorphTarget {
+            name: "pc1+".into(),
+            deltas: plus,
+        },
+        vrprops::mesh::MorphTarget {
+            name: "pc1-".into(),
+            deltas: minus,
+        },
+    ];
+    m
+}
