@@ -29,6 +29,18 @@ enum VrpStatus
   VRP_STATUS_IO = 4,
   // A file's content is malformed or unsupported.
   VRP_STATUS_FORMAT = 5,
+  // Nothing has been tracked yet (no frame processed).
+  VRP_STATUS_NO_FRAME = 6,
+  // Not available for this object or in this build (e.g. ground truth of a camera source).
+  VRP_STATUS_NOT_AVAILABLE = 7,
+  // The call does not fit the object's state (start while running, step while running).
+  VRP_STATUS_WRONG_STATE = 8,
+  // ONNX Runtime is missing or failed (the message says what to install).
+  VRP_STATUS_RUNTIME = 9,
+  // The capture device failed (timeout, disconnection).
+  VRP_STATUS_CAPTURE = 10,
+  // The source has no more frames (a recording's end, a finite synthetic run).
+  VRP_STATUS_END_OF_STREAM = 11,
   // A Rust panic was caught at the boundary: a bug in vrprops; please report it.
   VRP_STATUS_INTERNAL = 99,
 };
@@ -39,6 +51,151 @@ typedef enum VrpStatus VrpStatus;
 typedef int32_t VrpStatus;
 #endif // __STDC_VERSION__ >= 202311L
 #endif // __cplusplus
+
+// Which capture source [`VrpSourceDesc::kind`] names. Fixed numbers.
+enum VrpSourceKind
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : int32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // An Intel RealSense camera: `path` is its serial number, or NULL/empty for the first.
+  VRP_SOURCE_KIND_REALSENSE = 0,
+  // A RealSense recording (`.bag`, `.db3`) at `path`.
+  VRP_SOURCE_KIND_RECORDING = 1,
+  // A folder of PNG frames at `path` (color_NNNNNN.png, depth_NNNNNN.png, intrinsics.json).
+  VRP_SOURCE_KIND_IMAGES = 2,
+  // The prop rendered along a known trajectory (`seed`, `frames`, `fps`, `realtime`).
+  VRP_SOURCE_KIND_SYNTHETIC = 3,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum VrpSourceKind VrpSourceKind;
+#else
+typedef int32_t VrpSourceKind;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// Tracking status in [`VrpFrameInfo::status`]. Fixed numbers.
+enum VrpTrackStatus
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : int32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // The object was measured in this frame.
+  VRP_TRACK_STATUS_TRACKING = 0,
+  // Not found in this frame; the state is extrapolated.
+  VRP_TRACK_STATUS_COASTING = 1,
+  // Not found for a while, or never: the pose is not valid.
+  VRP_TRACK_STATUS_LOST = 2,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum VrpTrackStatus VrpTrackStatus;
+#else
+typedef int32_t VrpTrackStatus;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// Background-thread state in [`VrpFrameInfo::run_state`]. Fixed numbers.
+enum VrpRunState
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : int32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // Not started, or stopped.
+  VRP_RUN_STATE_STOPPED = 0,
+  // Capturing and tracking.
+  VRP_RUN_STATE_RUNNING = 1,
+  // The source ended; the threads finished.
+  VRP_RUN_STATE_ENDED = 2,
+  // The camera is disconnected; capture retries.
+  VRP_RUN_STATE_DISCONNECTED = 3,
+  // An error stopped the threads (see [`vrp_tracker_error_message`]).
+  VRP_RUN_STATE_FAILED = 4,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum VrpRunState VrpRunState;
+#else
+typedef int32_t VrpRunState;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+// A loaded prop (opaque).
+typedef struct VrpProp VrpProp;
+
+// A tracker of one prop on one source (opaque).
+typedef struct VrpTracker VrpTracker;
+
+// What [`vrp_tracker_open`] opens and how it tracks. Fill it with
+// [`vrp_source_desc_default`] first, then set the fields you need.
+typedef struct VrpSourceDesc {
+  // A [`VrpSourceKind`] value.
+  int32_t kind;
+  // UTF-8, NUL-terminated: the camera serial, the recording file or the image folder; NULL
+  // for the synthetic source. Copied during the call.
+  const char *path;
+  // Synthetic: the seed of the trajectory and noise.
+  uint64_t seed;
+  // Synthetic: frames before the end of the stream (0: endless).
+  uint64_t frames;
+  // Synthetic: frames per second (0: 30).
+  float fps;
+  // Synthetic: 1 to deliver frames at `fps` as a camera does, 0 as fast as rendered.
+  int32_t realtime;
+  // Run the network on every `every`-th frame (0 or 1: every frame; the paper used 2).
+  uint32_t every;
+  // ONNX Runtime intra-op threads (0: its default).
+  uint32_t threads;
+} VrpSourceDesc;
+
+// A pose in the camera frame (OpenCV axes: x right, y down, z forward; metres).
+typedef struct VrpPose {
+  // Object centroid, metres.
+  float position[3];
+  // Object-to-camera rotation, unit quaternion `[x, y, z, w]`.
+  float rotation[4];
+  // 1 when the pose is valid (tracking or briefly coasting), 0 when lost.
+  int32_t valid;
+} VrpPose;
+
+// About the frame of the latest state.
+typedef struct VrpFrameInfo {
+  // Source frame number.
+  uint64_t frame;
+  // Source timestamp, seconds.
+  double timestamp_s;
+  // A [`VrpTrackStatus`] value.
+  int32_t status;
+  // A [`VrpRunState`] value.
+  int32_t run_state;
+  // 1 when the network ran on this frame.
+  int32_t predicted;
+  // 0 when the object touches the frame border (partly out of view).
+  int32_t in_view;
+  // 1 when depth under the mask gave the position.
+  int32_t has_depth;
+  // Object pixels found.
+  uint32_t mask_pixels;
+  // Normalised innovation squared of the position filter.
+  float position_innovation;
+  // Angle between the predicted and the measured rotation, degrees.
+  float rotation_innovation_deg;
+  // Waiting for and reading the frame, ms.
+  float capture_ms;
+  // Segmentation, crop and depth statistic, ms.
+  float preprocess_ms;
+  // The network, ms (0 without a prediction).
+  float inference_ms;
+  // Decoding and filtering, ms.
+  float filter_ms;
+  // From the frame's arrival to the published state, ms.
+  float total_ms;
+  // Frames dropped by capture so far (newest wins).
+  uint64_t dropped;
+  // Frames processed so far.
+  uint64_t processed;
+} VrpFrameInfo;
 
 #ifdef __cplusplus
 extern "C" {
@@ -61,6 +218,138 @@ const char *vrp_version(void);
 // `buf` must be NULL or point to `len` writable bytes; `out_len` must point to a writable
 // `size_t`.
 VrpStatus vrp_last_error_message(char *buf, size_t len, size_t *out_len);
+
+// Loads the prop package at `path` (a `NAME.vrprop` directory, UTF-8) into `*out_prop`.
+// Errors: `VRP_STATUS_IO` (missing files), `VRP_STATUS_FORMAT` (a malformed `prop.json`, a
+// wrong format version, a mesh that does not match). Thread-safe.
+//
+// # Safety
+// `path` must be NULL or NUL-terminated; `out_prop` must be NULL or writable.
+VrpStatus vrp_prop_load(const char *path, struct VrpProp **out_prop);
+
+// Frees a prop; NULL is a no-op. Trackers opened on it keep working.
+//
+// # Safety
+// `prop` must be NULL or a handle from [`vrp_prop_load`] not yet freed; no other call may use
+// it concurrently or afterwards.
+void vrp_prop_free(struct VrpProp *prop);
+
+// Number of blend weights (blendshapes `pc1+`, `pc1-`, ...) of the prop: twice the shape
+// components, 0 for a rigid prop or a NULL handle. Thread-safe.
+//
+// # Safety
+// `prop` must be NULL or a live handle.
+uint32_t vrp_prop_blendshape_count(const struct VrpProp *prop);
+
+// Copies the name of blend weight `index` (`"pc1+"`, ...; the morph target name in
+// `model.glb`, which Unity's importer keeps) into `buf` of `len` bytes, NUL-terminated, and
+// its length without the NUL to `*out_len`. A short buffer gives `VRP_STATUS_BUFFER_TOO_SMALL`
+// with the needed size (NUL included) in `*out_len`. Thread-safe.
+//
+// # Safety
+// `prop` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL or writable.
+VrpStatus vrp_prop_blendshape_name(const struct VrpProp *prop,
+                                   uint32_t index,
+                                   char *buf,
+                                   size_t len,
+                                   size_t *out_len);
+
+// Copies the prop's name (UTF-8) like [`vrp_prop_blendshape_name`]. Thread-safe.
+//
+// # Safety
+// As [`vrp_prop_blendshape_name`].
+VrpStatus vrp_prop_name(const struct VrpProp *prop, char *buf, size_t len, size_t *out_len);
+
+// Fills `*out` with the defaults: the synthetic source, seed 0, endless, 30 fps, not paced,
+// the network on every frame, ONNX Runtime's default threads.
+//
+// # Safety
+// `out` NULL or writable.
+VrpStatus vrp_source_desc_default(struct VrpSourceDesc *out);
+
+// Opens a tracker of `prop` on the source `*source` into `*out_tracker` (stopped: call
+// [`vrp_tracker_start`] or [`vrp_tracker_step`]). Loads the network through ONNX Runtime
+// (`VRP_STATUS_RUNTIME` with what to install when the library is missing). Thread-safe.
+//
+// # Safety
+// `prop` NULL or live; `source` NULL or a valid descriptor whose `path` is NULL or
+// NUL-terminated; `out_tracker` NULL or writable.
+VrpStatus vrp_tracker_open(const struct VrpProp *prop,
+                           const struct VrpSourceDesc *source,
+                           struct VrpTracker **out_tracker);
+
+// Starts capture and inference on background threads. `VRP_STATUS_WRONG_STATE` if running.
+//
+// # Safety
+// `tracker` NULL or live.
+VrpStatus vrp_tracker_start(struct VrpTracker *tracker);
+
+// Stops the background threads (waits for the frame in progress); a no-op when stopped.
+//
+// # Safety
+// `tracker` NULL or live.
+VrpStatus vrp_tracker_stop(struct VrpTracker *tracker);
+
+// Processes one frame on the calling thread (the tracker must be stopped:
+// `VRP_STATUS_WRONG_STATE` otherwise) and publishes it; `VRP_STATUS_END_OF_STREAM` when the
+// source has no more frames.
+//
+// # Safety
+// `tracker` NULL or live.
+VrpStatus vrp_tracker_step(struct VrpTracker *tracker);
+
+// Copies the latest published state: the pose to `*pose`, the blend weights (in
+// [`vrp_prop_blendshape_name`] order, each in `[0, 1]`; Unity takes `100 * w`) to `weights`
+// of `capacity` floats with their count in `*out_count`, and, when `info` is not NULL, the
+// frame's details. Never waits for inference. `VRP_STATUS_NO_FRAME` before the first frame;
+// `VRP_STATUS_BUFFER_TOO_SMALL` (count in `*out_count`, nothing else written) when `capacity`
+// is short. Thread-safe with every call but [`vrp_tracker_free`].
+//
+// # Safety
+// `tracker` NULL or live; `pose` and `out_count` NULL or writable; `weights` NULL or
+// `capacity` writable floats; `info` NULL or writable.
+VrpStatus vrp_tracker_latest(const struct VrpTracker *tracker,
+                             struct VrpPose *pose,
+                             float *weights,
+                             size_t capacity,
+                             size_t *out_count,
+                             struct VrpFrameInfo *info);
+
+// The background threads' state as a [`VrpRunState`] value (`VRP_RUN_STATE_STOPPED` for a
+// NULL handle). Thread-safe.
+//
+// # Safety
+// `tracker` NULL or live.
+int32_t vrp_tracker_run_state(const struct VrpTracker *tracker);
+
+// Copies the error that stopped the background threads (empty if none) like
+// [`vrp_prop_blendshape_name`]. Thread-safe.
+//
+// # Safety
+// `tracker` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL or writable.
+VrpStatus vrp_tracker_error_message(const struct VrpTracker *tracker,
+                                    char *buf,
+                                    size_t len,
+                                    size_t *out_len);
+
+// The true pose and weights of frame `frame` for a synthetic source (for tests and demos);
+// `VRP_STATUS_NOT_AVAILABLE` for other sources. Arguments as [`vrp_tracker_latest`].
+//
+// # Safety
+// As [`vrp_tracker_latest`].
+VrpStatus vrp_tracker_ground_truth(const struct VrpTracker *tracker,
+                                   uint64_t frame,
+                                   struct VrpPose *pose,
+                                   float *weights,
+                                   size_t capacity,
+                                   size_t *out_count);
+
+// Stops the tracker's threads and frees it; NULL is a no-op.
+//
+// # Safety
+// `tracker` NULL or a live handle from [`vrp_tracker_open`]; no call may use it concurrently
+// or afterwards.
+void vrp_tracker_free(struct VrpTracker *tracker);
 
 #ifdef __cplusplus
 }  // extern "C"

@@ -12,6 +12,7 @@
 pub mod align;
 pub mod blendshape;
 pub mod camera;
+pub mod capture;
 pub mod dataset;
 pub mod fem;
 pub mod ffi;
@@ -19,6 +20,7 @@ pub mod fsio;
 pub mod math;
 pub mod mesh;
 pub mod npy;
+pub mod prop;
 pub mod render;
 pub mod rng;
 pub mod track;

@@ -272,6 +272,42 @@ enum Command {
     /// Train the CNN (shape coefficients + rotation) on a dataset directory or on samples
     /// rendered online, and export model.onnx (needs a build with `--features train`).
     Train(Box<TrainArgs>),
+    /// Package a trained model as a prop directory NAME.vrprop/ (prop.json, model.glb,
+    /// model.onnx): what the tracker, the C API and Unity load.
+    Package {
+        /// The model the network was trained on (model.glb, or the rigid mesh).
+        model: PathBuf,
+        /// The training run directory (model.onnx, train.json, test.json).
+        #[arg(long)]
+        run: PathBuf,
+        /// The dataset settings of the run (TOML, as given to `train --dataset-config`).
+        #[arg(long)]
+        dataset_config: Option<PathBuf>,
+        /// The prop's name (default: the output directory's stem).
+        #[arg(long)]
+        name: Option<String>,
+        /// Output directory, conventionally NAME.vrprop.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Track a prop: one JSON line per frame on stdout (pose, weights by name, quality,
+    /// latencies; errors against the truth for the synthetic source), a summary on stderr.
+    Track(Box<TrackArgs>),
+    /// Write the frames of a source to an image folder (color_NNNNNN.png, depth_NNNNNN.png,
+    /// intrinsics.json), e.g. a synthetic recording with known ground truth.
+    Record {
+        /// The prop (for the synthetic source).
+        prop: PathBuf,
+        /// realsense[:SERIAL], bag:FILE, images:DIR or synthetic[:SEED].
+        #[arg(long, default_value = "synthetic")]
+        source: String,
+        /// Frames to write.
+        #[arg(long, default_value_t = 60)]
+        frames: u64,
+        /// Output folder.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
     /// Write a built-in demo object (the paper's box, or a soft sponge) as GLB or PLY.
     DemoObject {
         /// Which object.
@@ -280,6 +316,37 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct TrackArgs {
+    /// The prop directory (NAME.vrprop).
+    prop: PathBuf,
+    /// realsense[:SERIAL], bag:FILE, images:DIR or synthetic[:SEED].
+    #[arg(long, default_value = "synthetic")]
+    source: String,
+    /// Run the network on every K-th frame, the filter extrapolating between (the paper: 2).
+    #[arg(long, default_value_t = 1)]
+    every: u32,
+    /// Stop after this many frames (the synthetic source is endless otherwise).
+    #[arg(long)]
+    frames: Option<u64>,
+    /// ONNX Runtime threads (0: its default).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Run capture and inference on the background threads (as the C API's start) and sample
+    /// the latest state, instead of stepping frame by frame.
+    #[arg(long)]
+    background: bool,
+    /// Pace the synthetic source at its frame rate, as a camera.
+    #[arg(long)]
+    realtime: bool,
+    /// Print no per-frame lines, only the summary.
+    #[arg(long)]
+    quiet: bool,
+    /// Write the summary as JSON to this file too.
+    #[arg(long)]
+    summary: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -354,6 +421,10 @@ struct TrainArgs {
     /// Override the rotation representation: 6d or 9.
     #[arg(long)]
     rotation: Option<String>,
+    /// Override the rotation frame: ray (relative to the viewing ray through the crop centre,
+    /// the default) or camera (the paper).
+    #[arg(long)]
+    rotation_frame: Option<String>,
     /// Override the learning rate.
     #[arg(long)]
     lr: Option<f64>,
@@ -429,6 +500,13 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
             "6d" => vrprops::track::RotationRepr::SixD,
             "9" => vrprops::track::RotationRepr::Matrix9,
             o => bail!("--rotation {o}: use 6d or 9"),
+        };
+    }
+    if let Some(f) = &a.rotation_frame {
+        cfg.frame = match f.as_str() {
+            "ray" => vrprops::track::RotationFrame::Ray,
+            "camera" => vrprops::track::RotationFrame::Camera,
+            o => bail!("--rotation-frame {o}: use ray or camera"),
         };
     }
     if let Some(lr) = a.lr {
@@ -1228,6 +1306,63 @@ fn run(cli: Cli) -> Result<()> {
             }
         },
         Command::Train(a) => train_cmd(*a)?,
+        Command::Package {
+            model,
+            run,
+            dataset_config,
+            name,
+            output,
+        } => {
+            let dc = match &dataset_config {
+                Some(p) => vrprops::dataset::DatasetConfig::from_toml(p)?,
+                None => vrprops::dataset::DatasetConfig::default(),
+            };
+            let name = name.unwrap_or_else(|| {
+                output
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("prop")
+                    .to_string()
+            });
+            let m = vrprops::prop::package(&model, &run, &dc, &name, &output)?;
+            eprintln!(
+                "wrote {} ('{}': {} components, {} outputs, input {}x{}, centroid {:.1} mm behind the surface)",
+                output.display(),
+                m.name,
+                m.layout.components,
+                m.layout.len(),
+                m.input_size,
+                m.input_size,
+                1000.0 * m.centroid_offset_m
+            );
+        }
+        Command::Track(a) => track_cmd(*a)?,
+        Command::Record {
+            prop,
+            source,
+            frames,
+            output,
+        } => {
+            let prop = vrprops::prop::load(&prop)?;
+            let spec: vrprops::capture::SourceSpec = source.parse()?;
+            let mut src = spec.open(&prop.mesh, &prop.dataset_config())?;
+            let fps = src.fps();
+            for n in 0..frames {
+                let mut f = match src.next_frame(std::time::Duration::from_secs(5)) {
+                    Ok(f) => f,
+                    Err(vrprops::capture::CaptureError::EndOfStream(_)) => break,
+                    Err(e) => return Err(e.into()),
+                };
+                f.number = n;
+                vrprops::capture::images::write_frame(&output, &f, fps)?;
+            }
+            eprintln!(
+                "wrote {} frames of {} to {}",
+                frames,
+                src.describe(),
+                output.display()
+            );
+        }
         Command::DemoObject { object, output } => {
             let d = match object {
                 DemoName::Box => DemoObject::Box,
@@ -1246,6 +1381,157 @@ fn run(cli: Cli) -> Result<()> {
                 m.triangles.len()
             );
         }
+    }
+    Ok(())
+}
+
+fn track_cmd(a: TrackArgs) -> Result<()> {
+    use vrprops::capture::SourceSpec;
+    use vrprops::track::{TrackState, Tracker, TrackerOptions};
+    let prop = std::sync::Arc::new(
+        vrprops::prop::load(&a.prop).with_context(|| format!("loading {}", a.prop.display()))?,
+    );
+    let mut spec: SourceSpec = a.source.parse()?;
+    if let SourceSpec::Synthetic(o) = &mut spec {
+        o.frames = a.frames;
+        o.realtime = a.realtime;
+    }
+    let source = spec.open(&prop.mesh, &prop.dataset_config())?;
+    let desc = source.describe();
+    let opt = TrackerOptions {
+        every: a.every,
+        threads: a.threads,
+        lossless: !spec.is_live(),
+        ..Default::default()
+    };
+    let names = prop.manifest.blendshapes.clone();
+    let mut tracker = Tracker::new(prop, source, opt)?;
+    let mut rot_err = Vec::new();
+    let mut pos_err = Vec::new();
+    let mut w_err = Vec::new();
+    let mut lat: Vec<vrprops::track::Latency> = Vec::new();
+    let mut predicted = 0usize;
+    let t0 = std::time::Instant::now();
+    let mut emit = |st: &TrackState, tracker: &Tracker| {
+        let mut line = serde_json::json!({
+            "frame": st.frame,
+            "time": st.timestamp_s,
+            "status": st.status,
+            "valid": st.valid,
+            "position": st.position,
+            "quaternion": st.rotation,
+            "weights": names.iter().zip(&st.weights).map(|(n, w)| (n.clone(), serde_json::json!(w))).collect::<serde_json::Map<_, _>>(),
+            "predicted": st.predicted,
+            "quality": {
+                "mask_pixels": st.mask_pixels,
+                "in_view": st.in_view,
+                "has_depth": st.has_depth,
+                "position_innovation": st.position_innovation,
+                "rotation_innovation_deg": st.rotation_innovation_deg,
+            },
+            "latency_ms": st.latency,
+            "dropped": st.dropped,
+        });
+        lat.push(st.latency);
+        predicted += usize::from(st.predicted);
+        if let (Some(gt), true) = (tracker.ground_truth(st.frame), st.valid) {
+            let q = vrprops::math::Quat::from_quaternion(nalgebra::Quaternion::new(
+                st.rotation[3],
+                st.rotation[0],
+                st.rotation[1],
+                st.rotation[2],
+            ));
+            let re = q.angle_to(&gt.rotation).to_degrees();
+            let pe = vrprops::track::tracker::distance(&st.position, &gt.translation);
+            let we = if gt.weights.is_empty() {
+                0.0
+            } else {
+                gt.weights
+                    .iter()
+                    .zip(&st.weights)
+                    .map(|(a, b)| (a - b).abs())
+                    .sum::<f32>()
+                    / gt.weights.len() as f32
+            };
+            rot_err.push(re);
+            pos_err.push(pe);
+            w_err.push(we);
+            line["error"] = serde_json::json!({
+                "rotation_deg": re, "position_mm": 1000.0 * pe, "weight_mae": we
+            });
+        }
+        if !a.quiet {
+            println!("{line}");
+        }
+    };
+    let mut frames = 0u64;
+    if a.background {
+        tracker.start()?;
+        let mut last = u64::MAX;
+        loop {
+            if let Some(st) = tracker.latest() {
+                if st.frame != last {
+                    last = st.frame;
+                    frames += 1;
+                    emit(&st, &tracker);
+                }
+            }
+            if a.frames.is_some_and(|n| frames >= n)
+                || tracker.wait_ended(std::time::Duration::from_millis(2))
+            {
+                break;
+            }
+        }
+        tracker.stop()?;
+        if let Some(e) = tracker.last_error() {
+            eprintln!("tracker: {e}");
+        }
+    } else {
+        loop {
+            if a.frames.is_some_and(|n| frames >= n) {
+                break;
+            }
+            match tracker.step() {
+                Ok(st) => {
+                    frames += 1;
+                    emit(&st, &tracker);
+                }
+                Err(vrprops::track::TrackError::Capture(
+                    vrprops::capture::CaptureError::EndOfStream(_),
+                )) => break,
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let med = |v: &mut Vec<f32>| {
+        v.sort_by(f32::total_cmp);
+        v.get(v.len() / 2).copied()
+    };
+    let p90 = |v: &Vec<f32>| v.get((v.len() * 9) / 10).copied();
+    let mean = |f: fn(&vrprops::track::Latency) -> f32| {
+        lat.iter().map(f).sum::<f32>() / lat.len().max(1) as f32
+    };
+    let summary = serde_json::json!({
+        "source": desc,
+        "frames": frames,
+        "predicted": predicted,
+        "fps": frames as f64 / wall.max(1e-9),
+        "mean_latency_ms": {
+            "capture": mean(|l| l.capture_ms),
+            "preprocess": mean(|l| l.preprocess_ms),
+            "inference": mean(|l| l.inference_ms),
+            "filter": mean(|l| l.filter_ms),
+            "total": mean(|l| l.total_ms),
+        },
+        "rotation_error_deg": {"median": med(&mut rot_err), "p90": p90(&rot_err)},
+        "position_error_mm": {"median": med(&mut pos_err).map(|v| v * 1000.0), "p90": p90(&pos_err).map(|v| v * 1000.0)},
+        "weight_mae": {"median": med(&mut w_err), "p90": p90(&w_err)},
+    });
+    eprintln!("{summary}");
+    if let Some(p) = &a.summary {
+        std::fs::write(p, serde_json::to_vec_pretty(&summary)?)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
 }

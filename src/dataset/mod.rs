@@ -533,6 +533,69 @@ impl Generator {
         )))
     }
 
+    /// Renders the model with shape coefficients `coefficients` (s.d., one per component) at
+    /// `pose` and degrades it with one draw of the configured randomisation from `rng`, into
+    /// `scratch` (read it with [`Scratch::frame`]): what [`Generator::sample`] does before
+    /// preprocessing, for callers that choose the state themselves (the synthetic capture
+    /// source). Returns the object's pixel count before occlusion.
+    pub fn render_frame(
+        &self,
+        coefficients: &[f32],
+        pose: &Pose,
+        rng: &mut Rng,
+        scratch: &mut Scratch,
+    ) -> Result<usize, DatasetError> {
+        if coefficients.len() != self.components {
+            return Err(DatasetError::Invalid(format!(
+                "{} shape coefficients for a model of {} components",
+                coefficients.len(),
+                self.components
+            )));
+        }
+        let weights: Vec<f32> = coefficients
+            .iter()
+            .flat_map(|&a| {
+                let (p, m) = crate::blendshape::pair_weights(f64::from(a));
+                [p as f32, m as f32]
+            })
+            .collect();
+        let looks = self.config.randomise.draw(rng);
+        let positions = render::deform(&self.mesh, &weights)?;
+        let frame = scratch.frame.get_or_insert_with(|| Frame {
+            width: 0,
+            height: 0,
+            rgb: Vec::new(),
+            depth: Vec::new(),
+            mask: Vec::new(),
+        });
+        let opt = RenderOptions {
+            light: looks.light,
+            ambient: looks.ambient,
+            diffuse: looks.diffuse,
+            background: looks.background,
+            light_colour: looks.light_colour,
+        };
+        render::render_into(
+            &self.mesh,
+            Some(&positions),
+            pose,
+            &self.camera,
+            &opt,
+            frame,
+            &mut scratch.zbuf,
+        )?;
+        let object_px = frame.mask.iter().filter(|&&m| m != 0).count();
+        if object_px > 0 {
+            augment::apply(frame, &looks, rng, self.crop_hint());
+        }
+        Ok(object_px)
+    }
+
+    /// Largest distance of a vertex from the centroid over the extreme shapes, metres.
+    pub fn radius(&self) -> f32 {
+        self.radius
+    }
+
     /// Factor from the mask's extent to the region that degradations must cover.
     fn crop_hint(&self) -> augment::Roi {
         match self.config.crop {

@@ -8,8 +8,11 @@
 //! for [`vrp_last_error_message`] on the calling thread.
 //!
 //! Threading: the functions here touch no shared state; the last-error message is per thread.
-//! Handle types (prop, tracker) arrive with the tracker issue, each with its own thread rules.
+//! The handle types (`VrpProp`, `VrpTracker`) and their thread rules are in [`api`].
 #![allow(unsafe_code)]
+
+mod api;
+pub use api::*;
 
 use std::cell::RefCell;
 use std::ffi::c_char;
@@ -36,6 +39,18 @@ pub enum VrpStatus {
     Io = 4,
     /// A file's content is malformed or unsupported.
     Format = 5,
+    /// Nothing has been tracked yet (no frame processed).
+    NoFrame = 6,
+    /// Not available for this object or in this build (e.g. ground truth of a camera source).
+    NotAvailable = 7,
+    /// The call does not fit the object's state (start while running, step while running).
+    WrongState = 8,
+    /// ONNX Runtime is missing or failed (the message says what to install).
+    Runtime = 9,
+    /// The capture device failed (timeout, disconnection).
+    Capture = 10,
+    /// The source has no more frames (a recording's end, a finite synthetic run).
+    EndOfStream = 11,
     /// A Rust panic was caught at the boundary: a bug in vrprops; please report it.
     Internal = 99,
 }

@@ -2,7 +2,7 @@
 //! (ONNX Runtime predictor, target decoding): the paper's MSE per standardised parameter,
 //! per-weight MAE, rotation geodesic error, and prediction latency.
 
-use super::params::{geodesic_deg, ParamLayout};
+use super::params::{crop_centre_of, geodesic_deg, ray_rotation, ParamLayout};
 use super::predict::{image_to_chw, Predictor};
 use crate::dataset::{Generator, Scratch};
 use crate::math::Mat3;
@@ -85,13 +85,14 @@ pub fn evaluate(
         let t0 = std::time::Instant::now();
         let out = predictor.predict(&x, 1).map_err(|e| e.to_string())?;
         t_pred += t0.elapsed().as_secs_f64();
-        let raw = layout.raw_targets(names, &s.labels)?;
+        let raw = layout.raw_targets(names, &s.labels, g.camera())?;
         let mut t = raw.clone();
         layout.standardise(&mut t);
         for j in 0..p {
             se[j] += f64::from((out[j] - t[j]).powi(2));
         }
-        let d = layout.decode(&out)?;
+        let ray = ray_rotation(g.camera(), crop_centre_of(names, &s.labels)?);
+        let d = layout.decode(&out, &ray)?;
         for (c, &a) in raw[..layout.components].iter().enumerate() {
             let (wp, wm) = crate::blendshape::pair_weights(f64::from(a));
             wae[2 * c] += (f64::from(d.weights[2 * c]) - wp).abs();

@@ -1,9 +1,16 @@
-//! The run-time half: prediction through ONNX Runtime ([`predict`]); the tracker (capture,
-//! filtering, background thread) arrives with its issue.
+//! The run-time half: prediction through ONNX Runtime ([`predict`]), target decoding
+//! ([`params`]), temporal filters ([`filter`]) and the tracker with its background threads
+//! ([`tracker`]); [`eval`] measures a model on a synthetic test set.
 
 pub mod eval;
+pub mod filter;
 pub mod params;
 pub mod predict;
+pub mod tracker;
 
-pub use params::{Decoded, ParamLayout, RotationRepr};
+pub use params::{Decoded, ParamLayout, RotationFrame, RotationRepr};
 pub use predict::{image_to_chw, PredictError, Predictor, PredictorOptions};
+pub use tracker::{
+    robust_depth_m, Latency, Pipeline, RunState, TrackError, TrackState, TrackStatus, Tracker,
+    TrackerOptions,
+};

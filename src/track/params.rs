@@ -6,8 +6,18 @@
 //! s.d. Decoding de-standardises, turns the coefficients into blend weights (DESIGN.md) and
 //! projects the rotation onto SO(3): SVD for the 9 entries (the nearest rotation), Gram-Schmidt
 //! for the 6-D form; what leaves here is always a proper rotation.
+//!
+//! The rotation is regressed in the frame of the viewing ray through the crop centre by default
+//! ([`RotationFrame::Ray`], the "allocentric" rotation of the 6-D pose literature): a crop shows
+//! the object as a camera looking straight at it would, so an object at the image edge and one at
+//! the centre with the same camera-frame rotation look different by the ray's angle (up to 34
+//! degrees across a D435 frame), which the network, seeing only the crop, cannot know. The target
+//! is `Rray^T R`, where `Rray` is the smallest rotation taking the optical axis `+z` to the ray;
+//! decoding returns `Rray R'` (camera frame). [`ray_rotation`] computes `Rray` from the
+//! intrinsics and the crop centre, the same way in the dataset, training and the tracker.
 
-use crate::math::{Mat3, Quat};
+use crate::camera::Intrinsics;
+use crate::math::{Mat3, Quat, Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
 /// How the rotation is regressed.
@@ -48,6 +58,35 @@ impl RotationRepr {
     }
 }
 
+/// The frame the rotation is regressed in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RotationFrame {
+    /// The object-to-camera rotation itself (the paper).
+    #[default]
+    Camera,
+    /// Relative to the viewing ray through the crop centre (module doc); the default for training.
+    Ray,
+}
+
+/// The smallest rotation taking the optical axis `+z` to the viewing ray through pixel `centre`
+/// (pixels of the full frame, lens distortion removed); camera frame, `+z` forward.
+pub fn ray_rotation(camera: &Intrinsics, centre: Vec2) -> Mat3 {
+    let d = camera.unproject(&centre, 1.0);
+    let Some(d) = d.try_normalize(1e-9) else {
+        return Mat3::identity();
+    };
+    let z = Vec3::z();
+    let axis = z.cross(&d);
+    let s = axis.norm();
+    let c = z.dot(&d);
+    if s < 1e-9 || !s.is_finite() || !c.is_finite() {
+        return Mat3::identity();
+    }
+    let r = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), s.atan2(c));
+    r.into_inner()
+}
+
 /// The layout of the network's outputs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParamLayout {
@@ -55,6 +94,9 @@ pub struct ParamLayout {
     pub components: usize,
     /// The rotation's representation.
     pub rotation: RotationRepr,
+    /// The rotation's frame (models written before this field: camera).
+    #[serde(default)]
+    pub frame: RotationFrame,
     /// Mean of each target (training set).
     pub mean: Vec<f32>,
     /// S.d. of each target (training set, floored at 1e-6).
@@ -68,8 +110,20 @@ pub struct Decoded {
     pub coefficients: Vec<f32>,
     /// Blend weights `pc1+, pc1-, ...` in `[0, 1]`.
     pub weights: Vec<f32>,
-    /// Object-to-camera rotation (proper).
+    /// Object-to-camera rotation (proper, camera frame whatever the layout's frame).
     pub rotation: Mat3,
+}
+
+/// The crop centre `crop_u, crop_v` of a dataset label row (pixels of the full frame).
+pub fn crop_centre_of(names: &[String], row: &[f32]) -> Result<Vec2, String> {
+    let col = |n: &str| {
+        names
+            .iter()
+            .position(|x| x == n)
+            .and_then(|i| row.get(i).copied())
+            .ok_or_else(|| format!("the labels have no column '{n}'"))
+    };
+    Ok(Vec2::new(col("crop_u")?, col("crop_v")?))
 }
 
 impl ParamLayout {
@@ -90,18 +144,49 @@ impl ParamLayout {
         n
     }
 
-    /// Raw (not standardised) targets from a dataset label row, given the label names.
-    pub fn raw_targets(&self, label_names: &[String], row: &[f32]) -> Result<Vec<f32>, String> {
-        self.names()
-            .iter()
-            .map(|n| {
-                label_names
-                    .iter()
-                    .position(|x| x == n)
-                    .and_then(|i| row.get(i).copied())
-                    .ok_or_else(|| format!("the labels have no column '{n}'"))
-            })
-            .collect()
+    /// Raw (not standardised) targets from a dataset label row, given the label names and the
+    /// camera the row was rendered with (for the ray frame).
+    pub fn raw_targets(
+        &self,
+        label_names: &[String],
+        row: &[f32],
+        camera: &Intrinsics,
+    ) -> Result<Vec<f32>, String> {
+        let col = |n: &str| {
+            label_names
+                .iter()
+                .position(|x| x == n)
+                .and_then(|i| row.get(i).copied())
+                .ok_or_else(|| format!("the labels have no column '{n}'"))
+        };
+        let mut t = Vec::with_capacity(self.len());
+        for k in 1..=self.components {
+            t.push(col(&format!("a{k}"))?);
+        }
+        let mut m = [0f32; 9];
+        for (k, v) in m.iter_mut().enumerate() {
+            *v = col(&format!("r{}{}", k / 3, k % 3))?;
+        }
+        let mut r = Mat3::from_row_slice(&m);
+        if self.frame == RotationFrame::Ray {
+            r = ray_rotation(camera, crop_centre_of(label_names, row)?).transpose() * r;
+        }
+        match self.rotation {
+            RotationRepr::Matrix9 => {
+                t.extend((0..3).flat_map(|i| (0..3).map(move |j| r[(i, j)])));
+            }
+            RotationRepr::SixD => {
+                t.extend([
+                    r[(0, 0)],
+                    r[(1, 0)],
+                    r[(2, 0)],
+                    r[(0, 1)],
+                    r[(1, 1)],
+                    r[(2, 1)],
+                ]);
+            }
+        }
+        Ok(t)
     }
 
     /// Standardises raw targets in place.
@@ -129,8 +214,9 @@ impl ParamLayout {
         Ok(())
     }
 
-    /// Decodes one standardised output row.
-    pub fn decode(&self, out: &[f32]) -> Result<Decoded, String> {
+    /// Decodes one standardised output row; `ray` is [`ray_rotation`] of the crop centre (used
+    /// in the ray frame only, pass the identity for a camera-frame layout).
+    pub fn decode(&self, out: &[f32], ray: &Mat3) -> Result<Decoded, String> {
         if out.len() != self.len() {
             return Err(format!("{} outputs, expected {}", out.len(), self.len()));
         }
@@ -156,6 +242,10 @@ impl ParamLayout {
             RotationRepr::Matrix9 => project_svd(&Mat3::from_row_slice(r)),
             RotationRepr::SixD => gram_schmidt([r[0], r[1], r[2]], [r[3], r[4], r[5]]),
         };
+        let rotation = match self.frame {
+            RotationFrame::Camera => rotation,
+            RotationFrame::Ray => project_svd(&(ray * rotation)),
+        };
         Ok(Decoded {
             coefficients,
             weights,
@@ -171,11 +261,7 @@ pub fn project_svd(m: &Mat3) -> Mat3 {
         return Mat3::identity();
     };
     let d = (u * vt).determinant().signum();
-    let s = Mat3::from_diagonal(&crate::math::Vec3::new(
-        1.0,
-        1.0,
-        if d < 0.0 { -1.0 } else { 1.0 },
-    ));
+    let s = Mat3::from_diagonal(&Vec3::new(1.0, 1.0, if d < 0.0 { -1.0 } else { 1.0 }));
     let r = u * s * vt;
     if r.iter().all(|v| v.is_finite()) {
         r
@@ -186,7 +272,6 @@ pub fn project_svd(m: &Mat3) -> Mat3 {
 
 /// The rotation whose first two columns are `a` and `b` orthonormalised (Gram-Schmidt).
 pub fn gram_schmidt(a: [f32; 3], b: [f32; 3]) -> Mat3 {
-    use crate::math::Vec3;
     let a = Vec3::from(a);
     let b = Vec3::from(b);
     let Some(x) = a.try_normalize(1e-12) else {
@@ -229,6 +314,7 @@ mod tests {
             let layout = ParamLayout {
                 components: 2,
                 rotation: repr,
+                frame: RotationFrame::Camera,
                 mean: vec![0.0; 2 + repr.len()],
                 std: vec![1.0; 2 + repr.len()],
             };
@@ -249,17 +335,66 @@ mod tests {
                 ]),
             }
             assert_eq!(names.len(), out.len());
-            let d = layout.decode(&out).unwrap();
+            let d = layout.decode(&out, &Mat3::identity()).unwrap();
             assert_eq!(d.weights, vec![0.5, 0.0, 0.0, 1.0]);
             assert!((d.rotation.determinant() - 1.0).abs() < 1e-5);
             assert!((d.rotation.transpose() * d.rotation - Mat3::identity()).norm() < 1e-5);
             assert!(geodesic_deg(&d.rotation, &r) < 5.0, "{repr:?}");
-            assert!(layout.decode(&out[1..]).is_err());
+            assert!(layout.decode(&out[1..], &Mat3::identity()).is_err());
         }
         // A reflection is projected to a rotation.
-        let refl = Mat3::from_diagonal(&crate::math::Vec3::new(1.0, 1.0, -1.0));
+        let refl = Mat3::from_diagonal(&Vec3::new(1.0, 1.0, -1.0));
         assert!((project_svd(&refl).determinant() - 1.0).abs() < 1e-5);
         let q = to_quaternion(&r);
         assert!(q[3] >= 0.0);
+    }
+
+    #[test]
+    fn ray_frame_round_trips_and_centres_the_ray() {
+        let cam = Intrinsics::d435_colour();
+        // The principal point's ray is the axis.
+        let r0 = ray_rotation(&cam, Vec2::new(cam.cx, cam.cy));
+        assert!((r0 - Mat3::identity()).norm() < 1e-6);
+        // A corner's ray is where the rotated axis points.
+        let px = Vec2::new(10.0, 470.0);
+        let rr = ray_rotation(&cam, px);
+        let axis = rr * Vec3::z();
+        let back = cam.project(&(axis * 0.5)).unwrap();
+        assert!((back - px).norm() < 1e-2, "{back:?}");
+        assert!((rr.determinant() - 1.0).abs() < 1e-5);
+        // Encoding a label row in the ray frame and decoding with the same ray gives it back.
+        let r = Quat::from_euler_angles(0.7, 0.2, -2.5)
+            .to_rotation_matrix()
+            .into_inner();
+        let names: Vec<String> = ["a1", "crop_u", "crop_v"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain((0..9).map(|k| format!("r{}{}", k / 3, k % 3)))
+            .collect();
+        let mut row = vec![0.5, px.x, px.y];
+        row.extend((0..3).flat_map(|i| (0..3).map(move |j| r[(i, j)])));
+        for repr in [RotationRepr::Matrix9, RotationRepr::SixD] {
+            let layout = ParamLayout {
+                components: 1,
+                rotation: repr,
+                frame: RotationFrame::Ray,
+                mean: vec![0.0; 1 + repr.len()],
+                std: vec![1.0; 1 + repr.len()],
+            };
+            let t = layout.raw_targets(&names, &row, &cam).unwrap();
+            let camera_frame = ParamLayout {
+                frame: RotationFrame::Camera,
+                ..layout.clone()
+            }
+            .raw_targets(&names, &row, &cam)
+            .unwrap();
+            assert!(t
+                .iter()
+                .zip(&camera_frame)
+                .any(|(a, b)| (a - b).abs() > 0.05));
+            let d = layout.decode(&t, &rr).unwrap();
+            assert!(geodesic_deg(&d.rotation, &r) < 0.05, "{repr:?}");
+            assert!((d.coefficients[0] - 0.5).abs() < 1e-6);
+        }
     }
 }

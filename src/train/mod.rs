@@ -17,7 +17,7 @@ pub mod model;
 pub use model::{NetConfig, ResNet};
 
 use crate::dataset::{self, DatasetError, Generator, Scratch};
-use crate::track::{image_to_chw, params, ParamLayout, RotationRepr};
+use crate::track::{image_to_chw, params, ParamLayout, RotationFrame, RotationRepr};
 use burn::module::Module;
 use burn::nn::loss::{MseLoss, Reduction};
 use burn::optim::momentum::MomentumConfig;
@@ -89,6 +89,9 @@ pub struct TrainConfig {
     pub net: NetConfig,
     /// Rotation representation.
     pub rotation: RotationRepr,
+    /// Rotation frame (runs written before this field: camera).
+    #[serde(default)]
+    pub frame: RotationFrame,
     /// Optimiser.
     pub optimiser: Optimiser,
     /// Schedule.
@@ -124,6 +127,7 @@ impl TrainConfig {
                 outputs: 0,
             },
             rotation: RotationRepr::SixD,
+            frame: RotationFrame::Ray,
             optimiser: Optimiser::Adam { lr: 1e-3 },
             schedule: Schedule::Cosine,
             batch: 32,
@@ -168,6 +172,7 @@ impl TrainConfig {
                     outputs: 0,
                 },
                 rotation: RotationRepr::Matrix9,
+                frame: RotationFrame::Camera,
                 optimiser: Optimiser::Sgd {
                     lr: 1e-4,
                     momentum: 0.9,
@@ -301,6 +306,8 @@ struct Val {
     raw: Vec<f32>,
     /// True rotations.
     rot: Vec<crate::math::Mat3>,
+    /// Rays of the crop centres (ray frame).
+    ray: Vec<crate::math::Mat3>,
     n: usize,
 }
 
@@ -424,7 +431,8 @@ pub fn train(
     std::fs::create_dir_all(out.join("checkpoint")).map_err(|e| io(out, &e))?;
     let size = cfg.net.input_size;
     // Validation set and target layout.
-    let (components, label_names, val_rows, data_desc, mut offline, generator) = match &data {
+    let (components, label_names, val_rows, data_desc, mut offline, generator, camera) = match &data
+    {
         Data::Offline(dir) => {
             let ds = dataset::read_dataset(dir)?;
             if ds.meta.input_size as usize != size {
@@ -470,6 +478,7 @@ pub fn train(
                 ),
                 Some(off),
                 None,
+                ds.meta.intrinsics,
             )
         }
         Data::Online(g) => {
@@ -500,12 +509,14 @@ pub fn train(
                 ),
                 None,
                 Some(g.clone()),
+                *g.camera(),
             )
         }
     };
     let mut layout = ParamLayout {
         components,
         rotation: cfg.rotation,
+        frame: cfg.frame,
         mean: Vec::new(),
         std: Vec::new(),
     };
@@ -516,13 +527,13 @@ pub fn train(
             let p = label_names.len();
             o.train
                 .iter()
-                .map(|&i| layout.raw_targets(&label_names, &o.raw[i * p..(i + 1) * p]))
+                .map(|&i| layout.raw_targets(&label_names, &o.raw[i * p..(i + 1) * p], &camera))
                 .collect::<Result<_, _>>()
                 .map_err(TrainError::Invalid)?
         }
         None => val_rows
             .iter()
-            .map(|(_, l)| layout.raw_targets(&label_names, l))
+            .map(|(_, l)| layout.raw_targets(&label_names, l, &camera))
             .collect::<Result<_, _>>()
             .map_err(TrainError::Invalid)?,
     };
@@ -545,19 +556,23 @@ pub fn train(
         let mut x = Vec::with_capacity(val_rows.len() * 3 * size * size);
         let mut raw = Vec::with_capacity(val_rows.len() * p_out);
         let mut rot = Vec::new();
+        let mut ray = Vec::new();
         for (img, l) in &val_rows {
             image_to_chw(img, size, &mut x).map_err(|e| TrainError::Invalid(e.to_string()))?;
             raw.extend(
                 layout
-                    .raw_targets(&label_names, l)
+                    .raw_targets(&label_names, l, &camera)
                     .map_err(TrainError::Invalid)?,
             );
             rot.push(rotation_of(&label_names, l)?);
+            let c = params::crop_centre_of(&label_names, l).map_err(TrainError::Invalid)?;
+            ray.push(params::ray_rotation(&camera, c));
         }
         Val {
             x,
             raw,
             rot,
+            ray,
             n: val_rows.len(),
         }
     };
@@ -673,14 +688,14 @@ pub fn train(
                         (
                             o.images[i * s * s * 3..(i + 1) * s * s * 3].to_vec(),
                             layout
-                                .raw_targets(&label_names, &o.raw[i * p..(i + 1) * p])
+                                .raw_targets(&label_names, &o.raw[i * p..(i + 1) * p], &camera)
                                 .map_err(TrainError::Invalid)?,
                         )
                     }
                     (None, Some(on)) => {
                         let s = on.next()?;
                         let t = layout
-                            .raw_targets(&label_names, &s.labels)
+                            .raw_targets(&label_names, &s.labels, &camera)
                             .map_err(TrainError::Invalid)?;
                         (s.image, t)
                     }
@@ -859,7 +874,7 @@ fn evaluate(
         for j in 0..p {
             se[j] += f64::from((o[j] - t[j]).powi(2));
         }
-        let d = layout.decode(o).map_err(TrainError::Invalid)?;
+        let d = layout.decode(o, &val.ray[k]).map_err(TrainError::Invalid)?;
         for (c, &a) in raw[..layout.components].iter().enumerate() {
             let (wp, wm) = crate::blendshape::pair_weights(f64::from(a));
             wae[2 * c] += (f64::from(d.weights[2 * c]) - wp).abs();

@@ -51,6 +51,9 @@ pub struct Preprocessed {
     pub crop_side: f32,
     /// Object pixels found.
     pub object_pixels: usize,
+    /// Class code of every frame pixel (0: not the object), row-major `width x height`: the
+    /// full-frame mask, for depth statistics.
+    pub codes: Vec<u8>,
 }
 
 /// Fraction of object pixels ignored at each end of the mask's extent (isolated noise pixels
@@ -160,6 +163,7 @@ pub fn preprocess(
         centroid,
         crop_side,
         object_pixels: n,
+        codes,
     })
 }
 

@@ -1,0 +1,788 @@
+//! Props and trackers across the C boundary.
+//!
+//! Handles:
+//! - `VrpProp` (from [`vrp_prop_load`], freed by [`vrp_prop_free`]): immutable; every function
+//!   taking a `const VrpProp *` may run on any thread at once. A tracker keeps what it needs of
+//!   its prop alive, so the prop may be freed while trackers opened on it run.
+//! - `VrpTracker` (from [`vrp_tracker_open`], freed by [`vrp_tracker_free`]): the control calls
+//!   (start, stop, step) are serialised by an internal lock and may come from any thread;
+//!   [`vrp_tracker_latest`] never waits for inference and may run on any thread concurrently
+//!   with everything but [`vrp_tracker_free`], which must be the last call on the handle.
+#![allow(unsafe_code)]
+
+use super::{boundary, copy_c_string, FfiError, VrpStatus};
+use crate::capture::synthetic::SyntheticOptions;
+use crate::capture::{CaptureError, SourceSpec};
+use crate::prop::{Prop, PropError};
+use crate::track::predict::PredictError;
+use crate::track::tracker::TrackReader;
+use crate::track::{RunState, TrackError, TrackState, TrackStatus, Tracker, TrackerOptions};
+use std::ffi::{c_char, CStr};
+use std::panic::AssertUnwindSafe;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// A loaded prop (opaque).
+pub struct VrpProp {
+    inner: Arc<Prop>,
+}
+
+/// A tracker of one prop on one source (opaque).
+pub struct VrpTracker {
+    control: parking_lot::Mutex<Tracker>,
+    reader: TrackReader,
+    components: usize,
+}
+
+/// Which capture source [`VrpSourceDesc::kind`] names. Fixed numbers.
+#[repr(i32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VrpSourceKind {
+    /// An Intel RealSense camera: `path` is its serial number, or NULL/empty for the first.
+    Realsense = 0,
+    /// A RealSense recording (`.bag`, `.db3`) at `path`.
+    Recording = 1,
+    /// A folder of PNG frames at `path` (color_NNNNNN.png, depth_NNNNNN.png, intrinsics.json).
+    Images = 2,
+    /// The prop rendered along a known trajectory (`seed`, `frames`, `fps`, `realtime`).
+    Synthetic = 3,
+}
+
+/// What [`vrp_tracker_open`] opens and how it tracks. Fill it with
+/// [`vrp_source_desc_default`] first, then set the fields you need.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct VrpSourceDesc {
+    /// A [`VrpSourceKind`] value.
+    pub kind: i32,
+    /// UTF-8, NUL-terminated: the camera serial, the recording file or the image folder; NULL
+    /// for the synthetic source. Copied during the call.
+    pub path: *const c_char,
+    /// Synthetic: the seed of the trajectory and noise.
+    pub seed: u64,
+    /// Synthetic: frames before the end of the stream (0: endless).
+    pub frames: u64,
+    /// Synthetic: frames per second (0: 30).
+    pub fps: f32,
+    /// Synthetic: 1 to deliver frames at `fps` as a camera does, 0 as fast as rendered.
+    pub realtime: i32,
+    /// Run the network on every `every`-th frame (0 or 1: every frame; the paper used 2).
+    pub every: u32,
+    /// ONNX Runtime intra-op threads (0: its default).
+    pub threads: u32,
+}
+
+/// A pose in the camera frame (OpenCV axes: x right, y down, z forward; metres).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct VrpPose {
+    /// Object centroid, metres.
+    pub position: [f32; 3],
+    /// Object-to-camera rotation, unit quaternion `[x, y, z, w]`.
+    pub rotation: [f32; 4],
+    /// 1 when the pose is valid (tracking or briefly coasting), 0 when lost.
+    pub valid: i32,
+}
+
+/// Tracking status in [`VrpFrameInfo::status`]. Fixed numbers.
+#[repr(i32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VrpTrackStatus {
+    /// The object was measured in this frame.
+    Tracking = 0,
+    /// Not found in this frame; the state is extrapolated.
+    Coasting = 1,
+    /// Not found for a while, or never: the pose is not valid.
+    Lost = 2,
+}
+
+/// Background-thread state in [`VrpFrameInfo::run_state`]. Fixed numbers.
+#[repr(i32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VrpRunState {
+    /// Not started, or stopped.
+    Stopped = 0,
+    /// Capturing and tracking.
+    Running = 1,
+    /// The source ended; the threads finished.
+    Ended = 2,
+    /// The camera is disconnected; capture retries.
+    Disconnected = 3,
+    /// An error stopped the threads (see [`vrp_tracker_error_message`]).
+    Failed = 4,
+}
+
+/// About the frame of the latest state.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct VrpFrameInfo {
+    /// Source frame number.
+    pub frame: u64,
+    /// Source timestamp, seconds.
+    pub timestamp_s: f64,
+    /// A [`VrpTrackStatus`] value.
+    pub status: i32,
+    /// A [`VrpRunState`] value.
+    pub run_state: i32,
+    /// 1 when the network ran on this frame.
+    pub predicted: i32,
+    /// 0 when the object touches the frame border (partly out of view).
+    pub in_view: i32,
+    /// 1 when depth under the mask gave the position.
+    pub has_depth: i32,
+    /// Object pixels found.
+    pub mask_pixels: u32,
+    /// Normalised innovation squared of the position filter.
+    pub position_innovation: f32,
+    /// Angle between the predicted and the measured rotation, degrees.
+    pub rotation_innovation_deg: f32,
+    /// Waiting for and reading the frame, ms.
+    pub capture_ms: f32,
+    /// Segmentation, crop and depth statistic, ms.
+    pub preprocess_ms: f32,
+    /// The network, ms (0 without a prediction).
+    pub inference_ms: f32,
+    /// Decoding and filtering, ms.
+    pub filter_ms: f32,
+    /// From the frame's arrival to the published state, ms.
+    pub total_ms: f32,
+    /// Frames dropped by capture so far (newest wins).
+    pub dropped: u64,
+    /// Frames processed so far.
+    pub processed: u64,
+}
+
+fn err(status: VrpStatus, message: impl Into<String>) -> FfiError {
+    FfiError::new(status, message)
+}
+
+fn prop_error(e: PropError) -> FfiError {
+    let status = match &e {
+        PropError::Io { .. } => VrpStatus::Io,
+        PropError::Format { .. } | PropError::Dataset(_) => VrpStatus::Format,
+        PropError::Invalid(_) => VrpStatus::InvalidArgument,
+    };
+    err(status, e.to_string())
+}
+
+fn capture_status(e: &CaptureError) -> VrpStatus {
+    match e {
+        CaptureError::EndOfStream(_) => VrpStatus::EndOfStream,
+        CaptureError::Io { .. } => VrpStatus::Io,
+        CaptureError::Format { .. } => VrpStatus::Format,
+        CaptureError::Invalid(_) => VrpStatus::InvalidArgument,
+        CaptureError::Unsupported(_) => VrpStatus::NotAvailable,
+        CaptureError::Timeout(_) | CaptureError::Disconnected(_) => VrpStatus::Capture,
+    }
+}
+
+fn track_error(e: TrackError) -> FfiError {
+    let status = match &e {
+        TrackError::Predict(PredictError::Runtime(_) | PredictError::Run(_)) => VrpStatus::Runtime,
+        TrackError::Predict(PredictError::Model { .. }) => VrpStatus::Format,
+        TrackError::Predict(PredictError::Invalid(_)) => VrpStatus::InvalidArgument,
+        TrackError::Capture(c) => capture_status(c),
+        TrackError::Vision(_) | TrackError::Invalid(_) => VrpStatus::InvalidArgument,
+        TrackError::State(_) => VrpStatus::WrongState,
+    };
+    err(status, e.to_string())
+}
+
+/// A NUL-terminated UTF-8 argument.
+///
+/// # Safety
+/// `p` must be NULL or point to a NUL-terminated string.
+unsafe fn c_str<'a>(p: *const c_char, what: &str) -> Result<&'a str, FfiError> {
+    if p.is_null() {
+        return Err(err(VrpStatus::NullArgument, format!("{what} is NULL")));
+    }
+    // SAFETY: non-null and NUL-terminated by the caller's contract.
+    unsafe { CStr::from_ptr(p) }.to_str().map_err(|e| {
+        err(
+            VrpStatus::InvalidArgument,
+            format!("{what} is not UTF-8: {e}"),
+        )
+    })
+}
+
+fn load_impl(path: &str) -> Result<Box<VrpProp>, FfiError> {
+    let p = crate::prop::load(std::path::Path::new(path)).map_err(prop_error)?;
+    Ok(Box::new(VrpProp { inner: Arc::new(p) }))
+}
+
+/// Loads the prop package at `path` (a `NAME.vrprop` directory, UTF-8) into `*out_prop`.
+/// Errors: `VRP_STATUS_IO` (missing files), `VRP_STATUS_FORMAT` (a malformed `prop.json`, a
+/// wrong format version, a mesh that does not match). Thread-safe.
+///
+/// # Safety
+/// `path` must be NULL or NUL-terminated; `out_prop` must be NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_prop_load(
+    path: *const c_char,
+    out_prop: *mut *mut VrpProp,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((path, out_prop));
+    boundary(move || {
+        let (path, out_prop) = *a;
+        if out_prop.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_prop_load: out_prop is NULL",
+            ));
+        }
+        // SAFETY: the caller's contract on `path`.
+        let p = unsafe { c_str(path, "vrp_prop_load: path") }?;
+        let prop = load_impl(p)?;
+        // SAFETY: checked non-null; the caller guarantees it is writable.
+        unsafe { *out_prop = Box::into_raw(prop) };
+        Ok(())
+    })
+}
+
+/// Frees a prop; NULL is a no-op. Trackers opened on it keep working.
+///
+/// # Safety
+/// `prop` must be NULL or a handle from [`vrp_prop_load`] not yet freed; no other call may use
+/// it concurrently or afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_prop_free(prop: *mut VrpProp) {
+    if prop.is_null() {
+        return;
+    }
+    let prop = AssertUnwindSafe(prop);
+    // SAFETY: a live handle from `Box::into_raw`, by the caller's contract.
+    let _ = std::panic::catch_unwind(move || drop(unsafe { Box::from_raw(*prop) }));
+}
+
+/// Number of blend weights (blendshapes `pc1+`, `pc1-`, ...) of the prop: twice the shape
+/// components, 0 for a rigid prop or a NULL handle. Thread-safe.
+///
+/// # Safety
+/// `prop` must be NULL or a live handle.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_prop_blendshape_count(prop: *const VrpProp) -> u32 {
+    // SAFETY: NULL or live by the caller's contract.
+    match unsafe { prop.as_ref() } {
+        Some(p) => u32::try_from(p.inner.manifest.blendshapes.len()).unwrap_or(u32::MAX),
+        None => 0,
+    }
+}
+
+fn copy_out(s: &str, buf: *mut c_char, len: usize, out_len: *mut usize) -> Result<(), FfiError> {
+    let slice: &mut [u8] = if buf.is_null() {
+        &mut []
+    } else {
+        // SAFETY: the caller guarantees `buf` points to `len` writable bytes.
+        unsafe { std::slice::from_raw_parts_mut(buf.cast::<u8>(), len) }
+    };
+    match copy_c_string(s, slice) {
+        Ok(n) => {
+            // SAFETY: checked non-null by the callers; writable by contract.
+            unsafe { *out_len = n };
+            Ok(())
+        }
+        Err(needed) => {
+            // SAFETY: as above.
+            unsafe { *out_len = needed };
+            Err(err(
+                VrpStatus::BufferTooSmall,
+                format!("the buffer holds {len} bytes, {needed} are needed"),
+            ))
+        }
+    }
+}
+
+/// Copies the name of blend weight `index` (`"pc1+"`, ...; the morph target name in
+/// `model.glb`, which Unity's importer keeps) into `buf` of `len` bytes, NUL-terminated, and
+/// its length without the NUL to `*out_len`. A short buffer gives `VRP_STATUS_BUFFER_TOO_SMALL`
+/// with the needed size (NUL included) in `*out_len`. Thread-safe.
+///
+/// # Safety
+/// `prop` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_prop_blendshape_name(
+    prop: *const VrpProp,
+    index: u32,
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((prop, buf, out_len));
+    boundary(move || {
+        let (prop, buf, out_len) = *a;
+        // SAFETY: NULL or live by contract.
+        let Some(p) = (unsafe { prop.as_ref() }) else {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_prop_blendshape_name: prop is NULL",
+            ));
+        };
+        if out_len.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_prop_blendshape_name: out_len is NULL",
+            ));
+        }
+        let names = &p.inner.manifest.blendshapes;
+        let name = names.get(index as usize).ok_or_else(|| {
+            err(
+                VrpStatus::InvalidArgument,
+                format!(
+                    "blendshape index {index} is out of range (the prop has {})",
+                    names.len()
+                ),
+            )
+        })?;
+        copy_out(name, buf, len, out_len)
+    })
+}
+
+/// Copies the prop's name (UTF-8) like [`vrp_prop_blendshape_name`]. Thread-safe.
+///
+/// # Safety
+/// As [`vrp_prop_blendshape_name`].
+#[no_mangle]
+pub unsafe extern "C" fn vrp_prop_name(
+    prop: *const VrpProp,
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((prop, buf, out_len));
+    boundary(move || {
+        let (prop, buf, out_len) = *a;
+        // SAFETY: NULL or live by contract.
+        let Some(p) = (unsafe { prop.as_ref() }) else {
+            return Err(err(VrpStatus::NullArgument, "vrp_prop_name: prop is NULL"));
+        };
+        if out_len.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_prop_name: out_len is NULL",
+            ));
+        }
+        copy_out(&p.inner.manifest.name, buf, len, out_len)
+    })
+}
+
+/// Fills `*out` with the defaults: the synthetic source, seed 0, endless, 30 fps, not paced,
+/// the network on every frame, ONNX Runtime's default threads.
+///
+/// # Safety
+/// `out` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_source_desc_default(out: *mut VrpSourceDesc) -> VrpStatus {
+    if out.is_null() {
+        return boundary(|| {
+            Err(err(
+                VrpStatus::NullArgument,
+                "vrp_source_desc_default: out is NULL",
+            ))
+        });
+    }
+    // SAFETY: non-null and writable by contract.
+    unsafe {
+        *out = VrpSourceDesc {
+            kind: VrpSourceKind::Synthetic as i32,
+            path: std::ptr::null(),
+            seed: 0,
+            frames: 0,
+            fps: 30.0,
+            realtime: 0,
+            every: 1,
+            threads: 0,
+        }
+    };
+    VrpStatus::Ok
+}
+
+fn spec_of(d: &VrpSourceDesc) -> Result<SourceSpec, FfiError> {
+    // SAFETY: the caller's contract on `path`.
+    let path = |what: &str| -> Result<PathBuf, FfiError> {
+        let s = unsafe { c_str(d.path, what) }?;
+        if s.is_empty() {
+            return Err(err(VrpStatus::InvalidArgument, format!("{what} is empty")));
+        }
+        Ok(PathBuf::from(s))
+    };
+    match d.kind {
+        k if k == VrpSourceKind::Realsense as i32 => {
+            let serial = if d.path.is_null() {
+                None
+            } else {
+                // SAFETY: as above.
+                Some(unsafe { c_str(d.path, "source.path (serial)") }?.to_string())
+                    .filter(|s| !s.is_empty())
+            };
+            Ok(SourceSpec::RealSense { serial })
+        }
+        k if k == VrpSourceKind::Recording as i32 => {
+            Ok(SourceSpec::Recording(path("source.path (recording file)")?))
+        }
+        k if k == VrpSourceKind::Images as i32 => {
+            Ok(SourceSpec::Images(path("source.path (image folder)")?))
+        }
+        k if k == VrpSourceKind::Synthetic as i32 => {
+            let fps = if d.fps == 0.0 { 30.0 } else { d.fps };
+            Ok(SourceSpec::Synthetic(SyntheticOptions {
+                seed: d.seed,
+                frames: (d.frames > 0).then_some(d.frames),
+                fps,
+                realtime: d.realtime != 0,
+                ..Default::default()
+            }))
+        }
+        k => Err(err(
+            VrpStatus::InvalidArgument,
+            format!("source.kind {k} is not a VrpSourceKind (0..=3)"),
+        )),
+    }
+}
+
+fn open_impl(prop: &VrpProp, d: &VrpSourceDesc) -> Result<Box<VrpTracker>, FfiError> {
+    let spec = spec_of(d)?;
+    let prop = Arc::clone(&prop.inner);
+    let source = spec
+        .open(&prop.mesh, &prop.dataset_config())
+        .map_err(|e| err(capture_status(&e), e.to_string()))?;
+    let opt = TrackerOptions {
+        every: d.every.max(1),
+        threads: d.threads as usize,
+        lossless: !spec.is_live(),
+        ..Default::default()
+    };
+    let components = prop.manifest.layout.components;
+    let t = Tracker::new(prop, source, opt).map_err(track_error)?;
+    let reader = t.reader();
+    Ok(Box::new(VrpTracker {
+        control: parking_lot::Mutex::new(t),
+        reader,
+        components,
+    }))
+}
+
+/// Opens a tracker of `prop` on the source `*source` into `*out_tracker` (stopped: call
+/// [`vrp_tracker_start`] or [`vrp_tracker_step`]). Loads the network through ONNX Runtime
+/// (`VRP_STATUS_RUNTIME` with what to install when the library is missing). Thread-safe.
+///
+/// # Safety
+/// `prop` NULL or live; `source` NULL or a valid descriptor whose `path` is NULL or
+/// NUL-terminated; `out_tracker` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_open(
+    prop: *const VrpProp,
+    source: *const VrpSourceDesc,
+    out_tracker: *mut *mut VrpTracker,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((prop, source, out_tracker));
+    boundary(move || {
+        let (prop, source, out_tracker) = *a;
+        // SAFETY: NULL or live/valid by contract.
+        let (Some(p), Some(d)) = (unsafe { prop.as_ref() }, unsafe { source.as_ref() }) else {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_open: prop or source is NULL",
+            ));
+        };
+        if out_tracker.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_open: out_tracker is NULL",
+            ));
+        }
+        let t = open_impl(p, d)?;
+        // SAFETY: checked non-null, writable by contract.
+        unsafe { *out_tracker = Box::into_raw(t) };
+        Ok(())
+    })
+}
+
+fn with_tracker(
+    t: *mut VrpTracker,
+    what: &str,
+    f: impl FnOnce(&mut Tracker) -> Result<(), TrackError>,
+) -> Result<(), FfiError> {
+    // SAFETY: NULL or live by the caller's contract; only shared access, the lock serialises.
+    let Some(t) = (unsafe { t.as_ref() }) else {
+        return Err(err(
+            VrpStatus::NullArgument,
+            format!("{what}: tracker is NULL"),
+        ));
+    };
+    let mut g = t.control.lock();
+    f(&mut g).map_err(track_error)
+}
+
+/// Starts capture and inference on background threads. `VRP_STATUS_WRONG_STATE` if running.
+///
+/// # Safety
+/// `tracker` NULL or live.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_start(tracker: *mut VrpTracker) -> VrpStatus {
+    let t = AssertUnwindSafe(tracker);
+    boundary(move || with_tracker(*t, "vrp_tracker_start", |t| t.start()))
+}
+
+/// Stops the background threads (waits for the frame in progress); a no-op when stopped.
+///
+/// # Safety
+/// `tracker` NULL or live.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_stop(tracker: *mut VrpTracker) -> VrpStatus {
+    let t = AssertUnwindSafe(tracker);
+    boundary(move || with_tracker(*t, "vrp_tracker_stop", |t| t.stop()))
+}
+
+/// Processes one frame on the calling thread (the tracker must be stopped:
+/// `VRP_STATUS_WRONG_STATE` otherwise) and publishes it; `VRP_STATUS_END_OF_STREAM` when the
+/// source has no more frames.
+///
+/// # Safety
+/// `tracker` NULL or live.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_step(tracker: *mut VrpTracker) -> VrpStatus {
+    let t = AssertUnwindSafe(tracker);
+    boundary(move || with_tracker(*t, "vrp_tracker_step", |t| t.step().map(|_| ())))
+}
+
+fn info_of(s: &TrackState, run: RunState) -> VrpFrameInfo {
+    VrpFrameInfo {
+        frame: s.frame,
+        timestamp_s: s.timestamp_s,
+        status: match s.status {
+            TrackStatus::Tracking => VrpTrackStatus::Tracking,
+            TrackStatus::Coasting => VrpTrackStatus::Coasting,
+            TrackStatus::Lost => VrpTrackStatus::Lost,
+        } as i32,
+        run_state: run_state(run) as i32,
+        predicted: i32::from(s.predicted),
+        in_view: i32::from(s.in_view),
+        has_depth: i32::from(s.has_depth),
+        mask_pixels: s.mask_pixels,
+        position_innovation: s.position_innovation,
+        rotation_innovation_deg: s.rotation_innovation_deg,
+        capture_ms: s.latency.capture_ms,
+        preprocess_ms: s.latency.preprocess_ms,
+        inference_ms: s.latency.inference_ms,
+        filter_ms: s.latency.filter_ms,
+        total_ms: s.latency.total_ms,
+        dropped: s.dropped,
+        processed: s.processed,
+    }
+}
+
+fn run_state(r: RunState) -> VrpRunState {
+    match r {
+        RunState::Stopped => VrpRunState::Stopped,
+        RunState::Running => VrpRunState::Running,
+        RunState::Ended => VrpRunState::Ended,
+        RunState::Disconnected => VrpRunState::Disconnected,
+        RunState::Failed => VrpRunState::Failed,
+    }
+}
+
+/// Writes `weights` (NULL allowed when `capacity` is 0) and checks the capacity first.
+fn write_weights(
+    src: &[f32],
+    weights: *mut f32,
+    capacity: usize,
+    out_count: *mut usize,
+) -> Result<(), FfiError> {
+    if capacity < src.len() {
+        // SAFETY: checked non-null by the callers; writable by contract.
+        unsafe { *out_count = src.len() };
+        return Err(err(
+            VrpStatus::BufferTooSmall,
+            format!(
+                "weights holds {capacity} floats, the prop has {}",
+                src.len()
+            ),
+        ));
+    }
+    if !src.is_empty() {
+        if weights.is_null() {
+            return Err(err(VrpStatus::NullArgument, "weights is NULL"));
+        }
+        // SAFETY: `capacity >= src.len()` writable floats by contract.
+        unsafe { std::ptr::copy_nonoverlapping(src.as_ptr(), weights, src.len()) };
+    }
+    // SAFETY: as above.
+    unsafe { *out_count = src.len() };
+    Ok(())
+}
+
+/// Copies the latest published state: the pose to `*pose`, the blend weights (in
+/// [`vrp_prop_blendshape_name`] order, each in `[0, 1]`; Unity takes `100 * w`) to `weights`
+/// of `capacity` floats with their count in `*out_count`, and, when `info` is not NULL, the
+/// frame's details. Never waits for inference. `VRP_STATUS_NO_FRAME` before the first frame;
+/// `VRP_STATUS_BUFFER_TOO_SMALL` (count in `*out_count`, nothing else written) when `capacity`
+/// is short. Thread-safe with every call but [`vrp_tracker_free`].
+///
+/// # Safety
+/// `tracker` NULL or live; `pose` and `out_count` NULL or writable; `weights` NULL or
+/// `capacity` writable floats; `info` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_latest(
+    tracker: *const VrpTracker,
+    pose: *mut VrpPose,
+    weights: *mut f32,
+    capacity: usize,
+    out_count: *mut usize,
+    info: *mut VrpFrameInfo,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((tracker, pose, weights, out_count, info));
+    boundary(move || {
+        let (tracker, pose, weights, out_count, info) = *a;
+        // SAFETY: NULL or live by contract.
+        let Some(t) = (unsafe { tracker.as_ref() }) else {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_latest: tracker is NULL",
+            ));
+        };
+        if pose.is_null() || out_count.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_latest: pose or out_count is NULL",
+            ));
+        }
+        let run = t.reader.run_state();
+        t.reader.with_latest(|s| {
+            let Some(s) = s else {
+                return Err(err(VrpStatus::NoFrame, "no frame has been tracked yet"));
+            };
+            write_weights(&s.weights, weights, capacity, out_count)?;
+            // SAFETY: checked non-null, writable by contract.
+            unsafe {
+                *pose = VrpPose {
+                    position: s.position,
+                    rotation: s.rotation,
+                    valid: i32::from(s.valid),
+                };
+                if !info.is_null() {
+                    *info = info_of(s, run);
+                }
+            }
+            Ok(())
+        })
+    })
+}
+
+/// The background threads' state as a [`VrpRunState`] value (`VRP_RUN_STATE_STOPPED` for a
+/// NULL handle). Thread-safe.
+///
+/// # Safety
+/// `tracker` NULL or live.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_run_state(tracker: *const VrpTracker) -> i32 {
+    // SAFETY: NULL or live by contract.
+    match unsafe { tracker.as_ref() } {
+        Some(t) => std::panic::catch_unwind(AssertUnwindSafe(|| run_state(t.reader.run_state())))
+            .unwrap_or(VrpRunState::Failed) as i32,
+        None => VrpRunState::Stopped as i32,
+    }
+}
+
+/// Copies the error that stopped the background threads (empty if none) like
+/// [`vrp_prop_blendshape_name`]. Thread-safe.
+///
+/// # Safety
+/// `tracker` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_error_message(
+    tracker: *const VrpTracker,
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((tracker, buf, out_len));
+    boundary(move || {
+        let (tracker, buf, out_len) = *a;
+        // SAFETY: NULL or live by contract.
+        let Some(t) = (unsafe { tracker.as_ref() }) else {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_error_message: tracker is NULL",
+            ));
+        };
+        if out_len.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_error_message: out_len is NULL",
+            ));
+        }
+        copy_out(
+            &t.reader.last_error().unwrap_or_default(),
+            buf,
+            len,
+            out_len,
+        )
+    })
+}
+
+/// The true pose and weights of frame `frame` for a synthetic source (for tests and demos);
+/// `VRP_STATUS_NOT_AVAILABLE` for other sources. Arguments as [`vrp_tracker_latest`].
+///
+/// # Safety
+/// As [`vrp_tracker_latest`].
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_ground_truth(
+    tracker: *const VrpTracker,
+    frame: u64,
+    pose: *mut VrpPose,
+    weights: *mut f32,
+    capacity: usize,
+    out_count: *mut usize,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((tracker, pose, weights, out_count));
+    boundary(move || {
+        let (tracker, pose, weights, out_count) = *a;
+        // SAFETY: NULL or live by contract.
+        let Some(t) = (unsafe { tracker.as_ref() }) else {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_ground_truth: tracker is NULL",
+            ));
+        };
+        if pose.is_null() || out_count.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_ground_truth: pose or out_count is NULL",
+            ));
+        }
+        let gt = t.reader.ground_truth(frame).ok_or_else(|| {
+            err(
+                VrpStatus::NotAvailable,
+                "ground truth exists only for the synthetic source",
+            )
+        })?;
+        debug_assert_eq!(gt.weights.len(), 2 * t.components);
+        write_weights(&gt.weights, weights, capacity, out_count)?;
+        let q = gt.rotation;
+        let t3 = gt.translation;
+        // SAFETY: checked non-null, writable by contract.
+        unsafe {
+            *pose = VrpPose {
+                position: [t3.x, t3.y, t3.z],
+                rotation: [q.i, q.j, q.k, q.w],
+                valid: 1,
+            }
+        };
+        Ok(())
+    })
+}
+
+/// Stops the tracker's threads and frees it; NULL is a no-op.
+///
+/// # Safety
+/// `tracker` NULL or a live handle from [`vrp_tracker_open`]; no call may use it concurrently
+/// or afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_free(tracker: *mut VrpTracker) {
+    if tracker.is_null() {
+        return;
+    }
+    let t = AssertUnwindSafe(tracker);
+    // SAFETY: a live handle from `Box::into_raw`, by contract. Dropping joins the threads.
+    let _ = std::panic::catch_unwind(move || drop(unsafe { Box::from_raw(*t) }));
+}

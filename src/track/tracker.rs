@@ -1,0 +1,872 @@
+//! The run-time tracker: per frame, the shared preprocessing, the ONNX prediction, the pose from
+//! depth and the temporal filter; on a background thread or step by step.
+//!
+//! Per frame ([`Pipeline::process`]):
+//! 1. [`crate::vision::preprocess`] with the prop's palette, crop rule and input size (the same
+//!    pixels as in training);
+//! 2. every `every`-th found frame, the network (ONNX Runtime) predicts the shape coefficients
+//!    and the rotation, decoded in the frame of the viewing ray through the mask centroid;
+//! 3. the position (the paper's Eq. 7): the median of the valid depth pixels under the mask
+//!    (zeros and the few edge pixels that see the background do not move a median) plus the
+//!    prop's surface-to-centroid offset, along the ray through the mask centroid; every frame,
+//!    whether or not the network runs;
+//! 4. filtering: a constant-velocity Kalman filter per position axis and per shape coefficient,
+//!    slerp for the rotation; frames without a prediction take the filters' extrapolation.
+//!
+//! Quality: mask pixels, whether the mask touches the frame border (`in_view`), the normalised
+//! innovation of the position and the rotation innovation in degrees, and a status: `tracking`
+//! (measured this frame), `coasting` (not found this frame, extrapolated), `lost` (not found for
+//! `lost_after` frames, or never found: the pose is not valid).
+//!
+//! Threading ([`Tracker`]): `start` moves the source to a capture thread and the pipeline to an
+//! inference thread; between them a one-frame mailbox where the newest frame wins (dropped
+//! frames are counted; `lossless` makes capture wait instead, for recordings); the latest state
+//! is published under a `parking_lot` mutex held only for a copy, so readers never wait for
+//! inference. `stop` joins both and takes the parts back; `step` runs one frame on the caller's
+//! thread while stopped.
+
+use super::filter::{Kalman1, RotationFilter};
+use super::params::{ray_rotation, to_quaternion, ParamLayout};
+use super::predict::{image_to_chw, PredictError, Predictor, PredictorOptions};
+use crate::capture::synthetic::Trajectory;
+use crate::capture::{CaptureError, CaptureFrame, FrameSource};
+use crate::math::{Quat, Vec3};
+use crate::prop::Prop;
+use crate::vision::{self, VisionError};
+use parking_lot::{Condvar, Mutex};
+use serde::Serialize;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Errors of the tracker.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackError {
+    /// From the predictor (ONNX Runtime, the model).
+    #[error(transparent)]
+    Predict(#[from] PredictError),
+    /// From the capture source.
+    #[error(transparent)]
+    Capture(#[from] CaptureError),
+    /// From the preprocessing (a malformed frame).
+    #[error("preprocessing: {0}")]
+    Vision(#[from] VisionError),
+    /// Bad settings.
+    #[error("tracker: {0}")]
+    Invalid(String),
+    /// A call in the wrong state (start while running, step while running).
+    #[error("tracker: {0}")]
+    State(String),
+}
+
+/// Tracker settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackerOptions {
+    /// Run the network on every `every`-th found frame (1: all; the paper used 2).
+    pub every: u32,
+    /// ONNX Runtime intra-op threads (0: its default).
+    pub threads: usize,
+    /// Slerp factor of each rotation measurement (1: no smoothing).
+    pub rotation_alpha: f32,
+    /// Position process noise (white acceleration), m^2/s^3.
+    pub position_q: f32,
+    /// Position measurement variance, m^2.
+    pub position_r: f32,
+    /// Shape-coefficient process noise, s.d.^2/s^3.
+    pub shape_q: f32,
+    /// Shape-coefficient measurement variance, s.d.^2.
+    pub shape_r: f32,
+    /// Fewest mask pixels that count as found.
+    pub min_mask_pixels: usize,
+    /// Frames without the object before the state is lost.
+    pub lost_after: u32,
+    /// Capture waits while the inference thread is busy (no frame dropped) instead of
+    /// replacing the waiting frame (newest wins).
+    pub lossless: bool,
+    /// How long capture waits for a frame.
+    pub timeout: Duration,
+}
+
+impl Default for TrackerOptions {
+    fn default() -> Self {
+        TrackerOptions {
+            every: 1,
+            threads: 0,
+            rotation_alpha: 0.6,
+            position_q: 0.5,
+            position_r: 4e-6,
+            shape_q: 20.0,
+            shape_r: 0.1,
+            min_mask_pixels: 64,
+            lost_after: 15,
+            lossless: false,
+            timeout: Duration::from_secs(2),
+        }
+    }
+}
+
+impl TrackerOptions {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), TrackError> {
+        let pos = |v: f32| v.is_finite() && v > 0.0;
+        if self.every == 0 || self.every > 1000 {
+            return Err(TrackError::Invalid(format!(
+                "every = {} must be in 1..=1000",
+                self.every
+            )));
+        }
+        let filters_ok = [self.position_q, self.position_r, self.shape_q, self.shape_r]
+            .into_iter()
+            .all(pos);
+        if !(pos(self.rotation_alpha) && self.rotation_alpha <= 1.0 && filters_ok) {
+            return Err(TrackError::Invalid(
+                "filter settings must be positive and finite, rotation_alpha at most 1".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Tracking status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrackStatus {
+    /// The object was measured in this frame.
+    Tracking,
+    /// Not found in this frame; the state is extrapolated.
+    Coasting,
+    /// Not found for a while, or never: the pose is not valid.
+    Lost,
+}
+
+/// Time spent per stage on one frame, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Latency {
+    /// Waiting for and reading the frame.
+    pub capture_ms: f32,
+    /// Segmentation, flattening, crop, depth statistic.
+    pub preprocess_ms: f32,
+    /// The network (0 on frames without a prediction).
+    pub inference_ms: f32,
+    /// Decoding and filtering.
+    pub filter_ms: f32,
+    /// From the frame's arrival to the published state.
+    pub total_ms: f32,
+}
+
+/// The tracker's output for one frame. Camera frame (DESIGN.md): metres, OpenCV axes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrackState {
+    /// Source frame number.
+    pub frame: u64,
+    /// Source timestamp, seconds.
+    pub timestamp_s: f64,
+    /// Status.
+    pub status: TrackStatus,
+    /// Whether `position` and `rotation` mean anything (status is not lost).
+    pub valid: bool,
+    /// Centroid position, metres.
+    pub position: [f32; 3],
+    /// Object-to-camera rotation `[x, y, z, w]`, `w >= 0`.
+    pub rotation: [f32; 4],
+    /// Shape coefficients, s.d.
+    pub coefficients: Vec<f32>,
+    /// Blend weights `pc1+, pc1-, ...` in `[0, 1]`.
+    pub weights: Vec<f32>,
+    /// Whether the network ran on this frame.
+    pub predicted: bool,
+    /// Object pixels found.
+    pub mask_pixels: u32,
+    /// False when the mask touches the frame border (the object is partly out of view).
+    pub in_view: bool,
+    /// Whether this frame had depth under the mask.
+    pub has_depth: bool,
+    /// Normalised innovation squared of the position (mean over axes).
+    pub position_innovation: f32,
+    /// Angle between the predicted and the measured rotation, degrees (0 without a prediction).
+    pub rotation_innovation_deg: f32,
+    /// Stage times.
+    pub latency: Latency,
+    /// Frames dropped by the capture thread so far (newest wins).
+    pub dropped: u64,
+    /// Frames processed so far.
+    pub processed: u64,
+}
+
+/// The median depth (metres) of valid pixels (`depth > 0`) where `mask != 0`, using `scratch`;
+/// `None` with fewer than 16 valid pixels.
+pub fn robust_depth_with(
+    depth: &[u16],
+    mask: &[u8],
+    scale: f32,
+    scratch: &mut Vec<u16>,
+) -> Option<f32> {
+    scratch.clear();
+    scratch.extend(
+        depth
+            .iter()
+            .zip(mask)
+            .filter(|(&d, &m)| d > 0 && m != 0)
+            .map(|(&d, _)| d),
+    );
+    if scratch.len() < 16 {
+        return None;
+    }
+    let mid = scratch.len() / 2;
+    let (_, m, _) = scratch.select_nth_unstable(mid);
+    Some(f32::from(*m) * scale)
+}
+
+/// [`robust_depth_with`] with its own scratch.
+pub fn robust_depth_m(depth: &[u16], mask: &[u8], scale: f32) -> Option<f32> {
+    robust_depth_with(depth, mask, scale, &mut Vec::new())
+}
+
+struct Filters {
+    pos: [Kalman1; 3],
+    shape: Vec<Kalman1>,
+    rot: RotationFilter,
+    t: f64,
+}
+
+/// One frame at a time: preprocessing, prediction, pose, filter. Threading: `Send`, one user.
+pub struct Pipeline {
+    prop: Arc<Prop>,
+    predictor: Predictor,
+    opt: TrackerOptions,
+    filters: Option<Filters>,
+    misses: u32,
+    found: u64,
+    processed: u64,
+    chw: Vec<f32>,
+    depth_scratch: Vec<u16>,
+}
+
+impl std::fmt::Debug for Pipeline {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pipeline")
+            .field("prop", &self.prop.manifest.name)
+            .field("opt", &self.opt)
+            .field("processed", &self.processed)
+            .finish()
+    }
+}
+
+impl Pipeline {
+    /// Loads the prop's network.
+    pub fn new(prop: Arc<Prop>, opt: TrackerOptions) -> Result<Pipeline, TrackError> {
+        opt.validate()?;
+        let predictor = Predictor::load(
+            &prop.network_path(),
+            &PredictorOptions {
+                threads: opt.threads,
+            },
+        )?;
+        let layout: &ParamLayout = &prop.manifest.layout;
+        if predictor.output_count() != layout.len()
+            || predictor.input_size() != prop.manifest.input_size as usize
+        {
+            return Err(TrackError::Invalid(format!(
+                "{}: the network takes {1}x{1} and gives {2} outputs; prop.json says {3}x{3} and {4}",
+                prop.network_path().display(),
+                predictor.input_size(),
+                predictor.output_count(),
+                prop.manifest.input_size,
+                layout.len()
+            )));
+        }
+        Ok(Pipeline {
+            prop,
+            predictor,
+            opt,
+            filters: None,
+            misses: u32::MAX,
+            found: 0,
+            processed: 0,
+            chw: Vec::new(),
+            depth_scratch: Vec::new(),
+        })
+    }
+
+    /// The prop.
+    pub fn prop(&self) -> &Arc<Prop> {
+        &self.prop
+    }
+
+    /// Forgets the filter state (the next found frame starts afresh).
+    pub fn reset(&mut self) {
+        self.filters = None;
+        self.misses = u32::MAX;
+    }
+
+    /// Processes one frame; `capture_ms` is the time the caller spent getting it.
+    pub fn process(
+        &mut self,
+        frame: &CaptureFrame,
+        capture_ms: f32,
+    ) -> Result<TrackState, TrackError> {
+        let t_start = Instant::now();
+        frame.validate()?;
+        self.processed += 1;
+        let m = &self.prop.manifest;
+        let c = m.layout.components;
+        let mut latency = Latency {
+            capture_ms,
+            ..Default::default()
+        };
+        let pre = match vision::preprocess(
+            &frame.rgb,
+            frame.width,
+            frame.height,
+            &self.prop.classifier,
+            m.crop,
+            m.input_size,
+        ) {
+            Ok(p) if p.object_pixels >= self.opt.min_mask_pixels => Some(p),
+            Ok(_) | Err(VisionError::NotFound) => None,
+            Err(e) => return Err(e.into()),
+        };
+        let t = frame.timestamp_s;
+        let Some(pre) = pre else {
+            latency.preprocess_ms = ms(t_start);
+            self.misses = self.misses.saturating_add(1);
+            let lost = self.misses >= self.opt.lost_after || self.filters.is_none();
+            if lost {
+                self.filters = None;
+            }
+            let mut st = self.publish(
+                frame,
+                if lost {
+                    TrackStatus::Lost
+                } else {
+                    TrackStatus::Coasting
+                },
+                t,
+            );
+            st.latency = Latency {
+                total_ms: ms(t_start) + capture_ms,
+                ..latency
+            };
+            return Ok(st);
+        };
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let border = (0..w).any(|x| pre.codes[x] != 0 || pre.codes[(h - 1) * w + x] != 0)
+            || (0..h).any(|y| pre.codes[y * w] != 0 || pre.codes[y * w + w - 1] != 0);
+        let surface = if frame.depth.is_empty() {
+            None
+        } else {
+            robust_depth_with(
+                &frame.depth,
+                &pre.codes,
+                frame.depth_scale,
+                &mut self.depth_scratch,
+            )
+        };
+        latency.preprocess_ms = ms(t_start);
+        let fresh = self.filters.is_none();
+        let predict = fresh || self.found % u64::from(self.opt.every) == 0;
+        self.found += 1;
+        let mut measured = None;
+        if predict {
+            let t0 = Instant::now();
+            self.chw.clear();
+            image_to_chw(&pre.image, m.input_size as usize, &mut self.chw)?;
+            let out = self.predictor.predict(&self.chw, 1)?;
+            latency.inference_ms = ms(t0);
+            let ray = ray_rotation(&frame.intrinsics, pre.centroid);
+            let d = m.layout.decode(&out, &ray).map_err(TrackError::Invalid)?;
+            measured = Some(d);
+        }
+        let t1 = Instant::now();
+        let z = match (surface, &self.filters) {
+            (Some(s), _) => Some(s + m.centroid_offset_m),
+            (None, Some(f)) => Some(f.pos[2].x),
+            (None, None) => None,
+        };
+        let pos_meas = z.map(|z| frame.intrinsics.unproject(&pre.centroid, z));
+        let mut pos_innov = 0.0;
+        let mut rot_innov = 0.0;
+        match (&mut self.filters, &measured) {
+            (None, Some(d)) => {
+                let p = pos_meas.unwrap_or_else(|| frame.intrinsics.unproject(&pre.centroid, 0.5));
+                self.filters = Some(Filters {
+                    pos: std::array::from_fn(|i| {
+                        Kalman1::new(p[i], self.opt.position_q, self.opt.position_r)
+                    }),
+                    shape: d
+                        .coefficients
+                        .iter()
+                        .map(|&a| Kalman1::new(a, self.opt.shape_q, self.opt.shape_r))
+                        .collect(),
+                    rot: RotationFilter::new(
+                        Quat::from_matrix(&d.rotation),
+                        t,
+                        self.opt.rotation_alpha,
+                    ),
+                    t,
+                });
+            }
+            (Some(f), _) => {
+                let dt = (t - f.t) as f32;
+                for k in f.pos.iter_mut().chain(f.shape.iter_mut()) {
+                    k.predict(dt);
+                }
+                if let Some(p) = pos_meas {
+                    pos_innov = (0..3).map(|i| f.pos[i].update(p[i])).sum::<f32>() / 3.0;
+                }
+                if let Some(d) = &measured {
+                    for (k, &a) in f.shape.iter_mut().zip(&d.coefficients) {
+                        k.update(a);
+                    }
+                    rot_innov = f.rot.update(Quat::from_matrix(&d.rotation), t);
+                }
+                f.t = t;
+            }
+            (None, None) => {
+                return Err(TrackError::Invalid(
+                    "internal: no filter and no prediction".into(),
+                ))
+            }
+        }
+        self.misses = 0;
+        let mut st = self.publish(frame, TrackStatus::Tracking, t);
+        debug_assert_eq!(st.coefficients.len(), c);
+        st.predicted = predict;
+        st.mask_pixels = u32::try_from(pre.object_pixels).unwrap_or(u32::MAX);
+        st.in_view = !border;
+        st.has_depth = surface.is_some();
+        st.position_innovation = pos_innov;
+        st.rotation_innovation_deg = rot_innov;
+        latency.filter_ms = ms(t1);
+        latency.total_ms = ms(t_start) + capture_ms;
+        st.latency = latency;
+        Ok(st)
+    }
+
+    fn publish(&self, frame: &CaptureFrame, status: TrackStatus, t: f64) -> TrackState {
+        let c = self.prop.manifest.layout.components;
+        let mut st = TrackState {
+            frame: frame.number,
+            timestamp_s: frame.timestamp_s,
+            status,
+            valid: false,
+            position: [0.0; 3],
+            rotation: [0.0, 0.0, 0.0, 1.0],
+            coefficients: vec![0.0; c],
+            weights: vec![0.0; 2 * c],
+            predicted: false,
+            mask_pixels: 0,
+            in_view: false,
+            has_depth: false,
+            position_innovation: 0.0,
+            rotation_innovation_deg: 0.0,
+            latency: Latency::default(),
+            dropped: 0,
+            processed: self.processed,
+        };
+        if let (Some(f), false) = (&self.filters, status == TrackStatus::Lost) {
+            // Coasting frames extrapolate to this frame's time without changing the filters.
+            let dt = (t - f.t).max(0.0) as f32;
+            st.valid = true;
+            st.position = std::array::from_fn(|i| f.pos[i].x + f.pos[i].v * dt);
+            let q = f.rot.at(t);
+            st.rotation = to_quaternion(&q.to_rotation_matrix().into_inner());
+            for (k, s) in f.shape.iter().enumerate() {
+                let a = (s.x + s.v * dt).clamp(-3.0, 3.0);
+                st.coefficients[k] = a;
+                let (p, mi) = crate::blendshape::pair_weights(f64::from(a));
+                st.weights[2 * k] = p as f32;
+                st.weights[2 * k + 1] = mi as f32;
+            }
+        }
+        st
+    }
+}
+
+fn ms(t: Instant) -> f32 {
+    t.elapsed().as_secs_f32() * 1000.0
+}
+
+/// What the background threads are doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunState {
+    /// Not started, or stopped.
+    Stopped,
+    /// Capturing and tracking.
+    Running,
+    /// The source ended (a recording or a finite synthetic run); the threads have finished.
+    Ended,
+    /// The camera is disconnected; capture retries until it comes back.
+    Disconnected,
+    /// A capture or inference error stopped the threads ([`Tracker::last_error`]).
+    Failed,
+}
+
+struct Shared {
+    latest: Mutex<Option<TrackState>>,
+    mailbox: Mutex<Option<(CaptureFrame, f32)>>,
+    cv: Condvar,
+    stop: AtomicBool,
+    capture_done: AtomicBool,
+    dropped: AtomicU64,
+    state: Mutex<RunState>,
+    error: Mutex<Option<String>>,
+}
+
+/// The capture and inference threads; each returns its part when it ends.
+type Threads = (JoinHandle<Box<dyn FrameSource>>, JoinHandle<Pipeline>);
+
+/// A prop tracker on one source. Threading: `Send`; its methods take `&mut self` except the
+/// readers ([`Tracker::latest`], [`Tracker::latest_into`], [`Tracker::run_state`],
+/// [`Tracker::last_error`]), which only copy under a short lock and may run on any thread while
+/// the background threads work.
+pub struct Tracker {
+    shared: Arc<Shared>,
+    parts: Option<(Box<dyn FrameSource>, Pipeline)>,
+    threads: Option<Threads>,
+    truth: Option<Trajectory>,
+    opt: TrackerOptions,
+    components: usize,
+}
+
+impl std::fmt::Debug for Tracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tracker")
+            .field("running", &self.threads.is_some())
+            .finish()
+    }
+}
+
+impl Tracker {
+    /// A stopped tracker of `prop` on `source`.
+    pub fn new(
+        prop: Arc<Prop>,
+        source: Box<dyn FrameSource>,
+        opt: TrackerOptions,
+    ) -> Result<Tracker, TrackError> {
+        let components = prop.manifest.layout.components;
+        let truth = source.trajectory();
+        let pipeline = Pipeline::new(prop, opt.clone())?;
+        Ok(Tracker {
+            shared: Arc::new(Shared {
+                latest: Mutex::new(None),
+                mailbox: Mutex::new(None),
+                cv: Condvar::new(),
+                stop: AtomicBool::new(false),
+                capture_done: AtomicBool::new(false),
+                dropped: AtomicU64::new(0),
+                state: Mutex::new(RunState::Stopped),
+                error: Mutex::new(None),
+            }),
+            parts: Some((source, pipeline)),
+            threads: None,
+            truth,
+            opt,
+            components,
+        })
+    }
+
+    /// Shape components of the prop (weights are twice as many).
+    pub fn components(&self) -> usize {
+        self.components
+    }
+
+    /// The true state of frame `number` when the source is synthetic.
+    pub fn ground_truth(&self, number: u64) -> Option<crate::capture::GroundTruth> {
+        self.truth.as_ref().map(|t| t.state(number))
+    }
+
+    /// Starts capture and inference on background threads. Error if already running.
+    pub fn start(&mut self) -> Result<(), TrackError> {
+        if self.threads.is_some() {
+            return Err(TrackError::State("already running: call stop first".into()));
+        }
+        let (mut source, mut pipeline) = self
+            .parts
+            .take()
+            .ok_or_else(|| TrackError::Invalid("the tracker lost its parts".into()))?;
+        let sh = &self.shared;
+        sh.stop.store(false, Ordering::SeqCst);
+        sh.capture_done.store(false, Ordering::SeqCst);
+        *sh.mailbox.lock() = None;
+        *sh.error.lock() = None;
+        *sh.state.lock() = RunState::Running;
+        let timeout = self.opt.timeout;
+        let lossless = self.opt.lossless;
+        let s1 = Arc::clone(&self.shared);
+        let capture = std::thread::Builder::new()
+            .name("vrprops-capture".into())
+            .spawn(move || {
+                capture_loop(&mut *source, &s1, timeout, lossless);
+                source
+            });
+        let capture = match capture {
+            Ok(h) => h,
+            Err(e) => {
+                *self.shared.state.lock() = RunState::Stopped;
+                return Err(TrackError::Invalid(format!(
+                    "cannot start the capture thread: {e}"
+                )));
+            }
+        };
+        let s2 = Arc::clone(&self.shared);
+        let infer = std::thread::Builder::new()
+            .name("vrprops-track".into())
+            .spawn(move || {
+                inference_loop(&mut pipeline, &s2);
+                pipeline
+            });
+        match infer {
+            Ok(h) => {
+                self.threads = Some((capture, h));
+                Ok(())
+            }
+            Err(e) => {
+                self.shared.stop.store(true, Ordering::SeqCst);
+                // The capture thread ends at its next frame; its source is lost with it.
+                let _ = capture.join();
+                *self.shared.state.lock() = RunState::Failed;
+                Err(TrackError::Invalid(format!(
+                    "cannot start the tracking thread: {e}"
+                )))
+            }
+        }
+    }
+
+    /// Stops the background threads (waits for the frame in progress). A no-op when stopped.
+    pub fn stop(&mut self) -> Result<(), TrackError> {
+        let Some((c, i)) = self.threads.take() else {
+            return Ok(());
+        };
+        self.shared.stop.store(true, Ordering::SeqCst);
+        self.shared.cv.notify_all();
+        let source = c.join();
+        let pipeline = i.join();
+        {
+            let mut st = self.shared.state.lock();
+            if *st == RunState::Running || *st == RunState::Disconnected {
+                *st = RunState::Stopped;
+            }
+        }
+        match (source, pipeline) {
+            (Ok(s), Ok(p)) => {
+                self.parts = Some((s, p));
+                Ok(())
+            }
+            _ => Err(TrackError::Invalid(
+                "a tracker thread panicked; open the tracker again".into(),
+            )),
+        }
+    }
+
+    /// True while the background threads run.
+    pub fn is_running(&self) -> bool {
+        self.threads.is_some()
+    }
+
+    /// One frame on the caller's thread (the tracker must be stopped). Returns the new state.
+    pub fn step(&mut self) -> Result<TrackState, TrackError> {
+        if self.threads.is_some() {
+            return Err(TrackError::State(
+                "step is for a stopped tracker: call stop first or read latest".into(),
+            ));
+        }
+        let (source, pipeline) = self
+            .parts
+            .as_mut()
+            .ok_or_else(|| TrackError::Invalid("the tracker lost its parts".into()))?;
+        let t0 = Instant::now();
+        let frame = source.next_frame(self.opt.timeout)?;
+        let mut st = pipeline.process(&frame, ms(t0))?;
+        st.dropped = self.shared.dropped.load(Ordering::Relaxed);
+        *self.shared.latest.lock() = Some(st.clone());
+        Ok(st)
+    }
+
+    /// A reader of the published state that does not borrow the tracker (for other threads).
+    pub fn reader(&self) -> TrackReader {
+        TrackReader {
+            shared: Arc::clone(&self.shared),
+            truth: self.truth.clone(),
+        }
+    }
+
+    /// The latest published state (`None` before the first frame). Never waits for inference.
+    pub fn latest(&self) -> Option<TrackState> {
+        self.shared.latest.lock().clone()
+    }
+
+    /// Copies the latest state into `out` reusing its buffers; false before the first frame.
+    pub fn latest_into(&self, out: &mut TrackState) -> bool {
+        match &*self.shared.latest.lock() {
+            Some(s) => {
+                out.clone_from(s);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// What the background threads are doing.
+    pub fn run_state(&self) -> RunState {
+        *self.shared.state.lock()
+    }
+
+    /// The error that stopped the threads, if any.
+    pub fn last_error(&self) -> Option<String> {
+        self.shared.error.lock().clone()
+    }
+
+    /// Waits until the background threads end by themselves (the source ended or failed) or
+    /// `timeout` passes; true when they ended.
+    pub fn wait_ended(&self, timeout: Duration) -> bool {
+        let t0 = Instant::now();
+        while t0.elapsed() < timeout {
+            match self.run_state() {
+                RunState::Ended | RunState::Failed | RunState::Stopped => return true,
+                _ => std::thread::sleep(Duration::from_millis(5)),
+            }
+        }
+        false
+    }
+}
+
+/// Reads what a [`Tracker`] publishes, from any thread, without waiting for inference (a
+/// short lock held for a copy). `Send + Sync + Clone`.
+#[derive(Clone)]
+pub struct TrackReader {
+    shared: Arc<Shared>,
+    truth: Option<Trajectory>,
+}
+
+impl TrackReader {
+    /// Runs `f` on the latest state (`None` before the first frame) under the lock: keep it short.
+    pub fn with_latest<R>(&self, f: impl FnOnce(Option<&TrackState>) -> R) -> R {
+        f(self.shared.latest.lock().as_ref())
+    }
+
+    /// What the background threads are doing.
+    pub fn run_state(&self) -> RunState {
+        *self.shared.state.lock()
+    }
+
+    /// The error that stopped the threads, if any.
+    pub fn last_error(&self) -> Option<String> {
+        self.shared.error.lock().clone()
+    }
+
+    /// The true state of frame `number` when the source is synthetic.
+    pub fn ground_truth(&self, number: u64) -> Option<crate::capture::GroundTruth> {
+        self.truth.as_ref().map(|t| t.state(number))
+    }
+}
+
+impl Drop for Tracker {
+    fn drop(&mut self) {
+        let _ = self.stop();
+    }
+}
+
+fn fail(sh: &Shared, message: String) {
+    *sh.error.lock() = Some(message);
+    *sh.state.lock() = RunState::Failed;
+}
+
+fn capture_loop(source: &mut dyn FrameSource, sh: &Shared, timeout: Duration, lossless: bool) {
+    while !sh.stop.load(Ordering::SeqCst) {
+        let t0 = Instant::now();
+        match source.next_frame(timeout) {
+            Ok(f) => {
+                let cap = ms(t0);
+                let mut m = sh.mailbox.lock();
+                if lossless {
+                    while m.is_some() && !sh.stop.load(Ordering::SeqCst) {
+                        sh.cv.wait_for(&mut m, Duration::from_millis(50));
+                    }
+                }
+                if m.replace((f, cap)).is_some() {
+                    sh.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                drop(m);
+                sh.cv.notify_all();
+            }
+            Err(CaptureError::Timeout(_)) => continue,
+            Err(CaptureError::Disconnected(why)) => {
+                *sh.state.lock() = RunState::Disconnected;
+                *sh.error.lock() = Some(format!("camera disconnected: {why}"));
+                while !sh.stop.load(Ordering::SeqCst) {
+                    match source.reopen() {
+                        Ok(true) => {
+                            *sh.state.lock() = RunState::Running;
+                            break;
+                        }
+                        Ok(false) => std::thread::sleep(Duration::from_millis(250)),
+                        Err(e) => {
+                            fail(sh, format!("{}: {e}", source.describe()));
+                            sh.capture_done.store(true, Ordering::SeqCst);
+                            sh.cv.notify_all();
+                            return;
+                        }
+                    }
+                }
+            }
+            Err(CaptureError::EndOfStream(_)) => {
+                sh.capture_done.store(true, Ordering::SeqCst);
+                sh.cv.notify_all();
+                return;
+            }
+            Err(e) => {
+                fail(sh, format!("{}: {e}", source.describe()));
+                sh.capture_done.store(true, Ordering::SeqCst);
+                sh.cv.notify_all();
+                return;
+            }
+        }
+    }
+}
+
+fn inference_loop(pipeline: &mut Pipeline, sh: &Shared) {
+    loop {
+        let item = {
+            let mut m = sh.mailbox.lock();
+            loop {
+                if let Some(x) = m.take() {
+                    break Some(x);
+                }
+                if sh.stop.load(Ordering::SeqCst) || sh.capture_done.load(Ordering::SeqCst) {
+                    break None;
+                }
+                sh.cv.wait_for(&mut m, Duration::from_millis(100));
+            }
+        };
+        sh.cv.notify_all();
+        let Some((frame, cap)) = item else {
+            if sh.capture_done.load(Ordering::SeqCst) {
+                let mut st = sh.state.lock();
+                if *st == RunState::Running {
+                    *st = RunState::Ended;
+                }
+            }
+            return;
+        };
+        match pipeline.process(&frame, cap) {
+            Ok(mut st) => {
+                st.dropped = sh.dropped.load(Ordering::Relaxed);
+                *sh.latest.lock() = Some(st);
+            }
+            Err(e) => {
+                fail(sh, e.to_string());
+                sh.stop.store(true, Ordering::SeqCst);
+                sh.cv.notify_all();
+                return;
+            }
+        }
+    }
+}
+
+/// Position error helper for evaluations: distance between two points, metres.
+pub fn distance(a: &[f32; 3], b: &Vec3) -> f32 {
+    (Vec3::from(*a) - b).norm()
+}

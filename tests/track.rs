@@ -1,0 +1,259 @@
+//! The run-time tracker on real components: a prop built by the pipeline (tests/data, see its
+//! README), the real ONNX Runtime, the synthetic source with ground truth, image folders, and
+//! the background threads.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use vrprops::capture::images::{write_frame, ImageFolderSource};
+use vrprops::capture::synthetic::{SyntheticOptions, SyntheticSource};
+use vrprops::capture::{CaptureError, FrameSource, SourceSpec};
+use vrprops::math::Quat;
+use vrprops::track::{RunState, TrackError, TrackState, TrackStatus, Tracker, TrackerOptions};
+
+pub fn test_prop() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/sponge.vrprop")
+}
+
+fn prop() -> Arc<vrprops::prop::Prop> {
+    Arc::new(vrprops::prop::load(&test_prop()).expect("the test prop loads"))
+}
+
+fn synthetic(p: &vrprops::prop::Prop, seed: u64, frames: u64) -> Box<dyn FrameSource> {
+    Box::new(
+        SyntheticSource::new(
+            &p.mesh,
+            &p.dataset_config(),
+            SyntheticOptions {
+                seed,
+                frames: Some(frames),
+                ..Default::default()
+            },
+        )
+        .unwrap(),
+    )
+}
+
+fn quat(s: &TrackState) -> Quat {
+    Quat::from_quaternion(nalgebra::Quaternion::new(
+        s.rotation[3],
+        s.rotation[0],
+        s.rotation[1],
+        s.rotation[2],
+    ))
+}
+
+fn median(mut v: Vec<f32>) -> f32 {
+    v.sort_by(f32::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The test-set rotation median the prop was trained to (prop.json metrics).
+fn trained_rotation_median(p: &vrprops::prop::Prop) -> f32 {
+    p.manifest
+        .metrics
+        .as_ref()
+        .and_then(|m| m.get("rotation_median_deg"))
+        .and_then(|v| v.as_f64())
+        .expect("the test prop records its test metrics") as f32
+}
+
+#[test]
+fn tracks_the_synthetic_trajectory_step_by_step() {
+    let p = prop();
+    let expected = trained_rotation_median(&p);
+    let mut t = Tracker::new(p.clone(), synthetic(&p, 11, 90), TrackerOptions::default()).unwrap();
+    let (mut rot, mut pos) = (Vec::new(), Vec::new());
+    loop {
+        match t.step() {
+            Ok(s) => {
+                assert_eq!(s.status, TrackStatus::Tracking, "frame {}", s.frame);
+                assert!(s.valid && s.predicted && s.has_depth && s.in_view);
+                assert_eq!(s.weights.len(), p.manifest.blendshapes.len());
+                assert!(s.weights.iter().all(|w| (0.0..=1.0).contains(w)));
+                let gt = t.ground_truth(s.frame).unwrap();
+                rot.push(quat(&s).angle_to(&gt.rotation).to_degrees());
+                pos.push(vrprops::track::tracker::distance(
+                    &s.position,
+                    &gt.translation,
+                ));
+            }
+            Err(TrackError::Capture(CaptureError::EndOfStream(n))) => {
+                assert_eq!(n, 90);
+                break;
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+    let (r, d) = (median(rot), median(pos));
+    eprintln!(
+        "rotation median {r:.2} deg (test set {expected:.2}), position median {:.2} mm",
+        1000.0 * d
+    );
+    // The filtered smooth trajectory is no harder than random test poses.
+    assert!(r < 1.5 * expected + 3.0, "{r} vs {expected}");
+    // Depth gives the position: within 1.5 cm (the centroid offset is one number per prop; a flat
+    // sponge seen edge-on is nearer its centroid than seen face-on).
+    assert!(d < 0.015, "{d}");
+}
+
+#[test]
+fn background_threads_process_every_recorded_frame_and_end() {
+    let p = prop();
+    let opt = TrackerOptions {
+        lossless: true,
+        every: 2,
+        ..Default::default()
+    };
+    let mut t = Tracker::new(p.clone(), synthetic(&p, 5, 40), opt).unwrap();
+    assert!(t.latest().is_none());
+    t.start().unwrap();
+    assert!(matches!(t.start(), Err(TrackError::State(_))));
+    assert!(matches!(t.step(), Err(TrackError::State(_))));
+    let reader = t.reader();
+    let probe = std::thread::spawn(move || {
+        // Another thread reads while the tracker works.
+        let mut seen = 0;
+        for _ in 0..2000 {
+            if reader.with_latest(|s| s.is_some()) {
+                seen += 1;
+            }
+            if reader.run_state() == RunState::Ended {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        seen
+    });
+    assert!(t.wait_ended(Duration::from_secs(120)));
+    assert!(probe.join().unwrap() > 0);
+    assert_eq!(t.run_state(), RunState::Ended);
+    let s = t.latest().unwrap();
+    assert_eq!((s.frame, s.processed, s.dropped), (39, 40, 0));
+    t.stop().unwrap();
+    // Every second found frame ran the network.
+    assert!(matches!(
+        t.step(),
+        Err(TrackError::Capture(CaptureError::EndOfStream(40)))
+    ));
+    // Start again after the end: the threads end at once.
+    t.start().unwrap();
+    assert!(t.wait_ended(Duration::from_secs(10)));
+    t.stop().unwrap();
+}
+
+#[test]
+fn an_image_folder_replays_the_same_frames_to_the_same_states() {
+    let p = prop();
+    let dir = tempfile::tempdir().unwrap();
+    let mut src = synthetic(&p, 21, 12);
+    let mut frames = Vec::new();
+    while let Ok(f) = src.next_frame(Duration::from_secs(1)) {
+        write_frame(dir.path(), &f, 30.0).unwrap();
+        frames.push(f);
+    }
+    assert_eq!(frames.len(), 12);
+    // Frames read back exactly.
+    let mut back = ImageFolderSource::open(dir.path()).unwrap();
+    for f in &frames {
+        assert_eq!(&back.next_frame(Duration::from_secs(1)).unwrap(), f);
+    }
+    let run = |source: Box<dyn FrameSource>| -> Vec<TrackState> {
+        let mut t = Tracker::new(p.clone(), source, TrackerOptions::default()).unwrap();
+        let mut out = Vec::new();
+        while let Ok(mut s) = t.step() {
+            s.latency = Default::default();
+            out.push(s);
+        }
+        out
+    };
+    let a = run(synthetic(&p, 21, 12));
+    let spec: SourceSpec = format!("images:{}", dir.path().display()).parse().unwrap();
+    let b = run(spec.open(&p.mesh, &p.dataset_config()).unwrap());
+    assert_eq!(a.len(), 12);
+    assert_eq!(a, b);
+}
+
+#[test]
+fn the_object_leaving_the_view_is_coasted_then_lost_then_found() {
+    let p = prop();
+    let mut src = synthetic(&p, 2, 40);
+    let mut frames = Vec::new();
+    while let Ok(f) = src.next_frame(Duration::from_secs(1)) {
+        frames.push(f);
+    }
+    // Frames 10..30 show only the background.
+    let bg = frames[0].rgb[..3].to_vec();
+    for f in &mut frames[10..30] {
+        for px in f.rgb.chunks_exact_mut(3) {
+            px.copy_from_slice(&bg);
+        }
+    }
+    struct Replay(std::vec::IntoIter<vrprops::capture::CaptureFrame>);
+    impl FrameSource for Replay {
+        fn next_frame(
+            &mut self,
+            _: Duration,
+        ) -> Result<vrprops::capture::CaptureFrame, CaptureError> {
+            self.0.next().ok_or(CaptureError::EndOfStream(40))
+        }
+        fn fps(&self) -> f32 {
+            30.0
+        }
+        fn describe(&self) -> String {
+            "replay".into()
+        }
+    }
+    let opt = TrackerOptions {
+        lost_after: 5,
+        ..Default::default()
+    };
+    let mut t = Tracker::new(p.clone(), Box::new(Replay(frames.into_iter())), opt).unwrap();
+    let states: Vec<TrackState> = std::iter::from_fn(|| t.step().ok()).collect();
+    assert_eq!(states.len(), 40);
+    assert!(states[..10]
+        .iter()
+        .all(|s| s.status == TrackStatus::Tracking));
+    assert!(states[10..14]
+        .iter()
+        .all(|s| s.status == TrackStatus::Coasting && s.valid));
+    assert!(states[14..30]
+        .iter()
+        .all(|s| s.status == TrackStatus::Lost && !s.valid));
+    assert!(states[30..]
+        .iter()
+        .all(|s| s.status == TrackStatus::Tracking && s.valid));
+}
+
+#[test]
+fn a_wrong_prop_version_and_missing_files_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = test_prop();
+    for f in ["model.glb", "model.onnx"] {
+        std::fs::copy(src.join(f), dir.path().join(f)).unwrap();
+    }
+    let mut j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(src.join("prop.json")).unwrap()).unwrap();
+    j["version"] = 99.into();
+    std::fs::write(dir.path().join("prop.json"), j.to_string()).unwrap();
+    let e = vrprops::prop::load(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("version 99") && e.contains("prop.json"), "{e}");
+    let e = vrprops::prop::load(&dir.path().join("absent"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("prop.json") && e.contains("cannot read"), "{e}");
+    j["version"] = 1.into();
+    j["layout"]["std"] = serde_json::json!([1.0]);
+    std::fs::write(dir.path().join("prop.json"), j.to_string()).unwrap();
+    assert!(vrprops::prop::load(dir.path()).is_err());
+    // A camera source in a build without RealSense says so.
+    let p = prop();
+    let e = "realsense"
+        .parse::<SourceSpec>()
+        .unwrap()
+        .open(&p.mesh, &p.dataset_config())
+        .err()
+        .unwrap();
+    assert!(matches!(e, CaptureError::Unsupported(_)), "{e}");
+    assert!("nonsense:1".parse::<SourceSpec>().is_err());
+}
