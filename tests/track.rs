@@ -92,9 +92,9 @@ fn tracks_the_synthetic_trajectory_step_by_step() {
     );
     // The filtered smooth trajectory is no harder than random test poses.
     assert!(r < 1.5 * expected + 3.0, "{r} vs {expected}");
-    // Depth gives the position: within 1.5 cm (the centroid offset is one number per prop; a flat
-    // sponge seen edge-on is nearer its centroid than seen face-on).
-    assert!(d < 0.015, "{d}");
+    // Depth plus the view-dependent centroid offset gives the position: within a centimetre
+    // (4.9 mm measured; a constant offset per prop gave 9.0 mm).
+    assert!(d < 0.010, "{d}");
 }
 
 #[test]

@@ -59,6 +59,8 @@ pub struct SyntheticSource {
     opt: SyntheticOptions,
     trajectory: Trajectory,
     scratch: Scratch,
+    /// N(0, 1) samples drawn once; per-pixel depth noise indexes them with a fast hash.
+    normals: Vec<f32>,
     next: u64,
     started: Option<Instant>,
 }
@@ -74,6 +76,10 @@ impl std::fmt::Debug for SyntheticSource {
 
 /// Wall distance behind the object, millimetres.
 const WALL_MM: f32 = 1500.0;
+/// Size of the table of normal samples (a power of two).
+const NORMALS: usize = 1 << 16;
+/// Depth dropout probability.
+const DROPOUT: f64 = 0.02;
 
 impl SyntheticSource {
     /// A source rendering `model` (a prop mesh with `pcK+`/`pcK-` pairs) with the camera,
@@ -118,10 +124,12 @@ impl SyntheticSource {
             fps: opt.fps,
             phases,
         };
+        let normals = (0..NORMALS).map(|_| rng.normal()).collect();
         Ok(SyntheticSource {
             generator,
             opt,
             trajectory,
+            normals,
             scratch: Scratch::default(),
             next: 0,
             started: None,
@@ -201,14 +209,23 @@ impl FrameSource for SyntheticSource {
             .frame()
             .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
         let mut depth = f.depth.clone();
+        // xorshift64* per pixel, seeded from the frame's stream: the same frame, the same noise.
+        let mut x = rng.next_u64() | 1;
+        let drop_below = (DROPOUT * u32::MAX as f64) as u32;
         for (d, &m) in depth.iter_mut().zip(&f.mask) {
+            x ^= x >> 12;
+            x ^= x << 25;
+            x ^= x >> 27;
+            let h = x.wrapping_mul(0x2545_f491_4f6c_dd1d);
             let base = if m != 0 { f32::from(*d) } else { WALL_MM };
             let zm = base / 1000.0;
-            let noisy = base + (1.0 + 2.0 * zm * zm) * rng.normal();
-            *d = if rng.chance(0.02) {
+            let n = self.normals[(h >> 48) as usize & (NORMALS - 1)];
+            *d = if (h as u32) < drop_below {
                 0
             } else {
-                noisy.round().clamp(1.0, 65535.0) as u16
+                (base + (1.0 + 2.0 * zm * zm) * n)
+                    .round()
+                    .clamp(1.0, 65535.0) as u16
             };
         }
         let frame = CaptureFrame {

@@ -100,12 +100,43 @@ pub struct Prop {
     pub mesh: Mesh,
     /// The palette's classifier.
     pub classifier: Classifier,
+    /// Triangle centres and area-weighted normals of the mean shape (object frame), for the
+    /// view-dependent centroid offset.
+    surface: Vec<(crate::math::Vec3, crate::math::Vec3)>,
 }
 
 impl Prop {
     /// Path of the network.
     pub fn network_path(&self) -> PathBuf {
         self.dir.join(&self.manifest.network)
+    }
+
+    /// Distance, metres, along the viewing direction `dir` (unit, camera frame) from the visible
+    /// surface to the centroid when the object has rotation `r`: the area-weighted median depth
+    /// of the triangles facing the camera, relative to the centroid (convex approximation, mean
+    /// shape). Falls back to the manifest's `centroid_offset_m` when nothing faces the camera.
+    pub fn centroid_offset(&self, r: &crate::math::Mat3, dir: &crate::math::Vec3) -> f32 {
+        let mut v: Vec<(f32, f32)> = self
+            .surface
+            .iter()
+            .filter_map(|(c, n)| {
+                let w = -(r * n).dot(dir);
+                (w > 0.0).then(|| ((r * c).dot(dir), w))
+            })
+            .collect();
+        let total: f32 = v.iter().map(|x| x.1).sum();
+        if !(total > 0.0 && total.is_finite()) {
+            return self.manifest.centroid_offset_m;
+        }
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut acc = 0.0;
+        for (s, w) in &v {
+            acc += w;
+            if acc >= total / 2.0 {
+                return -s;
+            }
+        }
+        self.manifest.centroid_offset_m
     }
 
     /// Dataset settings that render this prop as it was trained (for the synthetic source).
@@ -216,11 +247,24 @@ pub fn load(dir: &Path) -> Result<Prop, PropError> {
         / n;
     mesh.translate(-c);
     let classifier = Classifier::new(&manifest.palette).map_err(|e| fmt(e.to_string()))?;
+    let mut surface = Vec::with_capacity(mesh.triangles.len());
+    for t in &mesh.triangles {
+        let p = t.map(|i| {
+            mesh.vertex_position
+                .get(i as usize)
+                .and_then(|&k| mesh.positions.get(k as usize))
+                .copied()
+        });
+        if let [Some(a), Some(b), Some(c)] = p {
+            surface.push(((a + b + c) / 3.0, (b - a).cross(&(c - a)) / 2.0));
+        }
+    }
     Ok(Prop {
         dir: dir.to_path_buf(),
         manifest,
         mesh,
         classifier,
+        surface,
     })
 }
 

@@ -379,8 +379,23 @@ impl Pipeline {
             measured = Some(d);
         }
         let t1 = Instant::now();
+        // The centroid lies behind the visible surface by an offset that depends on the view.
+        let rot_now = measured.as_ref().map(|d| d.rotation).or_else(|| {
+            self.filters
+                .as_ref()
+                .map(|f| f.rot.at(t).to_rotation_matrix().into_inner())
+        });
+        let dir = frame
+            .intrinsics
+            .unproject(&pre.centroid, 1.0)
+            .try_normalize(1e-9)
+            .unwrap_or_else(Vec3::z);
+        let offset = match &rot_now {
+            Some(r) => self.prop.centroid_offset(r, &dir) * dir.z,
+            None => m.centroid_offset_m,
+        };
         let z = match (surface, &self.filters) {
-            (Some(s), _) => Some(s + m.centroid_offset_m),
+            (Some(s), _) => Some(s + offset),
             (None, Some(f)) => Some(f.pos[2].x),
             (None, None) => None,
         };
