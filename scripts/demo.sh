@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The main job on the built-in demo object. Until the later pipeline stages land, this runs the
+# The main job on the built-in demo object. Until `vrprops build` lands (issue 9), this runs the
 # most complete part that exists: build the demo sponge and box, write them as GLB (the format that
 # carries a prop to Unity) and PLY, check them with `vrprops info`, and simulate 200 random
 # deformations of the sponge with the FEM, align them and build the PCA blendshape model
@@ -28,4 +28,8 @@ done
 "$bin" palette demo/model.glb -o demo/palette.json --swatch demo/palette.png > /dev/null
 rm -rf demo/dataset
 "$bin" dataset demo/model.glb -o demo/dataset --count 2048 --seed 1 --preview 16
+# The run time: track the prop built by the pipeline that the tests use (the soft sponge,
+# tests/data/sponge.vrprop) on the synthetic source for 120 frames, one JSON line per frame
+# (pose, weights, quality, latencies, errors against the ground truth) and a summary.
+"$bin" track tests/data/sponge.vrprop --source synthetic:1 --frames 120 --summary demo/track-summary.json > demo/track.jsonl
 echo "demo: wrote $(ls demo | tr '\n' ' ')"

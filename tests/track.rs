@@ -257,3 +257,56 @@ fn a_wrong_prop_version_and_missing_files_are_clear_errors() {
     assert!(matches!(e, CaptureError::Unsupported(_)), "{e}");
     assert!("nonsense:1".parse::<SourceSpec>().is_err());
 }
+
+#[test]
+fn a_live_source_drops_stale_frames_and_counts_them() {
+    let p = prop();
+    let mut src = synthetic(&p, 4, 6);
+    let frames: Vec<_> =
+        std::iter::from_fn(|| src.next_frame(Duration::from_secs(1)).ok()).collect();
+    // A camera-like source that delivers 150 frames as fast as it can (faster than inference).
+    struct Burst {
+        frames: Vec<vrprops::capture::CaptureFrame>,
+        n: u64,
+    }
+    impl FrameSource for Burst {
+        fn next_frame(
+            &mut self,
+            _: Duration,
+        ) -> Result<vrprops::capture::CaptureFrame, CaptureError> {
+            if self.n == 150 {
+                return Err(CaptureError::EndOfStream(150));
+            }
+            let mut f = self.frames[(self.n % 6) as usize].clone();
+            f.number = self.n;
+            f.timestamp_s = self.n as f64 / 30.0;
+            self.n += 1;
+            Ok(f)
+        }
+        fn fps(&self) -> f32 {
+            30.0
+        }
+        fn describe(&self) -> String {
+            "burst".into()
+        }
+    }
+    let opt = TrackerOptions {
+        lossless: false,
+        ..Default::default()
+    };
+    let mut t = Tracker::new(p.clone(), Box::new(Burst { frames, n: 0 }), opt).unwrap();
+    t.start().unwrap();
+    assert!(t.wait_ended(Duration::from_secs(120)));
+    t.stop().unwrap();
+    let s = t.latest().unwrap();
+    // Every frame was either tracked or replaced by a newer one; the last one was tracked.
+    assert_eq!(
+        s.processed + s.dropped,
+        150,
+        "{} + {}",
+        s.processed,
+        s.dropped
+    );
+    assert_eq!(s.frame, 149);
+    assert!(s.dropped > 0);
+}

@@ -110,6 +110,10 @@ pub struct DatasetConfig {
     pub margin_px: f32,
     /// Rotation sampling (default uniform).
     pub rotation: RotationSampling,
+    /// Largest rotation angle from the model's own orientation, degrees (default 180: all of
+    /// SO(3)). Below 180, uniform rotations only: axis uniform on the sphere, angle
+    /// `max * cbrt(u)` (rotation vectors uniform in a ball), for curricula and diagnostics.
+    pub max_angle_deg: f32,
     /// Shape sampling (default gaussian).
     pub shape: ShapeSampling,
     /// Standard deviation of the gaussian shape sampling, in PCA s.d. (default 1.25).
@@ -131,6 +135,7 @@ impl Default for DatasetConfig {
             far: 0.8,
             margin_px: 8.0,
             rotation: RotationSampling::Uniform,
+            max_angle_deg: 180.0,
             shape: ShapeSampling::Gaussian,
             widen: 1.25,
             randomise: Randomisation::default(),
@@ -182,6 +187,18 @@ impl DatasetConfig {
         }
         if !(self.widen.is_finite() && self.widen > 0.0 && self.widen <= 4.0) {
             return bad(format!("widen {} must be in (0, 4]", self.widen));
+        }
+        if !(self.max_angle_deg.is_finite()
+            && self.max_angle_deg > 0.0
+            && self.max_angle_deg <= 180.0)
+        {
+            return bad(format!(
+                "max_angle_deg {} must be in (0, 180]",
+                self.max_angle_deg
+            ));
+        }
+        if self.max_angle_deg < 180.0 && self.rotation == RotationSampling::Euler {
+            return bad("max_angle_deg applies to rotation = \"uniform\" only".into());
         }
         if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
             return bad(format!("margin_px {} must be >= 0", self.margin_px));
@@ -410,6 +427,11 @@ impl Generator {
             })
             .collect();
         let q = match self.config.rotation {
+            RotationSampling::Uniform if self.config.max_angle_deg < 180.0 => {
+                let axis = nalgebra::Unit::new_normalize(rng.direction());
+                let angle = self.config.max_angle_deg.to_radians() * (rng.uniform() as f32).cbrt();
+                Quat::from_axis_angle(&axis, angle)
+            }
             RotationSampling::Uniform => rng.rotation(),
             RotationSampling::Euler => {
                 let pi = std::f32::consts::PI;
