@@ -89,3 +89,11 @@ if command -v python3 >/dev/null 2>&1 && ! python3 -c "import onnx" >/dev/null 2
     python3 -m pip install --quiet --disable-pip-version-check onnx \
         || echo "setup: could not install onnx from PyPI; the ONNX checker test will skip" >&2
 fi
+
+# librealsense for the RealSense tests (recording + playback without a camera): the C library
+# inside the PyPI wheel pyrealsense2, presented as librealsense2.so + realsense2.pc in
+# .tools/realsense (scripts/setup-realsense.sh). Test-only: users install librealsense >= 2.56.
+if [ ! -f "$root/.tools/realsense/lib/pkgconfig/realsense2.pc" ]; then
+    bash "$root/scripts/setup-realsense.sh" \
+        || echo "setup: could not set up librealsense from the pyrealsense2 wheel; the RealSense tests will skip" >&2
+fi

@@ -9,5 +9,16 @@ if [ "${CI:-}" = true ]; then export VRPROPS_REQUIRE_TOOLS=1; fi
 # The trainer (burn) is behind the `train` feature; the tests use it, so build everything with it
 # once. `--all-targets` builds the cdylib that the C test links (`cargo test` alone does not) with
 # the same feature resolution as the tests, so nothing is compiled twice.
-cargo build --locked --all-targets --features train
-cargo test --locked --all-targets --features train
+features=train
+# The RealSense path (feature `realsense`) is tested against the test-only librealsense that
+# scripts/setup.sh makes from the pyrealsense2 wheel; without it tests/realsense.rs says it skips.
+rs_pc="$PWD/.tools/realsense/lib/pkgconfig"
+if [ -f "$rs_pc/realsense2.pc" ]; then
+    export PKG_CONFIG_PATH="$rs_pc${PKG_CONFIG_PATH:+:$PKG_CONFIG_PATH}"
+    features=train,realsense
+elif [ "${CI:-}" = true ]; then
+    echo "test: librealsense is missing (scripts/setup-realsense.sh failed); CI requires the RealSense tests" >&2
+    exit 1
+fi
+cargo build --locked --all-targets --features "$features"
+cargo test --locked --all-targets --features "$features"

@@ -246,7 +246,8 @@ fn a_wrong_prop_version_and_missing_files_are_clear_errors() {
     j["layout"]["std"] = serde_json::json!([1.0]);
     std::fs::write(dir.path().join("prop.json"), j.to_string()).unwrap();
     assert!(vrprops::prop::load(dir.path()).is_err());
-    // A camera source in a build without RealSense says so.
+    // A camera source: a build without RealSense says so; with it, a machine without a camera
+    // (this one) says that none is connected.
     let p = prop();
     let e = "realsense"
         .parse::<SourceSpec>()
@@ -254,7 +255,21 @@ fn a_wrong_prop_version_and_missing_files_are_clear_errors() {
         .open(&p.mesh, &p.dataset_config())
         .err()
         .unwrap();
-    assert!(matches!(e, CaptureError::Unsupported(_)), "{e}");
+    if cfg!(feature = "realsense") {
+        assert!(matches!(e, CaptureError::Disconnected(_)), "{e}");
+        assert!(e.to_string().contains("no RealSense camera"), "{e}");
+    } else {
+        assert!(matches!(e, CaptureError::Unsupported(_)), "{e}");
+    }
+    let e = "bag:/nonexistent.db3"
+        .parse::<SourceSpec>()
+        .unwrap()
+        .open(&p.mesh, &p.dataset_config())
+        .err()
+        .unwrap();
+    if cfg!(feature = "realsense") {
+        assert!(matches!(e, CaptureError::Io { .. }), "{e}");
+    }
     assert!("nonsense:1".parse::<SourceSpec>().is_err());
 }
 

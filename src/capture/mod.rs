@@ -13,6 +13,8 @@
 //! thread, or the caller in synchronous mode).
 
 pub mod images;
+#[cfg(feature = "realsense")]
+pub mod realsense;
 pub mod synthetic;
 
 use crate::camera::Intrinsics;
@@ -215,6 +217,15 @@ impl SourceSpec {
                 o.clone(),
             )?)),
             SourceSpec::Images(dir) => Ok(Box::new(images::ImageFolderSource::open(dir)?)),
+            #[cfg(feature = "realsense")]
+            SourceSpec::RealSense { serial } => Ok(Box::new(
+                realsense::RealSenseSource::open_camera(serial.as_deref(), 30)?,
+            )),
+            #[cfg(feature = "realsense")]
+            SourceSpec::Recording(path) => {
+                Ok(Box::new(realsense::RealSenseSource::open_recording(path)?))
+            }
+            #[cfg(not(feature = "realsense"))]
             SourceSpec::RealSense { .. } | SourceSpec::Recording(_) => {
                 Err(CaptureError::Unsupported(
                     "this build of vrprops has no RealSense support (librealsense): use an \

@@ -13,6 +13,8 @@
 
 mod api;
 pub use api::*;
+#[cfg(feature = "realsense")]
+pub mod realsense;
 
 use std::cell::RefCell;
 use std::ffi::c_char;
