@@ -139,7 +139,7 @@ typedef struct VrpSourceDesc {
   uint64_t seed;
   // Synthetic: frames before the end of the stream (0: endless).
   uint64_t frames;
-  // Synthetic: frames per second (0: 30).
+  // Frames per second (0: 30): the synthetic source's rate, or the camera's (30 or 60).
   float fps;
   // Synthetic: 1 to deliver frames at `fps` as a camera does, 0 as fast as rendered.
   int32_t realtime;

@@ -341,6 +341,9 @@ struct TrackArgs {
     /// Pace the synthetic source at its frame rate, as a camera.
     #[arg(long)]
     realtime: bool,
+    /// Frame rate of the camera (30 or 60) or of the synthetic source.
+    #[arg(long, default_value_t = 30)]
+    fps: u32,
     /// Print no per-frame lines, only the summary.
     #[arg(long)]
     quiet: bool,
@@ -425,6 +428,10 @@ struct TrainArgs {
     /// the default) or camera (the paper).
     #[arg(long)]
     rotation_frame: Option<String>,
+    /// Online rotation curriculum START_DEG:EPOCHS: training rotations start within START_DEG
+    /// of the model's orientation and widen to the full range over EPOCHS epochs.
+    #[arg(long)]
+    curriculum: Option<String>,
     /// Override the learning rate.
     #[arg(long)]
     lr: Option<f64>,
@@ -501,6 +508,13 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
             "9" => vrprops::track::RotationRepr::Matrix9,
             o => bail!("--rotation {o}: use 6d or 9"),
         };
+    }
+    if let Some(c) = &a.curriculum {
+        let (d, e) = c
+            .split_once(':')
+            .context("--curriculum takes START_DEG:EPOCHS, e.g. 30:12")?;
+        cfg.curriculum_start_deg = Some(d.parse().context("--curriculum START_DEG")?);
+        cfg.curriculum_epochs = e.parse().context("--curriculum EPOCHS")?;
     }
     if let Some(f) = &a.rotation_frame {
         cfg.frame = match f.as_str() {
@@ -1392,9 +1406,14 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
         vrprops::prop::load(&a.prop).with_context(|| format!("loading {}", a.prop.display()))?,
     );
     let mut spec: SourceSpec = a.source.parse()?;
-    if let SourceSpec::Synthetic(o) = &mut spec {
-        o.frames = a.frames;
-        o.realtime = a.realtime;
+    match &mut spec {
+        SourceSpec::Synthetic(o) => {
+            o.frames = a.frames;
+            o.realtime = a.realtime;
+            o.fps = a.fps as f32;
+        }
+        SourceSpec::RealSense { fps, .. } => *fps = a.fps,
+        _ => {}
     }
     let source = spec.open(&prop.mesh, &prop.dataset_config())?;
     let desc = source.describe();

@@ -147,6 +147,8 @@ pub enum SourceSpec {
     RealSense {
         /// Serial number; `None`: the first camera.
         serial: Option<String>,
+        /// Frame rate: 30 or 60.
+        fps: u32,
     },
     /// A RealSense recording (`.bag`, `.db3`), played without real-time pacing.
     Recording(PathBuf),
@@ -168,6 +170,7 @@ impl std::str::FromStr for SourceSpec {
         match (kind, arg) {
             ("realsense", a) => Ok(SourceSpec::RealSense {
                 serial: a.filter(|a| !a.is_empty()).map(str::to_string),
+                fps: 30,
             }),
             ("bag" | "recording", Some(p)) if !p.is_empty() => {
                 Ok(SourceSpec::Recording(PathBuf::from(p)))
@@ -218,8 +221,8 @@ impl SourceSpec {
             )?)),
             SourceSpec::Images(dir) => Ok(Box::new(images::ImageFolderSource::open(dir)?)),
             #[cfg(feature = "realsense")]
-            SourceSpec::RealSense { serial } => Ok(Box::new(
-                realsense::RealSenseSource::open_camera(serial.as_deref(), 30)?,
+            SourceSpec::RealSense { serial, fps } => Ok(Box::new(
+                realsense::RealSenseSource::open_camera(serial.as_deref(), *fps)?,
             )),
             #[cfg(feature = "realsense")]
             SourceSpec::Recording(path) => {

@@ -62,7 +62,7 @@ pub struct VrpSourceDesc {
     pub seed: u64,
     /// Synthetic: frames before the end of the stream (0: endless).
     pub frames: u64,
-    /// Synthetic: frames per second (0: 30).
+    /// Frames per second (0: 30): the synthetic source's rate, or the camera's (30 or 60).
     pub fps: f32,
     /// Synthetic: 1 to deliver frames at `fps` as a camera does, 0 as fast as rendered.
     pub realtime: i32,
@@ -414,7 +414,8 @@ fn spec_of(d: &VrpSourceDesc) -> Result<SourceSpec, FfiError> {
                 Some(unsafe { c_str(d.path, "source.path (serial)") }?.to_string())
                     .filter(|s| !s.is_empty())
             };
-            Ok(SourceSpec::RealSense { serial })
+            let fps = if d.fps == 0.0 { 30 } else { d.fps as u32 };
+            Ok(SourceSpec::RealSense { serial, fps })
         }
         k if k == VrpSourceKind::Recording as i32 => {
             Ok(SourceSpec::Recording(path("source.path (recording file)")?))

@@ -110,6 +110,14 @@ pub struct TrainConfig {
     pub time_limit_s: Option<f64>,
     /// Online producer threads.
     pub producers: usize,
+    /// Online rotation curriculum: training rotations start within this angle of the model's
+    /// orientation (degrees) and widen linearly to the dataset's range over
+    /// `curriculum_epochs`; validation always uses the full range. `None`: no curriculum.
+    #[serde(default)]
+    pub curriculum_start_deg: Option<f32>,
+    /// Epochs over which the curriculum widens to the full range.
+    #[serde(default)]
+    pub curriculum_epochs: usize,
     /// Seed (weights, shuffling, online samples).
     pub seed: u64,
 }
@@ -137,6 +145,8 @@ impl TrainConfig {
             patience: 6,
             time_limit_s: Some(14.0 * 60.0),
             producers: 1,
+            curriculum_start_deg: None,
+            curriculum_epochs: 0,
             seed: 0,
         };
         match name {
@@ -212,7 +222,26 @@ impl TrainConfig {
         if self.producers > 64 {
             return bad(format!("producers {} must be <= 64", self.producers));
         }
+        if let Some(a) = self.curriculum_start_deg {
+            if !(a.is_finite() && a > 0.0 && a <= 180.0) || self.curriculum_epochs == 0 {
+                return bad(format!(
+                    "curriculum start {a} deg must be in (0, 180] with curriculum_epochs >= 1"
+                ));
+            }
+        }
         Ok(())
+    }
+
+    /// The training rotation range of epoch `epoch` (1-based) under the curriculum, degrees.
+    pub fn curriculum_angle(&self, epoch: usize, full: f32) -> f32 {
+        match self.curriculum_start_deg {
+            Some(a) if a < full => {
+                let t = (epoch.saturating_sub(1) as f32 / self.curriculum_epochs.max(1) as f32)
+                    .min(1.0);
+                a + (full - a) * t
+            }
+            _ => full,
+        }
     }
 
     fn lr(&self, epoch: usize) -> f64 {
@@ -641,9 +670,28 @@ pub fn train(
     }
     let t_start = std::time::Instant::now();
     let elapsed0 = report.history.last().map_or(0.0, |m| m.elapsed_s);
-    let mut online = generator
+    // The generator of an epoch: the full one, or one with the curriculum's rotation range.
+    let epoch_generator = |epoch: usize| -> Result<Option<Arc<Generator>>, TrainError> {
+        let Some(g) = &generator else {
+            return Ok(None);
+        };
+        let full = g.config().max_angle_deg;
+        let a = cfg.curriculum_angle(epoch, full);
+        if a >= full {
+            return Ok(Some(g.clone()));
+        }
+        let dc = dataset::DatasetConfig {
+            max_angle_deg: a,
+            palette: Some(g.palette().clone()),
+            ..g.config().clone()
+        };
+        Ok(Some(Arc::new(Generator::new(g.mesh(), &dc, g.seed())?)))
+    };
+    let mut online_angle = generator
         .as_ref()
-        .map(|g| Online::start(g.clone(), report.next_sample, cfg.producers, 4 * cfg.batch));
+        .map(|g| cfg.curriculum_angle(start_epoch, g.config().max_angle_deg));
+    let mut online = epoch_generator(start_epoch)?
+        .map(|g| Online::start(g, report.next_sample, cfg.producers, 4 * cfg.batch));
     let mut best = report
         .history
         .iter()
@@ -660,6 +708,17 @@ pub fn train(
     let mut stopped = String::from("epochs done");
     let mut timed_out = false;
     for epoch in start_epoch..=cfg.epochs {
+        if let (Some(g), Some(on)) = (&generator, &mut online) {
+            let a = cfg.curriculum_angle(epoch, g.config().max_angle_deg);
+            if online_angle != Some(a) {
+                let next = on.next;
+                let eg = epoch_generator(epoch)?.ok_or_else(|| {
+                    TrainError::Invalid("internal: online data without a generator".into())
+                })?;
+                *on = Online::start(eg, next, cfg.producers, 4 * cfg.batch);
+                online_angle = Some(a);
+            }
+        }
         let lr = cfg.lr(epoch - 1);
         let t_epoch = std::time::Instant::now();
         let order = offline
@@ -1007,4 +1066,26 @@ pub fn throughput(
     }
     let ips = (steps * cfg.batch) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
     Ok((ips, model))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_curriculum_widens_linearly_to_the_full_range() {
+        let mut cfg = TrainConfig::preset("compact").unwrap();
+        assert_eq!(cfg.curriculum_angle(1, 180.0), 180.0);
+        cfg.curriculum_start_deg = Some(30.0);
+        cfg.curriculum_epochs = 12;
+        cfg.validate().unwrap();
+        assert_eq!(cfg.curriculum_angle(1, 180.0), 30.0);
+        assert!((cfg.curriculum_angle(7, 180.0) - 105.0).abs() < 1e-4);
+        assert_eq!(cfg.curriculum_angle(13, 180.0), 180.0);
+        assert_eq!(cfg.curriculum_angle(40, 180.0), 180.0);
+        // A dataset range narrower than the start: the dataset's.
+        assert_eq!(cfg.curriculum_angle(1, 20.0), 20.0);
+        cfg.curriculum_epochs = 0;
+        assert!(cfg.validate().is_err());
+    }
 }
