@@ -20,6 +20,21 @@ fn realsense_recording_round_trip() {
 #[cfg(feature = "realsense")]
 #[test]
 fn realsense_recording_round_trip() {
+    round_trip(1);
+}
+
+/// Depth recorded at half resolution with its own intrinsics: the source must align it to the
+/// colour camera (librealsense's align block, as for a live D435).
+#[cfg(feature = "realsense")]
+#[test]
+fn realsense_recording_with_unaligned_depth_is_aligned() {
+    round_trip(2);
+}
+
+/// Records 8 frames with depth subsampled by `step` (1: already aligned), plays them back,
+/// checks them and tracks them.
+#[cfg(feature = "realsense")]
+fn round_trip(step: usize) {
     use std::io::Write;
     use std::path::PathBuf;
     use std::process::Command;
@@ -52,19 +67,36 @@ fn realsense_recording_round_trip() {
     {
         let k = frames[0].intrinsics;
         let mut f = std::io::BufWriter::new(std::fs::File::create(&raw).unwrap());
-        f.write_all(b"VRPRAW01").unwrap();
+        f.write_all(b"VRPRAW02").unwrap();
         for v in [k.width, k.height, n as u32, 30] {
             f.write_all(&v.to_le_bytes()).unwrap();
         }
         for v in [k.fx, k.fy, k.cx, k.cy, frames[0].depth_scale] {
             f.write_all(&v.to_le_bytes()).unwrap();
         }
+        // Pixel (x, y) of the subsampled image is the centre of a step x step block.
+        let (dw, dh) = (k.width as usize / step, k.height as usize / step);
+        let s = step as f32;
+        for v in [dw as u32, dh as u32] {
+            f.write_all(&v.to_le_bytes()).unwrap();
+        }
+        for v in [
+            k.fx / s,
+            k.fy / s,
+            (k.cx + 0.5) / s - 0.5,
+            (k.cy + 0.5) / s - 0.5,
+        ] {
+            f.write_all(&v.to_le_bytes()).unwrap();
+        }
         for fr in &frames {
             f.write_all(&(fr.timestamp_s * 1000.0).to_le_bytes())
                 .unwrap();
             f.write_all(&fr.rgb).unwrap();
-            for d in &fr.depth {
-                f.write_all(&d.to_le_bytes()).unwrap();
+            for y in 0..dh {
+                for x in 0..dw {
+                    let d = fr.depth[(y * step) * k.width as usize + x * step];
+                    f.write_all(&d.to_le_bytes()).unwrap();
+                }
             }
         }
     }
@@ -112,7 +144,31 @@ fn realsense_recording_round_trip() {
         assert_eq!(got.number, i as u64);
         assert_eq!((got.width, got.height), (want.width, want.height));
         assert!(got.rgb == want.rgb, "colour of frame {i} differs");
-        assert!(got.depth == want.depth, "depth of frame {i} differs");
+        if step == 1 {
+            assert!(got.depth == want.depth, "depth of frame {i} differs");
+        } else {
+            // Aligned into the colour view: where both have depth, the same surface.
+            assert_eq!(got.depth.len(), want.depth.len());
+            let both: Vec<f32> = got
+                .depth
+                .iter()
+                .zip(&want.depth)
+                .filter(|(a, b)| **a > 0 && **b > 0)
+                .map(|(a, b)| (f32::from(*a) - f32::from(*b)).abs())
+                .collect();
+            assert!(
+                both.len() > want.depth.len() / 2,
+                "{} pixels with depth",
+                both.len()
+            );
+            let mut e = both.clone();
+            e.sort_by(f32::total_cmp);
+            assert!(
+                e[e.len() / 2] < 10.0,
+                "median aligned depth error {} mm",
+                e[e.len() / 2]
+            );
+        }
         assert_eq!(got.intrinsics, want.intrinsics);
         assert!((got.depth_scale - want.depth_scale).abs() < 1e-9);
         assert!(

@@ -7,13 +7,13 @@
  *   cc -o rs_record rs_record.c $(pkg-config --libs realsense2) -Wl,-rpath,LIBDIR
  *   ./rs_record frames.raw out.db3
  *
- * frames.raw (little-endian): "VRPRAW01", u32 width, height, count, fps; f32 fx, fy, ppx, ppy,
- * depth_units; then per frame: f64 timestamp (ms), RGB8 pixels (3*w*h), Z16 depth (2*w*h,
- * already aligned to colour).
+ * frames.raw (little-endian): "VRPRAW02", u32 width, height, count, fps; f32 fx, fy, ppx, ppy,
+ * depth_units (the colour camera); u32 depth width, height; f32 depth fx, fy, ppx, ppy; then
+ * per frame: f64 timestamp (ms), RGB8 pixels (3*w*h), Z16 depth (2*dw*dh).
  *
- * A colour stream (RGB8) and a depth stream (Z16) with the SAME intrinsics and identity
- * depth->colour extrinsics: how depth that is already aligned to colour looks (what
- * rs2::align(RS2_STREAM_COLOR) produces). Two sensors named like a D400's ("Stereo Module" with
+ * A colour stream (RGB8) and a depth stream (Z16) with identity depth->colour extrinsics. With
+ * the same size and intrinsics this is how depth already aligned to colour looks (what
+ * rs2::align(RS2_STREAM_COLOR) produces); with other depth intrinsics a reader must align. Two sensors named like a D400's ("Stereo Module" with
  * the depth units, "RGB Camera"), so playback restores a depth sensor and a colour sensor.
  * Each frame carries ACTUAL_FPS metadata, without which the pipeline does not pair the streams.
  */
@@ -141,18 +141,22 @@ int main(int argc, char **argv)
         return 1;
     }
     char magic[8];
-    uint32_t hdr[4];
-    float k[5];
+    uint32_t hdr[4], dhdr[2];
+    float k[5], dk[4];
     read_exact(in, magic, 8, "magic");
-    if (memcmp(magic, "VRPRAW01", 8) != 0) {
-        fprintf(stderr, "%s: not a VRPRAW01 frames file\n", argv[1]);
+    if (memcmp(magic, "VRPRAW02", 8) != 0) {
+        fprintf(stderr, "%s: not a VRPRAW02 frames file\n", argv[1]);
         return 1;
     }
     read_exact(in, hdr, sizeof hdr, "header");
     read_exact(in, k, sizeof k, "intrinsics");
+    read_exact(in, dhdr, sizeof dhdr, "depth size");
+    read_exact(in, dk, sizeof dk, "depth intrinsics");
     const int W = (int)hdr[0], H = (int)hdr[1], n = (int)hdr[2], FPS = (int)hdr[3];
-    if (W <= 0 || H <= 0 || W > 4096 || H > 4096 || FPS <= 0 || FPS > 1000) {
-        fprintf(stderr, "bad header %dx%d @%d\n", W, H, FPS);
+    const int DW = (int)dhdr[0], DH = (int)dhdr[1];
+    if (W <= 0 || H <= 0 || W > 4096 || H > 4096 || DW <= 0 || DH <= 0 || DW > 4096 ||
+        DH > 4096 || FPS <= 0 || FPS > 1000) {
+        fprintf(stderr, "bad header %dx%d depth %dx%d @%d\n", W, H, DW, DH, FPS);
         return 1;
     }
     const char *out = argv[2];
@@ -181,7 +185,8 @@ int main(int argc, char **argv)
     check(e, "add colour sensor");
 
     rs2_intrinsics kin = { W, H, k[2], k[3], k[0], k[1], RS2_DISTORTION_NONE, {0, 0, 0, 0, 0} };
-    rs2_video_stream ds = { RS2_STREAM_DEPTH, 0, 1, W, H, FPS, 2, RS2_FORMAT_Z16, kin };
+    rs2_intrinsics dkin = { DW, DH, dk[2], dk[3], dk[0], dk[1], RS2_DISTORTION_NONE, {0, 0, 0, 0, 0} };
+    rs2_video_stream ds = { RS2_STREAM_DEPTH, 0, 1, DW, DH, FPS, 2, RS2_FORMAT_Z16, dkin };
     rs2_video_stream cs = { RS2_STREAM_COLOR, 0, 2, W, H, FPS, 3, RS2_FORMAT_RGB8, kin };
     rs2_stream_profile *dp = rs2_software_sensor_add_video_stream_ex(dsens, ds, 1, &e);
     check(e, "add depth stream");
@@ -222,15 +227,15 @@ int main(int argc, char **argv)
     for (int i = 0; i < n; i++) {
         double ts;
         uint8_t *c = malloc((size_t)W * H * 3);
-        uint16_t *d = malloc((size_t)W * H * 2);
+        uint16_t *d = malloc((size_t)DW * DH * 2);
         if (!c || !d) {
             fprintf(stderr, "out of memory\n");
             return 1;
         }
         read_exact(in, &ts, sizeof ts, "timestamp");
         read_exact(in, c, (size_t)W * H * 3, "colour");
-        read_exact(in, d, (size_t)W * H * 2, "depth");
-        rs2_software_video_frame df = { d, free, W * 2, 2, ts, RS2_TIMESTAMP_DOMAIN_HARDWARE_CLOCK, i + 1, dp, k[4] };
+        read_exact(in, d, (size_t)DW * DH * 2, "depth");
+        rs2_software_video_frame df = { d, free, DW * 2, 2, ts, RS2_TIMESTAMP_DOMAIN_HARDWARE_CLOCK, i + 1, dp, k[4] };
         rs2_software_video_frame cf = { c, free, W * 3, 3, ts, RS2_TIMESTAMP_DOMAIN_HARDWARE_CLOCK, i + 1, cp, 0.0f };
         rs2_software_sensor_set_metadata(dsens, RS2_FRAME_METADATA_ACTUAL_FPS, FPS * 1000, &e);
         check(e, "set_metadata depth");
