@@ -826,7 +826,9 @@ pub fn train(
         if timed_out {
             break;
         }
-        if cfg.patience > 0 && stale >= cfg.patience {
+        // While a curriculum widens the rotations, the full-range validation cannot plateau.
+        let widening = cfg.curriculum_start_deg.is_some() && epoch <= cfg.curriculum_epochs;
+        if cfg.patience > 0 && stale >= cfg.patience && !widening {
             stopped = format!("no improvement for {} epochs", cfg.patience);
             break;
         }
