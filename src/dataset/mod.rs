@@ -475,41 +475,24 @@ impl Generator {
                     [p as f32, m as f32]
                 })
                 .collect();
-            let looks = self.config.randomise.draw(&mut rng);
-            let positions = render::deform(&self.mesh, &weights)?;
-            let frame = scratch.frame.get_or_insert_with(|| Frame {
-                width: 0,
-                height: 0,
-                rgb: Vec::new(),
-                depth: Vec::new(),
-                mask: Vec::new(),
-            });
-            let opt = RenderOptions {
-                light: looks.light,
-                ambient: looks.ambient,
-                diffuse: looks.diffuse,
-                background: looks.background,
-                light_colour: looks.light_colour,
-            };
             let pose = Pose {
                 rotation: q,
                 translation: t,
             };
-            render::render_into(
-                &self.mesh,
-                Some(&positions),
+            let (object_px, hidden) = self.render_degraded(
+                &weights,
                 &pose,
-                &self.camera,
-                &opt,
-                frame,
+                &mut rng,
+                &mut scratch.frame,
                 &mut scratch.zbuf,
             )?;
-            let object_px = frame.mask.iter().filter(|&&m| m != 0).count();
             if object_px == 0 {
                 last_err = Some("the object was not rendered".to_string());
                 continue;
             }
-            let hidden = augment::apply(frame, &looks, &mut rng, self.crop_hint());
+            let Some(frame) = scratch.frame.as_ref() else {
+                return Err(DatasetError::Invalid("no frame rendered".into()));
+            };
             let visible = 1.0 - hidden as f32 / object_px as f32;
             let pre = match vision::preprocess(
                 &frame.rgb,
@@ -581,9 +564,26 @@ impl Generator {
                 [p as f32, m as f32]
             })
             .collect();
+        let (object_px, _) =
+            self.render_degraded(&weights, pose, rng, &mut scratch.frame, &mut scratch.zbuf)?;
+        Ok(object_px)
+    }
+
+    /// Renders with morph-target `weights` at `pose` into `frame` and, when the object is
+    /// visible, applies one draw of the randomisation from `rng`: the shared core of
+    /// [`Generator::sample`] and [`Generator::render_frame`]. Returns the object's pixel count
+    /// and how many of them the degradations hid.
+    fn render_degraded(
+        &self,
+        weights: &[f32],
+        pose: &Pose,
+        rng: &mut Rng,
+        frame: &mut Option<Frame>,
+        zbuf: &mut Vec<f32>,
+    ) -> Result<(usize, usize), DatasetError> {
         let looks = self.config.randomise.draw(rng);
-        let positions = render::deform(&self.mesh, &weights)?;
-        let frame = scratch.frame.get_or_insert_with(|| Frame {
+        let positions = render::deform(&self.mesh, weights)?;
+        let frame = frame.get_or_insert_with(|| Frame {
             width: 0,
             height: 0,
             rgb: Vec::new(),
@@ -604,13 +604,15 @@ impl Generator {
             &self.camera,
             &opt,
             frame,
-            &mut scratch.zbuf,
+            zbuf,
         )?;
         let object_px = frame.mask.iter().filter(|&&m| m != 0).count();
-        if object_px > 0 {
-            augment::apply(frame, &looks, rng, self.crop_hint());
-        }
-        Ok(object_px)
+        let hidden = if object_px > 0 {
+            augment::apply(frame, &looks, rng, self.crop_hint())
+        } else {
+            0
+        };
+        Ok((object_px, hidden))
     }
 
     /// Largest distance of a vertex from the centroid over the extreme shapes, metres.
