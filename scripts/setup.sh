@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs what a bare machine needs to build and test vrprops. Idempotent; safe to rerun.
 # The Rust toolchain with rustfmt and clippy (Rust >= 1.85), a C compiler, the glTF validator
-# (npm), numpy and onnx (PyPI), and ONNX Runtime's shared library taken from the PyPI wheel into
+# (npm), Mono (apt mono-devel, for the C# tests), numpy and onnx (PyPI), and ONNX Runtime's shared library taken from the PyPI wheel into
 # .tools/onnxruntime/ (the predictor's project-local fallback).
 set -euo pipefail
 
@@ -35,6 +35,17 @@ if ! command -v cc >/dev/null 2>&1; then
     else
         echo "setup: a C compiler (cc) is needed; install build-essential" >&2
         exit 1
+    fi
+fi
+
+# Mono's C# compiler and runtime (Debian's mono-devel), used by tests/csharp_bindings.rs to compile
+# the Unity package's scripts (C# 7.2, mcs -sdk:4.7.1) and run its C# tests against the cdylib.
+if ! command -v mcs >/dev/null 2>&1 || ! command -v mono >/dev/null 2>&1; then
+    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+        (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mono-devel >/dev/null) \
+            || echo "setup: could not install mono-devel; the C# tests will skip" >&2
+    else
+        echo "setup: mcs/mono not found; install mono-devel (apt) for the C# tests" >&2
     fi
 fi
 

@@ -2,6 +2,8 @@
 //! generates from src/ffi (regenerate with `VRPROPS_BLESS=1 cargo test --test bindings`), and a
 //! C program compiled against it and linked to the cdylib must pass.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -139,56 +141,11 @@ fn compile_c(name: &str, dir: &Path, extra: &[&str]) -> PathBuf {
     exe
 }
 
-/// The arguments of tests/c/tracker.c: the test prop, a copy with a wrong format version, an
-/// image folder recorded from the synthetic source, and the thresholds (rotation median in
-/// degrees, weight MAE) derived from the prop's own test metrics.
-fn tracker_program_args(tmp: &Path) -> Vec<String> {
-    let prop = root().join("tests/data/sponge.vrprop");
-    let bad = tmp.join("bad.vrprop");
-    std::fs::create_dir_all(&bad).unwrap();
-    for f in ["model.glb", "model.onnx"] {
-        std::fs::copy(prop.join(f), bad.join(f)).unwrap();
-    }
-    let mut j: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(prop.join("prop.json")).unwrap()).unwrap();
-    // A trajectory lingers in views a random test set visits briefly (two faces of one colour):
-    // its median must stay within the test set's 90th percentile.
-    let trained = j["metrics"]["rotation_p90_deg"].as_f64().unwrap();
-    // The weights: no worse than the model's own test-set error (mean over weights) plus 0.05.
-    let wm = j["metrics"]["weight_mae"].as_array().unwrap();
-    let wmae = wm.iter().filter_map(|v| v.as_f64()).sum::<f64>() / wm.len().max(1) as f64;
-    j["version"] = 2.into();
-    std::fs::write(bad.join("prop.json"), j.to_string()).unwrap();
-    let p = vrprops::prop::load(&prop).unwrap();
-    let images = tmp.join("frames");
-    let mut src = vrprops::capture::synthetic::SyntheticSource::new(
-        &p.mesh,
-        &p.dataset_config(),
-        vrprops::capture::synthetic::SyntheticOptions {
-            seed: 3,
-            frames: Some(8),
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    use vrprops::capture::FrameSource;
-    while let Ok(f) = src.next_frame(std::time::Duration::from_secs(1)) {
-        vrprops::capture::images::write_frame(&images, &f, 30.0).unwrap();
-    }
-    vec![
-        prop.display().to_string(),
-        bad.display().to_string(),
-        images.display().to_string(),
-        format!("{:.2}", trained + 5.0),
-        format!("{:.4}", wmae + 0.05),
-    ]
-}
-
 #[test]
 fn c_tracker_program_tracks_the_synthetic_source() {
     let tmp = tempfile::tempdir().unwrap();
     let exe = compile_c("tracker", tmp.path(), &[]);
-    let args = tracker_program_args(tmp.path());
+    let args = common::tracker_program_args(tmp.path());
     let out = Command::new(&exe)
         .args(&args)
         .env("LD_LIBRARY_PATH", library_dir())

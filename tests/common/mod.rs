@@ -77,3 +77,48 @@ pub fn soft_sponge() -> vrprops::mesh::Mesh {
     ];
     m
 }
+
+/// The arguments of tests/c/tracker.c and tests/csharp/CoreTests.cs: the test prop, a copy with a wrong format version, an
+/// image folder recorded from the synthetic source, and the thresholds (rotation median in
+/// degrees, weight MAE) derived from the prop's own test metrics.
+pub fn tracker_program_args(tmp: &std::path::Path) -> Vec<String> {
+    let prop = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/sponge.vrprop");
+    let bad = tmp.join("bad.vrprop");
+    std::fs::create_dir_all(&bad).unwrap();
+    for f in ["model.glb", "model.onnx"] {
+        std::fs::copy(prop.join(f), bad.join(f)).unwrap();
+    }
+    let mut j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(prop.join("prop.json")).unwrap()).unwrap();
+    // A trajectory lingers in views a random test set visits briefly (two faces of one colour):
+    // its median must stay within the test set's 90th percentile.
+    let trained = j["metrics"]["rotation_p90_deg"].as_f64().unwrap();
+    // The weights: no worse than the model's own test-set error (mean over weights) plus 0.05.
+    let wm = j["metrics"]["weight_mae"].as_array().unwrap();
+    let wmae = wm.iter().filter_map(|v| v.as_f64()).sum::<f64>() / wm.len().max(1) as f64;
+    j["version"] = 2.into();
+    std::fs::write(bad.join("prop.json"), j.to_string()).unwrap();
+    let p = vrprops::prop::load(&prop).unwrap();
+    let images = tmp.join("frames");
+    let mut src = vrprops::capture::synthetic::SyntheticSource::new(
+        &p.mesh,
+        &p.dataset_config(),
+        vrprops::capture::synthetic::SyntheticOptions {
+            seed: 3,
+            frames: Some(8),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    use vrprops::capture::FrameSource;
+    while let Ok(f) = src.next_frame(std::time::Duration::from_secs(1)) {
+        vrprops::capture::images::write_frame(&images, &f, 30.0).unwrap();
+    }
+    vec![
+        prop.display().to_string(),
+        bad.display().to_string(),
+        images.display().to_string(),
+        format!("{:.2}", trained + 5.0),
+        format!("{:.4}", wmae + 0.05),
+    ]
+}

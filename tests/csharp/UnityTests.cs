@@ -1,0 +1,308 @@
+// The Unity-facing scripts (component, editor runner) against the UnityEngine stubs, and the
+// component against the real native library. Run by tests/csharp.rs:
+//   mono unity_tests.exe PROP TMPDIR
+using System;
+using System.Collections.Generic;
+using System.IO;
+using System.Threading;
+using UnityEngine;
+using VrProps.EditorTools;
+
+namespace VrProps.Tests
+{
+    using TrackerComponent = VrProps.Unity.VrPropTracker;
+
+    internal static class UnityTests
+    {
+        static void SameRotation(Quaternion a, Quaternion b, string what)
+        {
+            double d = Math.Abs(a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w);
+            TestKit.True(d > 1 - 1e-5, what + ": " + a + " vs " + b);
+        }
+
+        static void SamePoint(Vector3 a, Vector3 b, string what)
+        {
+            TestKit.Near(a.x, b.x, 1e-5, what + " x");
+            TestKit.Near(a.y, b.y, 1e-5, what + " y");
+            TestKit.Near(a.z, b.z, 1e-5, what + " z");
+        }
+
+        sealed class Scene
+        {
+            internal GameObject Camera = new GameObject("camera");
+            internal GameObject Prop = new GameObject("prop");
+            internal SkinnedMeshRenderer Renderer;
+            internal TrackerComponent Tracker;
+
+            internal Scene(params string[] meshBlendshapes)
+            {
+                var model = new GameObject("model");
+                model.transform.SetParent(Prop.transform);
+                Renderer = model.AddComponent<SkinnedMeshRenderer>();
+                Renderer.sharedMesh = new Mesh { name = "sponge" };
+                Renderer.sharedMesh.blendShapeNames.AddRange(meshBlendshapes);
+                Tracker = Prop.AddComponent<TrackerComponent>();
+                Camera.transform.position = new Vector3(0f, 1.5f, -0.2f);
+                // 90 degrees about Unity's y.
+                Camera.transform.rotation = new Quaternion(0f, (float)Math.Sin(Math.PI / 4), 0f, (float)Math.Cos(Math.PI / 4));
+                Tracker.cameraTransform = Camera.transform;
+            }
+        }
+
+        static TrackState State(float[] w, bool valid)
+        {
+            var s = new TrackState(w.Length);
+            Array.Copy(w, s.Weights, w.Length);
+            s.Position = new Float3(0.1f, 0.2f, 0.7f);
+            double n = Math.Sqrt(0.1 * 0.1 + 0.2 * 0.2 + 0.3 * 0.3 + 0.9 * 0.9);
+            s.Rotation = new Quat((float)(0.1 / n), (float)(0.2 / n), (float)(0.3 / n), (float)(0.9 / n));
+            s.Valid = valid;
+            s.Status = valid ? TrackStatus.Tracking : TrackStatus.Lost;
+            return s;
+        }
+
+        static string WriteScript(string dir, string name, string body)
+        {
+            string path = Path.Combine(dir, name);
+            File.WriteAllText(path, "#!/bin/sh\n" + body + "\n");
+            var chmod = System.Diagnostics.Process.Start("chmod", "+x \"" + path + "\"");
+            chmod.WaitForExit();
+            return path;
+        }
+
+        static int Main(string[] args)
+        {
+            if (args.Length != 2)
+            {
+                Console.WriteLine("usage: unity_tests.exe PROP TMPDIR");
+                return 2;
+            }
+            string propPath = args[0], tmp = args[1];
+            var t = new TestKit();
+            string[] names = { "pc1+", "pc1-", "pc2+", "pc2-" };
+
+            t.Case("Apply: weights by name, times 100; missing names skipped", () =>
+            {
+                var scene = new Scene("pc2-", "pc1+", "other", "pc1-");
+                TestKit.True(scene.Tracker.BindNames(names) == 1, "pc2+ is missing");
+                scene.Tracker.Apply(State(new[] { 0.3f, 0f, 0.9f, 0.5f }, true), 1f / 60f);
+                SkinnedMeshRenderer r = scene.Renderer;
+                TestKit.Near(r.GetBlendShapeWeight(1), 30.0, 1e-4, "pc1+ = 100 * 0.3");
+                TestKit.Near(r.GetBlendShapeWeight(3), 0.0, 1e-4, "pc1- = 0");
+                TestKit.Near(r.GetBlendShapeWeight(0), 50.0, 1e-4, "pc2- = 100 * 0.5");
+                TestKit.True(!r.weights.ContainsKey(2), "the mesh's own blendshape is untouched");
+                TestKit.Near(scene.Tracker.AppliedWeights[2], 0.9, 1e-6, "pc2+ kept in AppliedWeights");
+            });
+
+            t.Case("Apply: the camera-frame pose converted and placed relative to the camera", () =>
+            {
+                var scene = new Scene("pc1+", "pc1-");
+                scene.Tracker.BindNames(new[] { "pc1+", "pc1-" });
+                TrackState s = State(new[] { 0.2f, 0.4f }, true);
+                scene.Tracker.meshImportedFromGltf = false;
+                scene.Tracker.Apply(s, 1f / 60f);
+                Transform cam = scene.Camera.transform;
+                var local = new Vector3(0.1f, -0.2f, 0.7f); // (x, -y, z)
+                SamePoint(scene.Prop.transform.position, cam.rotation * local + cam.position, "position");
+                var qu = new Quaternion(-s.Rotation.X, s.Rotation.Y, -s.Rotation.Z, s.Rotation.W); // (-x, y, -z, w)
+                SameRotation(scene.Prop.transform.rotation, cam.rotation * qu, "rotation");
+
+                // A glTF-imported mesh (x negated by the importer) gets a half turn about its z:
+                // a model point v (glTF frame) imported as (-vx, vy, vz) lands where the camera sees R v.
+                var gltf = new Scene("pc1+", "pc1-");
+                gltf.Tracker.BindNames(new[] { "pc1+", "pc1-" });
+                gltf.Tracker.cameraTransform = null;
+                gltf.Tracker.Apply(s, 1f / 60f);
+                var v = new Float3(0.03f, -0.01f, 0.02f);
+                Quat q = s.Rotation;
+                var rq = new Quaternion(q.X, q.Y, q.Z, q.W);
+                Vector3 seen = rq * new Vector3(v.X, v.Y, v.Z); // camera frame (OpenCV)
+                Vector3 expected = new Vector3(seen.x, -seen.y, seen.z) + new Vector3(0.1f, -0.2f, 0.7f);
+                Vector3 got = gltf.Prop.transform.rotation * new Vector3(-v.X, v.Y, v.Z) + gltf.Prop.transform.position;
+                SamePoint(got, expected, "a glTF-imported vertex");
+            });
+
+            t.Case("Apply: lost and found events; the renderer hides while lost", () =>
+            {
+                var scene = new Scene("pc1+", "pc1-");
+                scene.Tracker.BindNames(new[] { "pc1+", "pc1-" });
+                int lost = 0, found = 0;
+                scene.Tracker.onTrackingLost.AddListener(() => lost++);
+                scene.Tracker.onTrackingFound.AddListener(() => found++);
+                scene.Tracker.Apply(State(new[] { 0.2f, 0f }, true), 1f / 60f);
+                TestKit.True(found == 1 && lost == 0 && scene.Tracker.IsTracking, "found once");
+                Vector3 before = scene.Prop.transform.position;
+                scene.Tracker.Apply(State(new[] { 0.9f, 0f }, false), 1f / 60f);
+                scene.Tracker.Apply(State(new[] { 0.9f, 0f }, false), 1f / 60f);
+                TestKit.True(lost == 1 && !scene.Tracker.IsTracking && !scene.Renderer.enabled, "lost once, hidden");
+                SamePoint(scene.Prop.transform.position, before, "a lost state moves nothing");
+                TestKit.Near(scene.Renderer.GetBlendShapeWeight(0), 20.0, 1e-4, "a lost state sets no weights");
+                scene.Tracker.Apply(State(new[] { 0.9f, 0f }, true), 1f / 60f);
+                TestKit.True(found == 2 && scene.Renderer.enabled, "found again, shown");
+            });
+
+            t.Case("Apply: smoothing is exponential per 1/60 s", () =>
+            {
+                var scene = new Scene("pc1+", "pc1-");
+                scene.Tracker.BindNames(new[] { "pc1+", "pc1-" });
+                scene.Tracker.cameraTransform = null;
+                scene.Tracker.Apply(State(new[] { 0f, 0f }, true), 1f / 60f);
+                scene.Tracker.positionSmoothing = 0.5f;
+                scene.Tracker.weightSmoothing = 0.5f;
+                TrackState s = State(new[] { 1f, 0f }, true);
+                s.Position = new Float3(0.3f, 0.2f, 0.7f);
+                scene.Tracker.Apply(s, 1f / 60f);
+                TestKit.Near(scene.Prop.transform.position.x, 0.2, 1e-5, "halfway in one 1/60 s frame");
+                TestKit.Near(scene.Renderer.GetBlendShapeWeight(0), 50.0, 1e-3, "weight halfway");
+                scene.Tracker.Apply(s, 2f / 60f);
+                TestKit.Near(scene.Prop.transform.position.x, 0.2 + 0.1 * 0.75, 1e-5, "three quarters of the rest in 2/60 s");
+            });
+
+            t.Case("the component on the real native tracker (synthetic source)", () =>
+            {
+                var scene = new Scene("pc1+", "pc1-", "pc2+", "pc2-");
+                TrackerComponent c = scene.Tracker;
+                c.propPath = Path.GetFullPath(propPath);
+                c.source = TrackerComponent.Source.Synthetic;
+                c.syntheticSeed = 4;
+                c.Begin();
+                TestKit.True(string.IsNullOrEmpty(c.LastError), "no error: " + c.LastError);
+                TestKit.True(c.Prop != null && c.Prop.BlendshapeCount >= 4, "the prop loaded");
+                DateTime deadline = DateTime.UtcNow.AddSeconds(120);
+                while (DateTime.UtcNow < deadline && (c.State == null || c.State.Processed < 20 || !c.IsTracking))
+                {
+                    c.Poll(1f / 60f);
+                    Thread.Sleep(5);
+                }
+                TestKit.True(c.State != null && c.State.Processed >= 20, "20 frames tracked");
+                TestKit.True(c.IsTracking, "tracking");
+                // The pose applied is the state read, converted (the glTF half turn included).
+                TrackState s = c.State;
+                Transform cam = scene.Camera.transform;
+                Float3 p = CameraFrame.ToUnityPosition(s.Position);
+                SamePoint(scene.Prop.transform.position, cam.rotation * new Vector3(p.X, p.Y, p.Z) + cam.position, "applied position");
+                Quat q = CameraFrame.ToUnityRotation(s.Rotation);
+                SameRotation(scene.Prop.transform.rotation, cam.rotation * new Quaternion(q.X, q.Y, q.Z, q.W) * new Quaternion(0f, 0f, 1f, 0f), "applied rotation");
+                for (int i = 0; i < 4; i++)
+                {
+                    TestKit.Near(scene.Renderer.GetBlendShapeWeight(i), 100.0 * s.Weights[i], 1e-3, "weight " + i);
+                }
+                TestKit.True(s.Position.Z > 0.2f && s.Position.Z < 2f, "in front of the camera: " + s.Position);
+                c.End();
+                TestKit.True(c.Prop == null && c.State == null, "End frees everything");
+                c.Poll(1f / 60f); // a no-op once ended
+            });
+
+            t.Case("the component reports a bad prop path without throwing", () =>
+            {
+                var scene = new Scene("pc1+");
+                scene.Tracker.propPath = "no-such-prop.vrprop";
+                int logged = UnityEngine.Debug.Logged.Count;
+                scene.Tracker.Begin();
+                TestKit.True(scene.Tracker.LastError.Contains("no-such-prop"), "LastError names the prop: " + scene.Tracker.LastError);
+                TestKit.True(UnityEngine.Debug.Logged.Count == logged + 1 && UnityEngine.Debug.Logged[logged].StartsWith("error:"), "one error logged");
+                TestKit.True(TrackerComponent.ResolvePath("a.vrprop") == Path.Combine(Application.streamingAssetsPath, "a.vrprop"), "relative to StreamingAssets");
+                TestKit.True(TrackerComponent.ResolvePath("/abs/a.vrprop") == "/abs/a.vrprop", "absolute kept");
+            });
+
+            t.Case("editor: progress lines parse; anything else is not progress", () =>
+            {
+                BuildProgress p;
+                TestKit.True(BuildProgress.TryParse("{\"stage\": \"train\", \"fraction\": 0.25, \"eta_s\": 12.5, \"message\": \"epoch 2/8 \\\"ok\\\"\", \"epoch_metrics\": {\"mse\": [1, 2e-3]}}", out p), "a full line");
+                TestKit.True(p.Stage == "train" && p.Fraction == 0.25 && p.EtaSeconds == 12.5 && p.Message == "epoch 2/8 \"ok\"", "fields: " + p.Message);
+                TestKit.True(p.Fields["epoch_metrics"] is Dictionary<string, object>, "nested object kept");
+                TestKit.True(BuildProgress.TryParse("{\"stage\":\"simulate\",\"fraction\":1.5,\"eta_s\":null}", out p) && p.Fraction == 1.0 && double.IsNaN(p.EtaSeconds), "clamped, null ETA");
+                foreach (string bad in new[] { "", "building...", "{\"stage\": }", "[1, 2]", "{\"a\": 1} trailing", "{\"a\": \"unterminated}", new string('[', 100) })
+                {
+                    TestKit.True(!BuildProgress.TryParse(bad, out p) && p == null, "not progress: " + bad);
+                }
+            });
+
+            t.Case("editor: the build command line survives spaces and quotes", () =>
+            {
+                string dir = Path.Combine(tmp, "args");
+                Directory.CreateDirectory(dir);
+                string mesh = Path.Combine(dir, "my \"soft\" sponge.obj");
+                File.WriteAllText(mesh, "v 0 0 0\n");
+                var req = new PropBuildRequest { MeshPath = mesh, OutputFolder = Path.Combine(dir, "Streaming Assets"), YoungModulusPa = 25000f, Seed = 3 };
+                TestKit.True(req.Validate() == null, "valid: " + req.Validate());
+                string echo = WriteScript(dir, "echo-args", "for a in \"$@\"; do printf '%s\\n' \"$a\"; done > \"" + Path.Combine(dir, "got.txt") + "\"");
+                using (PropBuildProcess run = PropBuildProcess.Start(echo, req.Arguments(), dir))
+                {
+                    TestKit.True(run.WaitForExit(20000) && run.ExitCode == 0, "the script ran");
+                }
+                string[] got = File.ReadAllLines(Path.Combine(dir, "got.txt"));
+                string[] want = { "build", mesh, "-o", Path.Combine(req.OutputFolder, "my \"soft\" sponge.vrprop"), "--kind", "soft", "--preset", "compact", "--seed", "3", "--progress", "json", "--young", "25000" };
+                TestKit.True(string.Join("|", got) == string.Join("|", want), "arguments: " + string.Join("|", got));
+                TestKit.True(new PropBuildRequest { MeshPath = mesh }.Validate().Contains("output folder"), "an output folder is required");
+                TestKit.True(new PropBuildRequest { MeshPath = "/nope.obj", OutputFolder = dir }.Validate().Contains("does not exist"), "a missing mesh is named");
+                TestKit.True(new PropBuildRequest { MeshPath = mesh, OutputFolder = dir, YoungModulusPa = -1f }.Validate().Contains("stiffness"), "a bad stiffness");
+            });
+
+            t.Case("editor: progress from a running child; exit codes and stderr", () =>
+            {
+                string dir = Path.Combine(tmp, "run");
+                Directory.CreateDirectory(dir);
+                string ok = WriteScript(dir, "ok", "echo '{\"stage\":\"simulate\",\"fraction\":0.5}'; echo 'not json'; sleep 0.2; echo '{\"stage\":\"train\",\"fraction\":1.0}'; echo '{\"stage\":\"done\",\"fraction\":1.0,\"message\":\"sponge.vrprop\"}'");
+                var seen = new List<BuildProgress>();
+                using (PropBuildProcess run = PropBuildProcess.Start(ok, "", dir))
+                {
+                    DateTime deadline = DateTime.UtcNow.AddSeconds(20);
+                    while (run.Running && DateTime.UtcNow < deadline)
+                    {
+                        seen.AddRange(run.Poll());
+                        Thread.Sleep(10);
+                    }
+                    TestKit.True(run.WaitForExit(5000), "exited");
+                    seen.AddRange(run.Poll());
+                    TestKit.True(run.ExitCode == 0 && !run.Cancelled, "exit 0");
+                    TestKit.True(seen.Count == 3 && seen[0].Stage == "simulate" && run.Latest.Stage == "done" && run.Latest.Message == "sponge.vrprop", "three progress lines: " + seen.Count);
+                    TestKit.True(run.OtherOutput == "not json", "other output kept");
+                }
+                string fail = WriteScript(dir, "fail", "echo 'error: the mesh has no triangles (mesh.obj)' >&2; exit 3");
+                using (PropBuildProcess run = PropBuildProcess.Start(fail, "", dir))
+                {
+                    TestKit.True(run.WaitForExit(20000), "exited");
+                    TestKit.True(run.ExitCode == 3 && run.ErrorText.Contains("no triangles"), "exit 3 with its message: " + run.ErrorText);
+                }
+                TestKit.Throws<FileNotFoundException>(() => PropBuildProcess.Start(Path.Combine(dir, "missing"), "", dir), "a missing executable");
+            });
+
+            t.Case("editor: cancel stops the child at once", () =>
+            {
+                string dir = Path.Combine(tmp, "cancel");
+                Directory.CreateDirectory(dir);
+                string slow = WriteScript(dir, "slow", "echo '{\"stage\":\"train\",\"fraction\":0.1}'; exec sleep 60");
+                using (PropBuildProcess run = PropBuildProcess.Start(slow, "", dir))
+                {
+                    DateTime deadline = DateTime.UtcNow.AddSeconds(20);
+                    while (run.Latest == null && DateTime.UtcNow < deadline)
+                    {
+                        run.Poll();
+                        Thread.Sleep(10);
+                    }
+                    TestKit.True(run.Latest != null && run.Running, "running with progress");
+                    DateTime t0 = DateTime.UtcNow;
+                    run.Cancel();
+                    TestKit.True(run.WaitForExit(10000), "stopped");
+                    TestKit.True(run.Cancelled && run.ExitCode != 0, "cancelled, non-zero exit");
+                    TestKit.True((DateTime.UtcNow - t0).TotalSeconds < 10, "well before the child's 60 s");
+                }
+            });
+
+            t.Case("editor: the executable from the setting or PATH", () =>
+            {
+                string dir = Path.Combine(tmp, "bin dir");
+                Directory.CreateDirectory(dir);
+                string exe = WriteScript(dir, "vrprops", "exit 0");
+                TestKit.True(VrPropsSettings.Find(exe, null) == exe, "the setting");
+                TestKit.True(VrPropsSettings.Find(Path.Combine(dir, "nope"), dir) == null, "a set but missing path is not replaced by PATH");
+                TestKit.True(VrPropsSettings.Find("", "/nonexistent" + Path.PathSeparator + dir) == exe, "found on PATH");
+                TestKit.True(VrPropsSettings.Find("", "/nonexistent") == null, "none");
+                TestKit.True(VrPropsSettings.MissingExecutableHelp.Contains("cargo build"), "the help says how to build it");
+            });
+
+            return t.Finish();
+        }
+    }
+}

@@ -1,0 +1,179 @@
+// vrprops editor: Tools/VR Props/Build Prop... runs the offline pipeline without blocking the editor.
+using System;
+using System.IO;
+using UnityEditor;
+using UnityEngine;
+
+namespace VrProps.EditorTools
+{
+    /// <summary>
+    /// The Build Prop window: mesh file, rigid or soft, stiffness, preset and output folder; runs
+    /// <c>vrprops build ... --progress json</c> as a child process, shows its progress, cancels it,
+    /// and refreshes the AssetDatabase when the prop lands in the project.
+    /// </summary>
+    public sealed class BuildPropWindow : EditorWindow
+    {
+        PropBuildRequest request = new PropBuildRequest();
+        PropBuildProcess running;
+        string executable = "";
+        string status = "";
+        MessageType statusType = MessageType.None;
+
+        /// <summary>Opens the window.</summary>
+        [MenuItem("Tools/VR Props/Build Prop...")]
+        public static void Open()
+        {
+            BuildPropWindow w = GetWindow<BuildPropWindow>(false, "Build Prop");
+            w.minSize = new Vector2(420f, 260f);
+            w.Show();
+        }
+
+        void OnEnable()
+        {
+            executable = EditorPrefs.GetString(VrPropsSettings.ExecutableKey, "");
+            if (string.IsNullOrEmpty(request.OutputFolder))
+            {
+                request.OutputFolder = Path.Combine(Application.dataPath, "StreamingAssets");
+            }
+            EditorApplication.update += OnEditorUpdate;
+        }
+
+        void OnDisable()
+        {
+            EditorApplication.update -= OnEditorUpdate;
+            if (running != null)
+            {
+                running.Dispose();
+                running = null;
+            }
+        }
+
+        void OnGUI()
+        {
+            EditorGUILayout.LabelField("Scan", "");
+            EditorGUILayout.BeginHorizontal();
+            request.MeshPath = EditorGUILayout.TextField("Mesh (OBJ/PLY/glTF)", request.MeshPath);
+            if (GUILayout.Button("Browse"))
+            {
+                string p = EditorUtility.OpenFilePanel("Mesh of the object", "", "obj,ply,gltf,glb");
+                if (!string.IsNullOrEmpty(p))
+                {
+                    request.MeshPath = p;
+                }
+            }
+            EditorGUILayout.EndHorizontal();
+            request.Kind = (PropKind)EditorGUILayout.EnumPopup("Object type", request.Kind);
+            if (request.Kind == PropKind.Soft)
+            {
+                request.YoungModulusPa = EditorGUILayout.FloatField("Stiffness (Young's modulus, Pa)", request.YoungModulusPa);
+            }
+            request.Preset = (PropPreset)EditorGUILayout.EnumPopup("Training preset", request.Preset);
+            EditorGUILayout.BeginHorizontal();
+            request.OutputFolder = EditorGUILayout.TextField("Output folder", request.OutputFolder);
+            if (GUILayout.Button("Browse"))
+            {
+                string p = EditorUtility.OpenFolderPanel("Output folder", request.OutputFolder, "");
+                if (!string.IsNullOrEmpty(p))
+                {
+                    request.OutputFolder = p;
+                }
+            }
+            EditorGUILayout.EndHorizontal();
+            string exe = EditorGUILayout.TextField("vrprops executable", executable);
+            if (exe != executable)
+            {
+                executable = exe;
+                EditorPrefs.SetString(VrPropsSettings.ExecutableKey, executable);
+            }
+
+            if (running != null)
+            {
+                BuildProgress p = running.Latest;
+                float f = p != null && !double.IsNaN(p.Fraction) ? (float)p.Fraction : 0f;
+                string label = p == null ? "starting" : p.Stage + (string.IsNullOrEmpty(p.Message) ? "" : ": " + p.Message)
+                    + (double.IsNaN(p.EtaSeconds) ? "" : " (" + Math.Ceiling(p.EtaSeconds) + " s left)");
+                EditorGUI.ProgressBar(EditorGUILayout.GetControlRect(), f, label);
+                if (GUILayout.Button("Cancel"))
+                {
+                    running.Cancel();
+                }
+            }
+            else if (GUILayout.Button("Build"))
+            {
+                StartBuild();
+            }
+            if (!string.IsNullOrEmpty(status))
+            {
+                EditorGUILayout.HelpBox(status, statusType);
+            }
+        }
+
+        void StartBuild()
+        {
+            string error = request.Validate();
+            string exe = VrPropsSettings.Find(executable, Environment.GetEnvironmentVariable("PATH"));
+            if (error == null && exe == null)
+            {
+                error = "the vrprops executable was not found ("
+                    + (string.IsNullOrEmpty(executable) ? "none set, none on PATH" : "'" + executable + "' does not exist") + "): "
+                    + VrPropsSettings.MissingExecutableHelp;
+            }
+            if (error != null)
+            {
+                status = error;
+                statusType = MessageType.Error;
+                return;
+            }
+            try
+            {
+                Directory.CreateDirectory(request.OutputFolder);
+                running = PropBuildProcess.Start(exe, request.Arguments(), request.OutputFolder);
+                status = "building " + request.OutputPath;
+                statusType = MessageType.Info;
+            }
+            catch (Exception e)
+            {
+                status = "could not start " + exe + ": " + e.Message;
+                statusType = MessageType.Error;
+            }
+        }
+
+        void OnEditorUpdate()
+        {
+            if (running == null)
+            {
+                return;
+            }
+            if (running.Poll().Count > 0)
+            {
+                Repaint();
+            }
+            if (running.Running)
+            {
+                return;
+            }
+            running.WaitForExit(1000);
+            running.Poll();
+            int code = running.ExitCode ?? -1;
+            if (running.Cancelled)
+            {
+                status = "cancelled: finished stages are kept, Build again resumes";
+                statusType = MessageType.Warning;
+            }
+            else if (code == 0)
+            {
+                status = "built " + request.OutputPath + ": set a VR Prop Tracker's prop path to it";
+                statusType = MessageType.Info;
+                AssetDatabase.Refresh();
+            }
+            else
+            {
+                status = "vrprops build failed (exit code " + code + "):\n" + running.ErrorText;
+                statusType = MessageType.Error;
+            }
+            running.Dispose();
+            running = null;
+            Repaint();
+        }
+    }
+}

@@ -1,0 +1,356 @@
+// vrprops Unity component: drives a Transform and a SkinnedMeshRenderer from the native tracker.
+using System;
+using System.IO;
+using UnityEngine;
+using UnityEngine.Events;
+
+namespace VrProps.Unity
+{
+    /// <summary>
+    /// Tracks a real object and applies its pose and shape to a GameObject each frame.
+    /// <para>
+    /// On enable it loads the prop (a <c>NAME.vrprop</c> folder, relative to StreamingAssets or
+    /// absolute), opens the source and starts the native capture and inference threads. Each
+    /// <c>Update</c> reads the latest state without blocking, converts it from the camera frame
+    /// (OpenCV axes) to Unity's (<see cref="CameraFrame"/>), places <see cref="target"/> relative
+    /// to <see cref="cameraTransform"/>, and sets every blendshape whose name matches one of the
+    /// prop's (<c>pc1+</c>, <c>pc1-</c>, ...) to <c>100 * w</c>. On disable it stops the threads.
+    /// </para>
+    /// Main-thread only, as every MonoBehaviour; the native threads never call back into Unity.
+    /// </summary>
+    [AddComponentMenu("VR Props/VR Prop Tracker")]
+    public sealed class VrPropTracker : MonoBehaviour
+    {
+        /// <summary>Where frames come from.</summary>
+        public enum Source
+        {
+            /// <summary>An Intel RealSense camera (serial in sourcePath, or empty for the first).</summary>
+            Camera,
+            /// <summary>A RealSense recording (.bag/.db3) at sourcePath.</summary>
+            Recording,
+            /// <summary>The prop rendered along a known trajectory: no camera needed.</summary>
+            Synthetic,
+            /// <summary>A folder of PNG frames (vrprops record) at sourcePath.</summary>
+            Images,
+        }
+
+        [Tooltip("The prop folder (NAME.vrprop), relative to StreamingAssets or absolute.")]
+        public string propPath = "prop.vrprop";
+
+        [Tooltip("Where frames come from.")]
+        public Source source = Source.Camera;
+
+        [Tooltip("Camera: serial (empty: the first camera). Recording: the .bag/.db3 file. Images: the folder. Relative paths are under StreamingAssets.")]
+        public string sourcePath = "";
+
+        [Tooltip("Synthetic source: the seed of its trajectory.")]
+        public int syntheticSeed = 1;
+
+        [Tooltip("Run the network on every n-th frame and interpolate between (the paper used 2).")]
+        [Range(1, 8)]
+        public int predictEvery = 2;
+
+        [Tooltip("The RealSense camera's place in the scene; poses are relative to it. Empty: world origin.")]
+        public Transform cameraTransform;
+
+        [Tooltip("The object to move. Empty: this GameObject.")]
+        public Transform target;
+
+        [Tooltip("The prop's mesh (imported model.glb). Empty: the first SkinnedMeshRenderer below target.")]
+        public SkinnedMeshRenderer skinnedMeshRenderer;
+
+        [Tooltip("The mesh was imported from glTF (glTFast, UnityGLTF) or FBX, which negate x: compensate with a half turn about the mesh's z.")]
+        public bool meshImportedFromGltf = true;
+
+        [Tooltip("Extra smoothing of the position (0: none, 0.9: heavy), per 1/60 s.")]
+        [Range(0f, 0.99f)]
+        public float positionSmoothing;
+
+        [Tooltip("Extra smoothing of the rotation (0: none, 0.9: heavy), per 1/60 s.")]
+        [Range(0f, 0.99f)]
+        public float rotationSmoothing;
+
+        [Tooltip("Extra smoothing of the blend weights (0: none, 0.9: heavy), per 1/60 s.")]
+        [Range(0f, 0.99f)]
+        public float weightSmoothing;
+
+        [Tooltip("Hide the renderer while tracking is lost.")]
+        public bool hideWhenLost = true;
+
+        [Tooltip("Raised when tracking is lost.")]
+        public UnityEvent onTrackingLost = new UnityEvent();
+
+        [Tooltip("Raised when the object is found (again).")]
+        public UnityEvent onTrackingFound = new UnityEvent();
+
+        global::VrProps.VrProp prop;
+        global::VrProps.VrPropTracker tracker;
+        TrackState state;
+        int[] blendshapeIndex = new int[0];
+        float[] appliedWeights = new float[0];
+        bool tracking;
+        bool hasPose;
+
+        /// <summary>True while the object is tracked (or briefly coasting).</summary>
+        public bool IsTracking
+        {
+            get { return tracking; }
+        }
+
+        /// <summary>The latest state read (camera frame), or null before the first.</summary>
+        public TrackState State
+        {
+            get { return hasPose ? state : null; }
+        }
+
+        /// <summary>The weights applied last, in prop order, in [0, 1].</summary>
+        public float[] AppliedWeights
+        {
+            get { return appliedWeights; }
+        }
+
+        /// <summary>The last error (loading, opening, or the native threads'), or empty.</summary>
+        public string LastError { get; private set; }
+
+        /// <summary>The loaded prop, or null.</summary>
+        public global::VrProps.VrProp Prop
+        {
+            get { return prop; }
+        }
+
+        void OnEnable()
+        {
+            Begin();
+        }
+
+        void OnDisable()
+        {
+            End();
+        }
+
+        void Update()
+        {
+            Poll(Time.deltaTime);
+        }
+
+        /// <summary>Resolves a path relative to StreamingAssets.</summary>
+        public static string ResolvePath(string path)
+        {
+            if (string.IsNullOrEmpty(path) || Path.IsPathRooted(path))
+            {
+                return path;
+            }
+            return Path.Combine(Application.streamingAssetsPath, path);
+        }
+
+        /// <summary>Loads the prop, opens the source and starts tracking (OnEnable calls it).</summary>
+        public void Begin()
+        {
+            End();
+            LastError = string.Empty;
+            try
+            {
+                prop = global::VrProps.VrProp.Load(ResolvePath(propPath));
+                var src = new TrackerSource { Every = (uint)Math.Max(1, predictEvery) };
+                switch (source)
+                {
+                    case Source.Camera:
+                        src.Kind = SourceKind.RealSense;
+                        src.Path = sourcePath;
+                        break;
+                    case Source.Recording:
+                        src.Kind = SourceKind.Recording;
+                        src.Path = ResolvePath(sourcePath);
+                        break;
+                    case Source.Images:
+                        src.Kind = SourceKind.Images;
+                        src.Path = ResolvePath(sourcePath);
+                        break;
+                    default:
+                        src.Kind = SourceKind.Synthetic;
+                        src.Seed = (ulong)Math.Max(0, syntheticSeed);
+                        src.Realtime = true;
+                        break;
+                }
+                tracker = global::VrProps.VrPropTracker.Open(prop, src);
+                state = tracker.CreateState();
+                BindBlendshapes();
+                tracker.Start();
+            }
+            catch (Exception e)
+            {
+                LastError = e.Message;
+                Debug.LogError("VR Props: " + e.Message, this);
+                End();
+            }
+        }
+
+        /// <summary>Maps the prop's weight names to the renderer's blendshape indices.</summary>
+        void BindBlendshapes()
+        {
+            int missing = Bind(prop.BlendshapeNames);
+            if (missing > 0)
+            {
+                Mesh mesh = Renderer() != null ? Renderer().sharedMesh : null;
+                Debug.LogWarning("VR Props: " + missing + " of the prop's " + prop.BlendshapeCount + " blendshapes ("
+                    + string.Join(", ", prop.BlendshapeNames) + ") are not on "
+                    + (mesh != null ? "mesh " + mesh.name : "any SkinnedMeshRenderer")
+                    + ": import the prop's model.glb (glTFast keeps the names) or name your mesh's blendshapes the same", this);
+            }
+        }
+
+        /// <summary>Binds names to blendshape indices; returns how many are missing.</summary>
+        int Bind(System.Collections.Generic.IList<string> names)
+        {
+            blendshapeIndex = new int[names.Count];
+            appliedWeights = new float[names.Count];
+            SkinnedMeshRenderer smr = Renderer();
+            Mesh mesh = smr != null ? smr.sharedMesh : null;
+            int missing = 0;
+            for (int i = 0; i < names.Count; i++)
+            {
+                blendshapeIndex[i] = mesh != null ? mesh.GetBlendShapeIndex(names[i]) : -1;
+                if (blendshapeIndex[i] < 0)
+                {
+                    missing++;
+                }
+            }
+            hasApplied = false;
+            return missing;
+        }
+
+        SkinnedMeshRenderer Renderer()
+        {
+            if (skinnedMeshRenderer == null)
+            {
+                Transform t = target != null ? target : transform;
+                skinnedMeshRenderer = t.GetComponentInChildren<SkinnedMeshRenderer>();
+            }
+            return skinnedMeshRenderer;
+        }
+
+        /// <summary>Stops tracking and frees the native objects (OnDisable calls it).</summary>
+        public void End()
+        {
+            if (tracker != null)
+            {
+                tracker.Dispose();
+                tracker = null;
+            }
+            if (prop != null)
+            {
+                prop.Dispose();
+                prop = null;
+            }
+            hasPose = false;
+            hasApplied = false;
+        }
+
+        /// <summary>Reads the latest state (never blocks) and applies it; Update calls it.</summary>
+        public void Poll(float deltaTime)
+        {
+            if (tracker == null)
+            {
+                return;
+            }
+            if (!tracker.TryGetLatest(state))
+            {
+                return;
+            }
+            if (state.RunState == RunState.Failed && string.IsNullOrEmpty(LastError))
+            {
+                LastError = tracker.ErrorMessage;
+                Debug.LogError("VR Props: tracking stopped: " + LastError, this);
+            }
+            hasPose = true;
+            Apply(state, deltaTime);
+        }
+
+        /// <summary>
+        /// Applies one state (camera frame) to the target and the renderer: the pose converted to
+        /// Unity's axes and placed relative to <see cref="cameraTransform"/>, the weights as
+        /// <c>100 * w</c> by matching names, the smoothing, and the lost/found events.
+        /// </summary>
+        public void Apply(TrackState s, float deltaTime)
+        {
+            if (s == null)
+            {
+                throw new ArgumentNullException("s");
+            }
+            bool valid = s.Valid && s.Status != TrackStatus.Lost;
+            if (valid != tracking)
+            {
+                tracking = valid;
+                SkinnedMeshRenderer smr = Renderer();
+                if (hideWhenLost && smr != null)
+                {
+                    smr.enabled = valid;
+                }
+                if (valid)
+                {
+                    onTrackingFound.Invoke();
+                }
+                else
+                {
+                    onTrackingLost.Invoke();
+                }
+            }
+            if (!valid)
+            {
+                return;
+            }
+            Float3 p = CameraFrame.ToUnityPosition(s.Position);
+            Quat q = CameraFrame.ToUnityRotation(s.Rotation);
+            Vector3 position = new Vector3(p.X, p.Y, p.Z);
+            Quaternion rotation = new Quaternion(q.X, q.Y, q.Z, q.W);
+            if (meshImportedFromGltf)
+            {
+                // glTF importers map a glTF vertex v to (-x, y, z): the Unity mesh is F v with
+                // F = diag(-1, 1, 1), so the rotation to apply is S R F = (S R S) * diag(-1, -1, 1),
+                // the converted rotation after a half turn about the mesh's z.
+                rotation = rotation * new Quaternion(0f, 0f, 1f, 0f);
+            }
+            if (cameraTransform != null)
+            {
+                position = cameraTransform.TransformPoint(position);
+                rotation = cameraTransform.rotation * rotation;
+            }
+            Transform t = target != null ? target : transform;
+            float frames = Math.Max(0f, deltaTime) * 60f;
+            float kp = positionSmoothing > 0f ? 1f - Mathf.Pow(positionSmoothing, frames) : 1f;
+            float kr = rotationSmoothing > 0f ? 1f - Mathf.Pow(rotationSmoothing, frames) : 1f;
+            float kw = weightSmoothing > 0f ? 1f - Mathf.Pow(weightSmoothing, frames) : 1f;
+            bool first = !hasApplied;
+            t.position = first ? position : Vector3.Lerp(t.position, position, kp);
+            t.rotation = first ? rotation : Quaternion.Slerp(t.rotation, rotation, kr);
+            SkinnedMeshRenderer renderer = Renderer();
+            int n = Math.Min(appliedWeights.Length, s.Weights.Length);
+            for (int i = 0; i < n; i++)
+            {
+                float w = s.Weights[i];
+                w = w < 0f ? 0f : (w > 1f ? 1f : w);
+                appliedWeights[i] = first ? w : appliedWeights[i] + kw * (w - appliedWeights[i]);
+                if (renderer != null && blendshapeIndex[i] >= 0)
+                {
+                    renderer.SetBlendShapeWeight(blendshapeIndex[i], 100f * appliedWeights[i]);
+                }
+            }
+            hasApplied = true;
+        }
+
+        bool hasApplied;
+
+        /// <summary>
+        /// For code that drives the component without the native tracker (tests, replays): binds
+        /// blendshape names in weight order for <see cref="Apply"/>; returns how many the mesh lacks.
+        /// </summary>
+        public int BindNames(string[] names)
+        {
+            if (names == null)
+            {
+                throw new ArgumentNullException("names");
+            }
+            return Bind(names);
+        }
+    }
+}
