@@ -11,6 +11,7 @@
 
 pub mod align;
 pub mod blendshape;
+pub mod build;
 pub mod camera;
 pub mod capture;
 pub mod dataset;
@@ -22,6 +23,7 @@ pub mod mesh;
 pub mod npy;
 pub mod prop;
 pub mod render;
+pub mod report;
 pub mod rng;
 pub mod track;
 #[cfg(feature = "train")]

@@ -293,6 +293,19 @@ enum Command {
     /// Track a prop: one JSON line per frame on stdout (pose, weights by name, quality,
     /// latencies; errors against the truth for the synthetic source), a summary on stderr.
     Track(Box<TrackArgs>),
+    /// From a scanned mesh to a prop in one command: import, simulate (soft), align,
+    /// blendshapes, train (samples rendered online), package. Resumable: finished stages are
+    /// kept with a hash of their inputs and settings and skipped when unchanged; an interrupted
+    /// training continues from its last epoch. Needs a build with `--features train`.
+    Build(Box<BuildArgs>),
+    /// Measure a prop on fresh synthetic data (test crops and a tracked sequence): MSE per
+    /// standardised parameter, weight MAE, rotation, position and vertex errors, fps; writes
+    /// eval.json and SVG plots to PROP/report/ (or -o).
+    Eval(Box<EvalArgs>),
+    /// The main job on the built-in object: build the soft sponge prop (compact preset), track a
+    /// synthetic sequence through the real tracker, and write OUT/report.html with images.
+    /// Later runs reuse the built prop.
+    Demo(Box<DemoArgs>),
     /// Write the frames of a source to an image folder (color_NNNNNN.png, depth_NNNNNN.png,
     /// intrinsics.json), e.g. a synthetic recording with known ground truth.
     Record {
@@ -386,6 +399,92 @@ struct DatasetArgs {
     progress: Progress,
     #[command(flatten)]
     import: ImportArgs,
+}
+
+#[derive(clap::Args)]
+struct BuildArgs {
+    /// The scan: OBJ, PLY, glTF or GLB (textured or vertex-coloured).
+    mesh: Option<PathBuf>,
+    /// The prop folder to write, NAME.vrprop.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Settings (TOML; every key optional: `--print-config` shows them with their defaults).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Overrides the config's kind: rigid (0 blendshapes) or soft.
+    #[arg(long)]
+    kind: Option<String>,
+    /// Overrides the training preset: compact (CPU), paper (ResNet-34, 384 px; for a GPU), tiny.
+    #[arg(long)]
+    preset: Option<String>,
+    /// Overrides the material's Young's modulus, pascals (soft).
+    #[arg(long)]
+    young: Option<f64>,
+    /// Overrides the seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Overrides the training time limit, minutes (0: none).
+    #[arg(long)]
+    time_limit_min: Option<f64>,
+    /// The prop's name (default: the output folder's name).
+    #[arg(long)]
+    name: Option<String>,
+    /// Work folder of the stages (default NAME.build beside the output).
+    #[arg(long)]
+    work: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print the effective configuration as TOML and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// Progress display: bar (terminal), json (one line per report: stage, fraction, overall,
+    /// eta_s, message; for the Unity editor), none.
+    #[arg(long, value_enum, default_value_t = Progress::Bar)]
+    progress: Progress,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// The prop folder (NAME.vrprop).
+    prop: PathBuf,
+    /// Test-set crops, and frames of the tracked sequence.
+    #[arg(long, default_value_t = 500)]
+    count: usize,
+    /// Seed of the fresh data (training used the build seed and seed + 1000003).
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Run the network every K-th tracked frame.
+    #[arg(long, default_value_t = 1)]
+    every: u32,
+    /// ONNX Runtime threads (0: its default).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Frames to save as images with an HTML page (0: none).
+    #[arg(long, default_value_t = 0)]
+    images: usize,
+    /// Report folder (default PROP/report).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct DemoArgs {
+    /// Output folder (the prop, its work folder, report.html).
+    #[arg(short, long, default_value = "demo")]
+    output: PathBuf,
+    /// Training time limit, minutes (the whole demo stays within 15 minutes on 2 cores).
+    #[arg(long, default_value_t = 7.0)]
+    minutes: f64,
+    /// Frames of the tracked sequence.
+    #[arg(long, default_value_t = 300)]
+    frames: u64,
+    /// Extra build settings (TOML, as `vrprops build --config`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Progress display.
+    #[arg(long, value_enum, default_value_t = Progress::Bar)]
+    progress: Progress,
 }
 
 #[derive(clap::Args)]
@@ -1351,6 +1450,9 @@ fn run(cli: Cli) -> Result<()> {
             );
         }
         Command::Track(a) => track_cmd(*a)?,
+        Command::Build(a) => build_cmd(*a)?,
+        Command::Eval(a) => eval_cmd(*a)?,
+        Command::Demo(a) => demo_cmd(*a)?,
         Command::Record {
             prop,
             source,
@@ -1396,6 +1498,228 @@ fn run(cli: Cli) -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// Shows build reports as a bar (overall progress, stage message) or JSON lines.
+fn build_progress(
+    mode: Progress,
+) -> (
+    indicatif::ProgressBar,
+    impl FnMut(&vrprops::build::BuildEvent),
+) {
+    let bar = indicatif::ProgressBar::new(1000);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "build [{bar:30}] {percent:>3}% {elapsed_precise} | {prefix}: {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    if mode != Progress::Bar {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let b = bar.clone();
+    let mut last_stage = "";
+    let f = move |e: &vrprops::build::BuildEvent| {
+        b.set_position((e.overall * 1000.0) as u64);
+        b.set_prefix(e.stage);
+        b.set_message(e.message.clone());
+        if mode == Progress::Json {
+            println!("{}", serde_json::to_string(e).unwrap_or_default());
+        } else if mode == Progress::Bar && e.stage != last_stage {
+            last_stage = e.stage;
+        }
+        if mode == Progress::Bar && (e.message.starts_with("done") || e.message == "up to date") {
+            b.suspend(|| eprintln!("{}: {}", e.stage, e.message));
+        }
+    };
+    (bar, f)
+}
+
+fn run_build(
+    req: &vrprops::build::BuildRequest,
+    mode: Progress,
+) -> Result<vrprops::build::BuildReport> {
+    let (bar, mut f) = build_progress(mode);
+    let r = vrprops::build::build(req, &mut f);
+    bar.finish_and_clear();
+    Ok(r?)
+}
+
+fn build_cmd(a: BuildArgs) -> Result<()> {
+    use vrprops::build::{BuildConfig, BuildRequest, Kind};
+    let mut cfg = match &a.config {
+        Some(p) => BuildConfig::from_toml(p)?,
+        None => BuildConfig::default(),
+    };
+    if let Some(k) = &a.kind {
+        cfg.kind = match k.as_str() {
+            "rigid" => Kind::Rigid,
+            "soft" => Kind::Soft,
+            o => bail!("--kind {o}: use rigid or soft"),
+        };
+    }
+    if let Some(p) = &a.preset {
+        cfg.train.preset = p.clone();
+    }
+    if let Some(y) = a.young {
+        cfg.simulate.young_pa = y;
+    }
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    if let Some(t) = a.time_limit_min {
+        cfg.train.time_limit_min = Some(t);
+    }
+    if let Some(n) = &a.name {
+        cfg.name = Some(n.clone());
+    }
+    if a.print_config {
+        print!("{}", cfg.to_toml());
+        return Ok(());
+    }
+    let (Some(mesh), Some(output)) = (a.mesh, a.output) else {
+        bail!("give the MESH and -o NAME.vrprop (or --print-config)");
+    };
+    if let Some(t) = a.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .context("setting --threads")?;
+    }
+    let req = BuildRequest {
+        mesh,
+        output,
+        work: a.work,
+        config: cfg,
+    };
+    let r = run_build(&req, a.progress)?;
+    let ran: Vec<String> = r
+        .stages
+        .iter()
+        .map(|s| {
+            if s.skipped {
+                format!("{} (kept)", s.stage)
+            } else {
+                format!("{} {:.0} s", s.stage, s.seconds)
+            }
+        })
+        .collect();
+    eprintln!("wrote {} ({})", r.prop.display(), ran.join(", "));
+    Ok(())
+}
+
+fn print_eval(r: &vrprops::report::EvalReport) {
+    let t = &r.tracking;
+    eprintln!(
+        "{}: test set ({} crops): MSE per standardised parameter {:.3}, rotation median {:.1} deg (p90 {:.1}), mean weight MAE {:.3}, {:.2} ms per prediction",
+        r.prop,
+        r.test.samples,
+        r.test.mse_per_param,
+        r.test.rotation_median_deg,
+        r.test.rotation_p90_deg,
+        mean_or_zero(&r.test.weight_mae),
+        r.test.predict_ms
+    );
+    eprintln!(
+        "{}: tracking ({} frames, {} valid): rotation median {:.1} deg (p90 {:.1}), position median {:.1} mm (p90 {:.1}), vertex RMS median {:.2} mm (mean shape {:.2} mm), {:.1} fps (network {:.1} ms)",
+        r.prop,
+        t.frames,
+        t.valid_frames,
+        t.rotation_deg.median,
+        t.rotation_deg.p90,
+        t.position_mm.median,
+        t.position_mm.p90,
+        t.vertex_rms_mm.median,
+        t.vertex_rms_mean_shape_mm.median,
+        t.fps,
+        t.inference_ms
+    );
+}
+
+fn eval_cmd(a: EvalArgs) -> Result<()> {
+    let prop = std::sync::Arc::new(
+        vrprops::prop::load(&a.prop).with_context(|| format!("loading {}", a.prop.display()))?,
+    );
+    let out = a.output.unwrap_or_else(|| a.prop.join("report"));
+    let opt = vrprops::report::EvalOptions {
+        count: a.count,
+        frames: a.count as u64,
+        seed: a.seed,
+        every: a.every,
+        threads: a.threads,
+        images: a.images,
+    };
+    let r = vrprops::report::evaluate(prop, &opt, &out, &mut |_, _| {})?;
+    print_eval(&r);
+    println!(
+        "{}",
+        serde_json::json!({"prop": r.prop, "test": r.test, "tracking": r.tracking})
+    );
+    eprintln!("wrote {}", out.join("eval.json").display());
+    Ok(())
+}
+
+fn demo_cmd(a: DemoArgs) -> Result<()> {
+    use vrprops::build::{BuildConfig, BuildRequest, Kind};
+    let t0 = std::time::Instant::now();
+    std::fs::create_dir_all(&a.output)
+        .with_context(|| format!("creating {}", a.output.display()))?;
+    let mesh_path = a.output.join("sponge.glb");
+    mesh::save(&mesh::demo::DemoObject::Sponge.mesh(), &mesh_path)?;
+    let mut cfg = match &a.config {
+        Some(p) => BuildConfig::from_toml(p)?,
+        None => BuildConfig::default(),
+    };
+    cfg.kind = Kind::Soft;
+    cfg.train.time_limit_min = Some(a.minutes);
+    cfg.name = Some("sponge".into());
+    let req = BuildRequest {
+        mesh: mesh_path,
+        output: a.output.join("sponge.vrprop"),
+        work: None,
+        config: cfg,
+    };
+    let r = run_build(&req, a.progress)?;
+    let built = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "demo: prop {} ready after {:.0} s ({})",
+        r.prop.display(),
+        built,
+        r.stages
+            .iter()
+            .map(|s| if s.skipped {
+                format!("{} kept", s.stage)
+            } else {
+                format!("{} {:.0} s", s.stage, s.seconds)
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let prop = std::sync::Arc::new(vrprops::prop::load(&r.prop)?);
+    let opt = vrprops::report::EvalOptions {
+        count: 500,
+        frames: a.frames,
+        seed: 7,
+        every: 1,
+        threads: 0,
+        images: 6,
+    };
+    let bar = indicatif::ProgressBar::new(1000);
+    if a.progress != Progress::Bar {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let rep = vrprops::report::evaluate(prop, &opt, &a.output, &mut |stage, f| {
+        bar.set_message(stage.to_string());
+        bar.set_position((f * 1000.0) as u64);
+    })?;
+    bar.finish_and_clear();
+    print_eval(&rep);
+    eprintln!(
+        "demo: wrote {} in {:.0} s",
+        a.output.join("report.html").display(),
+        t0.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 

@@ -1,0 +1,768 @@
+//! `vrprops eval` and the demo report: how well a prop tracks, measured on fresh synthetic data,
+//! written as JSON, SVG plots (plotters), PNG images and one HTML page.
+//!
+//! Two measurements, both with a seed the prop was not trained with:
+//! - **test set** (the paper's Table 1 metric): `count` random crops rendered by the dataset
+//!   module, predicted one at a time through ONNX Runtime ([`crate::track::eval::evaluate`]):
+//!   MSE per standardised parameter, per-weight MAE, rotation geodesic error, prediction time;
+//! - **tracking**: `frames` full RGB-D frames of the synthetic source (smooth trajectory of
+//!   pose and shape, colour and depth noise, occluders as the dataset settings make them) through
+//!   the real run-time [`Pipeline`] (segmentation, crop, network, position from depth, filters):
+//!   rotation and position errors, weight MAE, the vertex RMS error of the predicted shape
+//!   against the true shape (object frame, millimetres), and frames per second.
+//!
+//! Outputs in the report folder: `eval.json`, `errors.svg` (errors over time), `weights.svg`
+//! (per-weight MAE), and with `images > 0`: `frame_K.png` (the camera frame beside the
+//! prediction re-rendered over it), `blendshapes.png` (each component at -2 s.d., mean, +2 s.d.)
+//! and `report.html` linking everything. Files are written atomically.
+//!
+//! Threading: runs on the caller's thread; the test set uses the global rayon pool.
+
+use crate::capture::synthetic::{SyntheticOptions, SyntheticSource};
+use crate::capture::FrameSource;
+use crate::math::{Quat, Vec3};
+use crate::prop::Prop;
+use crate::render::{self, Pose, RenderOptions};
+use crate::track::eval::TestMetrics;
+use crate::track::{Pipeline, TrackerOptions};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Errors of the evaluation.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// A file could not be written.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A stage of the evaluation failed.
+    #[error("{0}")]
+    Failed(String),
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> ReportError {
+    ReportError::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+fn failed(what: &str) -> impl Fn(&dyn std::fmt::Display) -> ReportError + '_ {
+    move |e| ReportError::Failed(format!("{what}: {e}"))
+}
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct EvalOptions {
+    /// Test-set samples (crops).
+    pub count: usize,
+    /// Tracked frames of the synthetic source.
+    pub frames: u64,
+    /// Seed of both (use one the prop was not trained with; training uses its seed and
+    /// seed + 1,000,003).
+    pub seed: u64,
+    /// Network every n-th frame while tracking (1: every frame).
+    pub every: u32,
+    /// ONNX Runtime threads (0: its default).
+    pub threads: usize,
+    /// Frames to save as images for the HTML report (0: no images, no HTML).
+    pub images: usize,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        EvalOptions {
+            count: 500,
+            frames: 300,
+            seed: 7,
+            every: 1,
+            threads: 0,
+            images: 0,
+        }
+    }
+}
+
+/// One tracked frame's errors.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FrameError {
+    /// Frame number.
+    pub frame: u64,
+    /// The pose was valid.
+    pub valid: bool,
+    /// Rotation geodesic error, degrees.
+    pub rotation_deg: f32,
+    /// Centroid position error, millimetres.
+    pub position_mm: f32,
+    /// Mean absolute blend-weight error.
+    pub weight_mae: f32,
+    /// RMS of the vertex error of the predicted shape (object frame), millimetres.
+    pub vertex_rms_mm: f32,
+}
+
+/// Median and 90th percentile.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, Default)]
+pub struct Spread {
+    /// Median.
+    pub median: f32,
+    /// 90th percentile.
+    pub p90: f32,
+}
+
+fn spread(mut v: Vec<f32>) -> Spread {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return Spread::default();
+    }
+    v.sort_by(f32::total_cmp);
+    Spread {
+        median: v[v.len() / 2],
+        p90: v[(v.len() * 9 / 10).min(v.len() - 1)],
+    }
+}
+
+/// Tracking metrics over the synthetic sequence.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrackingMetrics {
+    /// Frames processed.
+    pub frames: u64,
+    /// Frames with a valid pose.
+    pub valid_frames: u64,
+    /// Rotation error, degrees.
+    pub rotation_deg: Spread,
+    /// Position error from depth, millimetres.
+    pub position_mm: Spread,
+    /// Mean absolute blend-weight error per frame.
+    pub weight_mae: Spread,
+    /// Vertex RMS error of the shape, millimetres (0 for a rigid prop).
+    pub vertex_rms_mm: Spread,
+    /// Vertex RMS error of always predicting the mean shape, millimetres (the baseline).
+    pub vertex_rms_mean_shape_mm: Spread,
+    /// Frames per second of the pipeline on this machine (rendering of the frames excluded).
+    pub fps: f64,
+    /// Mean time of the network per prediction, milliseconds.
+    pub inference_ms: f64,
+}
+
+/// Everything `vrprops eval` measures.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// The prop's name.
+    pub prop: String,
+    /// Blend weights of the prop (0 for rigid).
+    pub weights: usize,
+    /// Seed of the test set and the sequence.
+    pub seed: u64,
+    /// The test set (the paper's Table 1 metric is `test.mse_per_param`).
+    pub test: TestMetrics,
+    /// The tracked sequence.
+    pub tracking: TrackingMetrics,
+    /// Per-frame errors of the sequence.
+    pub per_frame: Vec<FrameError>,
+    /// Where this ran: CPU threads.
+    pub machine_threads: usize,
+}
+
+fn quat(q: &[f32; 4]) -> Quat {
+    Quat::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]))
+}
+
+fn vertex_rms(mesh: &crate::mesh::Mesh, a: &[f32], b: &[f32]) -> Result<f32, ReportError> {
+    if mesh.morph_targets.is_empty() {
+        return Ok(0.0);
+    }
+    let pa = render::deform(mesh, a).map_err(|e| failed("deforming the mesh")(&e))?;
+    let pb = render::deform(mesh, b).map_err(|e| failed("deforming the mesh")(&e))?;
+    let s: f32 = pa
+        .iter()
+        .zip(&pb)
+        .map(|(x, y)| (x - y).norm_squared())
+        .sum();
+    Ok(1000.0 * (s / pa.len().max(1) as f32).sqrt())
+}
+
+/// Measures `prop` and writes the report into `out`; `progress(stage, fraction)`.
+pub fn evaluate(
+    prop: Arc<Prop>,
+    opt: &EvalOptions,
+    out: &Path,
+    progress: &mut dyn FnMut(&str, f64),
+) -> Result<EvalReport, ReportError> {
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let dc = prop.dataset_config();
+    // Test set.
+    progress("test set", 0.0);
+    let generator = crate::dataset::Generator::new(&prop.mesh, &dc, opt.seed)
+        .map_err(|e| failed("the test set")(&e))?;
+    let mut predictor = crate::track::Predictor::load(
+        &prop.network_path(),
+        &crate::track::PredictorOptions {
+            threads: opt.threads,
+        },
+    )
+    .map_err(|e| failed("loading the network")(&e))?;
+    let test = crate::track::eval::evaluate(
+        &mut predictor,
+        &prop.manifest.layout,
+        &generator,
+        opt.count.max(1),
+    )
+    .map_err(|e| failed("the test set")(&e))?;
+    drop(predictor);
+    progress("test set", 1.0);
+
+    // Tracking.
+    let mut source = SyntheticSource::new(
+        &prop.mesh,
+        &dc,
+        SyntheticOptions {
+            seed: opt.seed,
+            frames: Some(opt.frames.max(1)),
+            ..Default::default()
+        },
+    )
+    .map_err(|e| failed("the synthetic source")(&e))?;
+    let mut pipeline = Pipeline::new(
+        prop.clone(),
+        TrackerOptions {
+            every: opt.every.max(1),
+            threads: opt.threads,
+            lossless: true,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| failed("the tracker")(&e))?;
+    let n = prop.manifest.blendshapes.len();
+    let zero = vec![0f32; n];
+    let mut per_frame = Vec::new();
+    let mut mean_shape = Vec::new();
+    let mut busy = 0.0f64;
+    let mut inference = (0.0f64, 0usize);
+    let picks: Vec<u64> = (0..opt.images)
+        .map(|i| (opt.frames.max(1) * (2 * i as u64 + 1)) / (2 * opt.images.max(1) as u64))
+        .collect();
+    let mut images = Vec::new();
+    for k in 0..opt.frames.max(1) {
+        let frame = match source.next_frame(std::time::Duration::from_secs(10)) {
+            Ok(f) => f,
+            Err(crate::capture::CaptureError::EndOfStream(_)) => break,
+            Err(e) => return Err(failed("the synthetic source")(&e)),
+        };
+        let t0 = Instant::now();
+        let st = pipeline
+            .process(&frame, 0.0)
+            .map_err(|e| failed("tracking")(&e))?;
+        busy += t0.elapsed().as_secs_f64();
+        if st.predicted {
+            inference.0 += f64::from(st.latency.inference_ms);
+            inference.1 += 1;
+        }
+        let gt = source.state(frame.number);
+        let fe = if st.valid {
+            let w_mae = if n == 0 {
+                0.0
+            } else {
+                gt.weights
+                    .iter()
+                    .zip(&st.weights)
+                    .map(|(a, b)| (a - b).abs())
+                    .sum::<f32>()
+                    / n as f32
+            };
+            mean_shape.push(vertex_rms(&prop.mesh, &zero, &gt.weights)?);
+            FrameError {
+                frame: frame.number,
+                valid: true,
+                rotation_deg: quat(&st.rotation).angle_to(&gt.rotation).to_degrees(),
+                position_mm: 1000.0
+                    * crate::track::tracker::distance(&st.position, &gt.translation),
+                weight_mae: w_mae,
+                vertex_rms_mm: vertex_rms(&prop.mesh, &st.weights, &gt.weights)?,
+            }
+        } else {
+            FrameError {
+                frame: frame.number,
+                valid: false,
+                rotation_deg: f32::NAN,
+                position_mm: f32::NAN,
+                weight_mae: f32::NAN,
+                vertex_rms_mm: f32::NAN,
+            }
+        };
+        if picks.contains(&k) {
+            images.push((frame, st.clone(), fe.clone()));
+        }
+        per_frame.push(fe);
+        progress("tracking", (k + 1) as f64 / opt.frames.max(1) as f64);
+    }
+    let valid: Vec<&FrameError> = per_frame.iter().filter(|f| f.valid).collect();
+    let tracking = TrackingMetrics {
+        frames: per_frame.len() as u64,
+        valid_frames: valid.len() as u64,
+        rotation_deg: spread(valid.iter().map(|f| f.rotation_deg).collect()),
+        position_mm: spread(valid.iter().map(|f| f.position_mm).collect()),
+        weight_mae: spread(valid.iter().map(|f| f.weight_mae).collect()),
+        vertex_rms_mm: spread(valid.iter().map(|f| f.vertex_rms_mm).collect()),
+        vertex_rms_mean_shape_mm: spread(mean_shape),
+        fps: per_frame.len() as f64 / busy.max(1e-9),
+        inference_ms: inference.0 / inference.1.max(1) as f64,
+    };
+    let report = EvalReport {
+        prop: prop.manifest.name.clone(),
+        weights: n,
+        seed: opt.seed,
+        test,
+        tracking,
+        per_frame,
+        machine_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let path = out.join("eval.json");
+    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| io(&path, e))?;
+    crate::fsio::write_atomic(&path, &bytes).map_err(|e| io(&path, e))?;
+    plot_errors(&report, &out.join("errors.svg"))?;
+    plot_weights(
+        &report,
+        &prop.manifest.blendshapes,
+        &out.join("weights.svg"),
+    )?;
+    if opt.images > 0 {
+        progress("images", 0.0);
+        let mut names = Vec::new();
+        for (i, (frame, st, fe)) in images.iter().enumerate() {
+            let name = format!("frame_{i}.png");
+            overlay_png(&prop, frame, st, &out.join(&name))?;
+            names.push((name, fe.clone()));
+        }
+        let shapes = if n > 0 {
+            blendshapes_png(&prop, &out.join("blendshapes.png"))?;
+            true
+        } else {
+            false
+        };
+        write_html(&report, &names, shapes, &out.join("report.html"))?;
+        progress("images", 1.0);
+    }
+    Ok(report)
+}
+
+fn save_rgb(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> Result<(), ReportError> {
+    let img = image::RgbImage::from_raw(w, h, rgb)
+        .ok_or_else(|| ReportError::Failed(format!("{}: image size", path.display())))?;
+    let mut bytes = Vec::new();
+    image::DynamicImage::ImageRgb8(img)
+        .write_to(
+            &mut std::io::Cursor::new(&mut bytes),
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| io(path, e))?;
+    crate::fsio::write_atomic(path, &bytes).map_err(|e| io(path, e))
+}
+
+/// A `side`-pixel square crop of an RGB image around `(cx, cy)` with half-size `half`,
+/// nearest-neighbour resampled; outside pixels are dark grey.
+fn crop(rgb: &[u8], w: u32, h: u32, cx: f32, cy: f32, half: f32, side: u32) -> Vec<u8> {
+    let mut out = vec![40u8; (side * side * 3) as usize];
+    for y in 0..side {
+        for x in 0..side {
+            let sx = cx - half + (x as f32 + 0.5) * 2.0 * half / side as f32;
+            let sy = cy - half + (y as f32 + 0.5) * 2.0 * half / side as f32;
+            if sx >= 0.0 && sy >= 0.0 && (sx as u32) < w && (sy as u32) < h {
+                let s = 3 * (sy as usize * w as usize + sx as usize);
+                let d = 3 * (y * side + x) as usize;
+                out[d..d + 3].copy_from_slice(&rgb[s..s + 3]);
+            }
+        }
+    }
+    out
+}
+
+/// The camera frame beside the prediction re-rendered over it (40% blend, magenta outline).
+fn overlay_png(
+    prop: &Prop,
+    frame: &crate::capture::CaptureFrame,
+    st: &crate::track::TrackState,
+    path: &Path,
+) -> Result<(), ReportError> {
+    let k = &frame.intrinsics;
+    let mut over = frame.rgb.clone();
+    if st.valid {
+        let pose = Pose {
+            rotation: quat(&st.rotation),
+            translation: Vec3::new(st.position[0], st.position[1], st.position[2]),
+        };
+        let pos = render::deform(&prop.mesh, &st.weights).map_err(|e| failed("overlay")(&e))?;
+        let r = render::render(&prop.mesh, Some(&pos), &pose, k, &RenderOptions::default())
+            .map_err(|e| failed("overlay")(&e))?;
+        let (w, h) = (r.width as usize, r.height as usize);
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if r.mask[i] == 0 {
+                    continue;
+                }
+                let edge = x == 0
+                    || y == 0
+                    || x + 1 == w
+                    || y + 1 == h
+                    || r.mask[i - 1] == 0
+                    || r.mask[i + 1] == 0
+                    || r.mask[i - w] == 0
+                    || r.mask[i + w] == 0;
+                for c in 0..3 {
+                    let v = if edge {
+                        [255u8, 0, 255][c]
+                    } else {
+                        (0.6 * f32::from(frame.rgb[3 * i + c]) + 0.4 * f32::from(r.rgb[3 * i + c]))
+                            as u8
+                    };
+                    over[3 * i + c] = v;
+                }
+            }
+        }
+    }
+    // Crop around the object: the tracked centroid when valid, else the frame centre.
+    let centre = if st.valid {
+        k.project(&Vec3::new(st.position[0], st.position[1], st.position[2]))
+    } else {
+        None
+    };
+    let (cx, cy) = centre.map_or((k.width as f32 / 2.0, k.height as f32 / 2.0), |p| {
+        (p.x, p.y)
+    });
+    let z = st.position[2].max(0.2);
+    let half = (2.0 * prop.manifest.radius_m * k.fx / z).clamp(32.0, k.height as f32 / 2.0);
+    let side = 256;
+    let a = crop(&frame.rgb, frame.width, frame.height, cx, cy, half, side);
+    let b = crop(&over, frame.width, frame.height, cx, cy, half, side);
+    let mut both = vec![255u8; (2 * side + 8) as usize * side as usize * 3];
+    let row = (2 * side + 8) as usize * 3;
+    for y in 0..side as usize {
+        let s = y * side as usize * 3;
+        both[y * row..y * row + side as usize * 3].copy_from_slice(&a[s..s + side as usize * 3]);
+        let o = y * row + (side as usize + 8) * 3;
+        both[o..o + side as usize * 3].copy_from_slice(&b[s..s + side as usize * 3]);
+    }
+    save_rgb(path, 2 * side + 8, side, both)
+}
+
+/// Each component at -2 s.d., the mean and +2 s.d. (rows: components, at most 6).
+fn blendshapes_png(prop: &Prop, path: &Path) -> Result<(), ReportError> {
+    let k = crate::camera::Intrinsics::d435_colour();
+    let n = prop.manifest.blendshapes.len();
+    let comps = (n / 2).min(6);
+    let z = (4.0 * prop.manifest.radius_m).max(0.25);
+    let pose = Pose {
+        rotation: Quat::from_euler_angles(-0.5, 0.6, 0.1),
+        translation: Vec3::new(0.0, 0.0, z),
+    };
+    let cx = k.cx;
+    let cy = k.cy;
+    let half = (1.3 * prop.manifest.radius_m * k.fx / z).clamp(24.0, k.height as f32 / 2.0);
+    let side = 160u32;
+    let cols = 3usize;
+    let w = cols * side as usize;
+    let h = comps * side as usize;
+    let mut sheet = vec![255u8; w * h * 3];
+    for c in 0..comps {
+        for (j, sign) in [-1i32, 0, 1].iter().enumerate() {
+            let mut weights = vec![0f32; n];
+            match sign {
+                1 => weights[2 * c] = 1.0,
+                -1 => weights[2 * c + 1] = 1.0,
+                _ => {}
+            }
+            let pos =
+                render::deform(&prop.mesh, &weights).map_err(|e| failed("blendshapes")(&e))?;
+            let opts = RenderOptions {
+                background: [255, 255, 255],
+                ..RenderOptions::default()
+            };
+            let r = render::render(&prop.mesh, Some(&pos), &pose, &k, &opts)
+                .map_err(|e| failed("blendshapes")(&e))?;
+            let tile = crop(&r.rgb, r.width, r.height, cx, cy, half, side);
+            for y in 0..side as usize {
+                let d = ((c * side as usize + y) * w + j * side as usize) * 3;
+                let s = y * side as usize * 3;
+                sheet[d..d + side as usize * 3].copy_from_slice(&tile[s..s + side as usize * 3]);
+            }
+        }
+    }
+    save_rgb(path, w as u32, h as u32, sheet)
+}
+
+fn svg_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> ReportError + '_ {
+    move |e| ReportError::Failed(format!("{}: plotting: {e}", path.display()))
+}
+
+/// Errors over time: rotation (deg), position (mm), vertex RMS (mm).
+fn plot_errors(r: &EvalReport, path: &Path) -> Result<(), ReportError> {
+    use plotters::prelude::*;
+    let e = svg_err(path);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let parts = root.split_evenly((3, 1));
+        type Series = (&'static str, fn(&FrameError) -> f32, RGBColor);
+        let series: [Series; 3] = [
+            (
+                "rotation error (deg)",
+                |f| f.rotation_deg,
+                RGBColor(200, 40, 40),
+            ),
+            (
+                "position error (mm)",
+                |f| f.position_mm,
+                RGBColor(40, 90, 200),
+            ),
+            (
+                "vertex RMS error (mm)",
+                |f| f.vertex_rms_mm,
+                RGBColor(30, 140, 60),
+            ),
+        ];
+        let n = r.per_frame.len().max(2) as f32;
+        for (area, (label, get, colour)) in parts.iter().zip(series) {
+            let pts: Vec<(f32, f32)> = r
+                .per_frame
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| f.valid && get(f).is_finite())
+                .map(|(i, f)| (i as f32, get(f)))
+                .collect();
+            let top = pts.iter().map(|p| p.1).fold(1e-3f32, f32::max) * 1.1;
+            let mut chart = ChartBuilder::on(area)
+                .caption(label, ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(24)
+                .y_label_area_size(48)
+                .build_cartesian_2d(0f32..n, 0f32..top)
+                .map_err(|x| e(&x))?;
+            chart
+                .configure_mesh()
+                .x_desc("frame")
+                .draw()
+                .map_err(|x| e(&x))?;
+            chart
+                .draw_series(LineSeries::new(pts, &colour))
+                .map_err(|x| e(&x))?;
+        }
+        root.present().map_err(|x| e(&x))?;
+    }
+    crate::fsio::write_atomic(path, svg.as_bytes()).map_err(|x| io(path, x))
+}
+
+/// Per-weight MAE of the test set as bars, and the MSE per standardised target.
+fn plot_weights(r: &EvalReport, names: &[String], path: &Path) -> Result<(), ReportError> {
+    use plotters::prelude::*;
+    let e = svg_err(path);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 400)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let parts = root.split_evenly((1, 2));
+        let bars = |area: &DrawingArea<SVGBackend, plotters::coord::Shift>,
+                    title: &str,
+                    values: &[f32]|
+         -> Result<(), ReportError> {
+            let top = values.iter().copied().fold(1e-3f32, f32::max) * 1.15;
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(24)
+                .y_label_area_size(48)
+                .build_cartesian_2d(0f32..values.len().max(1) as f32, 0f32..top)
+                .map_err(|x| e(&x))?;
+            chart
+                .configure_mesh()
+                .x_desc("index")
+                .draw()
+                .map_err(|x| e(&x))?;
+            chart
+                .draw_series(values.iter().enumerate().map(|(i, v)| {
+                    Rectangle::new(
+                        [(i as f32 + 0.1, 0.0), (i as f32 + 0.9, *v)],
+                        RGBColor(70, 110, 180).filled(),
+                    )
+                }))
+                .map_err(|x| e(&x))?;
+            Ok(())
+        };
+        let title = if names.is_empty() {
+            "weight MAE (rigid: none)".to_string()
+        } else {
+            format!(
+                "test-set MAE per weight ({} ... {})",
+                names[0],
+                names[names.len() - 1]
+            )
+        };
+        bars(&parts[0], &title, &r.test.weight_mae)?;
+        bars(
+            &parts[1],
+            "test-set MSE per standardised target",
+            &r.test.mse,
+        )?;
+        root.present().map_err(|x| e(&x))?;
+    }
+    crate::fsio::write_atomic(path, svg.as_bytes()).map_err(|x| io(path, x))
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn write_html(
+    r: &EvalReport,
+    frames: &[(String, FrameError)],
+    shapes: bool,
+    path: &Path,
+) -> Result<(), ReportError> {
+    let t = &r.tracking;
+    let mut h = String::new();
+    h.push_str("<!doctype html><html><head><meta charset=\"utf-8\"><title>vrprops report: ");
+    h.push_str(&esc(&r.prop));
+    h.push_str("</title><style>body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}\
+        table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}\
+        th{background:#f4f4f4}img{max-width:100%}figure{display:inline-block;margin:6px}</style></head><body>");
+    h.push_str(&format!("<h1>Prop <code>{}</code></h1>", esc(&r.prop)));
+    h.push_str(&format!(
+        "<p>{} blend weights; fresh synthetic data of seed {} (not seen in training); {} CPU threads.</p>",
+        r.weights, r.seed, r.machine_threads
+    ));
+    h.push_str(
+        "<h2>Accuracy</h2><table><tr><th>metric</th><th>value</th><th>paper (ISMAR 2019)</th></tr>",
+    );
+    let row = |h: &mut String, m: &str, v: String, p: &str| {
+        h.push_str(&format!(
+            "<tr><td style=\"text-align:left\">{m}</td><td>{v}</td><td>{p}</td></tr>"
+        ));
+    };
+    row(
+        &mut h,
+        &format!(
+            "MSE per standardised parameter ({} test crops)",
+            r.test.samples
+        ),
+        format!("{:.3}", r.test.mse_per_param),
+        "0.42 box, 0.239 sponge, 2.37 unicorn",
+    );
+    row(
+        &mut h,
+        "rotation error, median / p90 (test crops)",
+        format!(
+            "{:.1} / {:.1} deg",
+            r.test.rotation_median_deg, r.test.rotation_p90_deg
+        ),
+        "",
+    );
+    let wm = if r.test.weight_mae.is_empty() {
+        0.0
+    } else {
+        r.test.weight_mae.iter().sum::<f32>() / r.test.weight_mae.len() as f32
+    };
+    row(
+        &mut h,
+        "mean weight MAE (test crops)",
+        format!("{wm:.3}"),
+        "",
+    );
+    row(
+        &mut h,
+        &format!(
+            "tracking: rotation error median / p90 ({} frames, {} valid)",
+            t.frames, t.valid_frames
+        ),
+        format!(
+            "{:.1} / {:.1} deg",
+            t.rotation_deg.median, t.rotation_deg.p90
+        ),
+        "",
+    );
+    row(
+        &mut h,
+        "tracking: position error from depth, median / p90",
+        format!("{:.1} / {:.1} mm", t.position_mm.median, t.position_mm.p90),
+        "",
+    );
+    row(
+        &mut h,
+        "tracking: vertex RMS of the shape, median (mean shape baseline)",
+        format!(
+            "{:.2} mm ({:.2} mm)",
+            t.vertex_rms_mm.median, t.vertex_rms_mean_shape_mm.median
+        ),
+        "",
+    );
+    row(
+        &mut h,
+        "tracking: frames per second (pipeline, this machine)",
+        format!("{:.1} fps, network {:.1} ms", t.fps, t.inference_ms),
+        "9.8 fps raw, 15.98 with interpolation (GTX 1070)",
+    );
+    h.push_str("</table>");
+    h.push_str("<h2>Errors over time</h2><img src=\"errors.svg\" alt=\"errors over time\">");
+    h.push_str(
+        "<h2>Per weight and per target</h2><img src=\"weights.svg\" alt=\"per-weight errors\">",
+    );
+    h.push_str("<h2>Frames: camera (left), prediction re-rendered over it (right)</h2>");
+    for (name, fe) in frames {
+        let cap = if fe.valid {
+            format!(
+                "frame {}: rotation {:.1} deg, position {:.1} mm, weight MAE {:.3}",
+                fe.frame, fe.rotation_deg, fe.position_mm, fe.weight_mae
+            )
+        } else {
+            format!("frame {}: lost", fe.frame)
+        };
+        h.push_str(&format!(
+            "<figure><img src=\"{}\" alt=\"{}\"><figcaption>{}</figcaption></figure>",
+            esc(name),
+            esc(&cap),
+            esc(&cap)
+        ));
+    }
+    if shapes {
+        h.push_str("<h2>Blendshapes: each component at -2 s.d., mean, +2 s.d.</h2><img src=\"blendshapes.png\" alt=\"blendshapes\">");
+    }
+    h.push_str("<p>Data: <a href=\"eval.json\">eval.json</a>.</p></body></html>\n");
+    crate::fsio::write_atomic(path, h.as_bytes()).map_err(|e| io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_of_values() {
+        let s = spread((1..=10).map(|v| v as f32).collect());
+        assert_eq!(s.median, 6.0);
+        assert_eq!(s.p90, 10.0);
+        let e = spread(vec![f32::NAN]);
+        assert_eq!(e.median, 0.0);
+    }
+
+    #[test]
+    fn crop_resamples_and_pads() {
+        // 2x1 image: red, green.
+        let rgb = [255, 0, 0, 0, 255, 0];
+        let c = crop(&rgb, 2, 1, 1.0, 0.5, 1.0, 2);
+        // Top row samples y = -0.5 (outside): padded; bottom row y = 0.5: red, green.
+        assert_eq!(&c[0..3], &[40, 40, 40]);
+        assert_eq!(&c[6..9], &[255, 0, 0]);
+        assert_eq!(&c[9..12], &[0, 255, 0]);
+    }
+
+    #[test]
+    fn html_escapes_names() {
+        assert_eq!(esc("<a&\"b>"), "&lt;a&amp;&quot;b&gt;");
+    }
+}
