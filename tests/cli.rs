@@ -429,3 +429,164 @@ fn render_writes_rgb_depth_and_mask() {
     ]);
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("qx,qy,qz,qw"));
 }
+
+/// `vrprops build` on the demo sponge (tiny preset, 40 FEM samples): killed in the middle of
+/// training, rerun: the finished stages are kept, training resumes from its checkpoint, and the
+/// prop loads; a third run redoes nothing; a changed setting redoes its stage and the later ones.
+/// Then `vrprops eval` measures the prop and writes its report.
+#[cfg(feature = "train")]
+#[test]
+fn build_resumes_after_a_kill_and_eval_reports() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let mesh = dir.join("sponge.glb");
+    let out = vrprops(&["demo-object", "sponge", "-o", mesh.to_str().unwrap()]);
+    assert!(out.status.success());
+    let cfg = dir.join("build.toml");
+    std::fs::write(
+        &cfg,
+        "[simulate]\ncount = 40\n[train]\npreset = \"tiny\"\nepochs = 10\ntest_samples = 40\n",
+    )
+    .unwrap();
+    let prop = dir.join("sponge.vrprop");
+    let args = [
+        "build",
+        mesh.to_str().unwrap(),
+        "-o",
+        prop.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--progress",
+        "json",
+    ];
+    // First run: kill it once two epochs have been checkpointed.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vrprops"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut epochs = 0;
+    let mut killed = false;
+    for line in BufReader::new(child.stdout.take().unwrap()).lines() {
+        let line = line.unwrap();
+        let v: serde_json::Value = serde_json::from_str(&line).expect("a JSON progress line");
+        for k in ["stage", "fraction", "overall", "message"] {
+            assert!(v.get(k).is_some(), "{k} missing in {line}");
+        }
+        if v["stage"] == "train" && v["message"].as_str().unwrap().contains("val MSE/param") {
+            epochs += 1;
+            if epochs == 2 {
+                child.kill().unwrap();
+                killed = true;
+                break;
+            }
+        }
+    }
+    let _ = child.wait();
+    assert!(killed, "training reached its second epoch");
+    assert!(
+        !prop.join("prop.json").exists(),
+        "no prop from a killed build"
+    );
+    // Second run: resumes.
+    let o = vrprops(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let said = |stage: &str, msg: &str| {
+        lines
+            .iter()
+            .any(|v| v["stage"] == stage && v["message"].as_str().unwrap().contains(msg))
+    };
+    for s in ["import", "simulate", "align", "blendshapes"] {
+        assert!(said(s, "up to date"), "{s} was redone");
+    }
+    assert!(said("train", "resuming from the last checkpoint"));
+    assert!(!said("train", "epoch 1:"), "epoch 1 was redone");
+    let train: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("sponge.build/train/train.json")).unwrap())
+            .unwrap();
+    assert_eq!(train["history"].as_array().unwrap().len(), 10);
+    let p = vrprops::prop::load(&prop).expect("the resumed build's prop loads");
+    assert_eq!(p.manifest.name, "sponge");
+    assert!(!p.manifest.blendshapes.is_empty());
+    // Third run: nothing to do.
+    let o = vrprops(&args);
+    assert!(o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("train (kept)") && stderr.contains("package (kept)"),
+        "{stderr}"
+    );
+    // A changed PCA setting redoes blendshapes and everything after, not the FEM.
+    std::fs::write(
+        &cfg,
+        "[simulate]\ncount = 40\n[blendshapes]\nvariance = 0.8\n[train]\npreset = \"tiny\"\nepochs = 1\ntest_samples = 40\n",
+    )
+    .unwrap();
+    let o = vrprops(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("simulate (kept)")
+            && !stderr.contains("blendshapes (kept)")
+            && !stderr.contains("train (kept)"),
+        "{stderr}"
+    );
+    // eval: JSON plus plots, and the HTML report with images.
+    let rep = dir.join("report");
+    let o = vrprops(&[
+        "eval",
+        prop.to_str().unwrap(),
+        "--count",
+        "30",
+        "--seed",
+        "9",
+        "--images",
+        "2",
+        "-o",
+        rep.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(rep.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(e["test"]["samples"], 30);
+    assert_eq!(e["tracking"]["frames"], 30);
+    assert!(e["test"]["mse_per_param"].as_f64().unwrap() > 0.0);
+    assert!(e["tracking"]["position_mm"]["median"].as_f64().unwrap() < 100.0);
+    for f in [
+        "errors.svg",
+        "weights.svg",
+        "frame_0.png",
+        "frame_1.png",
+        "blendshapes.png",
+        "report.html",
+    ] {
+        assert!(rep.join(f).exists(), "{f} missing");
+    }
+    let svg = std::fs::read_to_string(rep.join("errors.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("rotation error"));
+    let html = std::fs::read_to_string(rep.join("report.html")).unwrap();
+    assert!(html.contains("frame_1.png") && html.contains("MSE per standardised parameter"));
+    // Errors name what to fix.
+    let o = vrprops(&[
+        "build",
+        mesh.to_str().unwrap(),
+        "-o",
+        dir.join("x").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("NAME.vrprop"));
+    let o = vrprops(&["build", "--print-config"]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("young_pa") && text.contains("[train]"),
+        "{text}"
+    );
+}

@@ -539,7 +539,7 @@ fn plot_errors(r: &EvalReport, path: &Path) -> Result<(), ReportError> {
             let mut chart = ChartBuilder::on(area)
                 .caption(label, ("sans-serif", 16))
                 .margin(8)
-                .x_label_area_size(24)
+                .x_label_area_size(36)
                 .y_label_area_size(48)
                 .build_cartesian_2d(0f32..n, 0f32..top)
                 .map_err(|x| e(&x))?;
@@ -574,7 +574,7 @@ fn plot_weights(r: &EvalReport, names: &[String], path: &Path) -> Result<(), Rep
             let mut chart = ChartBuilder::on(area)
                 .caption(title, ("sans-serif", 16))
                 .margin(8)
-                .x_label_area_size(24)
+                .x_label_area_size(36)
                 .y_label_area_size(48)
                 .build_cartesian_2d(0f32..values.len().max(1) as f32, 0f32..top)
                 .map_err(|x| e(&x))?;

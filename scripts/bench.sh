@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Every benchmark in one rerunnable command (release builds, all cores), stage by stage:
+#   FEM samples/s (scripts/bench-simulate.sh), PCA time and memory at the paper's scale
+#   (scripts/bench-blendshapes.sh, 7,000 samples of Bob; BENCH_PCA_COUNT to change), renderer
+#   fps (bench_render), render + preprocess images/s (bench_dataset), training images/s and
+#   predictor latency (bench_train, with --features train; BENCH_PAPER_STEPS=0 skips the paper
+#   network's training steps), tracker latency and fps (bench_track), and `vrprops eval` on
+#   the test prop. Output: target/bench/*.txt and target/bench/summary.md, the body of
+#   docs/performance.md. Takes about 20 minutes on 2 cores.
+# Usage: bash scripts/bench.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export PATH="$HOME/.cargo/bin:$PATH"
+out=target/bench
+mkdir -p "$out"
+cargo build --release --locked --features train --bin vrprops --examples
+run() { # name command...
+    local name=$1; shift
+    echo "bench: $name" >&2
+    "$@" > "$out/$name.txt" 2>&1 || { cat "$out/$name.txt"; exit 1; }
+}
+run simulate bash scripts/bench-simulate.sh "$out/simulate"
+run blendshapes bash scripts/bench-blendshapes.sh "$out/blendshapes" "${BENCH_PCA_COUNT:-7000}"
+run render target/release/examples/bench_render
+run dataset target/release/examples/bench_dataset
+BENCH_PAPER_STEPS="${BENCH_PAPER_STEPS:-0}" run train target/release/examples/bench_train
+run track target/release/examples/bench_track
+run eval target/release/vrprops eval tests/data/sponge.vrprop --count 300 --seed 7 -o "$out/eval"
+{
+    echo "Machine: $(nproc) CPU threads, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(date -u +%Y-%m-%d)"
+    for f in simulate blendshapes render dataset train track eval; do
+        echo
+        echo "### $f"
+        echo
+        echo '```'
+        grep -v '^bench:' "$out/$f.txt" | tail -40
+        echo '```'
+    done
+} > "$out/summary.md"
+echo "bench: wrote $out/summary.md" >&2
