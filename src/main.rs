@@ -473,8 +473,9 @@ struct DemoArgs {
     /// Output folder (the prop, its work folder, report.html).
     #[arg(short, long, default_value = "demo")]
     output: PathBuf,
-    /// Training time limit, minutes (the whole demo stays within 15 minutes on 2 cores).
-    #[arg(long, default_value_t = 7.0)]
+    /// Training time limit, minutes: with the release build of a fresh clone (about 9 minutes
+    /// on 2 cores) the whole demo stays within 15 minutes.
+    #[arg(long, default_value_t = 5.0)]
     minutes: f64,
     /// Frames of the tracked sequence.
     #[arg(long, default_value_t = 300)]

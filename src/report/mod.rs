@@ -755,10 +755,10 @@ mod tests {
         // 2x1 image: red, green.
         let rgb = [255, 0, 0, 0, 255, 0];
         let c = crop(&rgb, 2, 1, 1.0, 0.5, 1.0, 2);
-        // Top row samples y = -0.5 (outside): padded; bottom row y = 0.5: red, green.
-        assert_eq!(&c[0..3], &[40, 40, 40]);
-        assert_eq!(&c[6..9], &[255, 0, 0]);
-        assert_eq!(&c[9..12], &[0, 255, 0]);
+        // Top row samples y = 0 (inside): red, green; bottom row y = 1 (outside): padded.
+        assert_eq!(&c[0..3], &[255, 0, 0]);
+        assert_eq!(&c[3..6], &[0, 255, 0]);
+        assert_eq!(&c[6..9], &[40, 40, 40]);
     }
 
     #[test]
