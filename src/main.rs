@@ -474,8 +474,8 @@ struct DemoArgs {
     #[arg(short, long, default_value = "demo")]
     output: PathBuf,
     /// Training time limit, minutes: with the release build of a fresh clone (about 9 minutes
-    /// on 2 cores) the whole demo stays within 15 minutes.
-    #[arg(long, default_value_t = 5.0)]
+    /// on 2 cores) `scripts/demo.sh` stays within 15 minutes (measured: 14.4 with 5 minutes).
+    #[arg(long, default_value_t = 4.0)]
     minutes: f64,
     /// Frames of the tracked sequence.
     #[arg(long, default_value_t = 300)]
