@@ -246,12 +246,21 @@ pub unsafe extern "C" fn vrp_prop_load(
 /// it concurrently or afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn vrp_prop_free(prop: *mut VrpProp) {
-    if prop.is_null() {
+    // SAFETY: NULL or a live handle from `Box::into_raw`, by the caller's contract.
+    unsafe { free_boxed(prop) }
+}
+
+/// Drops a handle made by `Box::into_raw` (NULL: nothing), never unwinding into C.
+///
+/// # Safety
+/// `p` must be NULL or come from `Box::into_raw` and not be used afterwards.
+unsafe fn free_boxed<T>(p: *mut T) {
+    if p.is_null() {
         return;
     }
-    let prop = AssertUnwindSafe(prop);
-    // SAFETY: a live handle from `Box::into_raw`, by the caller's contract.
-    let _ = std::panic::catch_unwind(move || drop(unsafe { Box::from_raw(*prop) }));
+    let p = AssertUnwindSafe(p);
+    // SAFETY: by this function's contract. Dropping a tracker joins its threads.
+    let _ = std::panic::catch_unwind(move || drop(unsafe { Box::from_raw(*p) }));
 }
 
 /// Number of blend weights (blendshapes `pc1+`, `pc1-`, ...) of the prop: twice the shape
@@ -780,10 +789,6 @@ pub unsafe extern "C" fn vrp_tracker_ground_truth(
 /// or afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn vrp_tracker_free(tracker: *mut VrpTracker) {
-    if tracker.is_null() {
-        return;
-    }
-    let t = AssertUnwindSafe(tracker);
-    // SAFETY: a live handle from `Box::into_raw`, by contract. Dropping joins the threads.
-    let _ = std::panic::catch_unwind(move || drop(unsafe { Box::from_raw(*t) }));
+    // SAFETY: NULL or a live handle from `Box::into_raw`, by the caller's contract.
+    unsafe { free_boxed(tracker) }
 }
