@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
-use vrprops::align::{align_set, icp, Cloud, IcpOptions, Reference};
+use vrprops::align::{align_set, icp, icp_set, Cloud, IcpOptions, Reference};
 use vrprops::blendshape::{fit, model_mesh, validate_rig, PcaOptions};
 use vrprops::fem::batch::{mesh_hash, RandomConfig};
 use vrprops::fem::random::Intensity;
@@ -672,12 +672,8 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
             )?;
             let g = vrprops::dataset::Generator::new(&mesh, &dc, a.seed)?;
             if a.test_samples > 0 {
-                // The same palette, another seed: samples the network never saw.
-                dc.palette = Some(g.palette().clone());
-                test_gen = Some(vrprops::dataset::Generator::new(
-                    &mesh,
-                    &dc,
-                    a.seed.wrapping_add(1_000_003),
+                test_gen = Some(vrprops::track::eval::test_generator(
+                    &mesh, &dc, &g, a.seed,
                 )?);
             }
             Data::Online(std::sync::Arc::new(g))
@@ -748,20 +744,13 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         report.stopped
     );
     if let Some(g) = test_gen {
-        let mut p = vrprops::track::Predictor::load(
-            &a.output.join("model.onnx"),
-            &vrprops::track::PredictorOptions { threads: 2 },
-        )?;
-        let m = vrprops::track::eval::evaluate(&mut p, &report.layout, &g, a.test_samples)
+        let m = vrprops::track::eval::measure_run(&a.output, &report.layout, &g, a.test_samples)
             .map_err(|e| anyhow::anyhow!("test set: {e}"))?;
         eprintln!(
             "test set ({} fresh samples, seed {}, ONNX Runtime): MSE per standardised parameter {:.4}, rotation median {:.2} deg (p90 {:.2}), mean weight MAE {:.4}, {:.2} ms per prediction",
             m.samples, m.seed, m.mse_per_param, m.rotation_median_deg, m.rotation_p90_deg,
             mean_or_zero(&m.weight_mae), m.predict_ms
         );
-        let path = a.output.join("test.json");
-        vrprops::fsio::write_atomic(&path, serde_json::to_string_pretty(&m)?.as_bytes())
-            .with_context(|| format!("writing {}", path.display()))?;
         println!("{}", serde_json::to_string(&m)?);
     }
     Ok(())
@@ -1071,15 +1060,7 @@ fn run(cli: Cli) -> Result<()> {
                                 Reference::Rest => Cloud::from_mesh(&m),
                                 Reference::First => Cloud { points: a.data[..3 * v].chunks_exact(3).map(|c| nalgebra::Vector3::new(c[0] as f64, c[1] as f64, c[2] as f64)).collect(), colours: m.position_colours().unwrap_or_default() },
                             };
-                            let mut out = Vec::with_capacity(a.data.len());
-                            let mut rms = Vec::new();
-                            for k in 0..a.shape[0] {
-                                let cloud = Cloud { points: a.data[k * 3 * v..(k + 1) * 3 * v].chunks_exact(3).map(|c| nalgebra::Vector3::new(c[0] as f64, c[1] as f64, c[2] as f64)).collect(), colours: reference_cloud.colours.clone() };
-                                let res = icp(&cloud, &reference_cloud, &icp_opts(m_))?;
-                                out.extend(cloud.points.iter().flat_map(|p| { let q = res.transform.apply(p); [q.x as f32, q.y as f32, q.z as f32] }));
-                                rms.push(res.rms);
-                            }
-                            (out, rms)
+                            icp_set(&a.data, v, &reference_cloud, &icp_opts(m_), &mut |_, _| {})?
                         }
                     };
                     vrprops::npy::write(&output, &a.shape, &aligned)?;
@@ -1520,15 +1501,12 @@ fn build_progress(
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let b = bar.clone();
-    let mut last_stage = "";
     let f = move |e: &vrprops::build::BuildEvent| {
         b.set_position((e.overall * 1000.0) as u64);
         b.set_prefix(e.stage);
         b.set_message(e.message.clone());
         if mode == Progress::Json {
             println!("{}", serde_json::to_string(e).unwrap_or_default());
-        } else if mode == Progress::Bar && e.stage != last_stage {
-            last_stage = e.stage;
         }
         if mode == Progress::Bar && (e.message.starts_with("done") || e.message == "up to date") {
             b.suspend(|| eprintln!("{}: {}", e.stage, e.message));
@@ -1779,24 +1757,8 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
         lat.push(st.latency);
         predicted += usize::from(st.predicted);
         if let (Some(gt), true) = (tracker.ground_truth(st.frame), st.valid) {
-            let q = vrprops::math::Quat::from_quaternion(nalgebra::Quaternion::new(
-                st.rotation[3],
-                st.rotation[0],
-                st.rotation[1],
-                st.rotation[2],
-            ));
-            let re = q.angle_to(&gt.rotation).to_degrees();
-            let pe = vrprops::track::tracker::distance(&st.position, &gt.translation);
-            let we = if gt.weights.is_empty() {
-                0.0
-            } else {
-                gt.weights
-                    .iter()
-                    .zip(&st.weights)
-                    .map(|(a, b)| (a - b).abs())
-                    .sum::<f32>()
-                    / gt.weights.len() as f32
-            };
+            let e = vrprops::track::tracker::truth_errors(st, &gt);
+            let (re, pe, we) = (e.rotation_deg, e.position_m, e.weight_mae);
             rot_err.push(re);
             pos_err.push(pe);
             w_err.push(we);

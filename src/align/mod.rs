@@ -366,6 +366,47 @@ pub enum Reference {
     First,
 }
 
+/// Aligns every sample of `set` (`[K, V, 3]` flattened, metres) to the `reference` cloud with
+/// ICP (ICP-colour when `opt.beta > 0`; each sample carries the reference's colours, as FEM
+/// samples share the mesh's vertex colours), without using the shared vertex order. Returns the
+/// aligned set and each sample's RMS after alignment; `progress(done, total)` after each sample.
+pub fn icp_set(
+    set: &[f32],
+    v: usize,
+    reference: &Cloud,
+    opt: &IcpOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(Vec<f32>, Vec<f64>), AlignError> {
+    if v == 0 || set.is_empty() || set.len() % (3 * v) != 0 {
+        return Err(AlignError::Invalid(format!(
+            "a set of {} values does not hold samples of {v} vertices",
+            set.len()
+        )));
+    }
+    let k = set.len() / (3 * v);
+    let mut out = Vec::new();
+    out.try_reserve_exact(set.len())
+        .map_err(|e| AlignError::Invalid(format!("{} aligned values: {e}", set.len())))?;
+    let mut rms = Vec::with_capacity(k);
+    for (i, sample) in set.chunks_exact(3 * v).enumerate() {
+        let cloud = Cloud {
+            points: sample
+                .chunks_exact(3)
+                .map(|c| V3::new(f64::from(c[0]), f64::from(c[1]), f64::from(c[2])))
+                .collect(),
+            colours: reference.colours.clone(),
+        };
+        let r = icp(&cloud, reference, opt)?;
+        out.extend(cloud.points.iter().flat_map(|p| {
+            let q = r.transform.apply(p);
+            [q.x as f32, q.y as f32, q.z as f32]
+        }));
+        rms.push(r.rms);
+        progress(i + 1, k);
+    }
+    Ok((out, rms))
+}
+
 /// Aligns every sample of `set` (`[K, V, 3]` flattened, metres) to the reference with Kabsch on
 /// the shared vertex order (exact for FEM samples: same vertices, no correspondences to find).
 /// Returns the aligned set and each sample's RMS distance to the reference after alignment.
@@ -443,5 +484,47 @@ mod set_tests {
             .collect();
         let (out, rms) = align_set(&one, 3, &rest, Reference::Rest).unwrap();
         assert!(rms[0] < 1e-6 && (out[0] - 0.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn icp_set_undoes_a_rotation_of_each_sample_without_correspondence() {
+        // A 6x5x4 grid of points; each sample is the grid turned by 8 degrees and shifted, with
+        // its points shuffled so that vertex order carries nothing.
+        let mut pts = Vec::new();
+        for i in 0..6 {
+            for j in 0..5 {
+                for k in 0..4 {
+                    pts.push(V3::new(0.01 * i as f64, 0.012 * j as f64, 0.009 * k as f64));
+                }
+            }
+        }
+        let reference = Cloud {
+            points: pts.clone(),
+            colours: Vec::new(),
+        };
+        let r = nalgebra::Rotation3::from_euler_angles(0.0, 0.0, 8f64.to_radians());
+        let mut set = Vec::new();
+        for s in 0..2 {
+            let mut moved: Vec<V3> = pts
+                .iter()
+                .map(|p| r * p + V3::new(0.002 * s as f64, 0.001, 0.0))
+                .collect();
+            moved.reverse();
+            set.extend(
+                moved
+                    .iter()
+                    .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]),
+            );
+        }
+        let opt = IcpOptions {
+            beta: 0.0,
+            ..IcpOptions::default()
+        };
+        let mut calls = 0;
+        let (out, rms) =
+            icp_set(&set, pts.len(), &reference, &opt, &mut |_, _| calls += 1).unwrap();
+        assert_eq!((out.len(), rms.len(), calls), (set.len(), 2, 2));
+        assert!(rms.iter().all(|r| *r < 1e-4), "{rms:?}");
+        assert!(icp_set(&set[..7], pts.len(), &reference, &opt, &mut |_, _| {}).is_err());
     }
 }

@@ -26,7 +26,7 @@ use crate::blendshape::{fit, model_mesh, PcaOptions};
 use crate::dataset::DatasetConfig;
 use crate::fem::batch::{mesh_hash, run_random, RandomConfig};
 use crate::fem::random::Intensity;
-use crate::mesh::{self, ImportOptions, Mesh};
+use crate::mesh::{self, ImportOptions};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
@@ -477,7 +477,7 @@ pub fn prop_name(req: &BuildRequest) -> String {
 }
 
 #[cfg(feature = "train")]
-fn load_mesh(path: &Path) -> Result<Mesh, BuildError> {
+fn load_mesh(path: &Path) -> Result<mesh::Mesh, BuildError> {
     mesh::load(path, &ImportOptions::default())
         .map(|i| i.mesh)
         .map_err(|e| stage_err("import")(&e))
@@ -636,9 +636,23 @@ pub fn build(
             let (aligned, rms) = match cfg.align.method {
                 AlignMethod::Kabsch => align_set(&a.data, v, &rest, Reference::Rest)
                     .map_err(|e| stage_err("align")(&e))?,
-                AlignMethod::IcpColour => icp_colour_set(&m, &a.data, v, &cfg.align, &mut |f| {
-                    ctx.report("align", f, None, String::new())
-                })?,
+                AlignMethod::IcpColour => {
+                    let opts = crate::align::IcpOptions {
+                        alpha: cfg.align.alpha,
+                        beta: cfg.align.beta,
+                        ..crate::align::IcpOptions::default()
+                    };
+                    crate::align::icp_set(
+                        &a.data,
+                        v,
+                        &crate::align::Cloud::from_mesh(&m),
+                        &opts,
+                        &mut |d, t| {
+                            ctx.report("align", d as f64 / t as f64, None, format!("{d}/{t}"))
+                        },
+                    )
+                    .map_err(|e| stage_err("align")(&e))?
+                }
             };
             crate::npy::write(&aligned_path, &a.shape, &aligned)
                 .map_err(|e| stage_err("align")(&e))?;
@@ -725,45 +739,6 @@ pub fn build(
     Ok(report)
 }
 
-/// ICP-colour alignment of every sample to the rest mesh (no correspondence used).
-fn icp_colour_set(
-    m: &Mesh,
-    data: &[f32],
-    v: usize,
-    a: &AlignSection,
-    progress: &mut dyn FnMut(f64),
-) -> Result<(Vec<f32>, Vec<f64>), BuildError> {
-    use crate::align::{icp, Cloud, IcpOptions};
-    let reference = Cloud::from_mesh(m);
-    let k = data.len() / (3 * v).max(1);
-    let opts = IcpOptions {
-        alpha: a.alpha,
-        beta: a.beta,
-        ..IcpOptions::default()
-    };
-    let mut out = Vec::new();
-    out.try_reserve_exact(data.len())
-        .map_err(|e| BuildError::Invalid(format!("{} aligned values: {e}", data.len())))?;
-    let mut rms = Vec::with_capacity(k);
-    for i in 0..k {
-        let cloud = Cloud {
-            points: data[i * 3 * v..(i + 1) * 3 * v]
-                .chunks_exact(3)
-                .map(|c| nalgebra::Vector3::new(c[0] as f64, c[1] as f64, c[2] as f64))
-                .collect(),
-            colours: reference.colours.clone(),
-        };
-        let r = icp(&cloud, &reference, &opts).map_err(|e| stage_err("align")(&e))?;
-        out.extend(cloud.points.iter().flat_map(|p| {
-            let q = r.transform.apply(p);
-            [q.x as f32, q.y as f32, q.z as f32]
-        }));
-        rms.push(r.rms);
-        progress((i + 1) as f64 / k as f64);
-    }
-    Ok((out, rms))
-}
-
 #[cfg(not(feature = "train"))]
 fn train_stage(
     _ctx: &mut Ctx,
@@ -827,11 +802,8 @@ fn train_stage(
             crate::fsio::write_atomic(&started, &stamp).map_err(|e| io(&started, e))?;
             let m = load_mesh(model)?;
             let g = crate::dataset::Generator::new(&m, &dc_final, cfg.seed).map_err(|e| err(&e))?;
-            let mut test_dc = dc_final.clone();
-            test_dc.palette = Some(g.palette().clone());
-            let test_gen =
-                crate::dataset::Generator::new(&m, &test_dc, cfg.seed.wrapping_add(1_000_003))
-                    .map_err(|e| err(&e))?;
+            let test_gen = crate::track::eval::test_generator(&m, &dc_final, &g, cfg.seed)
+                .map_err(|e| err(&e))?;
             if resume {
                 ctx.report(
                     "train",
@@ -901,21 +873,13 @@ fn train_stage(
                     None,
                     "measuring the model on fresh samples".into(),
                 );
-                let mut p = crate::track::Predictor::load(
-                    &dir.join("model.onnx"),
-                    &crate::track::PredictorOptions { threads: 2 },
-                )
-                .map_err(|e| err(&e))?;
-                let tm = crate::track::eval::evaluate(
-                    &mut p,
+                let tm = crate::track::eval::measure_run(
+                    dir,
                     &report.layout,
                     &test_gen,
                     cfg.train.test_samples,
                 )
                 .map_err(|e| err(&e))?;
-                let tp = dir.join("test.json");
-                let bytes = serde_json::to_vec_pretty(&tm).map_err(|e| io(&tp, e))?;
-                crate::fsio::write_atomic(&tp, &bytes).map_err(|e| io(&tp, e))?;
                 summary["test"] = serde_json::to_value(&tm).unwrap_or_default();
             }
             Ok(summary)

@@ -264,24 +264,14 @@ pub fn evaluate(
         }
         let gt = source.state(frame.number);
         let fe = if st.valid {
-            let w_mae = if n == 0 {
-                0.0
-            } else {
-                gt.weights
-                    .iter()
-                    .zip(&st.weights)
-                    .map(|(a, b)| (a - b).abs())
-                    .sum::<f32>()
-                    / n as f32
-            };
+            let e = crate::track::tracker::truth_errors(&st, &gt);
             mean_shape.push(vertex_rms(&prop.mesh, &zero, &gt.weights)?);
             FrameError {
                 frame: frame.number,
                 valid: true,
-                rotation_deg: quat(&st.rotation).angle_to(&gt.rotation).to_degrees(),
-                position_mm: 1000.0
-                    * crate::track::tracker::distance(&st.position, &gt.translation),
-                weight_mae: w_mae,
+                rotation_deg: e.rotation_deg,
+                position_mm: 1000.0 * e.position_m,
+                weight_mae: e.weight_mae,
                 vertex_rms_mm: vertex_rms(&prop.mesh, &st.weights, &gt.weights)?,
             }
         } else {

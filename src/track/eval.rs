@@ -30,6 +30,43 @@ pub struct TestMetrics {
     pub predict_ms: f64,
 }
 
+/// Seed offset of the test set made after online training: the network trains on samples of
+/// `seed`, and is measured on samples of `seed + TEST_SEED_OFFSET` with the same palette.
+pub const TEST_SEED_OFFSET: u64 = 1_000_003;
+
+/// The test-set generator of an online training run: the training generator's model settings
+/// and palette, and the seed `seed + TEST_SEED_OFFSET` (samples the network never saw).
+pub fn test_generator(
+    mesh: &crate::mesh::Mesh,
+    dc: &crate::dataset::DatasetConfig,
+    train: &Generator,
+    seed: u64,
+) -> Result<Generator, crate::dataset::DatasetError> {
+    let mut dc = dc.clone();
+    dc.palette = Some(train.palette().clone());
+    Generator::new(mesh, &dc, seed.wrapping_add(TEST_SEED_OFFSET))
+}
+
+/// Measures a training run's exported `run/model.onnx` through ONNX Runtime (2 threads) on `n`
+/// samples of `g` and writes the metrics to `run/test.json` (atomically).
+pub fn measure_run(
+    run: &std::path::Path,
+    layout: &ParamLayout,
+    g: &Generator,
+    n: usize,
+) -> Result<TestMetrics, String> {
+    let mut p = Predictor::load(
+        &run.join("model.onnx"),
+        &super::predict::PredictorOptions { threads: 2 },
+    )
+    .map_err(|e| e.to_string())?;
+    let m = evaluate(&mut p, layout, g, n)?;
+    let path = run.join("test.json");
+    let bytes = serde_json::to_vec_pretty(&m).map_err(|e| e.to_string())?;
+    crate::fsio::write_atomic(&path, &bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(m)
+}
+
 /// The row-major rotation `r00..r22` of a dataset label row, given the label names.
 pub fn rotation_of(names: &[String], row: &[f32]) -> Result<Mat3, String> {
     let mut m = [0f32; 9];

@@ -885,3 +885,35 @@ fn inference_loop(pipeline: &mut Pipeline, sh: &Shared) {
 pub fn distance(a: &[f32; 3], b: &Vec3) -> f32 {
     (Vec3::from(*a) - b).norm()
 }
+
+/// A tracked state's errors against the truth of its frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthErrors {
+    /// Rotation geodesic error, degrees.
+    pub rotation_deg: f32,
+    /// Centroid distance, metres.
+    pub position_m: f32,
+    /// Mean absolute blend-weight error (0 for a rigid prop).
+    pub weight_mae: f32,
+}
+
+/// The errors of `st` against `gt` (for `tracker.ground_truth(st.frame)` of a synthetic source).
+pub fn truth_errors(st: &TrackState, gt: &crate::capture::GroundTruth) -> TruthErrors {
+    let [x, y, z, w] = st.rotation;
+    let q = Quat::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    let weight_mae = if gt.weights.is_empty() {
+        0.0
+    } else {
+        gt.weights
+            .iter()
+            .zip(&st.weights)
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f32>()
+            / gt.weights.len() as f32
+    };
+    TruthErrors {
+        rotation_deg: q.angle_to(&gt.rotation).to_degrees(),
+        position_m: distance(&st.position, &gt.translation),
+        weight_mae,
+    }
+}
