@@ -250,6 +250,9 @@ enum Command {
         /// Crop rule: adaptive:FACTOR (default adaptive:1.3) or fixed:PIXELS (the paper: fixed:384).
         #[arg(long, default_value = "adaptive:1.3")]
         crop: String,
+        /// How object pixels are painted: flat (the class colour, the paper) or shaded.
+        #[arg(long, value_enum, default_value = "flat")]
+        paint: PaintArg,
         /// Network input side, pixels.
         #[arg(long, default_value_t = 128)]
         size: u32,
@@ -556,6 +559,10 @@ struct TrainArgs {
     /// Override the input size.
     #[arg(long)]
     input_size: Option<usize>,
+    /// Override the head: pool (global average pool + linear, torchvision) or spatial (the last
+    /// feature map flattened into the linear layer).
+    #[arg(long, value_enum)]
+    head: Option<HeadArg>,
     /// Worker threads for training and rendering (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -646,6 +653,12 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
             bail!("--blocks takes four numbers, e.g. 2,2,2,2");
         }
         cfg.net.blocks = [b[0], b[1], b[2], b[3]];
+    }
+    if let Some(h) = a.head {
+        cfg.net.head = match h {
+            HeadArg::Pool => vrprops::train::Head::Pool,
+            HeadArg::Spatial => vrprops::train::Head::Spatial,
+        };
     }
     if let Some(w) = a.width {
         cfg.net.width = w;
@@ -843,6 +856,19 @@ enum AlignMethod {
 enum AlignReference {
     Rest,
     First,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[cfg_attr(not(feature = "train"), allow(dead_code))]
+enum HeadArg {
+    Pool,
+    Spatial,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum PaintArg {
+    Flat,
+    Shaded,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -1291,6 +1317,7 @@ fn run(cli: Cli) -> Result<()> {
             image: img_path,
             palette,
             crop,
+            paint,
             size,
             output,
             mask,
@@ -1312,6 +1339,10 @@ fn run(cli: Cli) -> Result<()> {
                 img.height(),
                 &cls,
                 rule,
+                match paint {
+                    PaintArg::Flat => vrprops::vision::Paint::Flat,
+                    PaintArg::Shaded => vrprops::vision::Paint::Shaded,
+                },
                 size,
             )?;
             save_png(

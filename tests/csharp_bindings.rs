@@ -435,3 +435,58 @@ fn package_assets_with_meta(base: &Path) -> Vec<(String, bool)> {
     walk(base, base, &mut out);
     out
 }
+
+/// `NAME = NUMBER` entries of the enum `name` in `text` (C or C#), comments skipped.
+fn enum_entries(text: &str, name: &str) -> BTreeMap<String, i64> {
+    let start = text
+        .find(&format!("enum {name}"))
+        .unwrap_or_else(|| panic!("no enum {name}"));
+    let body = &text[start..];
+    let open = body.find('{').expect("enum body") + 1;
+    let close = body[open..].find('}').expect("enum end") + open;
+    body[open..close]
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.starts_with("//") && !l.starts_with('#') && l.contains('='))
+        .map(|l| {
+            let (k, v) = l.trim_end_matches(',').split_once('=').unwrap();
+            (k.trim().to_string(), v.trim().parse().unwrap())
+        })
+        .collect()
+}
+
+#[test]
+fn csharp_status_numbers_match_the_header() {
+    let header = std::fs::read_to_string(root().join("include/vrprops.h")).unwrap();
+    let cs = std::fs::read_to_string(root().join("unity-package/Runtime/Core/VrPropsException.cs"))
+        .unwrap();
+    let c = enum_entries(&header, "VrpStatus");
+    let sharp = enum_entries(&cs, "VrPropsStatus");
+    assert!(c.len() >= 12, "header statuses: {c:?}");
+    for (name, number) in &c {
+        // VRP_STATUS_END_OF_STREAM -> EndOfStream
+        let pascal: String = name
+            .trim_start_matches("VRP_STATUS_")
+            .split('_')
+            .map(|w| {
+                let w = w.to_ascii_lowercase();
+                let mut ch = w.chars();
+                ch.next()
+                    .map(|f| f.to_ascii_uppercase().to_string() + ch.as_str())
+                    .unwrap_or_default()
+            })
+            .collect();
+        assert_eq!(
+            sharp.get(&pascal),
+            Some(number),
+            "VrPropsStatus.{pascal} must be {number} as {name} in the header"
+        );
+    }
+    // Only the C#-side statuses are extra, and they are negative.
+    for (name, number) in &sharp {
+        assert!(
+            *number < 0 || c.values().any(|v| v == number),
+            "VrPropsStatus.{name} = {number} is not a native status"
+        );
+    }
+}

@@ -242,7 +242,27 @@ fn a_wrong_prop_version_and_missing_files_are_clear_errors() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("prop.json") && e.contains("cannot read"), "{e}");
+    // A prop written before `paint` existed is flat; an unknown paint is refused.
     j["version"] = 1.into();
+    assert_eq!(
+        j.get("paint"),
+        None,
+        "the committed test prop predates `paint`"
+    );
+    std::fs::write(dir.path().join("prop.json"), j.to_string()).unwrap();
+    let old = vrprops::prop::load(dir.path()).unwrap();
+    assert_eq!(old.manifest.paint, vrprops::vision::Paint::Flat);
+    j["paint"] = "shaded".into();
+    std::fs::write(dir.path().join("prop.json"), j.to_string()).unwrap();
+    let shaded = vrprops::prop::load(dir.path()).unwrap();
+    assert_eq!(
+        shaded.dataset_config().paint,
+        vrprops::vision::Paint::Shaded
+    );
+    j["paint"] = "glossy".into();
+    std::fs::write(dir.path().join("prop.json"), j.to_string()).unwrap();
+    assert!(vrprops::prop::load(dir.path()).is_err());
+    j.as_object_mut().unwrap().remove("paint");
     j["layout"]["std"] = serde_json::json!([1.0]);
     std::fs::write(dir.path().join("prop.json"), j.to_string()).unwrap();
     assert!(vrprops::prop::load(dir.path()).is_err());

@@ -47,41 +47,7 @@ fn tiny_run_learns_exports_and_ort_agrees_with_burn() {
     assert_eq!(report.layout.len(), 1 + 6);
     assert!(out.join("model.onnx").is_file() && out.join("train.json").is_file());
 
-    // ONNX Runtime against burn on the same inputs.
-    let mut net = cfg.net.clone();
-    net.outputs = report.layout.len();
-    let best = ResNet::new(&net, &burn::tensor::Device::flex())
-        .try_load_file(out.join("checkpoint/best.bpk"))
-        .unwrap();
-    let mut x = Vec::new();
-    let mut s = vrprops::dataset::Scratch::default();
-    for i in 1000..1005 {
-        image_to_chw(&g.sample(i, &mut s).unwrap().image, 64, &mut x).unwrap();
-    }
-    let burn_out = train::predict_batches(&best, &x, 5, 64, net.outputs).unwrap();
-    match Predictor::load(&out.join("model.onnx"), &PredictorOptions { threads: 1 }) {
-        Ok(mut p) => {
-            assert_eq!((p.input_size(), p.output_count()), (64, 7));
-            let ort_out = p.predict(&x, 5).unwrap();
-            let one = p.predict(&x[..3 * 64 * 64], 1).unwrap();
-            let diff = burn_out
-                .iter()
-                .zip(&ort_out)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0f32, f32::max);
-            eprintln!("max |burn - ONNX Runtime| = {diff:e}");
-            assert!(diff < 1e-4, "{diff}");
-            assert_eq!(
-                &one[..],
-                &ort_out[..7],
-                "batch 1 equals the first of the batch"
-            );
-        }
-        Err(e) if std::env::var_os("VRPROPS_REQUIRE_TOOLS").is_none() => {
-            eprintln!("SKIPPED the ONNX Runtime comparison: {e}")
-        }
-        Err(e) => panic!("{e}"),
-    }
+    ort_agrees_with_burn(&cfg, &report, &out, &g);
     // onnx.checker full check (when the onnx Python package is there; required in CI).
     let py = format!(
         "import onnx\nm=onnx.load('{}')\nonnx.checker.check_model(m, full_check=True)\nprint([i.name for i in m.graph.input], [o.name for o in m.graph.output])",
@@ -119,6 +85,65 @@ fn tiny_run_learns_exports_and_ort_agrees_with_burn() {
     let mut other = cfg.clone();
     other.batch = 4;
     assert!(train::train(&other, Data::Online(g), &out, true, None, &mut |_| {}).is_err());
+}
+
+/// ONNX Runtime on `out/model.onnx` against burn on `out/checkpoint/best.bpk`, on five samples
+/// of `g`: max abs difference < 1e-4, and batch 1 equals the first of the batch.
+fn ort_agrees_with_burn(cfg: &TrainConfig, report: &train::TrainReport, out: &Path, g: &Generator) {
+    let mut net = cfg.net.clone();
+    net.outputs = report.layout.len();
+    let best = ResNet::new(&net, &burn::tensor::Device::flex())
+        .try_load_file(out.join("checkpoint/best.bpk"))
+        .unwrap();
+    let mut x = Vec::new();
+    let mut s = vrprops::dataset::Scratch::default();
+    for i in 1000..1005 {
+        image_to_chw(&g.sample(i, &mut s).unwrap().image, 64, &mut x).unwrap();
+    }
+    let burn_out = train::predict_batches(&best, &x, 5, 64, net.outputs).unwrap();
+    match Predictor::load(&out.join("model.onnx"), &PredictorOptions { threads: 1 }) {
+        Ok(mut p) => {
+            assert_eq!((p.input_size(), p.output_count()), (64, 7));
+            let ort_out = p.predict(&x, 5).unwrap();
+            let one = p.predict(&x[..3 * 64 * 64], 1).unwrap();
+            let diff = burn_out
+                .iter()
+                .zip(&ort_out)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            eprintln!("max |burn - ONNX Runtime| = {diff:e}");
+            assert!(diff < 1e-4, "{diff}");
+            assert_eq!(
+                &one[..],
+                &ort_out[..7],
+                "batch 1 equals the first of the batch"
+            );
+        }
+        Err(e) if std::env::var_os("VRPROPS_REQUIRE_TOOLS").is_none() => {
+            eprintln!("SKIPPED the ONNX Runtime comparison: {e}")
+        }
+        Err(e) => panic!("{e}"),
+    }
+}
+
+#[test]
+fn the_spatial_head_exports_and_ort_agrees_with_burn() {
+    let t = tempfile::tempdir().unwrap();
+    let out = t.path().join("run");
+    let mut cfg = TrainConfig::preset("tiny").unwrap();
+    cfg.epochs = 1;
+    cfg.net.head = train::Head::Spatial;
+    let g = tiny_generator(5);
+    let report = train::train(
+        &cfg,
+        Data::Online(g.clone()),
+        &out,
+        false,
+        None,
+        &mut |_| {},
+    )
+    .unwrap();
+    ort_agrees_with_burn(&cfg, &report, &out, &g);
 }
 
 /// A safetensors file with torchvision's key names for a width-8 `[1, 1, 1, 1]` ResNet.
@@ -182,6 +207,7 @@ fn imagenet_style_weights_initialise_the_network() {
         width: 8,
         input_size: 64,
         outputs: 7,
+        head: train::Head::Pool,
     };
     let dev = burn::tensor::Device::flex();
     let fresh = ResNet::new(&net, &dev);

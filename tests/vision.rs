@@ -8,7 +8,7 @@ use vrprops::mesh::demo::DemoObject;
 use vrprops::render::{render, Frame, Pose, RenderOptions};
 use vrprops::vision::{
     calibrate_from_frame, calibrate_from_mesh, preprocess, segment, CalibrateOptions, Classifier,
-    CropRule, Palette,
+    CropRule, Paint, Palette,
 };
 
 mod common;
@@ -117,7 +117,16 @@ fn segmentation_matches_the_rendered_mask_under_noise_blur_cast_and_light() {
             };
             let f = render(&mesh, None, &pose, &k, light).unwrap();
             let rgb = degrade(&f);
-            let p = preprocess(&rgb, f.width, f.height, cls, CropRule::Fixed(384), 128).unwrap();
+            let p = preprocess(
+                &rgb,
+                f.width,
+                f.height,
+                cls,
+                CropRule::Fixed(384),
+                Paint::Flat,
+                128,
+            )
+            .unwrap();
             let ours = segment(&rgb, cls);
             let iou = iou(&ours, &f.mask);
             let c = f.mask_centroid().unwrap();
@@ -181,6 +190,7 @@ fn adaptive_crop_keeps_the_apparent_size() {
             f.height,
             &palette,
             CropRule::Adaptive(1.2),
+            Paint::Flat,
             96,
         )
         .unwrap();
@@ -190,6 +200,7 @@ fn adaptive_crop_keeps_the_apparent_size() {
             f.height,
             &palette,
             CropRule::Fixed(384),
+            Paint::Flat,
             96,
         )
         .unwrap();
@@ -208,5 +219,80 @@ fn adaptive_crop_keeps_the_apparent_size() {
     assert!(
         near.3 > 1.8 * far.3,
         "the crop side (scale label) follows the distance"
+    );
+}
+
+/// Intensity (sum of channels) statistics of the painted pixels of one paint colour's class in
+/// a crop: `(count, mean, s.d.)`, the class picked as the one the flat crop paints at `mid`.
+fn class_intensity(flat: &[u8], shaded: &[u8], mid: usize) -> (usize, f64, f64) {
+    let paint = &flat[mid..mid + 3];
+    let v: Vec<f64> = flat
+        .chunks_exact(3)
+        .zip(shaded.chunks_exact(3))
+        .filter(|(f, _)| *f == paint)
+        .map(|(_, s)| s.iter().map(|&c| f64::from(c)).sum())
+        .collect();
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    (v.len(), mean, var.sqrt())
+}
+
+#[test]
+fn shaded_paint_shows_a_bend_that_flat_paint_hides() {
+    let k = Intrinsics::d435_colour();
+    let cls = Classifier::new(&Palette::demo()).unwrap();
+    let mesh = DemoObject::Sponge.mesh();
+    // Bent like a bar: z += c x^2 (metres), so the +z face curves away from the camera.
+    let half = mesh
+        .positions
+        .iter()
+        .map(|p| p.x.abs())
+        .fold(0f32, f32::max);
+    let bent: Vec<Vec3> = mesh
+        .positions
+        .iter()
+        .map(|p| Vec3::new(p.x, p.y, p.z + 0.6 * (p.x / half).powi(2) * 0.02))
+        .collect();
+    // The -z face (blue) towards the camera, seen from 0.45 m, lit from the upper left.
+    let pose = Pose {
+        rotation: Quat::from_euler_angles(std::f32::consts::PI, 0.0, 0.0),
+        translation: Vec3::new(0.0, 0.0, 0.45),
+    };
+    let light = RenderOptions {
+        light: Vec3::new(-0.4, -0.3, -1.0),
+        ..RenderOptions::default()
+    };
+    let mut spread = Vec::new();
+    for positions in [None, Some(&bent)] {
+        let f = render(&mesh, positions.map(|p| p.as_slice()), &pose, &k, &light).unwrap();
+        let rule = CropRule::Adaptive(1.3);
+        let flat = preprocess(&f.rgb, f.width, f.height, &cls, rule, Paint::Flat, 128).unwrap();
+        let shaded = preprocess(&f.rgb, f.width, f.height, &cls, rule, Paint::Shaded, 128).unwrap();
+        // The same mask, and nothing painted black.
+        for (a, b) in flat.image.chunks_exact(3).zip(shaded.image.chunks_exact(3)) {
+            assert_eq!(a == [0, 0, 0], b == [0, 0, 0]);
+        }
+        let mid = 3 * (64 * 128 + 64);
+        let (n, mean, sd) = class_intensity(&flat.image, &shaded.image, mid);
+        let (_, _, flat_sd) = class_intensity(&flat.image, &flat.image, mid);
+        eprintln!(
+            "bent {}: {n} pixels of the facing class, shaded intensity {mean:.1} +- {sd:.2}",
+            positions.is_some()
+        );
+        assert!(n > 3000, "{n} pixels");
+        assert_eq!(flat_sd, 0.0, "flat paint is one colour per class");
+        spread.push(sd);
+    }
+    assert!(
+        spread[0] < 3.0,
+        "a flat face is evenly shaded: s.d. {}",
+        spread[0]
+    );
+    assert!(
+        spread[1] > 4.0 * spread[0].max(1.0),
+        "the bend shows in the shading: s.d. {} (flat face {})",
+        spread[1],
+        spread[0]
     );
 }

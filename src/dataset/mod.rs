@@ -37,7 +37,7 @@ use crate::math::{Quat, Vec3};
 use crate::mesh::Mesh;
 use crate::render::{self, Frame, Pose, RenderOptions};
 use crate::rng::Rng;
-use crate::vision::{self, Classifier, CropRule, Palette};
+use crate::vision::{self, Classifier, CropRule, Paint, Palette};
 use serde::{Deserialize, Serialize};
 
 /// Errors of dataset generation.
@@ -102,6 +102,9 @@ pub struct DatasetConfig {
     pub input_size: u32,
     /// Crop rule (default adaptive, 1.3 x the mask's larger extent).
     pub crop: CropRule,
+    /// How object pixels are painted (default `flat`, the paper's flattening; `shaded` keeps
+    /// the shading).
+    pub paint: Paint,
     /// Nearest depth of the object's centroid, metres (default 0.3).
     pub near: f32,
     /// Farthest depth, metres (default 0.8).
@@ -131,6 +134,7 @@ impl Default for DatasetConfig {
         DatasetConfig {
             input_size: 128,
             crop: CropRule::Adaptive(1.3),
+            paint: Paint::Flat,
             near: 0.3,
             far: 0.8,
             margin_px: 8.0,
@@ -500,6 +504,7 @@ impl Generator {
                 frame.height,
                 &self.classifier,
                 self.config.crop,
+                self.config.paint,
                 self.config.input_size,
             ) {
                 Ok(p) => p,

@@ -12,7 +12,7 @@ use crate::dataset::{DatasetConfig, DatasetError, Generator, Scratch};
 use crate::mesh::{self, Mesh};
 use crate::track::predict::{IMAGE_MEAN, IMAGE_STD};
 use crate::track::ParamLayout;
-use crate::vision::{Classifier, CropRule, Palette};
+use crate::vision::{Classifier, CropRule, Paint, Palette};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -69,6 +69,10 @@ pub struct PropManifest {
     pub input_size: u32,
     /// The crop rule used in training (the runtime must use the same).
     pub crop: CropRule,
+    /// How object pixels were painted in training (the runtime must do the same; props written
+    /// before this field existed were flat).
+    #[serde(default)]
+    pub paint: Paint,
     /// Colour classes and thresholds of the segmentation.
     pub palette: Palette,
     /// The camera the training images were rendered with.
@@ -144,6 +148,7 @@ impl Prop {
         DatasetConfig {
             input_size: self.manifest.input_size,
             crop: self.manifest.crop,
+            paint: self.manifest.paint,
             palette: Some(self.manifest.palette.clone()),
             intrinsics: Some(self.manifest.intrinsics),
             ..Default::default()
@@ -377,6 +382,7 @@ pub fn package(
         image_std: IMAGE_STD,
         input_size,
         crop: cfg.crop,
+        paint: cfg.paint,
         palette: g.palette().clone(),
         intrinsics: *g.camera(),
         centroid_offset_m,

@@ -321,6 +321,7 @@ impl Pipeline {
             frame.height,
             &self.prop.classifier,
             m.crop,
+            m.paint,
             m.input_size,
         ) {
             Ok(p) if p.object_pixels >= self.opt.min_mask_pixels => Some(p),

@@ -14,7 +14,7 @@
 pub mod export;
 pub mod model;
 
-pub use model::{NetConfig, ResNet};
+pub use model::{Head, NetConfig, ResNet};
 
 use crate::dataset::{self, DatasetError, Generator, Scratch};
 use crate::track::{image_to_chw, params, ParamLayout, RotationFrame, RotationRepr};
@@ -133,6 +133,7 @@ impl TrainConfig {
                 width: 16,
                 input_size: 128,
                 outputs: 0,
+                head: Head::Pool,
             },
             rotation: RotationRepr::SixD,
             frame: RotationFrame::Ray,
@@ -156,6 +157,7 @@ impl TrainConfig {
                     width: 8,
                     input_size: 64,
                     outputs: 0,
+                    head: Head::Pool,
                 },
                 batch: 8,
                 epochs: 3,
@@ -171,6 +173,7 @@ impl TrainConfig {
                     width: 16,
                     input_size: 96,
                     outputs: 0,
+                    head: Head::Pool,
                 },
                 ..base
             }),
@@ -180,6 +183,7 @@ impl TrainConfig {
                     width: 64,
                     input_size: 384,
                     outputs: 0,
+                    head: Head::Pool,
                 },
                 rotation: RotationRepr::Matrix9,
                 frame: RotationFrame::Camera,

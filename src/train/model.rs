@@ -3,7 +3,9 @@
 //!
 //! Input `[N, 3, S, S]` normalised RGB (see [`crate::track::image_to_chw`]), output `[N, P]`
 //! standardised targets. Stem: 7x7 conv stride 2, batch norm, ReLU, 3x3 max pool stride 2; four
-//! stages of widths `w, 2w, 4w, 8w` (strides 1, 2, 2, 2); global average pool; linear head.
+//! stages of widths `w, 2w, 4w, 8w` (strides 1, 2, 2, 2); then the head: global average pool
+//! and a linear layer (torchvision's, [`Head::Pool`]), or the last feature map flattened into
+//! the linear layer ([`Head::Spatial`]).
 //! Parameter paths are torchvision's (`conv1`, `bn1`, `layer1.0.conv1`, ...,
 //! `layer2.0.downsample.conv` for torchvision's `downsample.0`), so ImageNet weights load with a
 //! two-rule key remapping when the width is 64.
@@ -28,6 +30,29 @@ pub struct NetConfig {
     pub input_size: usize,
     /// Outputs.
     pub outputs: usize,
+    /// How the last feature map reaches the outputs (default [`Head::Pool`]).
+    #[serde(default)]
+    pub head: Head,
+}
+
+/// The network's head.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Head {
+    /// Global average pool, then one linear layer `8w -> P` (torchvision).
+    #[default]
+    Pool,
+    /// The last feature map `[8w, m, m]` (`m` = the input side halved five times, rounding
+    /// up: 3 at 96 px) flattened into one linear layer `8w m^2 -> P`: the outputs can depend on
+    /// where in the crop a feature is (a bend at one end of the object against the other), which
+    /// the pool averages away. Costs nothing measurable in compute.
+    Spatial,
+}
+
+/// Side of the last feature map for an input of side `s`: the stem convolution, the max pool
+/// and three strided stages each halve it, rounding up.
+pub fn final_side(s: usize) -> usize {
+    (0..5).fold(s.max(1), |x, _| (x - 1) / 2 + 1)
 }
 
 impl NetConfig {
@@ -48,10 +73,22 @@ impl NetConfig {
         Ok(())
     }
 
-    /// A short name, e.g. `resnet18-w16-128`.
+    /// A short name, e.g. `resnet18-w16-128` (`-spatial` with [`Head::Spatial`]).
     pub fn name(&self) -> String {
         let depth = 2 + 2 * self.blocks.iter().sum::<usize>();
-        format!("resnet{depth}-w{}-{}", self.width, self.input_size)
+        let head = match self.head {
+            Head::Pool => "",
+            Head::Spatial => "-spatial",
+        };
+        format!("resnet{depth}-w{}-{}{head}", self.width, self.input_size)
+    }
+
+    /// Inputs of the final linear layer.
+    pub fn head_inputs(&self) -> usize {
+        match self.head {
+            Head::Pool => 8 * self.width,
+            Head::Spatial => 8 * self.width * final_side(self.input_size).pow(2),
+        }
     }
 }
 
@@ -161,11 +198,12 @@ impl ResNet {
             layer3: stage(2 * w, 4 * w, 2, cfg.blocks[2]),
             layer4: stage(4 * w, 8 * w, 2, cfg.blocks[3]),
             avgpool: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
-            fc: LinearConfig::new(8 * w, cfg.outputs).init(device),
+            fc: LinearConfig::new(cfg.head_inputs(), cfg.outputs).init(device),
         }
     }
 
-    /// `[N, 3, S, S]` to `[N, P]`.
+    /// `[N, 3, S, S]` to `[N, P]`. The head follows from the linear layer's input count: the
+    /// channel count pools, anything else is the flattened map ([`Head`]).
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
         let mut x = self
             .maxpool
@@ -179,7 +217,12 @@ impl ResNet {
         {
             x = b.forward(x);
         }
-        self.fc.forward(self.avgpool.forward(x).flatten::<2>(1, 3))
+        let channels = x.dims()[1];
+        if self.fc.weight.dims()[0] == channels {
+            self.fc.forward(self.avgpool.forward(x).flatten::<2>(1, 3))
+        } else {
+            self.fc.forward(x.flatten::<2>(1, 3))
+        }
     }
 }
 
@@ -192,5 +235,45 @@ impl ResNet {
             .into_data()
             .try_to_vec::<f32>()
             .unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_spatial_head_sees_the_whole_last_map() {
+        assert_eq!(
+            [32, 64, 96, 128, 384].map(final_side),
+            [1, 2, 3, 4, 12],
+            "the stem, the pool and three strided stages each halve the side"
+        );
+        let dev = Device::flex();
+        for head in [Head::Pool, Head::Spatial] {
+            let cfg = NetConfig {
+                blocks: [1, 1, 1, 1],
+                width: 4,
+                input_size: 96,
+                outputs: 5,
+                head,
+            };
+            assert_eq!(
+                cfg.head_inputs(),
+                if head == Head::Pool { 32 } else { 32 * 9 }
+            );
+            let net = ResNet::new(&cfg, &dev);
+            let x = Tensor::<4>::ones([2, 3, 96, 96], &dev);
+            assert_eq!(net.forward(x).dims(), [2, 5]);
+        }
+        assert!(NetConfig {
+            blocks: [1, 1, 1, 1],
+            width: 4,
+            input_size: 96,
+            outputs: 5,
+            head: Head::Spatial,
+        }
+        .name()
+        .ends_with("-spatial"));
     }
 }

@@ -38,6 +38,21 @@ pub enum CropRule {
     Adaptive(f32),
 }
 
+/// How object pixels are painted in the network input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Paint {
+    /// The class's paint colour (the paper's flattening): invariant to light and shading, so
+    /// the network sees a deformation only where it moves the outline or a colour boundary.
+    #[default]
+    Flat,
+    /// The class's paint colour scaled by the pixel's shade factor `t` (pixel = `t` x albedo,
+    /// linear light, capped at 1): still invariant to the light's colour and to the camera's
+    /// colour response within the class tolerance, but the shading across a bent or dented face
+    /// reaches the network.
+    Shaded,
+}
+
 /// The result of preprocessing one frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Preprocessed {
@@ -62,7 +77,8 @@ const EXTENT_TRIM: f64 = 0.002;
 
 /// Segments, flattens, crops and resizes an RGB8 frame of `width x height`.
 ///
-/// Output: `size x size` RGB8, object pixels painted with their class colour, the rest black;
+/// Output: `size x size` RGB8, object pixels painted with their class colour (times their
+/// shade with [`Paint::Shaded`]), the rest black;
 /// pixels of the crop outside the frame are black. Nearest-neighbour resampling keeps the class
 /// colours crisp. Errors: a buffer of the wrong length, `size` outside 1..=4096, no object pixel
 /// ([`VisionError::NotFound`]).
@@ -72,6 +88,7 @@ pub fn preprocess(
     height: u32,
     classifier: &Classifier,
     rule: CropRule,
+    paint: Paint,
     size: u32,
 ) -> Result<Preprocessed, VisionError> {
     let (w, h) = (width as usize, height as usize);
@@ -149,12 +166,18 @@ pub fn preprocess(
             continue;
         }
         let line = &codes[y as usize * w..(y as usize + 1) * w];
+        let pixels = &rgb[3 * y as usize * w..3 * (y as usize + 1) * w];
         for (o, x) in out.chunks_exact_mut(3).zip(&x_of) {
-            if let Some(&k) = x.and_then(|x| line.get(x)) {
-                if k != 0 {
-                    o.copy_from_slice(&classifier.paint(k));
-                }
+            let Some(x) = *x else { continue };
+            let Some(&k) = line.get(x) else { continue };
+            if k == 0 {
+                continue;
             }
+            let c = match (paint, pixels.get(3 * x..3 * x + 3)) {
+                (Paint::Shaded, Some(p)) => classifier.paint_shaded(k, [p[0], p[1], p[2]]),
+                _ => classifier.paint(k),
+            };
+            o.copy_from_slice(&c);
         }
     }
     Ok(Preprocessed {
@@ -210,15 +233,24 @@ mod tests {
     #[test]
     fn bad_arguments_are_errors() {
         let c = Classifier::new(&Palette::demo()).unwrap();
-        assert!(preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(4), 4).is_err());
+        assert!(preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(4), Paint::Flat, 4).is_err());
         assert!(matches!(
-            preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(4), 4),
+            preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(4), Paint::Flat, 4),
             Err(VisionError::NotFound)
         ));
-        assert!(preprocess(&[0; 11], 2, 2, &c, CropRule::Fixed(4), 4).is_err());
-        assert!(preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(0), 4).is_err());
-        assert!(preprocess(&[0; 12], 2, 2, &c, CropRule::Adaptive(f32::NAN), 4).is_err());
-        assert!(preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(4), 0).is_err());
+        assert!(preprocess(&[0; 11], 2, 2, &c, CropRule::Fixed(4), Paint::Flat, 4).is_err());
+        assert!(preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(0), Paint::Flat, 4).is_err());
+        assert!(preprocess(
+            &[0; 12],
+            2,
+            2,
+            &c,
+            CropRule::Adaptive(f32::NAN),
+            Paint::Flat,
+            4
+        )
+        .is_err());
+        assert!(preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(4), Paint::Flat, 0).is_err());
     }
 
     #[test]

@@ -330,6 +330,27 @@ impl Classifier {
         }
     }
 
+    /// The paint of code `code` scaled by the shade factor of the pixel `px` (sRGB 8-bit)
+    /// relative to the class albedo, in linear light, `t` capped to `[0.1, 1]`; never black
+    /// (black for code 0).
+    pub fn paint_shaded(&self, code: u8, px: [u8; 3]) -> [u8; 3] {
+        let Some(class) = code
+            .checked_sub(1)
+            .and_then(|k| self.palette.classes.get(k as usize))
+        else {
+            return [0, 0, 0];
+        };
+        let dec = crate::render::decode_srgb8;
+        let a = class.albedo.map(dec);
+        let p = px.map(dec);
+        let aa = dot(a, a);
+        if aa <= 0.0 {
+            return class.paint;
+        }
+        let t = (dot(p, a) / aa).clamp(0.1, 1.0);
+        visible_paint(class.paint.map(|v| crate::render::encode_srgb8(dec(v) * t)))
+    }
+
     /// The paint of code `code` (black for 0).
     #[inline]
     pub fn paint(&self, code: u8) -> [u8; 3] {
@@ -373,6 +394,30 @@ mod tests {
         }
         assert_eq!(lut.paint(0), [0, 0, 0]);
         assert_eq!(lut.paint(1), crate::mesh::demo::PALETTE[0]);
+    }
+
+    #[test]
+    fn shaded_paint_scales_the_class_paint_by_the_shade() {
+        let p = Palette::demo();
+        let lut = Classifier::new(&p).unwrap();
+        let class = &p.classes[0];
+        let code = lut.code(class.albedo);
+        assert_eq!(code, 1);
+        // Full light: the paint itself; half the light (linear): a darker paint of the same hue.
+        let full = lut.paint_shaded(code, class.albedo);
+        let half = class
+            .albedo
+            .map(|v| crate::render::encode_srgb8(0.5 * crate::render::decode_srgb8(v)));
+        let dim = lut.paint_shaded(code, half);
+        for c in 0..3 {
+            assert!((i32::from(full[c]) - i32::from(class.paint[c])).abs() <= 1);
+            let want =
+                crate::render::encode_srgb8(0.5 * crate::render::decode_srgb8(class.paint[c]));
+            assert!((i32::from(dim[c]) - i32::from(want)).abs() <= 2, "{dim:?}");
+        }
+        assert_eq!(lut.paint_shaded(0, class.albedo), [0, 0, 0]);
+        // Never black, however dark the pixel.
+        assert_ne!(lut.paint_shaded(code, [1, 1, 4]), [0, 0, 0]);
     }
 
     #[test]
