@@ -559,8 +559,8 @@ struct TrainArgs {
     /// Override the input size.
     #[arg(long)]
     input_size: Option<usize>,
-    /// Override the head: pool (global average pool + linear, torchvision) or spatial (the last
-    /// feature map flattened into the linear layer).
+    /// Override the head: pool (global average pool + linear, torchvision), spatial (the last
+    /// feature map flattened into the linear layer) or mlp (pool, a hidden ReLU layer, linear).
     #[arg(long, value_enum)]
     head: Option<HeadArg>,
     /// Worker threads for training and rendering (default: all cores).
@@ -658,6 +658,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         cfg.net.head = match h {
             HeadArg::Pool => vrprops::train::Head::Pool,
             HeadArg::Spatial => vrprops::train::Head::Spatial,
+            HeadArg::Mlp => vrprops::train::Head::Mlp,
         };
     }
     if let Some(w) = a.width {
@@ -863,6 +864,7 @@ enum AlignReference {
 enum HeadArg {
     Pool,
     Spatial,
+    Mlp,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -978,11 +980,7 @@ fn run(cli: Cli) -> Result<()> {
                             hand_force,
                             max_fraction,
                         },
-                        solver: fem::SolveOptions {
-                            load_steps: 2,
-                            tolerance: 1e-4,
-                            ..fem::SolveOptions::default()
-                        },
+                        solver: fem::SolveOptions::random_batch(),
                         positions: m.positions.len(),
                         mesh_hash: mesh_hash(&m),
                     };

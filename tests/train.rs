@@ -127,23 +127,26 @@ fn ort_agrees_with_burn(cfg: &TrainConfig, report: &train::TrainReport, out: &Pa
 }
 
 #[test]
-fn the_spatial_head_exports_and_ort_agrees_with_burn() {
-    let t = tempfile::tempdir().unwrap();
-    let out = t.path().join("run");
-    let mut cfg = TrainConfig::preset("tiny").unwrap();
-    cfg.epochs = 1;
-    cfg.net.head = train::Head::Spatial;
-    let g = tiny_generator(5);
-    let report = train::train(
-        &cfg,
-        Data::Online(g.clone()),
-        &out,
-        false,
-        None,
-        &mut |_| {},
-    )
-    .unwrap();
-    ort_agrees_with_burn(&cfg, &report, &out, &g);
+fn the_spatial_and_mlp_heads_export_and_ort_agrees_with_burn() {
+    for head in [train::Head::Spatial, train::Head::Mlp] {
+        let t = tempfile::tempdir().unwrap();
+        let out = t.path().join("run");
+        let mut cfg = TrainConfig::preset("tiny").unwrap();
+        cfg.epochs = 1;
+        cfg.net.head = head;
+        let g = tiny_generator(5);
+        let report = train::train(
+            &cfg,
+            Data::Online(g.clone()),
+            &out,
+            false,
+            None,
+            &mut |_| {},
+        )
+        .unwrap();
+        eprintln!("{head:?}:");
+        ort_agrees_with_burn(&cfg, &report, &out, &g);
+    }
 }
 
 /// A safetensors file with torchvision's key names for a width-8 `[1, 1, 1, 1]` ResNet.

@@ -568,11 +568,7 @@ pub fn build(
                 hand_force: cfg.simulate.hand_force_n,
                 max_fraction: cfg.simulate.max_fraction,
             },
-            solver: crate::fem::SolveOptions {
-                load_steps: 2,
-                tolerance: 1e-4,
-                ..crate::fem::SolveOptions::default()
-            },
+            solver: crate::fem::SolveOptions::random_batch(),
             positions: m.positions.len(),
             mesh_hash: mesh_hash(&m),
         };

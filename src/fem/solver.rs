@@ -89,6 +89,19 @@ impl Default for SolveOptions {
     }
 }
 
+impl SolveOptions {
+    /// The settings of random batches (`vrprops simulate --random`, `vrprops build`): two load
+    /// steps and a residual tolerance of 1e-4 (the defaults, 4 steps and 1e-5, are for single
+    /// solves that must be exact).
+    pub fn random_batch() -> SolveOptions {
+        SolveOptions {
+            load_steps: 2,
+            tolerance: 1e-4,
+            ..SolveOptions::default()
+        }
+    }
+}
+
 /// What a solve cost.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SolveStats {

@@ -47,6 +47,10 @@ pub enum Head {
     /// where in the crop a feature is (a bend at one end of the object against the other), which
     /// the pool averages away. Costs nothing measurable in compute.
     Spatial,
+    /// Global average pool, a hidden linear layer of `32w` units with ReLU, then the linear
+    /// layer: an output can be a non-linear function of the pooled features (a shape cue whose
+    /// sign depends on the view).
+    Mlp,
 }
 
 /// Side of the last feature map for an input of side `s`: the stem convolution, the max pool
@@ -79,15 +83,24 @@ impl NetConfig {
         let head = match self.head {
             Head::Pool => "",
             Head::Spatial => "-spatial",
+            Head::Mlp => "-mlp",
         };
         format!("resnet{depth}-w{}-{}{head}", self.width, self.input_size)
     }
 
-    /// Inputs of the final linear layer.
+    /// Inputs of the head's first linear layer.
     pub fn head_inputs(&self) -> usize {
         match self.head {
-            Head::Pool => 8 * self.width,
+            Head::Pool | Head::Mlp => 8 * self.width,
             Head::Spatial => 8 * self.width * final_side(self.input_size).pow(2),
+        }
+    }
+
+    /// Units of the hidden layer of [`Head::Mlp`] (0 for the other heads).
+    pub fn hidden_units(&self) -> usize {
+        match self.head {
+            Head::Mlp => 32 * self.width,
+            Head::Pool | Head::Spatial => 0,
         }
     }
 }
@@ -163,6 +176,8 @@ pub struct ResNet {
     layer3: Vec<BasicBlock>,
     layer4: Vec<BasicBlock>,
     avgpool: AdaptiveAvgPool2d,
+    /// The hidden layer of [`Head::Mlp`].
+    hidden: Option<Linear>,
     fc: Linear,
 }
 
@@ -198,12 +213,22 @@ impl ResNet {
             layer3: stage(2 * w, 4 * w, 2, cfg.blocks[2]),
             layer4: stage(4 * w, 8 * w, 2, cfg.blocks[3]),
             avgpool: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
-            fc: LinearConfig::new(cfg.head_inputs(), cfg.outputs).init(device),
+            hidden: (cfg.hidden_units() > 0)
+                .then(|| LinearConfig::new(cfg.head_inputs(), cfg.hidden_units()).init(device)),
+            fc: LinearConfig::new(
+                match cfg.hidden_units() {
+                    0 => cfg.head_inputs(),
+                    h => h,
+                },
+                cfg.outputs,
+            )
+            .init(device),
         }
     }
 
-    /// `[N, 3, S, S]` to `[N, P]`. The head follows from the linear layer's input count: the
-    /// channel count pools, anything else is the flattened map ([`Head`]).
+    /// `[N, 3, S, S]` to `[N, P]`. The head follows from the layers present: a hidden layer
+    /// pools first ([`Head::Mlp`]); otherwise the linear layer's input count decides, the
+    /// channel count pools and anything else is the flattened map.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
         let mut x = self
             .maxpool
@@ -218,7 +243,10 @@ impl ResNet {
             x = b.forward(x);
         }
         let channels = x.dims()[1];
-        if self.fc.weight.dims()[0] == channels {
+        if let Some(h) = &self.hidden {
+            let pooled = self.avgpool.forward(x).flatten::<2>(1, 3);
+            self.fc.forward(self.relu.forward(h.forward(pooled)))
+        } else if self.fc.weight.dims()[0] == channels {
             self.fc.forward(self.avgpool.forward(x).flatten::<2>(1, 3))
         } else {
             self.fc.forward(x.flatten::<2>(1, 3))
@@ -250,7 +278,7 @@ mod tests {
             "the stem, the pool and three strided stages each halve the side"
         );
         let dev = Device::flex();
-        for head in [Head::Pool, Head::Spatial] {
+        for head in [Head::Pool, Head::Spatial, Head::Mlp] {
             let cfg = NetConfig {
                 blocks: [1, 1, 1, 1],
                 width: 4,
@@ -259,8 +287,12 @@ mod tests {
                 head,
             };
             assert_eq!(
-                cfg.head_inputs(),
-                if head == Head::Pool { 32 } else { 32 * 9 }
+                (cfg.head_inputs(), cfg.hidden_units()),
+                match head {
+                    Head::Pool => (32, 0),
+                    Head::Spatial => (32 * 9, 0),
+                    Head::Mlp => (32, 128),
+                }
             );
             let net = ResNet::new(&cfg, &dev);
             let x = Tensor::<4>::ones([2, 3, 96, 96], &dev);
