@@ -4,8 +4,9 @@
 //! Input `[N, 3, S, S]` normalised RGB (see [`crate::track::image_to_chw`]), output `[N, P]`
 //! standardised targets. Stem: 7x7 conv stride 2, batch norm, ReLU, 3x3 max pool stride 2; four
 //! stages of widths `w, 2w, 4w, 8w` (strides 1, 2, 2, 2); then the head: global average pool
-//! and a linear layer (torchvision's, [`Head::Pool`]), or the last feature map flattened into
-//! the linear layer ([`Head::Spatial`]).
+//! and a linear layer (torchvision's, [`Head::Pool`]), the last feature map flattened into the
+//! linear layer ([`Head::Spatial`]), or the pool, a hidden ReLU layer and the linear layer
+//! ([`Head::Mlp`]).
 //! Parameter paths are torchvision's (`conv1`, `bn1`, `layer1.0.conv1`, ...,
 //! `layer2.0.downsample.conv` for torchvision's `downsample.0`), so ImageNet weights load with a
 //! two-rule key remapping when the width is 64.
@@ -77,7 +78,7 @@ impl NetConfig {
         Ok(())
     }
 
-    /// A short name, e.g. `resnet18-w16-128` (`-spatial` with [`Head::Spatial`]).
+    /// A short name, e.g. `resnet18-w16-128` (`-spatial`, `-mlp` for the other heads).
     pub fn name(&self) -> String {
         let depth = 2 + 2 * self.blocks.iter().sum::<usize>();
         let head = match self.head {
