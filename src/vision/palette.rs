@@ -55,6 +55,13 @@ fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+/// The shade factor `t` of the linear pixel `p` against the linear albedo `a` (pixel = `t` x
+/// albedo, least squares); `None` when the albedo is black.
+fn shade_factor(p: [f32; 3], a: [f32; 3]) -> Option<f32> {
+    let aa = dot(a, a);
+    (aa > 0.0).then(|| dot(p, a) / aa)
+}
+
 /// Angle between two linear colours in degrees (0 when either is black).
 pub fn angle_deg(a: [f32; 3], b: [f32; 3]) -> f32 {
     let n = (dot(a, a) * dot(b, b)).sqrt();
@@ -126,11 +133,7 @@ impl ColourClass {
     /// The class's score for the linear pixel `p`, `None` when it does not accept it.
     pub fn score(&self, p: [f32; 3]) -> Option<f32> {
         let a = linear(self.albedo);
-        let aa = dot(a, a);
-        if aa <= 0.0 {
-            return None;
-        }
-        let t = dot(p, a) / aa;
+        let t = shade_factor(p, a)?;
         if !(t >= self.shade[0] && t <= self.shade[1]) || t <= 0.0 {
             return None;
         }
@@ -334,34 +337,28 @@ impl Classifier {
     /// relative to the class albedo, in linear light, `t` capped to `[0.1, 1]`; never black
     /// (black for code 0).
     pub fn paint_shaded(&self, code: u8, px: [u8; 3]) -> [u8; 3] {
-        let Some(class) = code
-            .checked_sub(1)
-            .and_then(|k| self.palette.classes.get(k as usize))
-        else {
+        let Some(class) = self.class_of(code) else {
             return [0, 0, 0];
         };
         let dec = crate::render::decode_srgb8;
-        let a = class.albedo.map(dec);
-        let p = px.map(dec);
-        let aa = dot(a, a);
-        if aa <= 0.0 {
+        let Some(t) = shade_factor(px.map(dec), class.albedo.map(dec)) else {
             return class.paint;
-        }
-        let t = (dot(p, a) / aa).clamp(0.1, 1.0);
+        };
+        let t = t.clamp(0.1, 1.0);
         visible_paint(class.paint.map(|v| crate::render::encode_srgb8(dec(v) * t)))
     }
 
     /// The paint of code `code` (black for 0).
     #[inline]
     pub fn paint(&self, code: u8) -> [u8; 3] {
-        match code {
-            0 => [0, 0, 0],
-            k => self
-                .palette
-                .classes
-                .get(k as usize - 1)
-                .map_or([0, 0, 0], |c| c.paint),
-        }
+        self.class_of(code).map_or([0, 0, 0], |c| c.paint)
+    }
+
+    /// The class of code `code` (`None` for 0 and for codes past the palette).
+    #[inline]
+    fn class_of(&self, code: u8) -> Option<&ColourClass> {
+        code.checked_sub(1)
+            .and_then(|k| self.palette.classes.get(k as usize))
     }
 }
 
