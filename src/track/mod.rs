@@ -6,6 +6,7 @@ pub mod eval;
 pub mod filter;
 pub mod params;
 pub mod predict;
+pub mod refine;
 pub mod tracker;
 
 pub use params::{Decoded, ParamLayout, RotationFrame, RotationRepr};

@@ -1,0 +1,656 @@
+//! Model-based refinement of a prediction against the depth image: the network's rotation, the
+//! position from depth and the network's shape coefficients are the start of a Gauss-Newton fit
+//! of the prop's linear shape model (the mean mesh plus the PCA components) to the RGB-D points
+//! under the mask.
+//!
+//! Why: a single colour crop under uniform rotations carries the shape only through
+//! view-specific features, which the compact network does not learn on a CPU (docs/results.md);
+//! the depth camera measures the surface directly, and the shape model is linear in its
+//! coefficients, so a few least-squares iterations recover both the shape and a finer pose.
+//!
+//! The fit (all in the camera frame, metres):
+//! - model points: the centroids of the mesh's triangles (at most `max_model_points`, evenly
+//!   strided), each with its colour class (the prop's classifier applied to the albedo at the
+//!   triangle's vertices) and its face normal; a point is `v_j(a) = m_j + sum_k a_k b_jk` in the
+//!   object frame, `b_jk` being component `k` per s.d. (half the `pcK+` morph target);
+//! - observed points: the pixels with a class code and a valid depth, unprojected with the
+//!   intrinsics, strided to at most `max_points`;
+//! - correspondences: each observed point pairs with the nearest model point of the same class
+//!   among those facing the camera (the paper's colour-aware ICP, with the flattened colours), if
+//!   nearer than a gate that shrinks from `gate_m` to `final_gate_m` over the iterations;
+//! - residuals: point-to-plane (Huber, `huber_m`) plus `point_weight` times point-to-point,
+//!   and a Gaussian prior on the coefficients, `prior_m2 * |a|^2` (a coefficient is N(0, 1) in
+//!   s.d.; `prior_m2` is the depth noise variance that one s.d. of prior is worth);
+//! - unknowns: a rotation increment about the object's centroid (3), the translation (3) and the
+//!   coefficients (C), solved by Cholesky on the `(6 + C)^2` normal equations; the coefficients
+//!   stay in [-2, 2], where the blendshape pairs are linear.
+//!
+//! Threading: [`ShapeModel`] is immutable and `Sync`; [`refine`] runs on the caller's thread.
+
+use crate::camera::Intrinsics;
+use crate::math::{Mat3, Vec2, Vec3};
+use crate::mesh::Mesh;
+use crate::vision::Classifier;
+use kiddo::{KdTree, SquaredEuclidean};
+
+/// Errors of the refinement.
+#[derive(Debug, thiserror::Error)]
+pub enum RefineError {
+    /// The mesh or its morph targets do not make a shape model.
+    #[error("refinement model: {0}; rebuild the prop (vrprops build) or turn refinement off")]
+    Model(String),
+    /// Settings out of range.
+    #[error("refinement settings: {0}")]
+    Invalid(String),
+}
+
+/// Settings of [`refine`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefineOptions {
+    /// Gauss-Newton iterations (at most).
+    pub iterations: u32,
+    /// Most observed points used (the mask's depth pixels, strided).
+    pub max_points: usize,
+    /// Correspondence gate of the first iteration, metres.
+    pub gate_m: f32,
+    /// Correspondence gate of the last iteration, metres.
+    pub final_gate_m: f32,
+    /// Huber threshold of the point-to-plane residual, metres.
+    pub huber_m: f32,
+    /// Weight of the point-to-point residual beside the point-to-plane one.
+    pub point_weight: f32,
+    /// Weight of the N(0, 1) prior on each shape coefficient, m^2.
+    pub prior_m2: f32,
+}
+
+impl Default for RefineOptions {
+    fn default() -> Self {
+        RefineOptions {
+            iterations: 12,
+            max_points: 1500,
+            gate_m: 0.03,
+            final_gate_m: 0.008,
+            huber_m: 0.003,
+            point_weight: 0.1,
+            prior_m2: 1e-5,
+        }
+    }
+}
+
+impl RefineOptions {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), RefineError> {
+        let pos = |v: f32| v.is_finite() && v > 0.0;
+        if self.iterations == 0 || self.iterations > 1000 {
+            return Err(RefineError::Invalid(format!(
+                "iterations = {} must be in 1..=1000",
+                self.iterations
+            )));
+        }
+        if self.max_points < 16 || self.max_points > 1_000_000 {
+            return Err(RefineError::Invalid(format!(
+                "max_points = {} must be in 16..=1000000",
+                self.max_points
+            )));
+        }
+        if !(pos(self.gate_m)
+            && pos(self.final_gate_m)
+            && pos(self.huber_m)
+            && self.point_weight.is_finite()
+            && self.point_weight >= 0.0
+            && self.prior_m2.is_finite()
+            && self.prior_m2 >= 0.0)
+        {
+            return Err(RefineError::Invalid(
+                "gates and Huber threshold must be positive, weights non-negative, all finite"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Most model points kept (triangle centroids, strided).
+const MAX_MODEL_POINTS: usize = 6000;
+
+/// The prop's linear shape model, sampled at triangle centroids. Immutable, `Sync`.
+#[derive(Debug, Clone)]
+pub struct ShapeModel {
+    components: usize,
+    /// Mean positions (object frame) and their per-s.d. component deltas (`p * C + k`).
+    positions: Vec<Vec3>,
+    position_basis: Vec<Vec3>,
+    /// Per model point: its triangle (position indices), the mean of its vertices' component
+    /// deltas (`j * C + k`) and its class code (1-based).
+    triangles: Vec<[u32; 3]>,
+    point_basis: Vec<Vec3>,
+    class: Vec<u8>,
+    classes: usize,
+}
+
+impl ShapeModel {
+    /// Builds the model of `mesh` (the prop's mean mesh with its `pcK+`/`pcK-` morph targets in
+    /// that order) with `components` components, classing each triangle by its albedo with
+    /// `classifier`. Triangles whose albedo has no class are left out.
+    pub fn new(
+        mesh: &Mesh,
+        classifier: &Classifier,
+        components: usize,
+    ) -> Result<ShapeModel, RefineError> {
+        if mesh.morph_targets.len() < 2 * components {
+            return Err(RefineError::Model(format!(
+                "{} morph targets for {components} components",
+                mesh.morph_targets.len()
+            )));
+        }
+        let np = mesh.positions.len();
+        let mut position_basis = Vec::new();
+        position_basis
+            .try_reserve_exact(np.saturating_mul(components))
+            .map_err(|e| RefineError::Model(format!("{np} positions: {e}")))?;
+        for p in 0..np {
+            for k in 0..components {
+                let d = mesh.morph_targets[2 * k]
+                    .deltas
+                    .get(p)
+                    .ok_or_else(|| RefineError::Model(format!("morph target {} is short", 2 * k)))?;
+                position_basis.push(d * 0.5);
+            }
+        }
+        let stride = mesh.triangles.len().div_ceil(MAX_MODEL_POINTS).max(1);
+        let mut triangles = Vec::new();
+        let mut class = Vec::new();
+        let mut classes = 0usize;
+        for t in mesh.triangles.iter().step_by(stride) {
+            let mut c = [0f32; 3];
+            let mut pos = [0u32; 3];
+            for (i, &v) in t.iter().enumerate() {
+                let v = v as usize;
+                let col = mesh.colour_at_vertex(v).ok_or_else(|| {
+                    RefineError::Model("the mesh has neither colours nor a texture".into())
+                })?;
+                for (a, b) in c.iter_mut().zip(col) {
+                    *a += b / 3.0;
+                }
+                pos[i] = *mesh
+                    .vertex_position
+                    .get(v)
+                    .ok_or_else(|| RefineError::Model(format!("render vertex {v} has no position")))?;
+                if pos[i] as usize >= np {
+                    return Err(RefineError::Model(format!("position {} out of range", pos[i])));
+                }
+            }
+            let code = classifier.code(c.map(crate::mesh::to_unorm8));
+            if code == 0 {
+                continue;
+            }
+            classes = classes.max(code as usize);
+            triangles.push(pos);
+            class.push(code);
+        }
+        if triangles.len() < 16 {
+            return Err(RefineError::Model(format!(
+                "only {} triangles have a colour class of the prop's palette",
+                triangles.len()
+            )));
+        }
+        let mut point_basis = Vec::new();
+        point_basis
+            .try_reserve_exact(triangles.len().saturating_mul(components))
+            .map_err(|e| RefineError::Model(format!("{} triangles: {e}", triangles.len())))?;
+        for tri in &triangles {
+            for k in 0..components {
+                let s: Vec3 = tri
+                    .iter()
+                    .map(|&q| position_basis[q as usize * components + k])
+                    .sum();
+                point_basis.push(s / 3.0);
+            }
+        }
+        Ok(ShapeModel {
+            components,
+            positions: mesh.positions.clone(),
+            position_basis,
+            triangles,
+            point_basis,
+            class,
+            classes,
+        })
+    }
+
+    /// Shape components.
+    pub fn components(&self) -> usize {
+        self.components
+    }
+
+    /// Model points (classed triangles).
+    pub fn points(&self) -> usize {
+        self.triangles.len()
+    }
+
+    fn deformed(&self, a: &[f64], out: &mut Vec<Vec3>) {
+        out.clear();
+        let c = self.components;
+        out.extend(self.positions.iter().enumerate().map(|(p, m)| {
+            let mut v = *m;
+            for (k, &ak) in a.iter().enumerate().take(c) {
+                v += self.position_basis[p * c + k] * ak as f32;
+            }
+            v
+        }));
+    }
+}
+
+/// The observed points under the mask, camera frame, metres, with their class codes.
+#[derive(Debug, Clone, Default)]
+pub struct Observed {
+    points: Vec<Vec3>,
+    class: Vec<u8>,
+}
+
+impl Observed {
+    /// The pixels of `codes` (class code per pixel, 0: not the object; `width x height`) with a
+    /// depth `depth * scale` metres in `(0, 10]`, unprojected with `intrinsics`, strided on a
+    /// square grid to at most `max_points`.
+    pub fn from_frame(
+        depth: &[u16],
+        scale: f32,
+        codes: &[u8],
+        width: u32,
+        height: u32,
+        intrinsics: &Intrinsics,
+        max_points: usize,
+    ) -> Result<Observed, RefineError> {
+        let (w, h) = (width as usize, height as usize);
+        if depth.len() != w * h || codes.len() != w * h {
+            return Err(RefineError::Invalid(format!(
+                "{} depth values and {} codes for a {width}x{height} frame",
+                depth.len(),
+                codes.len()
+            )));
+        }
+        let valid = |i: usize| codes[i] != 0 && depth[i] != 0;
+        let n = (0..w * h).filter(|&i| valid(i)).count();
+        let stride = ((n as f64 / max_points.max(1) as f64).sqrt().ceil() as usize).max(1);
+        let mut o = Observed::default();
+        for y in (0..h).step_by(stride) {
+            for x in (0..w).step_by(stride) {
+                let i = y * w + x;
+                if !valid(i) {
+                    continue;
+                }
+                let z = f32::from(depth[i]) * scale;
+                if !(z > 0.0 && z <= 10.0) {
+                    continue;
+                }
+                o.points
+                    .push(intrinsics.unproject(&Vec2::new(x as f32, y as f32), z));
+                o.class.push(codes[i]);
+            }
+        }
+        Ok(o)
+    }
+
+    /// Points kept.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// True when no point was kept.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
+
+/// A pose and shape: `x_cam = rotation * v(coefficients) + translation`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// Object-to-camera rotation.
+    pub rotation: Mat3,
+    /// The object's centroid in the camera frame, metres.
+    pub translation: Vec3,
+    /// Shape coefficients, s.d.
+    pub coefficients: Vec<f32>,
+}
+
+/// What a refinement did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RefineReport {
+    /// Iterations run.
+    pub iterations: u32,
+    /// Observed points.
+    pub points: usize,
+    /// Points paired in the last iteration.
+    pub inliers: usize,
+    /// RMS point-to-plane residual of the paired points in the last iteration, metres.
+    pub rms_m: f32,
+}
+
+type Mat = nalgebra::DMatrix<f64>;
+type Vector = nalgebra::DVector<f64>;
+
+/// Refines `init` against `obs` with `model` (module doc). Returns `init` unchanged, with
+/// `inliers = 0`, when too few points pair (the object is hidden, or the start is far off).
+pub fn refine(
+    model: &ShapeModel,
+    obs: &Observed,
+    init: &Estimate,
+    opt: &RefineOptions,
+) -> Result<(Estimate, RefineReport), RefineError> {
+    opt.validate()?;
+    let c = model.components;
+    if init.coefficients.len() != c {
+        return Err(RefineError::Invalid(format!(
+            "{} coefficients for a model of {c} components",
+            init.coefficients.len()
+        )));
+    }
+    let mut q = nalgebra::UnitQuaternion::from_matrix(&init.rotation.cast::<f64>());
+    let mut rot = q.to_rotation_matrix().into_inner();
+    let mut t = init.translation.cast::<f64>();
+    let mut a: Vec<f64> = init
+        .coefficients
+        .iter()
+        .map(|&v| f64::from(v).clamp(-2.0, 2.0))
+        .collect();
+    let mut report = RefineReport {
+        points: obs.len(),
+        ..Default::default()
+    };
+    let min_pairs = (6 + c).max(12);
+    if obs.len() < min_pairs {
+        return Ok((init.clone(), report));
+    }
+    let dim = 6 + c;
+    let mut deformed = Vec::new();
+    // Per visible model point: camera-frame position, normal, object-frame offset from the
+    // centroid (rotated), and its triangle.
+    let mut cam_pts: Vec<nalgebra::Vector3<f64>> = Vec::new();
+    let mut cam_nrm: Vec<nalgebra::Vector3<f64>> = Vec::new();
+    let mut idx: Vec<usize> = Vec::new();
+    let iters = opt.iterations;
+    let mut best: Option<(Estimate, RefineReport)> = None;
+    for it in 0..iters {
+        let frac = if iters > 1 {
+            f64::from(it) / f64::from(iters - 1)
+        } else {
+            1.0
+        };
+        let gate = f64::from(opt.gate_m) * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac);
+        model.deformed(&a, &mut deformed);
+        cam_pts.clear();
+        cam_nrm.clear();
+        idx.clear();
+        let mut trees: Vec<KdTree<f64, 3>> = (0..model.classes).map(|_| KdTree::new()).collect();
+        for (j, tri) in model.triangles.iter().enumerate() {
+            let [p0, p1, p2] = tri.map(|i| deformed[i as usize].cast::<f64>());
+            let n = (p1 - p0).cross(&(p2 - p0));
+            let Some(n) = n.try_normalize(1e-12) else {
+                continue;
+            };
+            let x = rot * ((p0 + p1 + p2) / 3.0) + t;
+            let n = rot * n;
+            // Facing the camera (a little past grazing counts).
+            if n.dot(&x) > 0.1 * x.norm() {
+                continue;
+            }
+            let k = model.class[j] as usize - 1;
+            if let Some(tree) = trees.get_mut(k) {
+                tree.add(&[x.x, x.y, x.z], cam_pts.len() as u64);
+                cam_pts.push(x);
+                cam_nrm.push(n);
+                idx.push(j);
+            }
+        }
+        let mut jtj = Mat::zeros(dim, dim);
+        let mut jtr = Vector::zeros(dim);
+        let mut pairs = 0usize;
+        let mut sq = 0f64;
+        let pw = f64::from(opt.point_weight);
+        let huber = f64::from(opt.huber_m);
+        let mut row = vec![0f64; dim];
+        let mut db: Vec<nalgebra::Vector3<f64>> = Vec::with_capacity(c);
+        for (p, &code) in obs.points.iter().zip(&obs.class) {
+            let Some(tree) = trees.get(code as usize - 1) else {
+                continue;
+            };
+            if tree.size() == 0 {
+                continue;
+            }
+            let p = p.cast::<f64>();
+            let nn = tree.nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z]);
+            if nn.distance > gate * gate {
+                continue;
+            }
+            let m = nn.item as usize;
+            let (x, n) = (cam_pts[m], cam_nrm[m]);
+            let rv = x - t;
+            // d x / d a_k = R * the mean of the triangle's component deltas.
+            db.clear();
+            db.extend(
+                model.point_basis[idx[m] * c..(idx[m] + 1) * c]
+                    .iter()
+                    .map(|s| rot * s.cast::<f64>()),
+            );
+            // Point-to-plane.
+            let r = n.dot(&(x - p));
+            let w = if r.abs() <= huber { 1.0 } else { huber / r.abs() };
+            let rxn = rv.cross(&n);
+            row[..3].copy_from_slice(&[rxn.x, rxn.y, rxn.z]);
+            row[3..6].copy_from_slice(&[n.x, n.y, n.z]);
+            for k in 0..c {
+                row[6 + k] = n.dot(&db[k]);
+            }
+            accumulate(&mut jtj, &mut jtr, &row, r, w);
+            // Point-to-point, per axis: d x / d omega = -[Rv]x, so axis e: (Rv x e).
+            if pw > 0.0 {
+                let d = x - p;
+                for e in 0..3 {
+                    let mut unit = nalgebra::Vector3::zeros();
+                    unit[e] = 1.0;
+                    let g = rv.cross(&unit);
+                    row[..3].copy_from_slice(&[g.x, g.y, g.z]);
+                    row[3..6].copy_from_slice(&[unit.x, unit.y, unit.z]);
+                    for k in 0..c {
+                        row[6 + k] = db[k][e];
+                    }
+                    accumulate(&mut jtj, &mut jtr, &row, d[e], w * pw);
+                }
+            }
+            pairs += 1;
+            sq += r * r;
+        }
+        report.iterations = it + 1;
+        report.inliers = pairs;
+        report.rms_m = if pairs > 0 {
+            (sq / pairs as f64).sqrt() as f32
+        } else {
+            0.0
+        };
+        if pairs < min_pairs {
+            break;
+        }
+        for i in 0..dim {
+            for j in 0..i {
+                jtj[(i, j)] = jtj[(j, i)];
+            }
+        }
+        // The prior and a little damping.
+        let lambda = f64::from(opt.prior_m2);
+        for k in 0..c {
+            jtj[(6 + k, 6 + k)] += lambda;
+            jtr[6 + k] += lambda * a[k];
+        }
+        let scale = (0..dim).map(|i| jtj[(i, i)]).fold(0.0, f64::max).max(1e-12);
+        for i in 0..dim {
+            jtj[(i, i)] += 1e-9 * scale;
+        }
+        let Some(chol) = jtj.clone().cholesky() else {
+            break;
+        };
+        let delta = -chol.solve(&jtr);
+        if delta.iter().any(|v| !v.is_finite()) {
+            break;
+        }
+        let mut omega = nalgebra::Vector3::new(delta[0], delta[1], delta[2]);
+        let on = omega.norm();
+        if on > 0.2 {
+            omega *= 0.2 / on;
+        }
+        let mut dt = nalgebra::Vector3::new(delta[3], delta[4], delta[5]);
+        let tn = dt.norm();
+        if tn > 0.01 {
+            dt *= 0.01 / tn;
+        }
+        q = nalgebra::UnitQuaternion::new(omega) * q;
+        rot = q.to_rotation_matrix().into_inner();
+        t += dt;
+        let mut da_max = 0f64;
+        for k in 0..c {
+            let v = (a[k] + delta[6 + k]).clamp(-2.0, 2.0);
+            da_max = da_max.max((v - a[k]).abs());
+            a[k] = v;
+        }
+        best = Some((
+            Estimate {
+                rotation: rot.cast::<f32>(),
+                translation: t.cast::<f32>(),
+                coefficients: a.iter().map(|&v| v as f32).collect(),
+            },
+            report,
+        ));
+        if omega.norm() < 2e-5 && dt.norm() < 2e-6 && da_max < 2e-3 && frac >= 0.5 {
+            break;
+        }
+    }
+    Ok(best.unwrap_or_else(|| (init.clone(), RefineReport { inliers: 0, ..report })))
+}
+
+/// Adds `w * row^T row` (upper triangle) and `w * row * r` to the normal equations.
+fn accumulate(jtj: &mut Mat, jtr: &mut Vector, row: &[f64], r: f64, w: f64) {
+    let n = row.len();
+    for i in 0..n {
+        let wi = w * row[i];
+        if wi == 0.0 {
+            continue;
+        }
+        jtr[i] += wi * r;
+        for j in i..n {
+            jtj[(i, j)] += wi * row[j];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Quat;
+    use crate::mesh::demo::DemoObject;
+    use crate::mesh::MorphTarget;
+    use crate::render::{self, Pose, RenderOptions};
+    use crate::vision::Palette;
+
+    /// The demo sponge with two made-up components: a bend along x and a twist about x
+    /// (`pcK+` at +2 s.d., `pcK-` its negative).
+    fn bent_sponge() -> Mesh {
+        let mut m = DemoObject::Sponge.mesh();
+        let bend: Vec<Vec3> = m
+            .positions
+            .iter()
+            .map(|p| Vec3::new(0.0, 0.0, 0.8 * p.x * p.x))
+            .collect();
+        let twist: Vec<Vec3> = m
+            .positions
+            .iter()
+            .map(|p| {
+                let ang = 3.0 * p.x;
+                Vec3::new(0.0, -ang * p.z, ang * p.y)
+            })
+            .collect();
+        for (i, d) in [bend, twist].into_iter().enumerate() {
+            m.morph_targets.push(MorphTarget {
+                name: format!("pc{}+", i + 1),
+                deltas: d.clone(),
+            });
+            m.morph_targets.push(MorphTarget {
+                name: format!("pc{}-", i + 1),
+                deltas: d.iter().map(|v| -v).collect(),
+            });
+        }
+        m
+    }
+
+    #[test]
+    fn the_fit_recovers_the_pose_and_the_shape_from_depth() {
+        let mesh = bent_sponge();
+        let classifier = Classifier::new(&Palette::demo()).unwrap();
+        let model = ShapeModel::new(&mesh, &classifier, 2).unwrap();
+        assert!(model.points() > 500, "{}", model.points());
+        let k = Intrinsics::default();
+        let truth_a = [1.3f32, -0.9];
+        let weights: Vec<f32> = truth_a
+            .iter()
+            .flat_map(|&a| {
+                let (p, m) = crate::blendshape::pair_weights(f64::from(a));
+                [p as f32, m as f32]
+            })
+            .collect();
+        let q = Quat::from_euler_angles(0.6, -0.4, 0.3);
+        let pose = Pose {
+            rotation: q,
+            translation: Vec3::new(0.02, -0.01, 0.45),
+        };
+        let pos = render::deform(&mesh, &weights).unwrap();
+        let f = render::render(&mesh, Some(&pos), &pose, &k, &RenderOptions::default()).unwrap();
+        let codes: Vec<u8> = f
+            .rgb
+            .chunks_exact(3)
+            .zip(&f.mask)
+            .map(|(p, &m)| if m != 0 { classifier.code([p[0], p[1], p[2]]) } else { 0 })
+            .collect();
+        let obs =
+            Observed::from_frame(&f.depth, 0.001, &codes, f.width, f.height, &k, 1500).unwrap();
+        assert!(obs.len() > 500, "{}", obs.len());
+        // Start 12 degrees and 6 mm off, at the mean shape.
+        let off = Quat::from_axis_angle(&Vec3::y_axis(), 12f32.to_radians());
+        let init = Estimate {
+            rotation: (off * q).to_rotation_matrix().into_inner(),
+            translation: pose.translation + Vec3::new(0.004, -0.003, 0.003),
+            coefficients: vec![0.0, 0.0],
+        };
+        let (est, rep) = refine(&model, &obs, &init, &RefineOptions::default()).unwrap();
+        let rot_err = crate::track::params::geodesic_deg(
+            &est.rotation,
+            &q.to_rotation_matrix().into_inner(),
+        );
+        let pos_err = (est.translation - pose.translation).norm();
+        eprintln!(
+            "rotation error {rot_err:.2} deg, position error {:.2} mm, coefficients {:?} \
+             (truth {truth_a:?}), {} of {} points paired, rms {:.2} mm, {} iterations",
+            pos_err * 1000.0,
+            est.coefficients,
+            rep.inliers,
+            rep.points,
+            rep.rms_m * 1000.0,
+            rep.iterations
+        );
+        assert!(rot_err < 1.5, "rotation error {rot_err} deg");
+        assert!(pos_err < 0.0015, "position error {pos_err} m");
+        for (a, b) in est.coefficients.iter().zip(truth_a) {
+            assert!((a - b).abs() < 0.15, "{:?} vs {truth_a:?}", est.coefficients);
+        }
+        // Nothing observed: the start comes back unchanged.
+        let empty = Observed::default();
+        let (same, rep) = refine(&model, &empty, &init, &RefineOptions::default()).unwrap();
+        assert_eq!(same, init);
+        assert_eq!(rep.inliers, 0);
+        // Wrong sizes are errors, not panics.
+        assert!(Observed::from_frame(&f.depth, 0.001, &codes[1..], f.width, f.height, &k, 99)
+            .is_err());
+        let bad = Estimate {
+            coefficients: vec![0.0],
+            ..init
+        };
+        assert!(refine(&model, &obs, &bad, &RefineOptions::default()).is_err());
+    }
+}
