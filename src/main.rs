@@ -466,9 +466,22 @@ struct EvalArgs {
     /// Frames to save as images with an HTML page (0: none).
     #[arg(long, default_value_t = 0)]
     images: usize,
+    /// Refine each prediction by fitting the prop's shape model to the depth (on), or measure
+    /// the network alone (off).
+    #[arg(long, value_enum, default_value_t = OnOff::On)]
+    depth_fit: OnOff,
     /// Report folder (default PROP/report).
     #[arg(short, long)]
     output: Option<PathBuf>,
+}
+
+/// A switch.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum OnOff {
+    /// Enabled.
+    On,
+    /// Disabled.
+    Off,
 }
 
 #[derive(clap::Args)]
@@ -1629,6 +1642,20 @@ fn print_eval(r: &vrprops::report::EvalReport) {
         mean_or_zero(&r.test.weight_mae),
         r.test.predict_ms
     );
+    if let Some(f) = &r.test.depth_fit {
+        eprintln!(
+            "{}: test set with the depth fit: MSE per standardised parameter {:.3}, rotation median {:.1} deg (p90 {:.1}), position median {:.1} mm (p90 {:.1}), mean weight MAE {:.3}, {:.2} ms per fit, {} not fitted",
+            r.prop,
+            f.mse_per_param,
+            f.rotation_median_deg,
+            f.rotation_p90_deg,
+            f.position_median_mm,
+            f.position_p90_mm,
+            mean_or_zero(&f.weight_mae),
+            f.fit_ms,
+            f.unfitted
+        );
+    }
     eprintln!(
         "{}: tracking ({} frames, {} valid): rotation median {:.1} deg (p90 {:.1}), position median {:.1} mm (p90 {:.1}), vertex RMS median {:.2} mm (mean shape {:.2} mm), {:.1} fps (network {:.1} ms)",
         r.prop,
@@ -1657,6 +1684,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         every: a.every,
         threads: a.threads,
         images: a.images,
+        depth_fit: (a.depth_fit == OnOff::On).then(vrprops::track::refine::RefineOptions::default),
     };
     let r = vrprops::report::evaluate(prop, &opt, &out, &mut |_, _| {})?;
     print_eval(&r);
@@ -1712,6 +1740,7 @@ fn demo_cmd(a: DemoArgs) -> Result<()> {
         every: 1,
         threads: 0,
         images: 6,
+        depth_fit: Some(vrprops::track::refine::RefineOptions::default()),
     };
     let bar = indicatif::ProgressBar::new(1000);
     if a.progress != Progress::Bar {

@@ -59,8 +59,7 @@ pub struct SyntheticSource {
     opt: SyntheticOptions,
     trajectory: Trajectory,
     scratch: Scratch,
-    /// N(0, 1) samples drawn once; per-pixel depth noise indexes them with a fast hash.
-    normals: Vec<f32>,
+    noise: DepthNoise,
     next: u64,
     started: Option<Instant>,
 }
@@ -75,11 +74,53 @@ impl std::fmt::Debug for SyntheticSource {
 }
 
 /// Wall distance behind the object, millimetres.
-const WALL_MM: f32 = 1500.0;
+pub const WALL_MM: f32 = 1500.0;
 /// Size of the table of normal samples (a power of two).
 const NORMALS: usize = 1 << 16;
 /// Depth dropout probability.
 const DROPOUT: f64 = 0.02;
+
+/// D435-like depth degradation: where `mask` is 0 the wall at [`WALL_MM`], then noise of
+/// `1 + 2 z^2` mm s.d. (z in metres) and 2% dropouts (0). Threading: immutable, `Sync`.
+#[derive(Debug, Clone)]
+pub struct DepthNoise {
+    /// N(0, 1) samples drawn once; per-pixel noise indexes them with a fast hash.
+    normals: Vec<f32>,
+}
+
+impl DepthNoise {
+    /// The table of normal samples, drawn from `rng`.
+    pub fn new(rng: &mut Rng) -> DepthNoise {
+        DepthNoise {
+            normals: (0..NORMALS).map(|_| rng.normal()).collect(),
+        }
+    }
+
+    /// Degrades `depth` (u16 mm, the rendered object) in place; `mask` (same length, extra
+    /// entries ignored) marks the object. The per-pixel stream is seeded from `rng`: the same
+    /// state, the same noise.
+    pub fn apply(&self, depth: &mut [u16], mask: &[u8], rng: &mut Rng) {
+        // xorshift64* per pixel.
+        let mut x = rng.next_u64() | 1;
+        let drop_below = (DROPOUT * u32::MAX as f64) as u32;
+        for (d, &m) in depth.iter_mut().zip(mask) {
+            x ^= x >> 12;
+            x ^= x << 25;
+            x ^= x >> 27;
+            let h = x.wrapping_mul(0x2545_f491_4f6c_dd1d);
+            let base = if m != 0 { f32::from(*d) } else { WALL_MM };
+            let zm = base / 1000.0;
+            let n = self.normals[(h >> 48) as usize & (NORMALS - 1)];
+            *d = if (h as u32) < drop_below {
+                0
+            } else {
+                (base + (1.0 + 2.0 * zm * zm) * n)
+                    .round()
+                    .clamp(1.0, 65535.0) as u16
+            };
+        }
+    }
+}
 
 impl SyntheticSource {
     /// A source rendering `model` (a prop mesh with `pcK+`/`pcK-` pairs) with the camera,
@@ -124,12 +165,12 @@ impl SyntheticSource {
             fps: opt.fps,
             phases,
         };
-        let normals = (0..NORMALS).map(|_| rng.normal()).collect();
+        let noise = DepthNoise::new(&mut rng);
         Ok(SyntheticSource {
             generator,
             opt,
             trajectory,
-            normals,
+            noise,
             scratch: Scratch::default(),
             next: 0,
             started: None,
@@ -209,25 +250,7 @@ impl FrameSource for SyntheticSource {
             .frame()
             .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
         let mut depth = f.depth.clone();
-        // xorshift64* per pixel, seeded from the frame's stream: the same frame, the same noise.
-        let mut x = rng.next_u64() | 1;
-        let drop_below = (DROPOUT * u32::MAX as f64) as u32;
-        for (d, &m) in depth.iter_mut().zip(&f.mask) {
-            x ^= x >> 12;
-            x ^= x << 25;
-            x ^= x >> 27;
-            let h = x.wrapping_mul(0x2545_f491_4f6c_dd1d);
-            let base = if m != 0 { f32::from(*d) } else { WALL_MM };
-            let zm = base / 1000.0;
-            let n = self.normals[(h >> 48) as usize & (NORMALS - 1)];
-            *d = if (h as u32) < drop_below {
-                0
-            } else {
-                (base + (1.0 + 2.0 * zm * zm) * n)
-                    .round()
-                    .clamp(1.0, 65535.0) as u16
-            };
-        }
+        self.noise.apply(&mut depth, &f.mask, &mut rng);
         let frame = CaptureFrame {
             width: f.width,
             height: f.height,

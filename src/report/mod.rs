@@ -73,6 +73,9 @@ pub struct EvalOptions {
     pub threads: usize,
     /// Frames to save as images for the HTML report (0: no images, no HTML).
     pub images: usize,
+    /// The depth fit ([`crate::track::refine`]) measured on the test set and used by the
+    /// tracker; `None`: the network alone.
+    pub depth_fit: Option<crate::track::refine::RefineOptions>,
 }
 
 impl Default for EvalOptions {
@@ -84,6 +87,7 @@ impl Default for EvalOptions {
             every: 1,
             threads: 0,
             images: 0,
+            depth_fit: Some(crate::track::refine::RefineOptions::default()),
         }
     }
 }
@@ -206,11 +210,24 @@ pub fn evaluate(
         },
     )
     .map_err(|e| failed("loading the network")(&e))?;
+    let fit = match opt.depth_fit {
+        Some(o) => Some(
+            crate::track::refine::DepthFit::new(
+                &prop.mesh,
+                &prop.classifier,
+                prop.manifest.layout.components,
+                o,
+            )
+            .map_err(|e| failed("the depth fit")(&e))?,
+        ),
+        None => None,
+    };
     let test = crate::track::eval::evaluate(
         &mut predictor,
         &prop.manifest.layout,
         &generator,
         opt.count.max(1),
+        fit.as_ref(),
     )
     .map_err(|e| failed("the test set")(&e))?;
     drop(predictor);

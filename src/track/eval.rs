@@ -4,8 +4,12 @@
 
 use super::params::{crop_centre_of, geodesic_deg, ray_rotation, ParamLayout};
 use super::predict::{image_to_chw, Predictor};
+use super::refine::{DepthFit, Observed};
+use crate::capture::synthetic::DepthNoise;
 use crate::dataset::{Generator, Scratch};
 use crate::math::Mat3;
+use crate::math::Vec3;
+use crate::rng::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +32,95 @@ pub struct TestMetrics {
     pub rotation_p90_deg: f32,
     /// Mean prediction time per image at batch 1 (ONNX Runtime), milliseconds.
     pub predict_ms: f64,
+    /// The same samples after the depth fit ([`crate::track::refine`]) started from each
+    /// prediction, when measured (`vrprops eval` with the fit on).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_fit: Option<FitMetrics>,
+}
+
+/// Test-set metrics of the network's prediction refined by the depth fit. The depth is the
+/// rendered depth with the synthetic source's D435-like noise (`1 + 2 z^2` mm s.d., 2%
+/// dropouts, the wall behind); samples where the fit finds too few points keep the network's
+/// prediction (`unfitted`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitMetrics {
+    /// MSE per standardised parameter, averaged over the targets (the paper's Table 1 metric).
+    pub mse_per_param: f32,
+    /// MSE per standardised target.
+    pub mse: Vec<f32>,
+    /// Mean absolute error per blend weight.
+    pub weight_mae: Vec<f32>,
+    /// Rotation geodesic error, median, degrees.
+    pub rotation_median_deg: f32,
+    /// Rotation geodesic error, 90th percentile, degrees.
+    pub rotation_p90_deg: f32,
+    /// Centroid position error, median, millimetres.
+    pub position_median_mm: f32,
+    /// Centroid position error, 90th percentile, millimetres.
+    pub position_p90_mm: f32,
+    /// Mean time of the fit per sample, milliseconds.
+    pub fit_ms: f64,
+    /// Samples the fit could not refine.
+    pub unfitted: usize,
+}
+
+/// Sums of one set of predictions against the targets.
+struct Acc {
+    se: Vec<f64>,
+    wae: Vec<f64>,
+    rot: Vec<f32>,
+    pos: Vec<f32>,
+}
+
+impl Acc {
+    fn new(p: usize, c: usize, n: usize) -> Acc {
+        Acc {
+            se: vec![0.0; p],
+            wae: vec![0.0; 2 * c],
+            rot: Vec::with_capacity(n),
+            pos: Vec::with_capacity(n),
+        }
+    }
+
+    /// Adds one prediction: standardised outputs `out`, standardised targets `t`, raw targets
+    /// `raw`, the decoded prediction and the true rotation.
+    fn add(
+        &mut self,
+        out: &[f32],
+        t: &[f32],
+        raw: &[f32],
+        weights: &[f32],
+        r: &Mat3,
+        truth: &Mat3,
+    ) {
+        for ((s, o), v) in self.se.iter_mut().zip(out).zip(t) {
+            *s += f64::from((o - v).powi(2));
+        }
+        for (c, &a) in raw[..self.wae.len() / 2].iter().enumerate() {
+            let (wp, wm) = crate::blendshape::pair_weights(f64::from(a));
+            self.wae[2 * c] += (f64::from(weights[2 * c]) - wp).abs();
+            self.wae[2 * c + 1] += (f64::from(weights[2 * c + 1]) - wm).abs();
+        }
+        self.rot.push(geodesic_deg(r, truth));
+    }
+
+    fn mse(&self, n: usize) -> Vec<f32> {
+        self.se.iter().map(|v| (v / n as f64) as f32).collect()
+    }
+
+    fn mae(&self, n: usize) -> Vec<f32> {
+        self.wae.iter().map(|v| (v / n as f64) as f32).collect()
+    }
+}
+
+/// Median and 90th percentile of `v` (0 for an empty one).
+fn quantiles(mut v: Vec<f32>) -> (f32, f32) {
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    v.sort_by(f32::total_cmp);
+    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
+    (q(0.5), q(0.9))
 }
 
 /// Seed offset of the test set made after online training: the network trains on samples of
@@ -60,7 +153,7 @@ pub fn measure_run(
         &super::predict::PredictorOptions { threads: 2 },
     )
     .map_err(|e| e.to_string())?;
-    let m = evaluate(&mut p, layout, g, n)?;
+    let m = evaluate(&mut p, layout, g, n, None)?;
     let path = run.join("test.json");
     let bytes = serde_json::to_vec_pretty(&m).map_err(|e| e.to_string())?;
     crate::fsio::write_atomic(&path, &bytes).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -83,12 +176,14 @@ pub fn rotation_of(names: &[String], row: &[f32]) -> Result<Mat3, String> {
 }
 
 /// Renders `n` samples of `g` (its seed is the test seed: use one the model was not trained
-/// with) and measures `predictor` on them, one image at a time.
+/// with) and measures `predictor` on them, one image at a time; with `fit`, also the depth fit
+/// started from each prediction ([`TestMetrics::depth_fit`]).
 pub fn evaluate(
     predictor: &mut Predictor,
     layout: &ParamLayout,
     g: &Generator,
     n: usize,
+    fit: Option<&DepthFit>,
 ) -> Result<TestMetrics, String> {
     layout.validate()?;
     let size = predictor.input_size();
@@ -104,19 +199,62 @@ pub fn evaluate(
             "the test set must have {size}x{size} crops and at least one sample"
         ));
     }
-    let samples: Vec<crate::dataset::Sample> = (0..n as u64)
+    if let Some(f) = fit {
+        if f.model.components() != layout.components {
+            return Err(format!(
+                "the depth fit has {} components, the layout {}",
+                f.model.components(),
+                layout.components
+            ));
+        }
+    }
+    let noise = DepthNoise::new(&mut Rng::new(g.seed(), u64::MAX - 1));
+    let max_points = fit.map_or(0, |f| f.options.max_points);
+    let window = fit.map_or(0.0, |f| f.model.depth_window_m());
+    // Each sample with the observed points of its frame (only when fitting).
+    let samples: Vec<(crate::dataset::Sample, Option<Observed>)> = (0..n as u64)
         .into_par_iter()
-        .map_init(Scratch::default, |s, i| g.sample(i, s))
-        .collect::<Result<_, _>>()
-        .map_err(|e| e.to_string())?;
+        .map_init(Scratch::default, |s, i| {
+            let smp = g.sample(i, s).map_err(|e| e.to_string())?;
+            if fit.is_none() {
+                return Ok((smp, None));
+            }
+            let f = s.frame().ok_or("no frame rendered")?;
+            let mut depth = f.depth.clone();
+            noise.apply(
+                &mut depth,
+                &f.mask,
+                &mut Rng::new(g.seed() ^ 0x5eed_de97, i),
+            );
+            let cls = g.classifier();
+            let codes: Vec<u8> = f
+                .rgb
+                .chunks_exact(3)
+                .map(|p| cls.code([p[0], p[1], p[2]]))
+                .collect();
+            let obs = Observed::from_frame(
+                &depth,
+                0.001,
+                &codes,
+                f.width,
+                f.height,
+                g.camera(),
+                max_points,
+                window,
+            )
+            .map_err(|e| e.to_string())?;
+            Ok((smp, Some(obs)))
+        })
+        .collect::<Result<_, String>>()?;
     let names = g.parameter_names();
     let p = layout.len();
-    let mut se = vec![0f64; p];
-    let mut wae = vec![0f64; 2 * layout.components];
-    let mut rot = Vec::with_capacity(n);
+    let c = layout.components;
+    let mut net = Acc::new(p, c, n);
+    let mut fitted = Acc::new(p, c, n);
+    let (mut unfitted, mut t_fit) = (0usize, 0f64);
     let mut x = Vec::with_capacity(3 * size * size);
     let mut t_pred = 0f64;
-    for s in &samples {
+    for (s, obs) in &samples {
         x.clear();
         image_to_chw(&s.image, size, &mut x).map_err(|e| e.to_string())?;
         let t0 = std::time::Instant::now();
@@ -125,30 +263,68 @@ pub fn evaluate(
         let raw = layout.raw_targets(names, &s.labels, g.camera())?;
         let mut t = raw.clone();
         layout.standardise(&mut t);
-        for j in 0..p {
-            se[j] += f64::from((out[j] - t[j]).powi(2));
-        }
         let ray = ray_rotation(g.camera(), crop_centre_of(names, &s.labels)?);
         let d = layout.decode(&out, &ray)?;
-        for (c, &a) in raw[..layout.components].iter().enumerate() {
-            let (wp, wm) = crate::blendshape::pair_weights(f64::from(a));
-            wae[2 * c] += (f64::from(d.weights[2 * c]) - wp).abs();
-            wae[2 * c + 1] += (f64::from(d.weights[2 * c + 1]) - wm).abs();
+        let truth = rotation_of(names, &s.labels)?;
+        net.add(&out, &t, &raw, &d.weights, &d.rotation, &truth);
+        let (Some(f), Some(obs)) = (fit, obs) else {
+            continue;
+        };
+        let t1 = std::time::Instant::now();
+        let refined = f
+            .fit_observed(obs, &d.rotation, &d.coefficients, true)
+            .map_err(|e| e.to_string())?
+            .map(|(e, _)| e);
+        t_fit += t1.elapsed().as_secs_f64();
+        let true_t = Vec3::new(s.pose[0], s.pose[1], s.pose[2]);
+        match refined {
+            Some(e) => {
+                let mut o = layout.encode(&e.coefficients, &e.rotation, &ray)?;
+                layout.standardise(&mut o);
+                let w: Vec<f32> = e
+                    .coefficients
+                    .iter()
+                    .flat_map(|&a| {
+                        let (p, m) = crate::blendshape::pair_weights(f64::from(a));
+                        [p as f32, m as f32]
+                    })
+                    .collect();
+                fitted.add(&o, &t, &raw, &w, &e.rotation, &truth);
+                fitted.pos.push(1000.0 * (e.translation - true_t).norm());
+            }
+            None => {
+                unfitted += 1;
+                fitted.add(&out, &t, &raw, &d.weights, &d.rotation, &truth);
+            }
         }
-        rot.push(geodesic_deg(&d.rotation, &rotation_of(names, &s.labels)?));
     }
-    let nn = n as f64;
-    let mse: Vec<f32> = se.iter().map(|v| (v / nn) as f32).collect();
-    rot.sort_by(f32::total_cmp);
-    let q = |f: f64| rot[((rot.len() - 1) as f64 * f).round() as usize];
+    let mse = net.mse(n);
+    let (rm, r90) = quantiles(net.rot.clone());
+    let depth_fit = fit.map(|_| {
+        let mse = fitted.mse(n);
+        let (fm, f90) = quantiles(fitted.rot.clone());
+        let (pm, p90) = quantiles(fitted.pos.clone());
+        FitMetrics {
+            mse_per_param: mse.iter().sum::<f32>() / p as f32,
+            mse,
+            weight_mae: fitted.mae(n),
+            rotation_median_deg: fm,
+            rotation_p90_deg: f90,
+            position_median_mm: pm,
+            position_p90_mm: p90,
+            fit_ms: 1000.0 * t_fit / n as f64,
+            unfitted,
+        }
+    });
     Ok(TestMetrics {
         samples: n,
         seed: g.seed(),
         mse_per_param: mse.iter().sum::<f32>() / p as f32,
         mse,
-        weight_mae: wae.iter().map(|v| (v / nn) as f32).collect(),
-        rotation_median_deg: q(0.5),
-        rotation_p90_deg: q(0.9),
-        predict_ms: 1000.0 * t_pred / nn,
+        weight_mae: net.mae(n),
+        rotation_median_deg: rm,
+        rotation_p90_deg: r90,
+        predict_ms: 1000.0 * t_pred / n as f64,
+        depth_fit,
     })
 }

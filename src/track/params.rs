@@ -159,18 +159,39 @@ impl ParamLayout {
                 .and_then(|i| row.get(i).copied())
                 .ok_or_else(|| format!("the labels have no column '{n}'"))
         };
-        let mut t = Vec::with_capacity(self.len());
+        let mut a = Vec::with_capacity(self.components);
         for k in 1..=self.components {
-            t.push(col(&format!("a{k}"))?);
+            a.push(col(&format!("a{k}"))?);
         }
         let mut m = [0f32; 9];
         for (k, v) in m.iter_mut().enumerate() {
             *v = col(&format!("r{}{}", k / 3, k % 3))?;
         }
-        let mut r = Mat3::from_row_slice(&m);
-        if self.frame == RotationFrame::Ray {
-            r = ray_rotation(camera, crop_centre_of(label_names, row)?).transpose() * r;
+        let ray = match self.frame {
+            RotationFrame::Ray => ray_rotation(camera, crop_centre_of(label_names, row)?),
+            RotationFrame::Camera => Mat3::identity(),
+        };
+        self.encode(&a, &Mat3::from_row_slice(&m), &ray)
+    }
+
+    /// Raw (not standardised) targets of shape coefficients `a` (s.d., `components` of them)
+    /// and the camera-frame rotation `rotation`; `ray` is [`ray_rotation`] of the crop centre
+    /// (used in the ray frame only). The inverse of [`ParamLayout::decode`] before
+    /// standardisation.
+    pub fn encode(&self, a: &[f32], rotation: &Mat3, ray: &Mat3) -> Result<Vec<f32>, String> {
+        if a.len() != self.components {
+            return Err(format!(
+                "{} coefficients for {} components",
+                a.len(),
+                self.components
+            ));
         }
+        let mut t = Vec::with_capacity(self.len());
+        t.extend_from_slice(a);
+        let r = match self.frame {
+            RotationFrame::Ray => ray.transpose() * rotation,
+            RotationFrame::Camera => *rotation,
+        };
         match self.rotation {
             RotationRepr::Matrix9 => {
                 t.extend((0..3).flat_map(|i| (0..3).map(move |j| r[(i, j)])));

@@ -59,20 +59,26 @@ pub struct RefineOptions {
     pub huber_m: f32,
     /// Weight of the point-to-point residual beside the point-to-plane one.
     pub point_weight: f32,
-    /// Weight of the N(0, 1) prior on each shape coefficient, m^2.
+    /// Weight of the N(0, 1) prior on each shape coefficient, m^2 (about the depth noise
+    /// variance: 1.5 mm s.d. at half a metre on a D435).
     pub prior_m2: f32,
+    /// Also start from the prediction turned half a turn about each object axis, and keep the
+    /// start that explains the points best ([`RefineReport::cost_m2`]): the network's typical
+    /// gross error on box-like props is such a flip between similar faces.
+    pub flips: bool,
 }
 
 impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
-            iterations: 12,
-            max_points: 1500,
+            iterations: 15,
+            max_points: 3000,
             gate_m: 0.03,
             final_gate_m: 0.008,
             huber_m: 0.003,
-            point_weight: 0.1,
-            prior_m2: 1e-5,
+            point_weight: 0.0,
+            prior_m2: 2e-6,
+            flips: true,
         }
     }
 }
@@ -124,6 +130,8 @@ pub struct ShapeModel {
     /// deltas (`j * C + k`) and its class code (1-based).
     triangles: Vec<[u32; 3]>,
     point_basis: Vec<Vec3>,
+    /// Largest distance of a mean-shape position from the centroid, metres.
+    radius: f32,
     class: Vec<u8>,
     classes: usize,
 }
@@ -150,10 +158,9 @@ impl ShapeModel {
             .map_err(|e| RefineError::Model(format!("{np} positions: {e}")))?;
         for p in 0..np {
             for k in 0..components {
-                let d = mesh.morph_targets[2 * k]
-                    .deltas
-                    .get(p)
-                    .ok_or_else(|| RefineError::Model(format!("morph target {} is short", 2 * k)))?;
+                let d = mesh.morph_targets[2 * k].deltas.get(p).ok_or_else(|| {
+                    RefineError::Model(format!("morph target {} is short", 2 * k))
+                })?;
                 position_basis.push(d * 0.5);
             }
         }
@@ -172,12 +179,14 @@ impl ShapeModel {
                 for (a, b) in c.iter_mut().zip(col) {
                     *a += b / 3.0;
                 }
-                pos[i] = *mesh
-                    .vertex_position
-                    .get(v)
-                    .ok_or_else(|| RefineError::Model(format!("render vertex {v} has no position")))?;
+                pos[i] = *mesh.vertex_position.get(v).ok_or_else(|| {
+                    RefineError::Model(format!("render vertex {v} has no position"))
+                })?;
                 if pos[i] as usize >= np {
-                    return Err(RefineError::Model(format!("position {} out of range", pos[i])));
+                    return Err(RefineError::Model(format!(
+                        "position {} out of range",
+                        pos[i]
+                    )));
                 }
             }
             let code = classifier.code(c.map(crate::mesh::to_unorm8));
@@ -207,7 +216,9 @@ impl ShapeModel {
                 point_basis.push(s / 3.0);
             }
         }
+        let radius = mesh.positions.iter().map(|p| p.norm()).fold(0.0, f32::max);
         Ok(ShapeModel {
+            radius,
             components,
             positions: mesh.positions.clone(),
             position_basis,
@@ -226,6 +237,39 @@ impl ShapeModel {
     /// Model points (classed triangles).
     pub fn points(&self) -> usize {
         self.triangles.len()
+    }
+
+    /// The depth window of observed points around their median depth: the object's radius
+    /// (the mean shape's, widened by 20%) plus 2 cm of noise, metres.
+    pub fn depth_window_m(&self) -> f32 {
+        1.2 * self.radius + 0.02
+    }
+
+    /// A start for the translation: the one that puts the centroid of the model's visible
+    /// surface (rotation `rotation`, coefficients `a`, triangles weighted by their area seen
+    /// along the mean viewing direction, as pixels sample them) on the centroid of the observed
+    /// points. `None` when nothing is observed or visible.
+    pub fn initial_translation(&self, obs: &Observed, rotation: &Mat3, a: &[f32]) -> Option<Vec3> {
+        if obs.is_empty() || a.len() != self.components {
+            return None;
+        }
+        let mean_obs = obs.points.iter().sum::<Vec3>() / obs.len() as f32;
+        let dir = mean_obs.try_normalize(1e-9)?;
+        let a: Vec<f64> = a.iter().map(|&v| f64::from(v).clamp(-2.0, 2.0)).collect();
+        let mut deformed = Vec::new();
+        self.deformed(&a, &mut deformed);
+        let (mut acc, mut total) = (Vec3::zeros(), 0f32);
+        for tri in &self.triangles {
+            let [p0, p1, p2] = tri.map(|i| deformed[i as usize]);
+            let n = rotation * (p1 - p0).cross(&(p2 - p0));
+            // Twice the triangle's area times its cosine to the view, facing the camera only.
+            let w = -n.dot(&dir);
+            if w > 0.0 {
+                acc += rotation * ((p0 + p1 + p2) / 3.0) * w;
+                total += w;
+            }
+        }
+        (total > 0.0 && total.is_finite()).then(|| mean_obs - acc / total)
     }
 
     fn deformed(&self, a: &[f64], out: &mut Vec<Vec3>) {
@@ -251,7 +295,11 @@ pub struct Observed {
 impl Observed {
     /// The pixels of `codes` (class code per pixel, 0: not the object; `width x height`) with a
     /// depth `depth * scale` metres in `(0, 10]`, unprojected with `intrinsics`, strided on a
-    /// square grid to at most `max_points`.
+    /// square grid to at most `max_points`; then those within `window_m` of the median depth of
+    /// the nearest depth cluster (`2 window_m` deep) that holds a tenth of them: pixels of the
+    /// object's colours that see past it at its edges, or belong to things further back, are
+    /// dropped.
+    #[allow(clippy::too_many_arguments)]
     pub fn from_frame(
         depth: &[u16],
         scale: f32,
@@ -260,6 +308,7 @@ impl Observed {
         height: u32,
         intrinsics: &Intrinsics,
         max_points: usize,
+        window_m: f32,
     ) -> Result<Observed, RefineError> {
         let (w, h) = (width as usize, height as usize);
         if depth.len() != w * h || codes.len() != w * h {
@@ -288,6 +337,35 @@ impl Observed {
                 o.class.push(codes[i]);
             }
         }
+        if o.points.is_empty() {
+            return Ok(o);
+        }
+        // The nearest cluster in depth with at least a tenth of the points: the prop in front of
+        // anything of its colours further back.
+        let mut zs: Vec<f32> = o.points.iter().map(|p| p.z).collect();
+        zs.sort_by(f32::total_cmp);
+        let need = (zs.len() / 10).max(16).min(zs.len());
+        let mut j = 0;
+        let mut median = zs[zs.len() / 2];
+        for i in 0..zs.len() {
+            j = j.max(i);
+            while j < zs.len() && zs[j] <= zs[i] + 2.0 * window_m {
+                j += 1;
+            }
+            if j - i >= need {
+                median = zs[(i + j) / 2];
+                break;
+            }
+        }
+        let keep: Vec<bool> = o
+            .points
+            .iter()
+            .map(|p| (p.z - median).abs() <= window_m)
+            .collect();
+        let mut k = keep.iter();
+        o.points.retain(|_| *k.next().unwrap_or(&false));
+        let mut k = keep.iter();
+        o.class.retain(|_| *k.next().unwrap_or(&false));
         Ok(o)
     }
 
@@ -324,7 +402,115 @@ pub struct RefineReport {
     pub inliers: usize,
     /// RMS point-to-plane residual of the paired points in the last iteration, metres.
     pub rms_m: f32,
+    /// Mean over all observed points of the squared point-to-plane residual, capped at the
+    /// final gate squared (an unpaired point costs the cap), m^2: lower explains more.
+    pub cost_m2: f32,
 }
+
+/// A prop's refinement: its shape model and the fit's settings. Immutable, `Sync`.
+#[derive(Debug, Clone)]
+pub struct DepthFit {
+    /// The shape model.
+    pub model: ShapeModel,
+    /// The fit's settings.
+    pub options: RefineOptions,
+}
+
+impl DepthFit {
+    /// The model of `mesh` with `components` components classed by `classifier`, and `options`.
+    pub fn new(
+        mesh: &Mesh,
+        classifier: &Classifier,
+        components: usize,
+        options: RefineOptions,
+    ) -> Result<DepthFit, RefineError> {
+        options.validate()?;
+        Ok(DepthFit {
+            model: ShapeModel::new(mesh, classifier, components)?,
+            options,
+        })
+    }
+
+    /// Fits one frame: `codes` (class code per pixel), `depth` (u16, `scale` metres per unit)
+    /// of a `width x height` frame, starting from the rotation and coefficients of a prediction;
+    /// the translation starts at [`ShapeModel::initial_translation`]. With `try_flips` (and
+    /// [`RefineOptions::flips`]) also from the half turns. `None` when the frame has too few
+    /// depth points under the mask.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fit_frame(
+        &self,
+        depth: &[u16],
+        scale: f32,
+        codes: &[u8],
+        width: u32,
+        height: u32,
+        intrinsics: &Intrinsics,
+        rotation: &Mat3,
+        coefficients: &[f32],
+        try_flips: bool,
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        let obs = Observed::from_frame(
+            depth,
+            scale,
+            codes,
+            width,
+            height,
+            intrinsics,
+            self.options.max_points,
+            self.model.depth_window_m(),
+        )?;
+        self.fit_observed(&obs, rotation, coefficients, try_flips)
+    }
+
+    /// [`DepthFit::fit_frame`] on points already observed.
+    pub fn fit_observed(
+        &self,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+        try_flips: bool,
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        let flips: &[Mat3] = if self.options.flips && try_flips {
+            &FLIPS
+        } else {
+            &FLIPS[..1]
+        };
+        let mut best: Option<(Estimate, RefineReport)> = None;
+        for f in flips {
+            let r = rotation * f;
+            let Some(t) = self.model.initial_translation(obs, &r, coefficients) else {
+                return Ok(None);
+            };
+            let init = Estimate {
+                rotation: r,
+                translation: t,
+                coefficients: coefficients.to_vec(),
+            };
+            let (est, rep) = refine(&self.model, obs, &init, &self.options)?;
+            // A half turn must explain the points clearly better than the prediction itself.
+            let margin = if best.is_some() { FLIP_MARGIN } else { 1.0 };
+            if rep.inliers > 0
+                && best
+                    .as_ref()
+                    .is_none_or(|b| rep.cost_m2 < margin * b.1.cost_m2)
+            {
+                best = Some((est, rep));
+            }
+        }
+        Ok(best)
+    }
+}
+
+/// A half turn replaces the prediction's own fit when its cost is below this fraction of it.
+const FLIP_MARGIN: f32 = 0.8;
+
+/// The identity and the half turns about the object's x, y and z axes.
+const FLIPS: [Mat3; 4] = [
+    Mat3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+    Mat3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0),
+    Mat3::new(-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0),
+    Mat3::new(-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0),
+];
 
 type Mat = nalgebra::DMatrix<f64>;
 type Vector = nalgebra::DVector<f64>;
@@ -376,7 +562,8 @@ pub fn refine(
         } else {
             1.0
         };
-        let gate = f64::from(opt.gate_m) * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac);
+        let gate = f64::from(opt.gate_m)
+            * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac);
         model.deformed(&a, &mut deformed);
         cam_pts.clear();
         cam_nrm.clear();
@@ -406,6 +593,7 @@ pub fn refine(
         let mut jtr = Vector::zeros(dim);
         let mut pairs = 0usize;
         let mut sq = 0f64;
+        let mut capped = 0f64;
         let pw = f64::from(opt.point_weight);
         let huber = f64::from(opt.huber_m);
         let mut row = vec![0f64; dim];
@@ -434,7 +622,11 @@ pub fn refine(
             );
             // Point-to-plane.
             let r = n.dot(&(x - p));
-            let w = if r.abs() <= huber { 1.0 } else { huber / r.abs() };
+            let w = if r.abs() <= huber {
+                1.0
+            } else {
+                huber / r.abs()
+            };
             let rxn = rv.cross(&n);
             row[..3].copy_from_slice(&[rxn.x, rxn.y, rxn.z]);
             row[3..6].copy_from_slice(&[n.x, n.y, n.z]);
@@ -459,9 +651,12 @@ pub fn refine(
             }
             pairs += 1;
             sq += r * r;
+            capped += (r * r).min(f64::from(opt.final_gate_m).powi(2));
         }
         report.iterations = it + 1;
         report.inliers = pairs;
+        let cap = f64::from(opt.final_gate_m).powi(2);
+        report.cost_m2 = ((capped + (obs.len() - pairs) as f64 * cap) / obs.len() as f64) as f32;
         report.rms_m = if pairs > 0 {
             (sq / pairs as f64).sqrt() as f32
         } else {
@@ -523,7 +718,15 @@ pub fn refine(
             break;
         }
     }
-    Ok(best.unwrap_or_else(|| (init.clone(), RefineReport { inliers: 0, ..report })))
+    Ok(best.unwrap_or_else(|| {
+        (
+            init.clone(),
+            RefineReport {
+                inliers: 0,
+                ..report
+            },
+        )
+    }))
 }
 
 /// Adds `w * row^T row` (upper triangle) and `w * row * r` to the normal equations.
@@ -606,10 +809,16 @@ mod tests {
             .rgb
             .chunks_exact(3)
             .zip(&f.mask)
-            .map(|(p, &m)| if m != 0 { classifier.code([p[0], p[1], p[2]]) } else { 0 })
+            .map(|(p, &m)| {
+                if m != 0 {
+                    classifier.code([p[0], p[1], p[2]])
+                } else {
+                    0
+                }
+            })
             .collect();
-        let obs =
-            Observed::from_frame(&f.depth, 0.001, &codes, f.width, f.height, &k, 1500).unwrap();
+        let obs = Observed::from_frame(&f.depth, 0.001, &codes, f.width, f.height, &k, 1500, 0.2)
+            .unwrap();
         assert!(obs.len() > 500, "{}", obs.len());
         // Start 12 degrees and 6 mm off, at the mean shape.
         let off = Quat::from_axis_angle(&Vec3::y_axis(), 12f32.to_radians());
@@ -619,10 +828,8 @@ mod tests {
             coefficients: vec![0.0, 0.0],
         };
         let (est, rep) = refine(&model, &obs, &init, &RefineOptions::default()).unwrap();
-        let rot_err = crate::track::params::geodesic_deg(
-            &est.rotation,
-            &q.to_rotation_matrix().into_inner(),
-        );
+        let rot_err =
+            crate::track::params::geodesic_deg(&est.rotation, &q.to_rotation_matrix().into_inner());
         let pos_err = (est.translation - pose.translation).norm();
         eprintln!(
             "rotation error {rot_err:.2} deg, position error {:.2} mm, coefficients {:?} \
@@ -637,7 +844,11 @@ mod tests {
         assert!(rot_err < 1.5, "rotation error {rot_err} deg");
         assert!(pos_err < 0.0015, "position error {pos_err} m");
         for (a, b) in est.coefficients.iter().zip(truth_a) {
-            assert!((a - b).abs() < 0.15, "{:?} vs {truth_a:?}", est.coefficients);
+            assert!(
+                (a - b).abs() < 0.15,
+                "{:?} vs {truth_a:?}",
+                est.coefficients
+            );
         }
         // Nothing observed: the start comes back unchanged.
         let empty = Observed::default();
@@ -645,8 +856,10 @@ mod tests {
         assert_eq!(same, init);
         assert_eq!(rep.inliers, 0);
         // Wrong sizes are errors, not panics.
-        assert!(Observed::from_frame(&f.depth, 0.001, &codes[1..], f.width, f.height, &k, 99)
-            .is_err());
+        assert!(
+            Observed::from_frame(&f.depth, 0.001, &codes[1..], f.width, f.height, &k, 99, 0.2)
+                .is_err()
+        );
         let bad = Estimate {
             coefficients: vec![0.0],
             ..init

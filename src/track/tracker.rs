@@ -28,6 +28,7 @@
 use super::filter::{Kalman1, RotationFilter};
 use super::params::{ray_rotation, to_quaternion, ParamLayout};
 use super::predict::{image_to_chw, PredictError, Predictor, PredictorOptions};
+use super::refine::{DepthFit, RefineOptions};
 use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
@@ -86,6 +87,11 @@ pub struct TrackerOptions {
     pub lossless: bool,
     /// How long capture waits for a frame.
     pub timeout: Duration,
+    /// Refine each frame's rotation, position and shape by fitting the prop's shape model to
+    /// the depth under the mask ([`super::refine`]), started from the network's prediction (or,
+    /// on frames without one, the filters' state); `None`: the network and the depth median
+    /// alone (the paper).
+    pub depth_fit: Option<RefineOptions>,
 }
 
 impl Default for TrackerOptions {
@@ -102,6 +108,7 @@ impl Default for TrackerOptions {
             lost_after: 15,
             lossless: false,
             timeout: Duration::from_secs(2),
+            depth_fit: Some(RefineOptions::default()),
         }
     }
 }
@@ -119,6 +126,10 @@ impl TrackerOptions {
         let filters_ok = [self.position_q, self.position_r, self.shape_q, self.shape_r]
             .into_iter()
             .all(pos);
+        if let Some(f) = &self.depth_fit {
+            f.validate()
+                .map_err(|e| TrackError::Invalid(e.to_string()))?;
+        }
         if !(pos(self.rotation_alpha) && self.rotation_alpha <= 1.0 && filters_ok) {
             return Err(TrackError::Invalid(
                 "filter settings must be positive and finite, rotation_alpha at most 1".into(),
@@ -149,6 +160,8 @@ pub struct Latency {
     pub preprocess_ms: f32,
     /// The network (0 on frames without a prediction).
     pub inference_ms: f32,
+    /// The depth fit (0 without one).
+    pub fit_ms: f32,
     /// Decoding and filtering.
     pub filter_ms: f32,
     /// From the frame's arrival to the published state.
@@ -241,6 +254,7 @@ pub struct Pipeline {
     processed: u64,
     chw: Vec<f32>,
     depth_scratch: Vec<u16>,
+    fit: Option<DepthFit>,
 }
 
 impl std::fmt::Debug for Pipeline {
@@ -276,7 +290,16 @@ impl Pipeline {
                 layout.len()
             )));
         }
+        let fit = match opt.depth_fit {
+            Some(o) => Some(
+                DepthFit::new(&prop.mesh, &prop.classifier, layout.components, o).map_err(|e| {
+                    TrackError::Invalid(format!("{e} (the tracker's depth_fit option)"))
+                })?,
+            ),
+            None => None,
+        };
         Ok(Pipeline {
+            fit,
             prop,
             predictor,
             opt,
@@ -380,6 +403,55 @@ impl Pipeline {
             measured = Some(d);
         }
         let t1 = Instant::now();
+        // The depth fit, from the prediction or else the filters' state.
+        let mut fitted_t = None;
+        if let (Some(fit), false) = (&self.fit, frame.depth.is_empty()) {
+            let start = match (&measured, &self.filters) {
+                (Some(d), _) => Some((d.rotation, d.coefficients.clone(), true)),
+                (None, Some(f)) => {
+                    let dt = (t - f.t).max(0.0) as f32;
+                    Some((
+                        f.rot.at(t).to_rotation_matrix().into_inner(),
+                        f.shape.iter().map(|k| k.x + k.v * dt).collect(),
+                        false,
+                    ))
+                }
+                (None, None) => None,
+            };
+            if let Some((r, a, flips)) = start {
+                let res = fit
+                    .fit_frame(
+                        &frame.depth,
+                        frame.depth_scale,
+                        &pre.codes,
+                        frame.width,
+                        frame.height,
+                        &frame.intrinsics,
+                        &r,
+                        &a,
+                        flips,
+                    )
+                    .map_err(|e| TrackError::Invalid(e.to_string()))?;
+                if let Some((e, _)) = res {
+                    let weights = e
+                        .coefficients
+                        .iter()
+                        .flat_map(|&a| {
+                            let (p, m) = crate::blendshape::pair_weights(f64::from(a));
+                            [p as f32, m as f32]
+                        })
+                        .collect();
+                    measured = Some(super::params::Decoded {
+                        coefficients: e.coefficients,
+                        weights,
+                        rotation: e.rotation,
+                    });
+                    fitted_t = Some(e.translation);
+                }
+            }
+        }
+        latency.fit_ms = ms(t1);
+        let t1 = Instant::now();
         // The centroid lies behind the visible surface by an offset that depends on the view.
         let rot_now = measured.as_ref().map(|d| d.rotation).or_else(|| {
             self.filters
@@ -400,7 +472,7 @@ impl Pipeline {
             (None, Some(f)) => Some(f.pos[2].x),
             (None, None) => None,
         };
-        let pos_meas = z.map(|z| frame.intrinsics.unproject(&pre.centroid, z));
+        let pos_meas = fitted_t.or_else(|| z.map(|z| frame.intrinsics.unproject(&pre.centroid, z)));
         let mut pos_innov = 0.0;
         let mut rot_innov = 0.0;
         match (&mut self.filters, &measured) {
