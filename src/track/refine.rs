@@ -431,13 +431,10 @@ impl DepthFit {
         })
     }
 
-    /// Fits one frame: `codes` (class code per pixel), `depth` (u16, `scale` metres per unit)
-    /// of a `width x height` frame, starting from the rotation and coefficients of a prediction;
-    /// the translation starts at [`ShapeModel::initial_translation`]. With `try_flips` (and
-    /// [`RefineOptions::flips`]) also from the half turns. `None` when the frame has too few
-    /// depth points under the mask.
-    #[allow(clippy::too_many_arguments)]
-    pub fn fit_frame(
+    /// The observed points of one frame: `codes` (class code per pixel), `depth` (u16, `scale`
+    /// metres per unit) of a `width x height` frame ([`Observed::from_frame`] with this fit's
+    /// point budget and the model's depth window).
+    pub fn observe(
         &self,
         depth: &[u16],
         scale: f32,
@@ -445,11 +442,8 @@ impl DepthFit {
         width: u32,
         height: u32,
         intrinsics: &Intrinsics,
-        rotation: &Mat3,
-        coefficients: &[f32],
-        try_flips: bool,
-    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
-        let obs = Observed::from_frame(
+    ) -> Result<Observed, RefineError> {
+        Observed::from_frame(
             depth,
             scale,
             codes,
@@ -458,11 +452,13 @@ impl DepthFit {
             intrinsics,
             self.options.max_points,
             self.model.depth_window_m(),
-        )?;
-        self.fit_observed(&obs, rotation, coefficients, try_flips)
+        )
     }
 
-    /// [`DepthFit::fit_frame`] on points already observed.
+    /// Fits `obs` starting from the rotation and coefficients of a prediction; the translation
+    /// starts at [`ShapeModel::initial_translation`]. With `try_flips` (and
+    /// [`RefineOptions::flips`]) also from the half turns, one of which must lower the cost by
+    /// a fifth to win. `None` when too few points pair.
     pub fn fit_observed(
         &self,
         obs: &Observed,

@@ -403,51 +403,60 @@ impl Pipeline {
             measured = Some(d);
         }
         let t1 = Instant::now();
-        // The depth fit, from the prediction or else the filters' state.
+        // The depth fit, from the filters' state (the temporally consistent start) and from the
+        // prediction with its half turns; the prediction's fit must explain the points clearly
+        // better to win.
         let mut fitted_t = None;
         if let (Some(fit), false) = (&self.fit, frame.depth.is_empty()) {
-            let start = match (&measured, &self.filters) {
-                (Some(d), _) => Some((d.rotation, d.coefficients.clone(), true)),
-                (None, Some(f)) => {
+            let obs = fit
+                .observe(
+                    &frame.depth,
+                    frame.depth_scale,
+                    &pre.codes,
+                    frame.width,
+                    frame.height,
+                    &frame.intrinsics,
+                )
+                .map_err(|e| TrackError::Invalid(e.to_string()))?;
+            let err = |e: super::refine::RefineError| TrackError::Invalid(e.to_string());
+            let from_state = match &self.filters {
+                Some(f) => {
                     let dt = (t - f.t).max(0.0) as f32;
-                    Some((
-                        f.rot.at(t).to_rotation_matrix().into_inner(),
-                        f.shape.iter().map(|k| k.x + k.v * dt).collect(),
-                        false,
-                    ))
+                    let r = f.rot.at(t).to_rotation_matrix().into_inner();
+                    let a: Vec<f32> = f.shape.iter().map(|k| k.x + k.v * dt).collect();
+                    fit.fit_observed(&obs, &r, &a, false).map_err(err)?
                 }
-                (None, None) => None,
+                None => None,
             };
-            if let Some((r, a, flips)) = start {
-                let res = fit
-                    .fit_frame(
-                        &frame.depth,
-                        frame.depth_scale,
-                        &pre.codes,
-                        frame.width,
-                        frame.height,
-                        &frame.intrinsics,
-                        &r,
-                        &a,
-                        flips,
-                    )
-                    .map_err(|e| TrackError::Invalid(e.to_string()))?;
-                if let Some((e, _)) = res {
-                    let weights = e
-                        .coefficients
-                        .iter()
-                        .flat_map(|&a| {
-                            let (p, m) = crate::blendshape::pair_weights(f64::from(a));
-                            [p as f32, m as f32]
-                        })
-                        .collect();
-                    measured = Some(super::params::Decoded {
-                        coefficients: e.coefficients,
-                        weights,
-                        rotation: e.rotation,
-                    });
-                    fitted_t = Some(e.translation);
-                }
+            let from_net = match &measured {
+                Some(d) => fit
+                    .fit_observed(&obs, &d.rotation, &d.coefficients, true)
+                    .map_err(err)?,
+                None => None,
+            };
+            let best = match (from_state, from_net) {
+                (Some(s), Some(n)) => Some(if n.1.cost_m2 < STATE_MARGIN * s.1.cost_m2 {
+                    n
+                } else {
+                    s
+                }),
+                (s, n) => s.or(n),
+            };
+            if let Some((e, _)) = best {
+                let weights = e
+                    .coefficients
+                    .iter()
+                    .flat_map(|&a| {
+                        let (p, m) = crate::blendshape::pair_weights(f64::from(a));
+                        [p as f32, m as f32]
+                    })
+                    .collect();
+                measured = Some(super::params::Decoded {
+                    coefficients: e.coefficients,
+                    weights,
+                    rotation: e.rotation,
+                });
+                fitted_t = Some(e.translation);
             }
         }
         latency.fit_ms = ms(t1);
@@ -571,6 +580,10 @@ impl Pipeline {
         st
     }
 }
+
+/// The fit from the network's prediction replaces the one from the filters' state when its
+/// cost is below this fraction of it.
+const STATE_MARGIN: f32 = 0.8;
 
 fn ms(t: Instant) -> f32 {
     t.elapsed().as_secs_f32() * 1000.0
