@@ -345,3 +345,74 @@ fn a_live_source_drops_stale_frames_and_counts_them() {
     assert_eq!(s.frame, 149);
     assert!(s.dropped > 0);
 }
+
+/// The depth fit on fresh test crops of the test prop (real ONNX Runtime prediction as the
+/// start, D435-like depth noise): it must recover the shape the network does not see and a
+/// finer rotation; and off, the tracker runs the network alone.
+#[test]
+fn the_depth_fit_recovers_the_shape_that_the_network_misses() {
+    let p = prop();
+    let g = vrprops::dataset::Generator::new(&p.mesh, &p.dataset_config(), 77).unwrap();
+    let mut predictor = vrprops::track::Predictor::load(
+        &p.network_path(),
+        &vrprops::track::PredictorOptions { threads: 2 },
+    )
+    .unwrap();
+    let fit = vrprops::track::refine::DepthFit::new(
+        &p.mesh,
+        &p.classifier,
+        p.manifest.layout.components,
+        vrprops::track::refine::RefineOptions::default(),
+    )
+    .unwrap();
+    let m = vrprops::track::eval::evaluate(&mut predictor, &p.manifest.layout, &g, 16, Some(&fit))
+        .unwrap();
+    let f = m.depth_fit.as_ref().expect("measured with the fit");
+    let coef = |v: &[f32]| v[..p.manifest.layout.components].iter().sum::<f32>();
+    let c = p.manifest.layout.components as f32;
+    eprintln!(
+        "network: MSE/param {:.3}, coefficients {:.3}, rotation median {:.1} deg; with the fit: \
+         {:.3}, {:.3}, {:.2} deg, position median {:.2} mm, {:.1} ms per fit",
+        m.mse_per_param,
+        coef(&m.mse) / c,
+        m.rotation_median_deg,
+        f.mse_per_param,
+        coef(&f.mse) / c,
+        f.rotation_median_deg,
+        f.position_median_mm,
+        f.fit_ms
+    );
+    assert_eq!(f.unfitted, 0);
+    assert!(
+        coef(&f.mse) < 0.5 * coef(&m.mse),
+        "{:?} vs {:?}",
+        f.mse,
+        m.mse
+    );
+    assert!(f.rotation_median_deg < 2.0, "{}", f.rotation_median_deg);
+    assert!(f.position_median_mm < 3.0, "{}", f.position_median_mm);
+    // Without the fit, the same measurement has no fit section.
+    let m =
+        vrprops::track::eval::evaluate(&mut predictor, &p.manifest.layout, &g, 2, None).unwrap();
+    assert!(m.depth_fit.is_none());
+    // A tracker without the fit runs and reports no fit time.
+    let opt = TrackerOptions {
+        depth_fit: None,
+        ..Default::default()
+    };
+    let mut t = Tracker::new(p.clone(), synthetic(&p, 5, 3), opt).unwrap();
+    let s = t.step().unwrap();
+    assert!(s.valid);
+    assert_eq!(s.latency.fit_ms, 0.0);
+    let bad = TrackerOptions {
+        depth_fit: Some(vrprops::track::refine::RefineOptions {
+            iterations: 0,
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    assert!(matches!(
+        Tracker::new(p.clone(), synthetic(&p, 5, 3), bad),
+        Err(TrackError::Invalid(_))
+    ));
+}

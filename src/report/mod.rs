@@ -5,9 +5,12 @@
 //! - **test set** (the paper's Table 1 metric): `count` random crops rendered by the dataset
 //!   module, predicted one at a time through ONNX Runtime ([`crate::track::eval::evaluate`]):
 //!   MSE per standardised parameter, per-weight MAE, rotation geodesic error, prediction time;
+//!   and, with [`EvalOptions::depth_fit`], the same after the depth fit started from each
+//!   prediction ([`crate::track::refine`]) on the crop's frame with D435-like depth noise;
 //! - **tracking**: `frames` full RGB-D frames of the synthetic source (smooth trajectory of
 //!   pose and shape, colour and depth noise, occluders as the dataset settings make them) through
-//!   the real run-time [`Pipeline`] (segmentation, crop, network, position from depth, filters):
+//!   the real run-time [`Pipeline`] (segmentation, crop, network, position from depth, the
+//!   depth fit when on, filters):
 //!   rotation and position errors, weight MAE, the vertex RMS error of the predicted shape
 //!   against the true shape (object frame, millimetres), and frames per second.
 //!
@@ -250,6 +253,7 @@ pub fn evaluate(
             every: opt.every.max(1),
             threads: opt.threads,
             lossless: true,
+            depth_fit: opt.depth_fit,
             ..Default::default()
         },
     )
@@ -355,6 +359,15 @@ pub fn evaluate(
         progress("images", 1.0);
     }
     Ok(report)
+}
+
+/// The mean of `v` (0 when empty).
+fn mean_of(v: &[f32]) -> f32 {
+    if v.is_empty() {
+        0.0
+    } else {
+        v.iter().sum::<f32>() / v.len() as f32
+    }
 }
 
 fn save_rgb(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> Result<(), ReportError> {
@@ -656,7 +669,7 @@ fn write_html(
     row(
         &mut h,
         &format!(
-            "MSE per standardised parameter ({} test crops)",
+            "network alone: MSE per standardised parameter ({} test crops)",
             r.test.samples
         ),
         format!("{:.3}", r.test.mse_per_param),
@@ -664,24 +677,41 @@ fn write_html(
     );
     row(
         &mut h,
-        "rotation error, median / p90 (test crops)",
+        "network alone: rotation error, median / p90 (test crops)",
         format!(
             "{:.1} / {:.1} deg",
             r.test.rotation_median_deg, r.test.rotation_p90_deg
         ),
         "",
     );
-    let wm = if r.test.weight_mae.is_empty() {
-        0.0
-    } else {
-        r.test.weight_mae.iter().sum::<f32>() / r.test.weight_mae.len() as f32
-    };
+    let wm = mean_of(&r.test.weight_mae);
     row(
         &mut h,
-        "mean weight MAE (test crops)",
+        "network alone: mean weight MAE (test crops)",
         format!("{wm:.3}"),
         "",
     );
+    if let Some(f) = &r.test.depth_fit {
+        row(
+            &mut h,
+            "with the depth fit: MSE per standardised parameter (test crops)",
+            format!("{:.3}", f.mse_per_param),
+            "0.42 box, 0.239 sponge, 2.37 unicorn",
+        );
+        row(
+            &mut h,
+            "with the depth fit: rotation median / p90, position median / p90, mean weight MAE",
+            format!(
+                "{:.1} / {:.1} deg, {:.1} / {:.1} mm, {:.3}",
+                f.rotation_median_deg,
+                f.rotation_p90_deg,
+                f.position_median_mm,
+                f.position_p90_mm,
+                mean_of(&f.weight_mae)
+            ),
+            "",
+        );
+    }
     row(
         &mut h,
         &format!(

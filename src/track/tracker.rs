@@ -459,7 +459,9 @@ impl Pipeline {
                 fitted_t = Some(e.translation);
             }
         }
-        latency.fit_ms = ms(t1);
+        if self.fit.is_some() {
+            latency.fit_ms = ms(t1);
+        }
         let t1 = Instant::now();
         // The centroid lies behind the visible surface by an offset that depends on the view.
         let rot_now = measured.as_ref().map(|d| d.rotation).or_else(|| {
