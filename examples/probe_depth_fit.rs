@@ -4,7 +4,7 @@
 //! rendered depth with the synthetic source's D435-like noise (`NOISE=0`: clean). Prints the
 //! coefficients' MSE (s.d.^2; the prior alone gives about 1), the rotation error and the time
 //! per fit. Settings by environment: `N ANGLE NOISE POINTS ITERS PRIOR GATE FGATE PW HUBER
-//! FLIPS` (see `RefineOptions`).
+//! FLIPS FINE COARSE RIGID` (see `RefineOptions`).
 //!
 //! Run: `cargo run --release --example probe_depth_fit PROP_DIR`.
 use vrprops::capture::synthetic::DepthNoise;
@@ -42,6 +42,9 @@ fn main() {
     o.point_weight = env("PW", o.point_weight);
     o.huber_m = env("HUBER", o.huber_m);
     o.flips = env("FLIPS", 1u32) == 1;
+    o.fine_iterations = env("FINE", o.fine_iterations);
+    o.coarse_points = env("COARSE", o.coarse_points);
+    o.rigid_iterations = env("RIGID", o.rigid_iterations);
     let n: u64 = env("N", 100);
     let angle: f32 = env("ANGLE", 10.0);
     let noisy: u32 = env("NOISE", 1);

@@ -583,6 +583,10 @@ struct TrainArgs {
     /// samples of another seed (written to OUTPUT/test.json).
     #[arg(long, default_value_t = 500)]
     test_samples: usize,
+    /// With --online: also measure the network refined by the depth fit on the test samples (the
+    /// tracker's default path).
+    #[arg(long, value_enum, default_value_t = OnOff::On)]
+    depth_fit: OnOff,
     /// Progress display.
     #[arg(long, value_enum, default_value_t = Progress::Bar)]
     progress: Progress,
@@ -771,13 +775,27 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         report.stopped
     );
     if let Some(g) = test_gen {
-        let m = vrprops::track::eval::measure_run(&a.output, &report.layout, &g, a.test_samples)
-            .map_err(|e| anyhow::anyhow!("test set: {e}"))?;
+        let fit = (a.depth_fit == OnOff::On).then(vrprops::track::refine::RefineOptions::default);
+        let m = vrprops::track::eval::measure_run(
+            &a.output,
+            &report.layout,
+            &g,
+            a.test_samples,
+            fit.as_ref(),
+        )
+        .map_err(|e| anyhow::anyhow!("test set: {e}"))?;
         eprintln!(
             "test set ({} fresh samples, seed {}, ONNX Runtime): MSE per standardised parameter {:.4}, rotation median {:.2} deg (p90 {:.2}), mean weight MAE {:.4}, {:.2} ms per prediction",
             m.samples, m.seed, m.mse_per_param, m.rotation_median_deg, m.rotation_p90_deg,
             mean_or_zero(&m.weight_mae), m.predict_ms
         );
+        if let Some(f) = &m.depth_fit {
+            eprintln!(
+                "test set with the depth fit: MSE per standardised parameter {:.4}, rotation median {:.2} deg (p90 {:.2}), position median {:.2} mm, mean weight MAE {:.4}, {:.1} ms per fit",
+                f.mse_per_param, f.rotation_median_deg, f.rotation_p90_deg, f.position_median_mm,
+                mean_or_zero(&f.weight_mae), f.fit_ms
+            );
+        }
         println!("{}", serde_json::to_string(&m)?);
     }
     Ok(())

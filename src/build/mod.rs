@@ -874,6 +874,7 @@ fn train_stage(
                     &report.layout,
                     &test_gen,
                     cfg.train.test_samples,
+                    Some(&crate::track::refine::RefineOptions::default()),
                 )
                 .map_err(|e| err(&e))?;
                 summary["test"] = serde_json::to_value(&tm).unwrap_or_default();

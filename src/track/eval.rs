@@ -141,19 +141,28 @@ pub fn test_generator(
 }
 
 /// Measures a training run's exported `run/model.onnx` through ONNX Runtime (2 threads) on `n`
-/// samples of `g` and writes the metrics to `run/test.json` (atomically).
+/// samples of `g`, with the depth fit of `g`'s model when `fit` is given, and writes the metrics
+/// to `run/test.json` (atomically).
 pub fn measure_run(
     run: &std::path::Path,
     layout: &ParamLayout,
     g: &Generator,
     n: usize,
+    fit: Option<&super::refine::RefineOptions>,
 ) -> Result<TestMetrics, String> {
     let mut p = Predictor::load(
         &run.join("model.onnx"),
         &super::predict::PredictorOptions { threads: 2 },
     )
     .map_err(|e| e.to_string())?;
-    let m = evaluate(&mut p, layout, g, n, None)?;
+    let fit = match fit {
+        Some(o) => Some(
+            DepthFit::new(g.mesh(), g.classifier(), layout.components, *o)
+                .map_err(|e| e.to_string())?,
+        ),
+        None => None,
+    };
+    let m = evaluate(&mut p, layout, g, n, fit.as_ref())?;
     let path = run.join("test.json");
     let bytes = serde_json::to_vec_pretty(&m).map_err(|e| e.to_string())?;
     crate::fsio::write_atomic(&path, &bytes).map_err(|e| format!("{}: {e}", path.display()))?;

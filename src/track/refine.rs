@@ -25,13 +25,16 @@
 //!   coefficients (C), solved by Cholesky on the `(6 + C)^2` normal equations; the coefficients
 //!   stay in [-2, 2], where the blendshape pairs are linear.
 //!
-//! Threading: [`ShapeModel`] is immutable and `Sync`; [`refine`] runs on the caller's thread.
+//! Threading: [`ShapeModel`] is immutable and `Sync`; [`refine`] runs on the caller's thread
+//! and spreads the per-point sums of each iteration over the global rayon pool (fixed chunks
+//! added in order, so the result does not depend on the thread count).
 
 use crate::camera::Intrinsics;
 use crate::math::{Mat3, Vec2, Vec3};
 use crate::mesh::Mesh;
 use crate::vision::Classifier;
 use kiddo::{KdTree, SquaredEuclidean};
+use rayon::prelude::*;
 
 /// Errors of the refinement.
 #[derive(Debug, thiserror::Error)]
@@ -47,10 +50,17 @@ pub enum RefineError {
 /// Settings of [`refine`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefineOptions {
-    /// Gauss-Newton iterations (at most).
+    /// Gauss-Newton iterations of the pose alone before the shape joins (a far start would
+    /// otherwise bend the shape to fit a wrong pose).
+    pub rigid_iterations: u32,
+    /// Gauss-Newton iterations of pose and shape (at most).
     pub iterations: u32,
     /// Most observed points used (the mask's depth pixels, strided).
     pub max_points: usize,
+    /// Points used (an even subset) in all but the last `fine_iterations` iterations.
+    pub coarse_points: usize,
+    /// Last iterations that use every observed point.
+    pub fine_iterations: u32,
     /// Correspondence gate of the first iteration, metres.
     pub gate_m: f32,
     /// Correspondence gate of the last iteration, metres.
@@ -71,8 +81,11 @@ pub struct RefineOptions {
 impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
+            rigid_iterations: 6,
             iterations: 15,
-            max_points: 3000,
+            max_points: 12000,
+            coarse_points: 4000,
+            fine_iterations: 4,
             gate_m: 0.03,
             final_gate_m: 0.008,
             huber_m: 0.003,
@@ -87,10 +100,22 @@ impl RefineOptions {
     /// Checks ranges.
     pub fn validate(&self) -> Result<(), RefineError> {
         let pos = |v: f32| v.is_finite() && v > 0.0;
+        if self.rigid_iterations > 1000 {
+            return Err(RefineError::Invalid(format!(
+                "rigid_iterations = {} must be at most 1000",
+                self.rigid_iterations
+            )));
+        }
         if self.iterations == 0 || self.iterations > 1000 {
             return Err(RefineError::Invalid(format!(
                 "iterations = {} must be in 1..=1000",
                 self.iterations
+            )));
+        }
+        if self.coarse_points < 16 || self.coarse_points > 1_000_000 {
+            return Err(RefineError::Invalid(format!(
+                "coarse_points = {} must be in 16..=1000000",
+                self.coarse_points
             )));
         }
         if self.max_points < 16 || self.max_points > 1_000_000 {
@@ -471,6 +496,7 @@ impl DepthFit {
         } else {
             &FLIPS[..1]
         };
+        // Each start's pose alone first; the full fit from the best of them.
         let mut best: Option<(Estimate, RefineReport)> = None;
         for f in flips {
             let r = rotation * f;
@@ -482,7 +508,18 @@ impl DepthFit {
                 translation: t,
                 coefficients: coefficients.to_vec(),
             };
-            let (est, rep) = refine(&self.model, obs, &init, &self.options)?;
+            let (est, rep) = if flips.len() > 1 {
+                refine_phases(
+                    &self.model,
+                    obs,
+                    &init,
+                    &self.options,
+                    (self.options.rigid_iterations.max(1), 0),
+                    0,
+                )?
+            } else {
+                refine(&self.model, obs, &init, &self.options)?
+            };
             // A half turn must explain the points clearly better than the prediction itself.
             let margin = if best.is_some() { FLIP_MARGIN } else { 1.0 };
             if rep.inliers > 0
@@ -491,6 +528,16 @@ impl DepthFit {
                     .is_none_or(|b| rep.cost_m2 < margin * b.1.cost_m2)
             {
                 best = Some((est, rep));
+            }
+        }
+        if flips.len() > 1 {
+            if let Some((e, _)) = &best {
+                let init = Estimate {
+                    coefficients: coefficients.to_vec(),
+                    ..e.clone()
+                };
+                let (est, rep) = refine(&self.model, obs, &init, &self.options)?;
+                best = (rep.inliers > 0).then_some((est, rep));
             }
         }
         Ok(best)
@@ -518,6 +565,26 @@ pub fn refine(
     obs: &Observed,
     init: &Estimate,
     opt: &RefineOptions,
+) -> Result<(Estimate, RefineReport), RefineError> {
+    refine_phases(
+        model,
+        obs,
+        init,
+        opt,
+        (opt.rigid_iterations, opt.iterations),
+        opt.fine_iterations,
+    )
+}
+
+/// [`refine`] with `rigid` pose-only iterations then `full` pose-and-shape ones, the last
+/// `fine` of them on every point; the gate shrinks over all of them.
+fn refine_phases(
+    model: &ShapeModel,
+    obs: &Observed,
+    init: &Estimate,
+    opt: &RefineOptions,
+    (rigid, full): (u32, u32),
+    fine: u32,
 ) -> Result<(Estimate, RefineReport), RefineError> {
     opt.validate()?;
     let c = model.components;
@@ -550,7 +617,7 @@ pub fn refine(
     let mut cam_pts: Vec<nalgebra::Vector3<f64>> = Vec::new();
     let mut cam_nrm: Vec<nalgebra::Vector3<f64>> = Vec::new();
     let mut idx: Vec<usize> = Vec::new();
-    let iters = opt.iterations;
+    let iters = rigid + full;
     let mut best: Option<(Estimate, RefineReport)> = None;
     for it in 0..iters {
         let frac = if iters > 1 {
@@ -585,33 +652,35 @@ pub fn refine(
                 idx.push(j);
             }
         }
-        let mut jtj = Mat::zeros(dim, dim);
-        let mut jtr = Vector::zeros(dim);
-        let mut pairs = 0usize;
-        let mut sq = 0f64;
-        let mut capped = 0f64;
         let pw = f64::from(opt.point_weight);
         let huber = f64::from(opt.huber_m);
-        let mut row = vec![0f64; dim];
-        let mut db: Vec<nalgebra::Vector3<f64>> = Vec::with_capacity(c);
-        for (p, &code) in obs.points.iter().zip(&obs.class) {
+        let cap = f64::from(opt.final_gate_m).powi(2);
+        let step = if it + fine >= iters {
+            1
+        } else {
+            obs.len().div_ceil(opt.coarse_points).max(1)
+        };
+        let used = obs.len().div_ceil(step);
+        // Per-chunk sums in parallel, added in chunk order (the same bytes every run).
+        let add_point = |acc: &mut Sums, i: usize| {
+            let (p, code) = (&obs.points[i], obs.class[i]);
             let Some(tree) = trees.get(code as usize - 1) else {
-                continue;
+                return;
             };
             if tree.size() == 0 {
-                continue;
+                return;
             }
             let p = p.cast::<f64>();
             let nn = tree.nearest_one::<SquaredEuclidean>(&[p.x, p.y, p.z]);
             if nn.distance > gate * gate {
-                continue;
+                return;
             }
             let m = nn.item as usize;
             let (x, n) = (cam_pts[m], cam_nrm[m]);
             let rv = x - t;
             // d x / d a_k = R * the mean of the triangle's component deltas.
-            db.clear();
-            db.extend(
+            acc.db.clear();
+            acc.db.extend(
                 model.point_basis[idx[m] * c..(idx[m] + 1) * c]
                     .iter()
                     .map(|s| rot * s.cast::<f64>()),
@@ -624,12 +693,12 @@ pub fn refine(
                 huber / r.abs()
             };
             let rxn = rv.cross(&n);
-            row[..3].copy_from_slice(&[rxn.x, rxn.y, rxn.z]);
-            row[3..6].copy_from_slice(&[n.x, n.y, n.z]);
+            acc.row[..3].copy_from_slice(&[rxn.x, rxn.y, rxn.z]);
+            acc.row[3..6].copy_from_slice(&[n.x, n.y, n.z]);
             for k in 0..c {
-                row[6 + k] = n.dot(&db[k]);
+                acc.row[6 + k] = n.dot(&acc.db[k]);
             }
-            accumulate(&mut jtj, &mut jtr, &row, r, w);
+            accumulate(&mut acc.jtj, &mut acc.jtr, &acc.row, r, w);
             // Point-to-point, per axis: d x / d omega = -[Rv]x, so axis e: (Rv x e).
             if pw > 0.0 {
                 let d = x - p;
@@ -637,22 +706,44 @@ pub fn refine(
                     let mut unit = nalgebra::Vector3::zeros();
                     unit[e] = 1.0;
                     let g = rv.cross(&unit);
-                    row[..3].copy_from_slice(&[g.x, g.y, g.z]);
-                    row[3..6].copy_from_slice(&[unit.x, unit.y, unit.z]);
+                    acc.row[..3].copy_from_slice(&[g.x, g.y, g.z]);
+                    acc.row[3..6].copy_from_slice(&[unit.x, unit.y, unit.z]);
                     for k in 0..c {
-                        row[6 + k] = db[k][e];
+                        acc.row[6 + k] = acc.db[k][e];
                     }
-                    accumulate(&mut jtj, &mut jtr, &row, d[e], w * pw);
+                    accumulate(&mut acc.jtj, &mut acc.jtr, &acc.row, d[e], w * pw);
                 }
             }
-            pairs += 1;
-            sq += r * r;
-            capped += (r * r).min(f64::from(opt.final_gate_m).powi(2));
+            acc.pairs += 1;
+            acc.sq += r * r;
+            acc.capped += (r * r).min(cap);
+        };
+        let selected: Vec<usize> = (0..obs.len()).step_by(step).collect();
+        let parts: Vec<Sums> = selected
+            .par_chunks(CHUNK)
+            .map(|chunk| {
+                let mut acc = Sums::new(dim, c);
+                for &i in chunk {
+                    add_point(&mut acc, i);
+                }
+                acc
+            })
+            .collect();
+        let mut total = Sums::new(dim, c);
+        for part in &parts {
+            total.add(part);
         }
+        let Sums {
+            mut jtj,
+            mut jtr,
+            pairs,
+            sq,
+            capped,
+            ..
+        } = total;
         report.iterations = it + 1;
         report.inliers = pairs;
-        let cap = f64::from(opt.final_gate_m).powi(2);
-        report.cost_m2 = ((capped + (obs.len() - pairs) as f64 * cap) / obs.len() as f64) as f32;
+        report.cost_m2 = ((capped + used.saturating_sub(pairs) as f64 * cap) / used as f64) as f32;
         report.rms_m = if pairs > 0 {
             (sq / pairs as f64).sqrt() as f32
         } else {
@@ -666,8 +757,20 @@ pub fn refine(
                 jtj[(i, j)] = jtj[(j, i)];
             }
         }
+        let shape = it >= rigid;
+        if !shape {
+            // Pose only: the shape's unknowns are pinned (unit diagonal, no gradient).
+            for k in 6..dim {
+                for j in 0..dim {
+                    jtj[(k, j)] = 0.0;
+                    jtj[(j, k)] = 0.0;
+                }
+                jtj[(k, k)] = 1.0;
+                jtr[k] = 0.0;
+            }
+        }
         // The prior and a little damping.
-        let lambda = f64::from(opt.prior_m2);
+        let lambda = if shape { f64::from(opt.prior_m2) } else { 0.0 };
         for k in 0..c {
             jtj[(6 + k, 6 + k)] += lambda;
             jtr[6 + k] += lambda * a[k];
@@ -710,7 +813,7 @@ pub fn refine(
             },
             report,
         ));
-        if omega.norm() < 2e-5 && dt.norm() < 2e-6 && da_max < 2e-3 && frac >= 0.5 {
+        if shape && step == 1 && omega.norm() < 2e-5 && dt.norm() < 2e-6 && da_max < 2e-3 {
             break;
         }
     }
@@ -723,6 +826,42 @@ pub fn refine(
             },
         )
     }))
+}
+
+/// Observed points per parallel chunk of the normal equations' sums.
+const CHUNK: usize = 512;
+
+/// Sums of the normal equations over a chunk of points, with the chunk's scratch rows.
+struct Sums {
+    jtj: Mat,
+    jtr: Vector,
+    pairs: usize,
+    sq: f64,
+    capped: f64,
+    row: Vec<f64>,
+    db: Vec<nalgebra::Vector3<f64>>,
+}
+
+impl Sums {
+    fn new(dim: usize, c: usize) -> Sums {
+        Sums {
+            jtj: Mat::zeros(dim, dim),
+            jtr: Vector::zeros(dim),
+            pairs: 0,
+            sq: 0.0,
+            capped: 0.0,
+            row: vec![0.0; dim],
+            db: Vec::with_capacity(c),
+        }
+    }
+
+    fn add(&mut self, o: &Sums) {
+        self.jtj += &o.jtj;
+        self.jtr += &o.jtr;
+        self.pairs += o.pairs;
+        self.sq += o.sq;
+        self.capped += o.capped;
+    }
 }
 
 /// Adds `w * row^T row` (upper triangle) and `w * row * r` to the normal equations.
@@ -861,5 +1000,33 @@ mod tests {
             ..init
         };
         assert!(refine(&model, &obs, &bad, &RefineOptions::default()).is_err());
+    }
+
+    #[test]
+    fn observed_points_keep_the_nearest_depth_cluster() {
+        let k = Intrinsics::default();
+        let (w, h) = (40u32, 30u32);
+        let n = (w * h) as usize;
+        // Left third: the prop at 0.5 m; the rest: the same colour class on a wall at 1.5 m
+        // (twice as many pixels); one pixel without depth, one without a class.
+        let mut depth = vec![1500u16; n];
+        let mut codes = vec![1u8; n];
+        for y in 0..h as usize {
+            for x in 0..(w as usize / 3) {
+                depth[y * w as usize + x] = 500 + (x % 3) as u16;
+            }
+        }
+        depth[0] = 0;
+        codes[1] = 0;
+        let o = Observed::from_frame(&depth, 0.001, &codes, w, h, &k, 100_000, 0.1).unwrap();
+        assert!(!o.is_empty());
+        assert!(
+            o.points.iter().all(|p| (p.z - 0.5).abs() < 0.01),
+            "a wall point was kept"
+        );
+        assert_eq!(o.len(), 30 * 13 - 2);
+        // Strided to the budget.
+        let s = Observed::from_frame(&depth, 0.001, &codes, w, h, &k, 100, 0.1).unwrap();
+        assert!(s.len() <= 100 && !s.is_empty(), "{}", s.len());
     }
 }

@@ -428,11 +428,19 @@ impl Pipeline {
                 }
                 None => None,
             };
-            let from_net = match &measured {
-                Some(d) => fit
+            // A state fit that explains the points to the depth noise needs no second start.
+            let settled = from_state.as_ref().is_some_and(|(e, rep)| {
+                let z = e.translation.z.max(0.1);
+                let noise_m = 0.001 * (1.0 + 2.0 * z * z);
+                rep.points > 0
+                    && rep.inliers as f32 >= 0.9 * rep.points as f32
+                    && rep.rms_m <= SETTLED_NOISE_FACTOR * noise_m
+            });
+            let from_net = match (&measured, settled) {
+                (Some(d), false) => fit
                     .fit_observed(&obs, &d.rotation, &d.coefficients, true)
                     .map_err(err)?,
-                None => None,
+                _ => None,
             };
             let best = match (from_state, from_net) {
                 (Some(s), Some(n)) => Some(if n.1.cost_m2 < STATE_MARGIN * s.1.cost_m2 {
@@ -582,6 +590,11 @@ impl Pipeline {
         st
     }
 }
+
+/// The fit from the filters' state is settled (the prediction's fit is skipped) when its RMS
+/// residual is within this factor of the D435's depth noise at its distance and nine tenths of
+/// the points pair.
+const SETTLED_NOISE_FACTOR: f32 = 2.0;
 
 /// The fit from the network's prediction replaces the one from the filters' state when its
 /// cost is below this fraction of it.
