@@ -281,7 +281,7 @@ pub fn evaluate(
         };
         let t1 = std::time::Instant::now();
         let refined = f
-            .fit_observed(obs, &d.rotation, &d.coefficients, true)
+            .fit_observed(obs, &d.rotation, &f.start_shape(&d.coefficients), true)
             .map_err(|e| e.to_string())?
             .map(|(e, _)| e);
         t_fit += t1.elapsed().as_secs_f64();

@@ -72,6 +72,10 @@ pub struct RefineOptions {
     /// Weight of the N(0, 1) prior on each shape coefficient, m^2 (about the depth noise
     /// variance: 1.5 mm s.d. at half a metre on a D435).
     pub prior_m2: f32,
+    /// Start the shape from the network's coefficients (true) or from the mean shape (false):
+    /// on the props measured (docs/results.md) the network's shape is no better than the mean,
+    /// and a wrong start bends the shape while the pose is still converging.
+    pub network_shape: bool,
     /// Also start from the prediction turned half a turn about each object axis, and keep the
     /// start that explains the points best ([`RefineReport::cost_m2`]): the network's typical
     /// gross error on box-like props is such a flip between similar faces.
@@ -91,6 +95,7 @@ impl Default for RefineOptions {
             huber_m: 0.003,
             point_weight: 0.0,
             prior_m2: 2e-6,
+            network_shape: false,
             flips: true,
         }
     }
@@ -454,6 +459,16 @@ impl DepthFit {
             model: ShapeModel::new(mesh, classifier, components)?,
             options,
         })
+    }
+
+    /// The shape to start a fit from the network's prediction `predicted` with
+    /// ([`RefineOptions::network_shape`]).
+    pub fn start_shape(&self, predicted: &[f32]) -> Vec<f32> {
+        if self.options.network_shape {
+            predicted.to_vec()
+        } else {
+            vec![0.0; predicted.len()]
+        }
     }
 
     /// The observed points of one frame: `codes` (class code per pixel), `depth` (u16, `scale`

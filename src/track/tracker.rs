@@ -438,7 +438,7 @@ impl Pipeline {
             });
             let from_net = match (&measured, settled) {
                 (Some(d), false) => fit
-                    .fit_observed(&obs, &d.rotation, &d.coefficients, true)
+                    .fit_observed(&obs, &d.rotation, &fit.start_shape(&d.coefficients), true)
                     .map_err(err)?,
                 _ => None,
             };
