@@ -195,6 +195,8 @@ impl ShapeModel {
             }
         }
         let stride = mesh.triangles.len().div_ceil(MAX_MODEL_POINTS).max(1);
+        // Duplicated triangles (scans have them) would give kiddo buckets of identical points.
+        let mut seen = std::collections::HashSet::new();
         let mut triangles = Vec::new();
         let mut class = Vec::new();
         let mut classes = 0usize;
@@ -220,7 +222,9 @@ impl ShapeModel {
                 }
             }
             let code = classifier.code(c.map(crate::mesh::to_unorm8));
-            if code == 0 {
+            let mut key = pos;
+            key.sort_unstable();
+            if code == 0 || !seen.insert(key) {
                 continue;
             }
             classes = classes.max(code as usize);
@@ -603,6 +607,14 @@ fn refine_phases(
 ) -> Result<(Estimate, RefineReport), RefineError> {
     opt.validate()?;
     let c = model.components;
+    let finite = init.rotation.iter().all(|v| v.is_finite())
+        && init.translation.iter().all(|v| v.is_finite())
+        && init.coefficients.iter().all(|v| v.is_finite());
+    if !finite {
+        return Err(RefineError::Invalid(
+            "the start's rotation, translation and coefficients must be finite".into(),
+        ));
+    }
     if init.coefficients.len() != c {
         return Err(RefineError::Invalid(format!(
             "{} coefficients for a model of {c} components",
@@ -1012,9 +1024,14 @@ mod tests {
         );
         let bad = Estimate {
             coefficients: vec![0.0],
-            ..init
+            ..init.clone()
         };
         assert!(refine(&model, &obs, &bad, &RefineOptions::default()).is_err());
+        let nan = Estimate {
+            rotation: Mat3::from_element(f32::NAN),
+            ..init
+        };
+        assert!(refine(&model, &obs, &nan, &RefineOptions::default()).is_err());
     }
 
     #[test]
