@@ -11,7 +11,7 @@ use vrprops::capture::synthetic::DepthNoise;
 use vrprops::dataset::{Generator, Scratch};
 use vrprops::math::Quat;
 use vrprops::rng::Rng;
-use vrprops::track::refine::{DepthFit, Observed, RefineOptions};
+use vrprops::track::refine::{DepthFit, RefineOptions};
 
 fn env<T: std::str::FromStr>(k: &str, d: T) -> T {
     std::env::var(k)
@@ -67,17 +67,9 @@ fn main() {
             .chunks_exact(3)
             .map(|p| g.classifier().code([p[0], p[1], p[2]]))
             .collect();
-        let obs = Observed::from_frame(
-            &depth,
-            0.001,
-            &codes,
-            f.width,
-            f.height,
-            g.camera(),
-            o.max_points,
-            fit.model.depth_window_m(),
-        )
-        .unwrap();
+        let obs = fit
+            .observe(&depth, 0.001, &codes, f.width, f.height, g.camera())
+            .unwrap();
         let r = vrprops::track::eval::rotation_of(&names, &smp.labels).unwrap();
         let mut rng = Rng::new(11, i);
         let axis = nalgebra::Unit::new_normalize(rng.direction());

@@ -257,6 +257,16 @@ pub fn pair_weights(a: f64) -> (f64, f64) {
     ((a / 2.0).clamp(0.0, 1.0), (-a / 2.0).clamp(0.0, 1.0))
 }
 
+/// The blend weights `pc1+, pc1-, pc2+, ...` of coefficients `a` (s.d.), [`pair_weights`] each.
+pub fn weights_of(a: &[f32]) -> Vec<f32> {
+    a.iter()
+        .flat_map(|&a| {
+            let (p, m) = pair_weights(f64::from(a));
+            [p as f32, m as f32]
+        })
+        .collect()
+}
+
 /// What an artist-made rig (a mesh that already has morph targets) offers the tracker.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RigReport {

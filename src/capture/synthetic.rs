@@ -88,6 +88,11 @@ pub struct DepthNoise {
     normals: Vec<f32>,
 }
 
+/// The s.d. of the D435-like depth noise at distance `z` metres, millimetres: `1 + 2 z^2`.
+pub fn depth_sigma_mm(z: f32) -> f32 {
+    1.0 + 2.0 * z * z
+}
+
 impl DepthNoise {
     /// The table of normal samples, drawn from `rng`.
     pub fn new(rng: &mut Rng) -> DepthNoise {
@@ -109,12 +114,11 @@ impl DepthNoise {
             x ^= x >> 27;
             let h = x.wrapping_mul(0x2545_f491_4f6c_dd1d);
             let base = if m != 0 { f32::from(*d) } else { WALL_MM };
-            let zm = base / 1000.0;
             let n = self.normals[(h >> 48) as usize & (NORMALS - 1)];
             *d = if (h as u32) < drop_below {
                 0
             } else {
-                (base + (1.0 + 2.0 * zm * zm) * n)
+                (base + depth_sigma_mm(base / 1000.0) * n)
                     .round()
                     .clamp(1.0, 65535.0) as u16
             };

@@ -472,13 +472,7 @@ impl Generator {
             } else {
                 q
             };
-            let weights: Vec<f32> = a
-                .iter()
-                .flat_map(|&a| {
-                    let (p, m) = crate::blendshape::pair_weights(f64::from(a));
-                    [p as f32, m as f32]
-                })
-                .collect();
+            let weights: Vec<f32> = crate::blendshape::weights_of(&a);
             let pose = Pose {
                 rotation: q,
                 translation: t,
@@ -562,13 +556,7 @@ impl Generator {
                 self.components
             )));
         }
-        let weights: Vec<f32> = coefficients
-            .iter()
-            .flat_map(|&a| {
-                let (p, m) = crate::blendshape::pair_weights(f64::from(a));
-                [p as f32, m as f32]
-            })
-            .collect();
+        let weights: Vec<f32> = crate::blendshape::weights_of(coefficients);
         let (object_px, _) =
             self.render_degraded(&weights, pose, rng, &mut scratch.frame, &mut scratch.zbuf)?;
         Ok(object_px)

@@ -218,16 +218,14 @@ pub fn evaluate(
         }
     }
     let noise = DepthNoise::new(&mut Rng::new(g.seed(), u64::MAX - 1));
-    let max_points = fit.map_or(0, |f| f.options.max_points);
-    let window = fit.map_or(0.0, |f| f.model.depth_window_m());
     // Each sample with the observed points of its frame (only when fitting).
     let samples: Vec<(crate::dataset::Sample, Option<Observed>)> = (0..n as u64)
         .into_par_iter()
         .map_init(Scratch::default, |s, i| {
             let smp = g.sample(i, s).map_err(|e| e.to_string())?;
-            if fit.is_none() {
+            let Some(fit) = fit else {
                 return Ok((smp, None));
-            }
+            };
             let f = s.frame().ok_or("no frame rendered")?;
             let mut depth = f.depth.clone();
             noise.apply(
@@ -241,17 +239,9 @@ pub fn evaluate(
                 .chunks_exact(3)
                 .map(|p| cls.code([p[0], p[1], p[2]]))
                 .collect();
-            let obs = Observed::from_frame(
-                &depth,
-                0.001,
-                &codes,
-                f.width,
-                f.height,
-                g.camera(),
-                max_points,
-                window,
-            )
-            .map_err(|e| e.to_string())?;
+            let obs = fit
+                .observe(&depth, 0.001, &codes, f.width, f.height, g.camera())
+                .map_err(|e| e.to_string())?;
             Ok((smp, Some(obs)))
         })
         .collect::<Result<_, String>>()?;
@@ -290,14 +280,7 @@ pub fn evaluate(
             Some(e) => {
                 let mut o = layout.encode(&e.coefficients, &e.rotation, &ray)?;
                 layout.standardise(&mut o);
-                let w: Vec<f32> = e
-                    .coefficients
-                    .iter()
-                    .flat_map(|&a| {
-                        let (p, m) = crate::blendshape::pair_weights(f64::from(a));
-                        [p as f32, m as f32]
-                    })
-                    .collect();
+                let w = crate::blendshape::weights_of(&e.coefficients);
                 fitted.add(&o, &t, &raw, &w, &e.rotation, &truth);
                 fitted.pos.push(1000.0 * (e.translation - true_t).norm());
             }

@@ -251,13 +251,7 @@ impl ParamLayout {
             return Err("the network output is not finite".into());
         }
         let coefficients = raw[..self.components].to_vec();
-        let weights = coefficients
-            .iter()
-            .flat_map(|&a| {
-                let (p, m) = crate::blendshape::pair_weights(f64::from(a));
-                [p as f32, m as f32]
-            })
-            .collect();
+        let weights = crate::blendshape::weights_of(&coefficients);
         let r = &raw[self.components..];
         let rotation = match self.rotation {
             RotationRepr::Matrix9 => project_svd(&Mat3::from_row_slice(r)),

@@ -953,13 +953,7 @@ mod tests {
         assert!(model.points() > 500, "{}", model.points());
         let k = Intrinsics::default();
         let truth_a = [1.3f32, -0.9];
-        let weights: Vec<f32> = truth_a
-            .iter()
-            .flat_map(|&a| {
-                let (p, m) = crate::blendshape::pair_weights(f64::from(a));
-                [p as f32, m as f32]
-            })
-            .collect();
+        let weights: Vec<f32> = crate::blendshape::weights_of(&truth_a);
         let q = Quat::from_euler_angles(0.6, -0.4, 0.3);
         let pose = Pose {
             rotation: q,

@@ -431,7 +431,7 @@ impl Pipeline {
             // A state fit that explains the points to the depth noise needs no second start.
             let settled = from_state.as_ref().is_some_and(|(e, rep)| {
                 let z = e.translation.z.max(0.1);
-                let noise_m = 0.001 * (1.0 + 2.0 * z * z);
+                let noise_m = 0.001 * crate::capture::synthetic::depth_sigma_mm(z);
                 rep.points > 0
                     && rep.inliers as f32 >= 0.9 * rep.points as f32
                     && rep.rms_m <= SETTLED_NOISE_FACTOR * noise_m
@@ -451,14 +451,7 @@ impl Pipeline {
                 (s, n) => s.or(n),
             };
             if let Some((e, _)) = best {
-                let weights = e
-                    .coefficients
-                    .iter()
-                    .flat_map(|&a| {
-                        let (p, m) = crate::blendshape::pair_weights(f64::from(a));
-                        [p as f32, m as f32]
-                    })
-                    .collect();
+                let weights = crate::blendshape::weights_of(&e.coefficients);
                 measured = Some(super::params::Decoded {
                     coefficients: e.coefficients,
                     weights,
