@@ -320,6 +320,12 @@ enum Command {
         /// Frames to write.
         #[arg(long, default_value_t = 60)]
         frames: u64,
+        /// Scene of the synthetic source (overrides synthetic:SEED:SCENE).
+        #[arg(long)]
+        scene: Option<vrprops::capture::scene::Scene>,
+        /// Take the synthetic prop out of view: START:DURATION in seconds.
+        #[arg(long)]
+        away: Option<vrprops::capture::synthetic::Away>,
         /// Output folder.
         #[arg(short, long)]
         output: PathBuf,
@@ -366,6 +372,13 @@ struct TrackArgs {
     /// Write the summary as JSON to this file too.
     #[arg(long)]
     summary: Option<PathBuf>,
+    /// Scene of the synthetic source (overrides synthetic:SEED:SCENE): studio, room,
+    /// wall:COLOUR.
+    #[arg(long)]
+    scene: Option<vrprops::capture::scene::Scene>,
+    /// Take the synthetic prop out of view: START:DURATION in seconds.
+    #[arg(long)]
+    away: Option<vrprops::capture::synthetic::Away>,
 }
 
 #[derive(clap::Args)]
@@ -470,6 +483,17 @@ struct EvalArgs {
     /// the network alone (off).
     #[arg(long, value_enum, default_value_t = OnOff::On)]
     depth_fit: OnOff,
+    /// Frames of each tracked sequence (default: --count).
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Scenes of the tracked sequences, comma-separated: room (clutter, hands, changing light,
+    /// D435 artefacts), studio (the green wall), wall:COLOUR (grey, white, black, beige or
+    /// RRGGBB); the first is the report's headline.
+    #[arg(long, value_delimiter = ',', default_values = ["room", "studio"])]
+    scene: Vec<vrprops::capture::scene::Scene>,
+    /// Take the prop out of view: START:DURATION in seconds (e.g. 4:2).
+    #[arg(long)]
+    away: Option<vrprops::capture::synthetic::Away>,
     /// Report folder (default PROP/report).
     #[arg(short, long)]
     output: Option<PathBuf>,
@@ -493,9 +517,17 @@ struct DemoArgs {
     /// on 2 cores) `scripts/demo.sh` stays within 15 minutes (measured: 14.4 with 5 minutes).
     #[arg(long, default_value_t = 4.0)]
     minutes: f64,
-    /// Frames of the tracked sequence.
+    /// Frames of each tracked sequence.
     #[arg(long, default_value_t = 300)]
     frames: u64,
+    /// Scenes of the tracked sequences, comma-separated: room (clutter, hands, changing light,
+    /// D435 artefacts), studio (the green wall), wall:COLOUR (grey, white, black, beige or
+    /// RRGGBB); the first is the report's headline.
+    #[arg(long, value_delimiter = ',', default_values = ["room", "studio"])]
+    scene: Vec<vrprops::capture::scene::Scene>,
+    /// Take the prop out of view: START:DURATION in seconds (e.g. 4:2).
+    #[arg(long)]
+    away: Option<vrprops::capture::synthetic::Away>,
     /// Extra build settings (TOML, as `vrprops build --config`).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -1499,10 +1531,18 @@ fn run(cli: Cli) -> Result<()> {
             prop,
             source,
             frames,
+            scene,
+            away,
             output,
         } => {
             let prop = vrprops::prop::load(&prop)?;
-            let spec: vrprops::capture::SourceSpec = source.parse()?;
+            let mut spec: vrprops::capture::SourceSpec = source.parse()?;
+            if let vrprops::capture::SourceSpec::Synthetic(o) = &mut spec {
+                if let Some(s) = scene {
+                    o.scene = s;
+                }
+                o.away = away;
+            }
             let mut src = spec.open(&prop.mesh, &prop.dataset_config())?;
             let fps = src.fps();
             for n in 0..frames {
@@ -1649,7 +1689,6 @@ fn build_cmd(a: BuildArgs) -> Result<()> {
 }
 
 fn print_eval(r: &vrprops::report::EvalReport) {
-    let t = &r.tracking;
     eprintln!(
         "{}: test set ({} crops): MSE per standardised parameter {:.3}, rotation median {:.1} deg (p90 {:.1}), mean weight MAE {:.3}, {:.2} ms per prediction",
         r.prop,
@@ -1674,20 +1713,34 @@ fn print_eval(r: &vrprops::report::EvalReport) {
             f.unfitted
         );
     }
-    eprintln!(
-        "{}: tracking ({} frames, {} valid): rotation median {:.1} deg (p90 {:.1}), position median {:.1} mm (p90 {:.1}), vertex RMS median {:.2} mm (mean shape {:.2} mm), {:.1} fps (network {:.1} ms)",
-        r.prop,
-        t.frames,
-        t.valid_frames,
-        t.rotation_deg.median,
-        t.rotation_deg.p90,
-        t.position_mm.median,
-        t.position_mm.p90,
-        t.vertex_rms_mm.median,
-        t.vertex_rms_mean_shape_mm.median,
-        t.fps,
-        t.inference_ms
-    );
+    for q in &r.sequences {
+        let t = &q.tracking;
+        eprintln!(
+            "{} ({}): tracking ({} frames, {} valid, {} of {} in view tracked, {} valid out of view): rotation median {:.1} deg (p90 {:.1}), position median {:.1} mm (p90 {:.1}), vertex RMS median {:.2} mm (mean shape {:.2} mm), hand cover median {:.0}%, {:.1} fps (network {:.1} ms)",
+            r.prop,
+            q.scene,
+            t.frames,
+            t.valid_frames,
+            t.tracked_in_view,
+            t.in_view_frames,
+            t.valid_out_of_view,
+            t.rotation_deg.median,
+            t.rotation_deg.p90,
+            t.position_mm.median,
+            t.position_mm.p90,
+            t.vertex_rms_mm.median,
+            t.vertex_rms_mean_shape_mm.median,
+            100.0 * t.hand_cover.median,
+            t.fps,
+            t.inference_ms
+        );
+        if let Some(w) = &t.away {
+            eprintln!(
+                "{} ({}): away: lost after {:?} frames, {} valid of {} frames away, valid again after {:?} frames",
+                r.prop, q.scene, w.lost_after_frames, w.valid_while_away, w.away_frames, w.reacquired_after_frames
+            );
+        }
+    }
 }
 
 fn eval_cmd(a: EvalArgs) -> Result<()> {
@@ -1697,12 +1750,14 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
     let out = a.output.unwrap_or_else(|| a.prop.join("report"));
     let opt = vrprops::report::EvalOptions {
         count: a.count,
-        frames: a.count as u64,
+        frames: a.frames.unwrap_or(a.count as u64),
         seed: a.seed,
         every: a.every,
         threads: a.threads,
         images: a.images,
         depth_fit: (a.depth_fit == OnOff::On).then(vrprops::track::refine::RefineOptions::default),
+        scenes: a.scene,
+        away: a.away,
     };
     let r = vrprops::report::evaluate(prop, &opt, &out, &mut |_, _| {})?;
     print_eval(&r);
@@ -1759,6 +1814,8 @@ fn demo_cmd(a: DemoArgs) -> Result<()> {
         threads: 0,
         images: 6,
         depth_fit: Some(vrprops::track::refine::RefineOptions::default()),
+        scenes: a.scene,
+        away: a.away,
     };
     let bar = indicatif::ProgressBar::new(1000);
     if a.progress != Progress::Bar {
@@ -1790,6 +1847,10 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
             o.frames = a.frames;
             o.realtime = a.realtime;
             o.fps = a.fps as f32;
+            if let Some(s) = a.scene {
+                o.scene = s;
+            }
+            o.away = a.away;
         }
         SourceSpec::RealSense { fps, .. } => *fps = a.fps,
         _ => {}

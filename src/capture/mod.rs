@@ -15,6 +15,7 @@
 pub mod images;
 #[cfg(feature = "realsense")]
 pub mod realsense;
+pub mod scene;
 pub mod synthetic;
 
 use crate::camera::Intrinsics;
@@ -115,6 +116,8 @@ pub struct GroundTruth {
     pub coefficients: Vec<f32>,
     /// Blend weights `pc1+, pc1-, ...`.
     pub weights: Vec<f32>,
+    /// Whether the centroid projects into the image (at least about half the prop in view).
+    pub in_view: bool,
 }
 
 /// Something that yields RGB-D frames.
@@ -161,7 +164,8 @@ pub enum SourceSpec {
 impl std::str::FromStr for SourceSpec {
     type Err = CaptureError;
 
-    /// `realsense[:SERIAL]`, `bag:FILE`, `images:DIR`, `synthetic[:SEED]`.
+    /// `realsense[:SERIAL]`, `bag:FILE`, `images:DIR`, `synthetic[:SEED[:SCENE]]` (scene
+    /// `studio`, the default, or `room`).
     fn from_str(s: &str) -> Result<SourceSpec, CaptureError> {
         let (kind, arg) = match s.split_once(':') {
             Some((k, a)) => (k, Some(a)),
@@ -177,14 +181,23 @@ impl std::str::FromStr for SourceSpec {
             }
             ("images", Some(p)) if !p.is_empty() => Ok(SourceSpec::Images(PathBuf::from(p))),
             ("synthetic", a) => {
-                let seed = match a {
-                    None | Some("") => 0,
-                    Some(v) => v.parse().map_err(|_| {
+                let (seed, scene) = match a.map(|a| a.split_once(':').unwrap_or((a, ""))) {
+                    None => ("", ""),
+                    Some(p) => p,
+                };
+                let seed = match seed {
+                    "" => 0,
+                    v => v.parse().map_err(|_| {
                         CaptureError::Invalid(format!("synthetic:{v}: the seed must be an integer"))
                     })?,
                 };
+                let scene = match scene {
+                    "" => scene::Scene::default(),
+                    v => v.parse()?,
+                };
                 Ok(SourceSpec::Synthetic(synthetic::SyntheticOptions {
                     seed,
+                    scene,
                     ..Default::default()
                 }))
             }

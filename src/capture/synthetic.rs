@@ -7,7 +7,16 @@
 //! about 30 degrees per second; each shape coefficient follows `1.6 sin(2 pi f_k t + phi_k)`
 //! (s.d.) with `f_k = 0.15 + 0.05 k` Hz. Depth: the object's rendered depth plus noise of
 //! `1 + 2 z^2` mm s.d. (z in metres), 2% dropouts (0), and a background wall at 1.5 m.
+//!
+//! Scenes ([`Scene`]): `studio` is the above; `room` films the prop in a seeded room
+//! ([`super::scene`]: clutter, hands, changing light, camera and D435 depth artefacts) and
+//! widens the sideways sweep to the border of the view plus 0.8 object radii at its extremes,
+//! at 0.05 Hz, so the prop is partly out of view there; `wall:COLOUR` is the studio with a
+//! plain wall of another colour. [`SyntheticOptions::away`] takes the
+//! prop out of view for a while (it slides 0.8 m sideways in 0.2 s, stays away, and comes back
+//! in 0.2 s).
 
+use super::scene::{Room, RoomFrameStats, Scene};
 use super::{CaptureError, CaptureFrame, FrameSource, GroundTruth};
 use crate::dataset::{DatasetConfig, Effect, Generator, Randomisation, Scratch};
 use crate::math::{Quat, Vec3};
@@ -27,9 +36,71 @@ pub struct SyntheticOptions {
     pub fps: f32,
     /// Deliver frames at the frame rate (sleeping), as a camera does; off: as fast as rendered.
     pub realtime: bool,
-    /// Colour noise s.d., 8-bit sRGB steps.
+    /// Colour noise s.d., 8-bit sRGB steps (the studio scene; the room has its own camera
+    /// model).
     pub noise: f32,
+    /// Where the prop is filmed.
+    pub scene: Scene,
+    /// An interval during which the prop is out of view.
+    pub away: Option<Away>,
 }
+
+/// The prop taken out of view: it leaves at `start_s` (seconds from the first frame), is fully
+/// away for `duration_s`, and comes back.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Away {
+    /// When it starts to leave, seconds.
+    pub start_s: f32,
+    /// How long it stays fully out of view, seconds.
+    pub duration_s: f32,
+}
+
+impl std::str::FromStr for Away {
+    type Err = CaptureError;
+    /// `START:DURATION`, seconds.
+    fn from_str(s: &str) -> Result<Away, CaptureError> {
+        let bad = || CaptureError::Invalid(format!("away '{s}': use START:DURATION in seconds"));
+        let (a, b) = s.split_once(':').ok_or_else(bad)?;
+        let (start_s, duration_s) = (a.parse().map_err(|_| bad())?, b.parse().map_err(|_| bad())?);
+        Away {
+            start_s,
+            duration_s,
+        }
+        .validated()
+    }
+}
+
+impl Away {
+    /// Checks that both times are finite and non-negative (and under a day).
+    pub fn validated(self) -> Result<Away, CaptureError> {
+        let ok = |v: f32| v.is_finite() && (0.0..=86_400.0).contains(&v);
+        if ok(self.start_s) && ok(self.duration_s) {
+            Ok(self)
+        } else {
+            Err(CaptureError::Invalid(format!(
+                "away start {} s and duration {} s must be in [0, 86400]",
+                self.start_s, self.duration_s
+            )))
+        }
+    }
+
+    /// Sideways offset of the prop at time `t`, metres (0 in view, 0.8 fully away).
+    fn offset_m(&self, t: f32) -> f32 {
+        let ramp = AWAY_RAMP_S;
+        let smooth = |x: f32| {
+            let x = x.clamp(0.0, 1.0);
+            x * x * (3.0 - 2.0 * x)
+        };
+        let leave = smooth((t - self.start_s) / ramp);
+        let back = smooth((t - self.start_s - ramp - self.duration_s) / ramp);
+        AWAY_M * (leave - back)
+    }
+}
+
+/// How long the prop takes to leave or come back, seconds.
+const AWAY_RAMP_S: f32 = 0.2;
+/// How far sideways the prop goes when away, metres.
+const AWAY_M: f32 = 0.8;
 
 impl Default for SyntheticOptions {
     fn default() -> Self {
@@ -39,6 +110,8 @@ impl Default for SyntheticOptions {
             fps: 30.0,
             realtime: false,
             noise: 3.0,
+            scene: Scene::Studio,
+            away: None,
         }
     }
 }
@@ -51,6 +124,9 @@ pub struct Trajectory {
     components: usize,
     fps: f32,
     phases: [f32; 16],
+    /// The room's wide sweep.
+    wide: bool,
+    away: Option<Away>,
 }
 
 /// Renders the prop along the trajectory. Threading: `Send`, one user at a time.
@@ -60,6 +136,8 @@ pub struct SyntheticSource {
     trajectory: Trajectory,
     scratch: Scratch,
     noise: DepthNoise,
+    room: Option<Room>,
+    room_stats: Option<RoomFrameStats>,
     next: u64,
     started: Option<Instant>,
 }
@@ -153,11 +231,15 @@ impl SyntheticSource {
                     min: opt.noise,
                     max: opt.noise,
                 },
-                background: config.randomise.background,
+                background: match opt.scene {
+                    Scene::Wall(c) => c,
+                    _ => config.randomise.background,
+                },
                 ..Randomisation::none()
             },
             ..config.clone()
         };
+        let away = opt.away.map(Away::validated).transpose()?;
         let generator = Generator::new(model, &cfg, opt.seed)
             .map_err(|e| CaptureError::Invalid(e.to_string()))?;
         let mut rng = Rng::new(opt.seed, u64::MAX);
@@ -168,13 +250,26 @@ impl SyntheticSource {
             components: generator.components(),
             fps: opt.fps,
             phases,
+            wide: opt.scene == Scene::Room,
+            away,
         };
         let noise = DepthNoise::new(&mut rng);
+        let room = (opt.scene == Scene::Room).then(|| {
+            let colours: Vec<[u8; 3]> = generator
+                .palette()
+                .classes
+                .iter()
+                .map(|c| c.albedo)
+                .collect();
+            Room::new(generator.camera(), &colours, opt.seed)
+        });
         Ok(SyntheticSource {
             generator,
             opt,
             trajectory,
             noise,
+            room,
+            room_stats: None,
             scratch: Scratch::default(),
             next: 0,
             started: None,
@@ -184,6 +279,31 @@ impl SyntheticSource {
     /// The state at frame `number`.
     pub fn state(&self, number: u64) -> GroundTruth {
         self.trajectory.state(number)
+    }
+
+    /// What the room did to the last frame (`None` in the studio).
+    pub fn last_room_stats(&self) -> Option<RoomFrameStats> {
+        self.room_stats
+    }
+
+    /// The studio frame of `gt`: the dataset's render with sensor noise, the depth with the
+    /// wall and [`DepthNoise`].
+    fn studio_frame(
+        &mut self,
+        gt: &GroundTruth,
+        pose: &Pose,
+        rng: &mut Rng,
+    ) -> Result<(Vec<u8>, Vec<u16>), CaptureError> {
+        self.generator
+            .render_frame(&gt.coefficients, pose, rng, &mut self.scratch)
+            .map_err(|e| CaptureError::Invalid(e.to_string()))?;
+        let f = self
+            .scratch
+            .frame()
+            .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
+        let mut depth = f.depth.clone();
+        self.noise.apply(&mut depth, &f.mask, rng);
+        Ok((f.rgb.clone(), depth))
     }
 }
 
@@ -201,7 +321,11 @@ impl Trajectory {
         let half_h = ((cam.height as f32 / 2.0 - 12.0) * z / cam.fy - r).max(0.0);
         let cx = (cam.width as f32 / 2.0 - cam.cx) * z / cam.fx;
         let cy = (cam.height as f32 / 2.0 - cam.cy) * z / cam.fy;
-        let x = cx + (0.06f32).min(half_w) * (tau * 0.11 * t + ph[0]).sin();
+        let x = if self.wide {
+            cx + (half_w + 0.8 * r) * (tau * 0.05 * t + ph[0]).sin()
+        } else {
+            cx + (0.06f32).min(half_w) * (tau * 0.11 * t + ph[0]).sin()
+        } + self.away.map_or(0.0, |a| a.offset_m(t));
         let y = cy + (0.04f32).min(half_h) * (tau * 0.07 * t + ph[1]).sin();
         let q0 = Quat::from_euler_angles(ph[3], ph[4] / 2.0, ph[5]);
         let axis = nalgebra::Unit::new_normalize(Vec3::new(
@@ -225,11 +349,14 @@ impl Trajectory {
                 [p as f32, m as f32]
             })
             .collect();
+        let translation = Vec3::new(x, y, z);
+        let in_view = cam.project(&translation).is_some_and(|p| cam.contains(&p));
         GroundTruth {
             rotation: q,
-            translation: Vec3::new(x, y, z),
+            translation,
             coefficients,
             weights,
+            in_view,
         }
     }
 }
@@ -246,22 +373,41 @@ impl FrameSource for SyntheticSource {
             translation: gt.translation,
         };
         let mut rng = Rng::new(self.opt.seed, number);
-        self.generator
-            .render_frame(&gt.coefficients, &pose, &mut rng, &mut self.scratch)
-            .map_err(|e| CaptureError::Invalid(e.to_string()))?;
-        let f = self
-            .scratch
-            .frame()
-            .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
-        let mut depth = f.depth.clone();
-        self.noise.apply(&mut depth, &f.mask, &mut rng);
+        let (rgb, depth) = match &self.room {
+            None => self.studio_frame(&gt, &pose, &mut rng)?,
+            Some(room) => {
+                let t = number as f32 / self.opt.fps;
+                let cam = self.generator.camera();
+                self.generator
+                    .render_lit(
+                        &gt.coefficients,
+                        &pose,
+                        &room.render_options(t),
+                        &mut self.scratch,
+                    )
+                    .map_err(|e| CaptureError::Invalid(e.to_string()))?;
+                let before = self.trajectory.state(number.saturating_sub(1)).translation;
+                let motion = match (cam.project(&gt.translation), cam.project(&before)) {
+                    (Some(a), Some(b)) => a - b,
+                    _ => crate::math::Vec2::zeros(),
+                };
+                let f = self
+                    .scratch
+                    .frame_mut()
+                    .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
+                let (rgb, depth, stats) = room.compose(f, t, motion, &mut rng)?;
+                self.room_stats = Some(stats);
+                (rgb, depth)
+            }
+        };
+        let cam = *self.generator.camera();
         let frame = CaptureFrame {
-            width: f.width,
-            height: f.height,
-            rgb: f.rgb.clone(),
+            width: cam.width,
+            height: cam.height,
+            rgb,
             depth,
             depth_scale: 0.001,
-            intrinsics: *self.generator.camera(),
+            intrinsics: cam,
             timestamp_s: number as f64 / f64::from(self.opt.fps),
             number,
         };
@@ -282,8 +428,9 @@ impl FrameSource for SyntheticSource {
 
     fn describe(&self) -> String {
         format!(
-            "synthetic (seed {}, {} fps, {})",
+            "synthetic (seed {}, {} scene, {} fps, {})",
             self.opt.seed,
+            self.opt.scene,
             self.opt.fps,
             self.opt
                 .frames

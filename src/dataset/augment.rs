@@ -2,8 +2,8 @@
 //! a probability and a range (`[randomise]` in `dataset.toml`).
 //!
 //! Drawn before rendering: light direction (towards the camera's side of the object), diffuse
-//! intensity, ambient level, light colour temperature, background colour jitter. Applied to the
-//! rendered frame, in this order: background texture (low-frequency value noise on background
+//! intensity, ambient level, light colour temperature, background colour jitter, highlights.
+//! Applied to the rendered frame, in this order: background texture (low-frequency value noise on background
 //! pixels), occluders (hand-like shapes in skin tones crossing the object: a palm ellipse and
 //! four finger capsules, nearer than the object), exposure and white balance (gains in linear
 //! light), blur (Gaussian), sensor noise (Gaussian, sRGB levels).
@@ -96,6 +96,9 @@ pub struct Randomisation {
     pub blur_sigma: Effect,
     /// Gaussian noise sigma, levels.
     pub noise_sigma: Effect,
+    /// Blinn-Phong highlight strength on the object (exponent 24), as the room's lights make
+    /// ([`crate::capture::scene`]).
+    pub specular: Effect,
 }
 
 impl Default for Randomisation {
@@ -114,6 +117,7 @@ impl Default for Randomisation {
             white_balance: Effect::new(0.5, 0.0, 0.06),
             blur_sigma: Effect::new(0.5, 0.3, 1.2),
             noise_sigma: Effect::new(0.9, 1.0, 6.0),
+            specular: Effect::new(0.5, 0.0, 0.45),
         }
     }
 }
@@ -136,6 +140,7 @@ impl Randomisation {
             white_balance: off,
             blur_sigma: off,
             noise_sigma: off,
+            specular: off,
         }
     }
 
@@ -153,6 +158,7 @@ impl Randomisation {
             ("white_balance", &self.white_balance),
             ("blur_sigma", &self.blur_sigma),
             ("noise_sigma", &self.noise_sigma),
+            ("specular", &self.specular),
         ] {
             e.validate(n)?;
         }
@@ -208,6 +214,7 @@ impl Randomisation {
         let white_balance: [f32; 3] = std::array::from_fn(|_| 1.0 + wb * rng.range(-1.0, 1.0));
         let blur = self.blur_sigma.draw(rng).unwrap_or(0.0);
         let noise = self.noise_sigma.draw(rng).unwrap_or(0.0);
+        let specular = self.specular.draw(rng).unwrap_or(0.0);
         Looks {
             light,
             diffuse,
@@ -220,6 +227,7 @@ impl Randomisation {
             white_balance,
             blur,
             noise,
+            specular,
         }
     }
 }
@@ -238,6 +246,7 @@ pub(crate) struct Looks {
     pub white_balance: [f32; 3],
     pub blur: f32,
     pub noise: f32,
+    pub specular: f32,
 }
 
 /// Linear RGB gains of a black body at `k` kelvin, normalised to 1 at 6500 K (Tanner Helland's
@@ -450,7 +459,7 @@ fn blur(frame: &mut Frame, sigma: f32, r: [usize; 4]) {
 }
 
 /// Skin tones, sRGB (light to dark).
-const SKIN: [[u8; 3]; 6] = [
+pub const SKIN: [[u8; 3]; 6] = [
     [255, 219, 186],
     [234, 192, 160],
     [214, 164, 128],
@@ -459,30 +468,69 @@ const SKIN: [[u8; 3]; 6] = [
     [96, 62, 42],
 ];
 
-/// Draws a hand-like occluder (palm ellipse, four finger capsules) over the object; returns
-/// the object pixels it hid.
-fn occlude(frame: &mut Frame, rng: &mut Rng, size: f32, obj: [usize; 4], roi: [usize; 4]) -> usize {
-    let w = frame.width as usize;
-    let radius = ((obj[2] - obj[0]).max(obj[3] - obj[1]) as f32 / 2.0).max(4.0);
-    let skin = SKIN[rng.index(SKIN.len())];
-    let ang = rng.range(0.0, std::f32::consts::TAU);
-    let (dx, dy) = (ang.cos(), ang.sin());
-    // The palm sits outside the object on the side `-d`, fingers reach across it.
-    let palm_r = size * radius * 0.9;
-    let centre = (
-        (obj[0] + obj[2]) as f32 / 2.0 + rng.range(-0.3, 0.3) * radius,
-        (obj[1] + obj[3]) as f32 / 2.0 + rng.range(-0.3, 0.3) * radius,
-    );
-    let reach = radius * rng.range(0.2, 1.0);
-    let palm = (
-        centre.0 - dx * (reach + palm_r),
-        centre.1 - dy * (reach + palm_r),
-    );
-    let finger_len = palm_r * 1.6 + reach;
-    let finger_r = palm_r * 0.22;
-    let (nx, ny) = (-dy, dx);
-    let fingers: Vec<((f32, f32), (f32, f32))> = (0..4)
-        .map(|i| {
+/// A hand holding the object, as the camera sees it: a palm ellipse outside the object and four
+/// finger capsules reaching across it, in a skin tone, nearer than the object (colour and depth).
+/// The one definition of a hand, used by the dataset's occluder ([`Randomisation::occluder`])
+/// and the room scene's hands ([`crate::capture::scene`]). Image-plane sizes are relative to
+/// the object's projected radius (half the larger side of its mask's box).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hand {
+    /// Skin tone, sRGB 8-bit (one of [`SKIN`]).
+    pub skin: [u8; 3],
+    /// Direction from the palm to the finger tips in the image, radians (0: +x).
+    pub angle: f32,
+    /// Palm radius over the object's projected radius.
+    pub size: f32,
+    /// Distance from the grip centre to the palm's near side, over the object's radius (the
+    /// dataset: 0.2 to 1; above 1 the palm is beside the object). The finger tips end 1.2 palm
+    /// radii past the grip centre whatever the reach.
+    pub reach: f32,
+    /// Offset of the grip from the box centre, over the radius (each axis within +-0.3).
+    pub offset: [f32; 2],
+    /// How much nearer than the object's nearest point the hand is, millimetres.
+    pub gap_mm: u16,
+}
+
+impl Hand {
+    /// A random hand of palm size `size` (object radii).
+    pub fn random(rng: &mut Rng, size: f32) -> Hand {
+        let skin = SKIN[rng.index(SKIN.len())];
+        let angle = rng.range(0.0, std::f32::consts::TAU);
+        let offset = [rng.range(-0.3, 0.3), rng.range(-0.3, 0.3)];
+        let reach = rng.range(0.2, 1.0);
+        let gap_mm = 30 + rng.index(40) as u16;
+        Hand {
+            skin,
+            angle,
+            size,
+            reach,
+            offset,
+            gap_mm,
+        }
+    }
+
+    /// Draws the hand over the object whose mask box is `obj` (inclusive `[x0, y0, x1, y1]`),
+    /// only inside `roi` (inclusive): colour, depth (`gap_mm` nearer than the object's nearest
+    /// depth) and the mask (cleared under the hand). Returns the object pixels it hid.
+    pub fn draw(&self, frame: &mut Frame, obj: [usize; 4], roi: [usize; 4]) -> usize {
+        let w = frame.width as usize;
+        let radius = ((obj[2] - obj[0]).max(obj[3] - obj[1]) as f32 / 2.0).max(4.0);
+        let (dx, dy) = (self.angle.cos(), self.angle.sin());
+        // The palm sits outside the object on the side `-d`, fingers reach across it.
+        let palm_r = self.size * radius * 0.9;
+        let centre = (
+            (obj[0] + obj[2]) as f32 / 2.0 + self.offset[0] * radius,
+            (obj[1] + obj[3]) as f32 / 2.0 + self.offset[1] * radius,
+        );
+        let reach = radius * self.reach;
+        let palm = (
+            centre.0 - dx * (reach + palm_r),
+            centre.1 - dy * (reach + palm_r),
+        );
+        let finger_len = palm_r * 1.6 + reach;
+        let finger_r = palm_r * 0.22;
+        let (nx, ny) = (-dy, dx);
+        let fingers: [((f32, f32), (f32, f32)); 4] = std::array::from_fn(|i| {
             let off = (i as f32 - 1.5) * finger_r * 2.1;
             let base = (
                 palm.0 + nx * off + dx * palm_r * 0.6,
@@ -490,80 +538,83 @@ fn occlude(frame: &mut Frame, rng: &mut Rng, size: f32, obj: [usize; 4], roi: [u
             );
             let len = finger_len * [0.85, 1.0, 0.95, 0.75][i];
             (base, (base.0 + dx * len, base.1 + dy * len))
-        })
-        .collect();
-    let depth_mm = frame
-        .depth
-        .iter()
-        .copied()
-        .filter(|&d| d != 0)
-        .min()
-        .unwrap_or(500)
-        .saturating_sub(30 + rng.index(40) as u16)
-        .max(1);
-    let lin = skin.map(|c| srgb_to_linear(f32::from(c) / 255.0));
-    // Only the hand's bounding box needs visiting.
-    let mut bx = (palm.0 - palm_r, palm.0 + palm_r);
-    let mut by = (palm.1 - palm_r, palm.1 + palm_r);
-    for &(a, b) in &fingers {
-        bx = (
-            bx.0.min(a.0.min(b.0) - finger_r),
-            bx.1.max(a.0.max(b.0) + finger_r),
-        );
-        by = (
-            by.0.min(a.1.min(b.1) - finger_r),
-            by.1.max(a.1.max(b.1) + finger_r),
-        );
-    }
-    let span = |lo: f32, hi: f32, a: usize, b: usize| -> Option<(usize, usize)> {
-        let l = (lo.floor().max(a as f32)) as usize;
-        let h = (hi.ceil().min(b as f32)) as usize;
-        (hi >= a as f32 && lo <= b as f32 && l <= h).then_some((l, h))
-    };
-    let (Some((hx0, hx1)), Some((hy0, hy1))) = (
-        span(bx.0, bx.1, roi[0], roi[2]),
-        span(by.0, by.1, roi[1], roi[3]),
-    ) else {
-        return 0;
-    };
-    let mut hidden = 0;
-    for y in hy0..=hy1 {
-        for x in hx0..=hx1 {
-            let (px, py) = (x as f32, y as f32);
-            // Palm: an ellipse elongated along d.
-            let (ux, uy) = (px - palm.0, py - palm.1);
-            let along = ux * dx + uy * dy;
-            let across = ux * nx + uy * ny;
-            let mut inside = (along / palm_r).powi(2) + (across / (palm_r * 0.85)).powi(2) <= 1.0;
-            let mut shade = 1.0 - 0.25 * (across / palm_r).abs().min(1.0);
-            if !inside {
-                for &(a, b) in &fingers {
-                    let (ex, ey) = (b.0 - a.0, b.1 - a.1);
-                    let t =
-                        (((px - a.0) * ex + (py - a.1) * ey) / (ex * ex + ey * ey)).clamp(0.0, 1.0);
-                    let (qx, qy) = (px - a.0 - t * ex, py - a.1 - t * ey);
-                    let d = (qx * qx + qy * qy).sqrt();
-                    if d <= finger_r {
-                        inside = true;
-                        shade = 1.0 - 0.35 * d / finger_r;
-                        break;
+        });
+        let nearest = (obj[1]..=obj[3])
+            .flat_map(|y| frame.depth[y * w + obj[0]..=y * w + obj[2]].iter().copied())
+            .filter(|&d| d != 0)
+            .min()
+            .unwrap_or(500);
+        let depth_mm = nearest.saturating_sub(self.gap_mm).max(1);
+        let lin = self.skin.map(|c| srgb_to_linear(f32::from(c) / 255.0));
+        // Only the hand's bounding box needs visiting.
+        let mut bx = (palm.0 - palm_r, palm.0 + palm_r);
+        let mut by = (palm.1 - palm_r, palm.1 + palm_r);
+        for &(a, b) in &fingers {
+            bx = (
+                bx.0.min(a.0.min(b.0) - finger_r),
+                bx.1.max(a.0.max(b.0) + finger_r),
+            );
+            by = (
+                by.0.min(a.1.min(b.1) - finger_r),
+                by.1.max(a.1.max(b.1) + finger_r),
+            );
+        }
+        let span = |lo: f32, hi: f32, a: usize, b: usize| -> Option<(usize, usize)> {
+            let l = (lo.floor().max(a as f32)) as usize;
+            let h = (hi.ceil().min(b as f32)) as usize;
+            (hi >= a as f32 && lo <= b as f32 && l <= h).then_some((l, h))
+        };
+        let (Some((hx0, hx1)), Some((hy0, hy1))) = (
+            span(bx.0, bx.1, roi[0], roi[2]),
+            span(by.0, by.1, roi[1], roi[3]),
+        ) else {
+            return 0;
+        };
+        let mut hidden = 0;
+        for y in hy0..=hy1 {
+            for x in hx0..=hx1 {
+                let (px, py) = (x as f32, y as f32);
+                // Palm: an ellipse elongated along d.
+                let (ux, uy) = (px - palm.0, py - palm.1);
+                let along = ux * dx + uy * dy;
+                let across = ux * nx + uy * ny;
+                let mut inside =
+                    (along / palm_r).powi(2) + (across / (palm_r * 0.85)).powi(2) <= 1.0;
+                let mut shade = 1.0 - 0.25 * (across / palm_r).abs().min(1.0);
+                if !inside {
+                    for &(a, b) in &fingers {
+                        let (ex, ey) = (b.0 - a.0, b.1 - a.1);
+                        let t = (((px - a.0) * ex + (py - a.1) * ey) / (ex * ex + ey * ey))
+                            .clamp(0.0, 1.0);
+                        let (qx, qy) = (px - a.0 - t * ex, py - a.1 - t * ey);
+                        let d = (qx * qx + qy * qy).sqrt();
+                        if d <= finger_r {
+                            inside = true;
+                            shade = 1.0 - 0.35 * d / finger_r;
+                            break;
+                        }
+                    }
+                }
+                if inside {
+                    let i = y * w + x;
+                    if frame.mask[i] != 0 {
+                        hidden += 1;
+                        frame.mask[i] = 0;
+                    }
+                    frame.depth[i] = depth_mm;
+                    for (o, l) in frame.rgb[3 * i..3 * i + 3].iter_mut().zip(lin) {
+                        *o = crate::render::encode_srgb8(l * shade * 0.9);
                     }
                 }
             }
-            if inside {
-                let i = y * w + x;
-                if frame.mask[i] != 0 {
-                    hidden += 1;
-                    frame.mask[i] = 0;
-                }
-                frame.depth[i] = depth_mm;
-                for (o, l) in frame.rgb[3 * i..3 * i + 3].iter_mut().zip(lin) {
-                    *o = crate::render::encode_srgb8(l * shade * 0.9);
-                }
-            }
         }
+        hidden
     }
-    hidden
+}
+
+/// Draws a random hand-like occluder over the object; returns the object pixels it hid.
+fn occlude(frame: &mut Frame, rng: &mut Rng, size: f32, obj: [usize; 4], roi: [usize; 4]) -> usize {
+    Hand::random(rng, size).draw(frame, obj, roi)
 }
 
 #[cfg(test)]

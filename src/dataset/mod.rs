@@ -232,6 +232,11 @@ pub struct Scratch {
 }
 
 impl Scratch {
+    /// The last rendered frame, for callers that degrade it themselves.
+    pub fn frame_mut(&mut self) -> Option<&mut Frame> {
+        self.frame.as_mut()
+    }
+
     /// The last rendered and degraded frame (what [`Generator::sample`] preprocessed).
     pub fn frame(&self) -> Option<&Frame> {
         self.frame.as_ref()
@@ -562,6 +567,44 @@ impl Generator {
         Ok(object_px)
     }
 
+    /// Renders the model with shape coefficients `coefficients` at `pose` under `light`, with
+    /// no randomisation, into `scratch`: for scenes that degrade frames themselves (the room
+    /// scene of the synthetic source). Returns the object's pixel count.
+    pub fn render_lit(
+        &self,
+        coefficients: &[f32],
+        pose: &Pose,
+        light: &RenderOptions,
+        scratch: &mut Scratch,
+    ) -> Result<usize, DatasetError> {
+        if coefficients.len() != self.components {
+            return Err(DatasetError::Invalid(format!(
+                "{} shape coefficients for a model of {} components",
+                coefficients.len(),
+                self.components
+            )));
+        }
+        let weights: Vec<f32> = crate::blendshape::weights_of(coefficients);
+        let positions = render::deform(&self.mesh, &weights)?;
+        let frame = scratch.frame.get_or_insert_with(|| Frame {
+            width: 0,
+            height: 0,
+            rgb: Vec::new(),
+            depth: Vec::new(),
+            mask: Vec::new(),
+        });
+        render::render_into(
+            &self.mesh,
+            Some(&positions),
+            pose,
+            &self.camera,
+            light,
+            frame,
+            &mut scratch.zbuf,
+        )?;
+        Ok(frame.mask.iter().filter(|&&m| m != 0).count())
+    }
+
     /// Renders with morph-target `weights` at `pose` into `frame` and, when the object is
     /// visible, applies one draw of the randomisation from `rng`: the shared core of
     /// [`Generator::sample`] and [`Generator::render_frame`]. Returns the object's pixel count
@@ -589,6 +632,8 @@ impl Generator {
             diffuse: looks.diffuse,
             background: looks.background,
             light_colour: looks.light_colour,
+            specular: looks.specular,
+            shininess: 24.0,
         };
         render::render_into(
             &self.mesh,

@@ -3,7 +3,7 @@
 //! Pinhole camera from [`crate::camera::Intrinsics`] (distortion applied per vertex), z-buffer,
 //! perspective-correct interpolation, base-colour texture with bilinear filtering or vertex
 //! colours, back faces culled, Lambert + ambient shading in linear light with a movable
-//! directional light. Output: RGB8, depth in u16 millimetres (0 = no object, like the D435) and
+//! directional light and an optional Blinn-Phong highlight (glossy props, room lights). Output: RGB8, depth in u16 millimetres (0 = no object, like the D435) and
 //! the object mask. Pixel centres sit at integer pixel coordinates (OpenCV).
 //!
 //! Frames: `pose` maps the mesh frame to the camera frame (`x_cam = R x + T`, OpenCV camera axes).
@@ -45,6 +45,11 @@ pub struct RenderOptions {
     pub background: [u8; 3],
     /// Colour of the light, linear RGB multipliers of ambient and diffuse (white: `[1, 1, 1]`).
     pub light_colour: [f32; 3],
+    /// Blinn-Phong highlight strength, linear light added on top of the albedo's shading
+    /// (0: matte, the default).
+    pub specular: f32,
+    /// Blinn-Phong exponent of the highlight (larger: smaller, sharper highlights).
+    pub shininess: f32,
 }
 
 impl Default for RenderOptions {
@@ -55,6 +60,8 @@ impl Default for RenderOptions {
             diffuse: 0.75,
             background: [40, 170, 60],
             light_colour: [1.0; 3],
+            specular: 0.0,
+            shininess: 32.0,
         }
     }
 }
@@ -309,9 +316,24 @@ pub fn render_into(
                         .try_normalize(1e-12)
                         .unwrap_or(fnorm)
                 };
-                let shade = opt.ambient + opt.diffuse * n.dot(&light).max(0.0);
+                let ndl = n.dot(&light);
+                let shade = opt.ambient + opt.diffuse * ndl.max(0.0);
+                // The half vector between the light and the view direction (towards the camera).
+                let highlight = if opt.specular > 0.0 && ndl > 0.0 {
+                    let view = -Vec3::new(
+                        (x as f32 - camera.cx) / camera.fx,
+                        (y as f32 - camera.cy) / camera.fy,
+                        1.0,
+                    )
+                    .normalize();
+                    let half = (view + light).try_normalize(1e-12).unwrap_or(view);
+                    opt.specular * n.dot(&half).max(0.0).powf(opt.shininess)
+                } else {
+                    0.0
+                };
                 for k in 0..3 {
-                    frame.rgb[3 * idx + k] = to_srgb8(out_table, albedo[k] * shade * lc[k]);
+                    frame.rgb[3 * idx + k] =
+                        to_srgb8(out_table, (albedo[k] * shade + highlight) * lc[k]);
                 }
                 frame.depth[idx] = (z * 1000.0).round().clamp(1.0, 65535.0) as u16;
                 frame.mask[idx] = 255;

@@ -21,12 +21,14 @@
 //!
 //! Threading: runs on the caller's thread; the test set uses the global rayon pool.
 
-use crate::capture::synthetic::{SyntheticOptions, SyntheticSource};
+use crate::capture::scene::Scene;
+use crate::capture::synthetic::{Away, SyntheticOptions, SyntheticSource};
 use crate::capture::FrameSource;
 use crate::math::{Quat, Vec3};
 use crate::prop::Prop;
 use crate::render::{self, Pose, RenderOptions};
 use crate::track::eval::TestMetrics;
+use crate::track::TrackStatus;
 use crate::track::{Pipeline, TrackerOptions};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -79,6 +81,11 @@ pub struct EvalOptions {
     /// The depth fit ([`crate::track::refine`]) measured on the test set and used by the
     /// tracker; `None`: the network alone.
     pub depth_fit: Option<crate::track::refine::RefineOptions>,
+    /// The scenes of the tracked sequences, one sequence each (the first is
+    /// [`EvalReport::tracking`]): the room and the studio by default.
+    pub scenes: Vec<Scene>,
+    /// Take the prop out of view for a while in every sequence.
+    pub away: Option<Away>,
 }
 
 impl Default for EvalOptions {
@@ -91,6 +98,8 @@ impl Default for EvalOptions {
             threads: 0,
             images: 0,
             depth_fit: Some(crate::track::refine::RefineOptions::default()),
+            scenes: vec![Scene::Room, Scene::Studio],
+            away: None,
         }
     }
 }
@@ -110,6 +119,12 @@ pub struct FrameError {
     pub weight_mae: f32,
     /// RMS of the vertex error of the predicted shape (object frame), millimetres.
     pub vertex_rms_mm: f32,
+    /// The tracker's status.
+    pub status: TrackStatus,
+    /// Whether the prop's centroid was in the image (the truth).
+    pub in_view: bool,
+    /// Fraction of the prop's pixels the hands covered (0 in the studio).
+    pub hand_cover: f32,
 }
 
 /// Median and 90th percentile.
@@ -154,6 +169,41 @@ pub struct TrackingMetrics {
     pub fps: f64,
     /// Mean time of the network per prediction, milliseconds.
     pub inference_ms: f64,
+    /// Frames with the prop's centroid in the image.
+    pub in_view_frames: u64,
+    /// Of those, frames with a valid pose.
+    pub tracked_in_view: u64,
+    /// Frames with a valid pose while the prop's centroid was out of the image.
+    pub valid_out_of_view: u64,
+    /// Fraction of the prop's pixels covered by hands, over the frames where it was rendered.
+    pub hand_cover: Spread,
+    /// With [`EvalOptions::away`]: how the tracker handled the prop leaving and coming back.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub away: Option<AwayMetrics>,
+}
+
+/// How the tracker handled the prop leaving the view and coming back.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct AwayMetrics {
+    /// Frames from the first frame out of view to the first `lost` state (`None`: never).
+    pub lost_after_frames: Option<u64>,
+    /// Valid poses while the prop was out of view.
+    pub valid_while_away: u64,
+    /// Frames out of view.
+    pub away_frames: u64,
+    /// Frames from the first frame back in view to the first valid pose (`None`: never).
+    pub reacquired_after_frames: Option<u64>,
+}
+
+/// One tracked sequence: its scene, metrics and per-frame errors.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SequenceReport {
+    /// The scene.
+    pub scene: Scene,
+    /// Metrics.
+    pub tracking: TrackingMetrics,
+    /// Per-frame errors.
+    pub per_frame: Vec<FrameError>,
 }
 
 /// Everything `vrprops eval` measures.
@@ -167,10 +217,10 @@ pub struct EvalReport {
     pub seed: u64,
     /// The test set (the paper's Table 1 metric is `test.mse_per_param`).
     pub test: TestMetrics,
-    /// The tracked sequence.
+    /// The first tracked sequence's metrics (the room by default; `sequences[0].tracking`).
     pub tracking: TrackingMetrics,
-    /// Per-frame errors of the sequence.
-    pub per_frame: Vec<FrameError>,
+    /// Every tracked sequence, one per scene of [`EvalOptions::scenes`].
+    pub sequences: Vec<SequenceReport>,
     /// Where this ran: CPU threads.
     pub machine_threads: usize,
 }
@@ -236,13 +286,90 @@ pub fn evaluate(
     drop(predictor);
     progress("test set", 1.0);
 
-    // Tracking.
+    // Tracking: one sequence per scene.
+    let scenes = if opt.scenes.is_empty() {
+        vec![Scene::Room]
+    } else {
+        opt.scenes.clone()
+    };
+    let mut sequences = Vec::new();
+    let mut images = Vec::new();
+    for (i, &scene) in scenes.iter().enumerate() {
+        let (seq, mut imgs) = track_sequence(&prop, opt, scene, &mut |f| {
+            progress(
+                &format!("tracking ({scene})"),
+                (i as f64 + f) / scenes.len() as f64,
+            )
+        })?;
+        sequences.push(seq);
+        images.append(&mut imgs);
+    }
+    let n = prop.manifest.blendshapes.len();
+    let report = EvalReport {
+        prop: prop.manifest.name.clone(),
+        weights: n,
+        seed: opt.seed,
+        test,
+        tracking: sequences[0].tracking.clone(),
+        sequences,
+        machine_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let path = out.join("eval.json");
+    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| io(&path, e))?;
+    crate::fsio::write_atomic(&path, &bytes).map_err(|e| io(&path, e))?;
+    plot_errors(&report, &out.join("errors.svg"))?;
+    plot_weights(
+        &report,
+        &prop.manifest.blendshapes,
+        &out.join("weights.svg"),
+    )?;
+    if opt.images > 0 {
+        progress("images", 0.0);
+        let mut names = Vec::new();
+        for (i, (scene, frame, st, fe, mask)) in images.iter().enumerate() {
+            let name = format!("frame_{i}.png");
+            overlay_png(&prop, frame, st, mask, &out.join(&name))?;
+            names.push((name, *scene, fe.clone()));
+        }
+        let shapes = if n > 0 {
+            blendshapes_png(&prop, &out.join("blendshapes.png"))?;
+            true
+        } else {
+            false
+        };
+        write_html(&report, &names, shapes, &out.join("report.html"))?;
+        progress("images", 1.0);
+    }
+    Ok(report)
+}
+
+/// A saved frame of a sequence: its scene, the camera frame, the tracked state, its errors and
+/// the tracker's mask (class codes).
+type SavedFrame = (
+    Scene,
+    crate::capture::CaptureFrame,
+    crate::track::TrackState,
+    FrameError,
+    Vec<u8>,
+);
+
+/// Tracks `opt.frames` frames of the synthetic source in `scene` through the real pipeline and
+/// measures them against the truth; also returns the frames picked for images.
+fn track_sequence(
+    prop: &Arc<Prop>,
+    opt: &EvalOptions,
+    scene: Scene,
+    progress: &mut dyn FnMut(f64),
+) -> Result<(SequenceReport, Vec<SavedFrame>), ReportError> {
+    let dc = prop.dataset_config();
     let mut source = SyntheticSource::new(
         &prop.mesh,
         &dc,
         SyntheticOptions {
             seed: opt.seed,
             frames: Some(opt.frames.max(1)),
+            scene,
+            away: opt.away,
             ..Default::default()
         },
     )
@@ -284,34 +411,40 @@ pub fn evaluate(
             inference.1 += 1;
         }
         let gt = source.state(frame.number);
-        let fe = if st.valid {
+        let hand_cover = source.last_room_stats().map_or(0.0, |r| r.hand_cover);
+        let mut fe = FrameError {
+            frame: frame.number,
+            valid: st.valid,
+            rotation_deg: f32::NAN,
+            position_mm: f32::NAN,
+            weight_mae: f32::NAN,
+            vertex_rms_mm: f32::NAN,
+            status: st.status,
+            in_view: gt.in_view,
+            hand_cover,
+        };
+        if st.valid {
             let e = crate::track::tracker::truth_errors(&st, &gt);
             mean_shape.push(vertex_rms(&prop.mesh, &zero, &gt.weights)?);
-            FrameError {
-                frame: frame.number,
-                valid: true,
-                rotation_deg: e.rotation_deg,
-                position_mm: 1000.0 * e.position_m,
-                weight_mae: e.weight_mae,
-                vertex_rms_mm: vertex_rms(&prop.mesh, &st.weights, &gt.weights)?,
-            }
-        } else {
-            FrameError {
-                frame: frame.number,
-                valid: false,
-                rotation_deg: f32::NAN,
-                position_mm: f32::NAN,
-                weight_mae: f32::NAN,
-                vertex_rms_mm: f32::NAN,
-            }
-        };
+            fe.rotation_deg = e.rotation_deg;
+            fe.position_mm = 1000.0 * e.position_m;
+            fe.weight_mae = e.weight_mae;
+            fe.vertex_rms_mm = vertex_rms(&prop.mesh, &st.weights, &gt.weights)?;
+        }
         if picks.contains(&k) {
-            images.push((frame, st.clone(), fe.clone()));
+            images.push((
+                scene,
+                frame,
+                st.clone(),
+                fe.clone(),
+                pipeline.last_codes().to_vec(),
+            ));
         }
         per_frame.push(fe);
-        progress("tracking", (k + 1) as f64 / opt.frames.max(1) as f64);
+        progress((k + 1) as f64 / opt.frames.max(1) as f64);
     }
     let valid: Vec<&FrameError> = per_frame.iter().filter(|f| f.valid).collect();
+    let in_view = per_frame.iter().filter(|f| f.in_view).count() as u64;
     let tracking = TrackingMetrics {
         frames: per_frame.len() as u64,
         valid_frames: valid.len() as u64,
@@ -322,43 +455,46 @@ pub fn evaluate(
         vertex_rms_mean_shape_mm: spread(mean_shape),
         fps: per_frame.len() as f64 / busy.max(1e-9),
         inference_ms: inference.0 / inference.1.max(1) as f64,
+        in_view_frames: in_view,
+        tracked_in_view: valid.iter().filter(|f| f.in_view).count() as u64,
+        valid_out_of_view: valid.iter().filter(|f| !f.in_view).count() as u64,
+        hand_cover: spread(
+            per_frame
+                .iter()
+                .filter(|f| f.in_view && f.hand_cover > 0.0)
+                .map(|f| f.hand_cover)
+                .collect(),
+        ),
+        away: opt.away.map(|_| away_metrics(&per_frame)),
     };
-    let report = EvalReport {
-        prop: prop.manifest.name.clone(),
-        weights: n,
-        seed: opt.seed,
-        test,
-        tracking,
-        per_frame,
-        machine_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    Ok((
+        SequenceReport {
+            scene,
+            tracking,
+            per_frame,
+        },
+        images,
+    ))
+}
+
+/// Leaving and coming back (the first stretch of frames out of view).
+fn away_metrics(per_frame: &[FrameError]) -> AwayMetrics {
+    let left = per_frame.iter().position(|f| !f.in_view);
+    let back = left.and_then(|l| per_frame[l..].iter().position(|f| f.in_view).map(|b| l + b));
+    let away = match (left, back) {
+        (Some(l), Some(b)) => &per_frame[l..b],
+        (Some(l), None) => &per_frame[l..],
+        _ => &[],
     };
-    let path = out.join("eval.json");
-    let bytes = serde_json::to_vec_pretty(&report).map_err(|e| io(&path, e))?;
-    crate::fsio::write_atomic(&path, &bytes).map_err(|e| io(&path, e))?;
-    plot_errors(&report, &out.join("errors.svg"))?;
-    plot_weights(
-        &report,
-        &prop.manifest.blendshapes,
-        &out.join("weights.svg"),
-    )?;
-    if opt.images > 0 {
-        progress("images", 0.0);
-        let mut names = Vec::new();
-        for (i, (frame, st, fe)) in images.iter().enumerate() {
-            let name = format!("frame_{i}.png");
-            overlay_png(&prop, frame, st, &out.join(&name))?;
-            names.push((name, fe.clone()));
-        }
-        let shapes = if n > 0 {
-            blendshapes_png(&prop, &out.join("blendshapes.png"))?;
-            true
-        } else {
-            false
-        };
-        write_html(&report, &names, shapes, &out.join("report.html"))?;
-        progress("images", 1.0);
+    let after = |from: Option<usize>, pred: &dyn Fn(&FrameError) -> bool| {
+        from.and_then(|i| per_frame[i..].iter().position(pred).map(|k| k as u64))
+    };
+    AwayMetrics {
+        lost_after_frames: after(left, &|f| f.status == TrackStatus::Lost),
+        valid_while_away: away.iter().filter(|f| f.valid).count() as u64,
+        away_frames: away.len() as u64,
+        reacquired_after_frames: after(back, &|f| f.valid),
     }
-    Ok(report)
 }
 
 /// The mean of `v` (0 when empty).
@@ -401,15 +537,26 @@ fn crop(rgb: &[u8], w: u32, h: u32, cx: f32, cy: f32, half: f32, side: u32) -> V
     out
 }
 
-/// The camera frame beside the prediction re-rendered over it (40% blend, magenta outline).
+/// The camera frame with the tracker's mask tinted cyan, beside the prediction re-rendered over
+/// it (40% blend, magenta outline).
 fn overlay_png(
     prop: &Prop,
     frame: &crate::capture::CaptureFrame,
     st: &crate::track::TrackState,
+    mask: &[u8],
     path: &Path,
 ) -> Result<(), ReportError> {
     let k = &frame.intrinsics;
     let mut over = frame.rgb.clone();
+    // The tracker's mask, tinted cyan on the camera frame.
+    let mut seen = frame.rgb.clone();
+    for (px, &m) in seen.chunks_exact_mut(3).zip(mask) {
+        if m != 0 {
+            for (c, t) in px.iter_mut().zip([0u8, 230, 230]) {
+                *c = ((u16::from(*c) + u16::from(t)) / 2) as u8;
+            }
+        }
+    }
     if st.valid {
         let pose = Pose {
             rotation: quat(&st.rotation),
@@ -457,7 +604,7 @@ fn overlay_png(
     let z = st.position[2].max(0.2);
     let half = (2.0 * prop.manifest.radius_m * k.fx / z).clamp(32.0, k.height as f32 / 2.0);
     let side = 256;
-    let a = crop(&frame.rgb, frame.width, frame.height, cx, cy, half, side);
+    let a = crop(&seen, frame.width, frame.height, cx, cy, half, side);
     let b = crop(&over, frame.width, frame.height, cx, cy, half, side);
     let mut both = vec![255u8; (2 * side + 8) as usize * side as usize * 3];
     let row = (2 * side + 8) as usize * 3;
@@ -519,7 +666,7 @@ fn svg_err(path: &Path) -> impl Fn(&dyn std::fmt::Display) -> ReportError + '_ {
     move |e| ReportError::Failed(format!("{}: plotting: {e}", path.display()))
 }
 
-/// Errors over time: rotation (deg), position (mm), vertex RMS (mm).
+/// Errors over time, one line per scene: rotation (deg), position (mm), vertex RMS (mm).
 fn plot_errors(r: &EvalReport, path: &Path) -> Result<(), ReportError> {
     use plotters::prelude::*;
     let e = svg_err(path);
@@ -528,34 +675,45 @@ fn plot_errors(r: &EvalReport, path: &Path) -> Result<(), ReportError> {
         let root = SVGBackend::with_string(&mut svg, (900, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(|x| e(&x))?;
         let parts = root.split_evenly((3, 1));
-        type Series = (&'static str, fn(&FrameError) -> f32, RGBColor);
+        type Series = (&'static str, fn(&FrameError) -> f32);
         let series: [Series; 3] = [
-            (
-                "rotation error (deg)",
-                |f| f.rotation_deg,
-                RGBColor(200, 40, 40),
-            ),
-            (
-                "position error (mm)",
-                |f| f.position_mm,
-                RGBColor(40, 90, 200),
-            ),
-            (
-                "vertex RMS error (mm)",
-                |f| f.vertex_rms_mm,
-                RGBColor(30, 140, 60),
-            ),
+            ("rotation error (deg)", |f| f.rotation_deg),
+            ("position error (mm)", |f| f.position_mm),
+            ("vertex RMS error (mm)", |f| f.vertex_rms_mm),
         ];
-        let n = r.per_frame.len().max(2) as f32;
-        for (area, (label, get, colour)) in parts.iter().zip(series) {
-            let pts: Vec<(f32, f32)> = r
-                .per_frame
+        let colours = [
+            RGBColor(200, 40, 40),
+            RGBColor(40, 90, 200),
+            RGBColor(30, 140, 60),
+            RGBColor(150, 60, 170),
+        ];
+        let n = r
+            .sequences
+            .iter()
+            .map(|q| q.per_frame.len())
+            .max()
+            .unwrap_or(0)
+            .max(2) as f32;
+        for (area, (label, get)) in parts.iter().zip(series) {
+            let lines: Vec<(String, Vec<(f32, f32)>)> = r
+                .sequences
                 .iter()
-                .enumerate()
-                .filter(|(_, f)| f.valid && get(f).is_finite())
-                .map(|(i, f)| (i as f32, get(f)))
+                .map(|q| {
+                    let pts = q
+                        .per_frame
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, f)| f.valid && get(f).is_finite())
+                        .map(|(i, f)| (i as f32, get(f)))
+                        .collect();
+                    (q.scene.to_string(), pts)
+                })
                 .collect();
-            let top = pts.iter().map(|p| p.1).fold(1e-3f32, f32::max) * 1.1;
+            let top = lines
+                .iter()
+                .flat_map(|(_, p)| p.iter().map(|p| p.1))
+                .fold(1e-3f32, f32::max)
+                * 1.1;
             let mut chart = ChartBuilder::on(area)
                 .caption(label, ("sans-serif", 16))
                 .margin(8)
@@ -568,8 +726,19 @@ fn plot_errors(r: &EvalReport, path: &Path) -> Result<(), ReportError> {
                 .x_desc("frame")
                 .draw()
                 .map_err(|x| e(&x))?;
+            for (i, (name, pts)) in lines.into_iter().enumerate() {
+                let colour = colours[i % colours.len()];
+                chart
+                    .draw_series(LineSeries::new(pts, colour))
+                    .map_err(|x| e(&x))?
+                    .label(name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour));
+            }
             chart
-                .draw_series(LineSeries::new(pts, &colour))
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
                 .map_err(|x| e(&x))?;
         }
         root.present().map_err(|x| e(&x))?;
@@ -642,7 +811,7 @@ fn esc(s: &str) -> String {
 
 fn write_html(
     r: &EvalReport,
-    frames: &[(String, FrameError)],
+    frames: &[(String, Scene, FrameError)],
     shapes: bool,
     path: &Path,
 ) -> Result<(), ReportError> {
@@ -714,51 +883,75 @@ fn write_html(
     }
     row(
         &mut h,
-        &format!(
-            "tracking: rotation error median / p90 ({} frames, {} valid)",
-            t.frames, t.valid_frames
-        ),
-        format!(
-            "{:.1} / {:.1} deg",
-            t.rotation_deg.median, t.rotation_deg.p90
-        ),
-        "",
-    );
-    row(
-        &mut h,
-        "tracking: position error from depth, median / p90",
-        format!("{:.1} / {:.1} mm", t.position_mm.median, t.position_mm.p90),
-        "",
-    );
-    row(
-        &mut h,
-        "tracking: vertex RMS of the shape, median (mean shape baseline)",
-        format!(
-            "{:.2} mm ({:.2} mm)",
-            t.vertex_rms_mm.median, t.vertex_rms_mean_shape_mm.median
-        ),
-        "",
-    );
-    row(
-        &mut h,
-        "tracking: frames per second (pipeline, this machine)",
+        "tracking: frames per second (pipeline, this machine, first sequence)",
         format!("{:.1} fps, network {:.1} ms", t.fps, t.inference_ms),
         "9.8 fps raw, 15.98 with interpolation (GTX 1070)",
     );
+    h.push_str("</table>");
+    h.push_str("<h2>Tracking, scene by scene</h2><table><tr><th>metric</th>");
+    for q in &r.sequences {
+        h.push_str(&format!("<th>{}</th>", esc(&q.scene.to_string())));
+    }
+    h.push_str("</tr>");
+    type Cell = fn(&TrackingMetrics) -> String;
+    let cells: [(&str, Cell); 7] = [
+        ("frames: valid / in view / all", |t| {
+            format!("{} / {} / {}", t.valid_frames, t.in_view_frames, t.frames)
+        }),
+        ("tracked while in view", |t| {
+            format!(
+                "{:.1}%",
+                100.0 * t.tracked_in_view as f64 / t.in_view_frames.max(1) as f64
+            )
+        }),
+        ("rotation error, median / p90", |t| {
+            format!(
+                "{:.1} / {:.1} deg",
+                t.rotation_deg.median, t.rotation_deg.p90
+            )
+        }),
+        ("position error, median / p90", |t| {
+            format!("{:.1} / {:.1} mm", t.position_mm.median, t.position_mm.p90)
+        }),
+        ("vertex RMS, median (mean shape)", |t| {
+            format!(
+                "{:.2} mm ({:.2} mm)",
+                t.vertex_rms_mm.median, t.vertex_rms_mean_shape_mm.median
+            )
+        }),
+        ("hand cover, median / p90", |t| {
+            format!(
+                "{:.0}% / {:.0}%",
+                100.0 * t.hand_cover.median,
+                100.0 * t.hand_cover.p90
+            )
+        }),
+        ("frames per second (pipeline)", |t| format!("{:.1}", t.fps)),
+    ];
+    for (name, cell) in cells {
+        h.push_str(&format!("<tr><td style=\"text-align:left\">{name}</td>"));
+        for q in &r.sequences {
+            h.push_str(&format!("<td>{}</td>", esc(&cell(&q.tracking))));
+        }
+        h.push_str("</tr>");
+    }
     h.push_str("</table>");
     h.push_str("<h2>Errors over time</h2><img src=\"errors.svg\" alt=\"errors over time\">");
     h.push_str(
         "<h2>Per weight and per target</h2><img src=\"weights.svg\" alt=\"per-weight errors\">",
     );
-    h.push_str("<h2>Frames: camera (left), prediction re-rendered over it (right)</h2>");
-    for (name, fe) in frames {
+    h.push_str(
+        "<h2>Frames: camera with the tracker's mask in cyan (left), prediction re-rendered over \
+         it (right)</h2>",
+    );
+    for (name, scene, fe) in frames {
         let cap = if fe.valid {
             format!(
-                "frame {}: rotation {:.1} deg, position {:.1} mm, weight MAE {:.3}",
+                "{scene}, frame {}: rotation {:.1} deg, position {:.1} mm, weight MAE {:.3}",
                 fe.frame, fe.rotation_deg, fe.position_mm, fe.weight_mae
             )
         } else {
-            format!("frame {}: lost", fe.frame)
+            format!("{scene}, frame {}: {:?}", fe.frame, fe.status)
         };
         h.push_str(&format!(
             "<figure><img src=\"{}\" alt=\"{}\"><figcaption>{}</figcaption></figure>",

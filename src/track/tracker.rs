@@ -33,6 +33,7 @@ use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
 use crate::prop::Prop;
+use crate::vision::segment::{segment, Prior, PropExtent, SegmentScratch};
 use crate::vision::{self, VisionError};
 use parking_lot::{Condvar, Mutex};
 use serde::Serialize;
@@ -80,8 +81,16 @@ pub struct TrackerOptions {
     pub shape_r: f32,
     /// Fewest mask pixels that count as found.
     pub min_mask_pixels: usize,
-    /// Frames without the object before the state is lost.
+    /// Frames without the object before the state is lost (coasting until then).
     pub lost_after: u32,
+    /// Farthest distance at which the prop is acquired without a prior (a prop is held within
+    /// reach), metres.
+    pub max_range_m: f32,
+    /// Least overlap (intersection over union, same colour class, pixels hidden by nearer
+    /// things left out) between the mask and the prop re-rendered at its measured pose for a
+    /// first measurement (start or reacquisition) to be taken: things of the prop's colours
+    /// that are not the prop fail it.
+    pub acquire_iou: f32,
     /// Capture waits while the inference thread is busy (no frame dropped) instead of
     /// replacing the waiting frame (newest wins).
     pub lossless: bool,
@@ -105,7 +114,9 @@ impl Default for TrackerOptions {
             shape_q: 20.0,
             shape_r: 0.1,
             min_mask_pixels: 64,
-            lost_after: 15,
+            lost_after: 3,
+            max_range_m: 1.5,
+            acquire_iou: 0.5,
             lossless: false,
             timeout: Duration::from_secs(2),
             depth_fit: Some(RefineOptions::default()),
@@ -130,6 +141,21 @@ impl TrackerOptions {
             f.validate()
                 .map_err(|e| TrackError::Invalid(e.to_string()))?;
         }
+        if !(pos(self.max_range_m)
+            && self.acquire_iou.is_finite()
+            && (0.0..=1.0).contains(&self.acquire_iou))
+        {
+            return Err(TrackError::Invalid(format!(
+                "max_range_m {} must be positive and acquire_iou {} in [0, 1]",
+                self.max_range_m, self.acquire_iou
+            )));
+        }
+        if self.lost_after == 0 || self.lost_after > 10_000 {
+            return Err(TrackError::Invalid(format!(
+                "lost_after = {} must be in 1..=10000",
+                self.lost_after
+            )));
+        }
         if !(pos(self.rotation_alpha) && self.rotation_alpha <= 1.0 && filters_ok) {
             return Err(TrackError::Invalid(
                 "filter settings must be positive and finite, rotation_alpha at most 1".into(),
@@ -140,12 +166,13 @@ impl TrackerOptions {
 }
 
 /// Tracking status.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrackStatus {
     /// The object was measured in this frame.
     Tracking,
-    /// Not found in this frame; the state is extrapolated.
+    /// Not found in this frame; the pose is the filters' extrapolation, reported with
+    /// `valid = false` (an engine may show it for the few frames until `lost`).
     Coasting,
     /// Not found for a while, or never: the pose is not valid.
     Lost,
@@ -177,7 +204,8 @@ pub struct TrackState {
     pub timestamp_s: f64,
     /// Status.
     pub status: TrackStatus,
-    /// Whether `position` and `rotation` mean anything (status is not lost).
+    /// Whether `position` and `rotation` were measured on this frame (status `tracking`);
+    /// a coasting state carries the extrapolated pose with `valid = false`.
     pub valid: bool,
     /// Centroid position, metres.
     pub position: [f32; 3],
@@ -195,6 +223,8 @@ pub struct TrackState {
     pub in_view: bool,
     /// Whether this frame had depth under the mask.
     pub has_depth: bool,
+    /// Pixels of the prop's colours that the depth segmentation left out (clutter, the room).
+    pub clutter_pixels: u32,
     /// Normalised innovation squared of the position (mean over axes).
     pub position_innovation: f32,
     /// Angle between the predicted and the measured rotation, degrees (0 without a prediction).
@@ -255,6 +285,11 @@ pub struct Pipeline {
     chw: Vec<f32>,
     depth_scratch: Vec<u16>,
     fit: Option<DepthFit>,
+    extent: PropExtent,
+    codes: Vec<u8>,
+    seg_scratch: SegmentScratch,
+    check: Option<crate::render::Frame>,
+    check_zbuf: Vec<f32>,
 }
 
 impl std::fmt::Debug for Pipeline {
@@ -298,8 +333,18 @@ impl Pipeline {
             ),
             None => None,
         };
+        let extent = PropExtent {
+            radius_m: prop.manifest.radius_m.max(1e-3),
+            mean_area_m2: mean_projected_area(&prop.mesh).max(1e-6),
+            max_range_m: opt.max_range_m,
+        };
         Ok(Pipeline {
             fit,
+            extent,
+            codes: Vec::new(),
+            seg_scratch: SegmentScratch::default(),
+            check: None,
+            check_zbuf: Vec::new(),
             prop,
             predictor,
             opt,
@@ -317,6 +362,12 @@ impl Pipeline {
         &self.prop
     }
 
+    /// The class codes of the last processed frame after the depth segmentation (the prop's
+    /// mask, 0: not the prop), `width x height`; empty before the first frame.
+    pub fn last_codes(&self) -> &[u8] {
+        &self.codes
+    }
+
     /// Forgets the filter state (the next found frame starts afresh).
     pub fn reset(&mut self) {
         self.filters = None;
@@ -332,47 +383,18 @@ impl Pipeline {
         let t_start = Instant::now();
         frame.validate()?;
         self.processed += 1;
-        let m = &self.prop.manifest;
+        let prop = Arc::clone(&self.prop);
+        let m = &prop.manifest;
         let c = m.layout.components;
         let mut latency = Latency {
             capture_ms,
             ..Default::default()
         };
-        let pre = match vision::preprocess(
-            &frame.rgb,
-            frame.width,
-            frame.height,
-            &self.prop.classifier,
-            m.crop,
-            m.paint,
-            m.input_size,
-        ) {
-            Ok(p) if p.object_pixels >= self.opt.min_mask_pixels => Some(p),
-            Ok(_) | Err(VisionError::NotFound) => None,
-            Err(e) => return Err(e.into()),
-        };
         let t = frame.timestamp_s;
+        let (pre, clutter) = self.segment_frame(frame)?;
         let Some(pre) = pre else {
             latency.preprocess_ms = ms(t_start);
-            self.misses = self.misses.saturating_add(1);
-            let lost = self.misses >= self.opt.lost_after || self.filters.is_none();
-            if lost {
-                self.filters = None;
-            }
-            let mut st = self.publish(
-                frame,
-                if lost {
-                    TrackStatus::Lost
-                } else {
-                    TrackStatus::Coasting
-                },
-                t,
-            );
-            st.latency = Latency {
-                total_ms: ms(t_start) + capture_ms,
-                ..latency
-            };
-            return Ok(st);
+            return Ok(self.missed(frame, t, latency, t_start, capture_ms));
         };
         let (w, h) = (frame.width as usize, frame.height as usize);
         let border = (0..w).any(|x| pre.codes[x] != 0 || pre.codes[(h - 1) * w + x] != 0)
@@ -436,18 +458,46 @@ impl Pipeline {
                     && rep.inliers as f32 >= 0.9 * rep.points as f32
                     && rep.rms_m <= SETTLED_NOISE_FACTOR * noise_m
             });
+            if std::env::var_os("VRPROPS_DEBUG_FIT").is_some() {
+                if let Some((e, rep)) = &from_state {
+                    eprintln!(
+                        "DBG f{} state {}/{} rms {:.2}mm z {:.3} settled {}",
+                        frame.number,
+                        rep.inliers,
+                        rep.points,
+                        rep.rms_m * 1000.0,
+                        e.translation.z,
+                        settled
+                    );
+                }
+            }
             let from_net = match (&measured, settled) {
                 (Some(d), false) => fit
                     .fit_observed(&obs, &d.rotation, &fit.start_shape(&d.coefficients), true)
                     .map_err(err)?,
                 _ => None,
             };
+            // A fair state fit is not given up for a start that jumps far from it: at camera
+            // rate a held prop turns a few degrees a frame, and an occluded or edge-on view can
+            // let a wrong pose explain the points about as well.
+            let fair = |rep: &super::refine::RefineReport, z: f32| {
+                let noise_m = 0.001 * crate::capture::synthetic::depth_sigma_mm(z.max(0.1));
+                rep.inliers as f32 >= FAIR_INLIERS * rep.points as f32
+                    && rep.rms_m <= FAIR_NOISE_FACTOR * noise_m
+            };
             let best = match (from_state, from_net) {
-                (Some(s), Some(n)) => Some(if n.1.cost_m2 < STATE_MARGIN * s.1.cost_m2 {
-                    n
-                } else {
-                    s
-                }),
+                (Some(s), Some(n)) => {
+                    let jump = super::params::geodesic_deg(&n.0.rotation, &s.0.rotation);
+                    let keep_state = fair(&s.1, s.0.translation.z) && jump > MAX_JUMP_DEG;
+                    if std::env::var_os("VRPROPS_DEBUG_FIT").is_some() {
+                        eprintln!("DBG f{} state {}/{} rms {:.2}mm cost {:.2e} | net {}/{} rms {:.2} cost {:.2e} jump {:.0} keep {}", frame.number, s.1.inliers, s.1.points, s.1.rms_m*1000.0, s.1.cost_m2, n.1.inliers, n.1.points, n.1.rms_m*1000.0, n.1.cost_m2, jump, keep_state);
+                    }
+                    Some(if n.1.cost_m2 < STATE_MARGIN * s.1.cost_m2 && !keep_state {
+                        n
+                    } else {
+                        s
+                    })
+                }
                 (s, n) => s.or(n),
             };
             if let Some((e, _)) = best {
@@ -485,6 +535,14 @@ impl Pipeline {
             (None, None) => None,
         };
         let pos_meas = fitted_t.or_else(|| z.map(|z| frame.intrinsics.unproject(&pre.centroid, z)));
+        if self.filters.is_none() {
+            if let (Some(d), Some(p)) = (&measured, &pos_meas) {
+                if !self.confirms(frame, &pre.codes, d, p)? {
+                    self.codes = pre.codes;
+                    return Ok(self.missed(frame, t, latency, t_start, capture_ms));
+                }
+            }
+        }
         let mut pos_innov = 0.0;
         let mut rot_innov = 0.0;
         match (&mut self.filters, &measured) {
@@ -536,12 +594,212 @@ impl Pipeline {
         st.mask_pixels = u32::try_from(pre.object_pixels).unwrap_or(u32::MAX);
         st.in_view = !border;
         st.has_depth = surface.is_some();
+        st.clutter_pixels = u32::try_from(clutter).unwrap_or(u32::MAX);
         st.position_innovation = pos_innov;
         st.rotation_innovation_deg = rot_innov;
         latency.filter_ms = ms(t1);
         latency.total_ms = ms(t_start) + capture_ms;
         st.latency = latency;
+        self.codes = pre.codes;
         Ok(st)
+    }
+
+    /// The colour classes of the frame narrowed to the prop by depth
+    /// ([`crate::vision::segment`], with the filters' prediction as the prior), flattened and
+    /// cropped; `None` when too few pixels are left. Also returns the prop-coloured pixels the
+    /// depth test dropped.
+    fn segment_frame(
+        &mut self,
+        frame: &CaptureFrame,
+    ) -> Result<(Option<vision::Preprocessed>, usize), TrackError> {
+        let prop = Arc::clone(&self.prop);
+        let m = &prop.manifest;
+        let mut codes = std::mem::take(&mut self.codes);
+        vision::classify(
+            &frame.rgb,
+            frame.width,
+            frame.height,
+            &self.prop.classifier,
+            &mut codes,
+        )?;
+        let prior = self.filters.as_ref().map(|f| {
+            let dt = (frame.timestamp_s - f.t).max(0.0) as f32;
+            let v = Vec3::new(f.pos[0].v, f.pos[1].v, f.pos[2].v);
+            Prior {
+                position: Vec3::new(f.pos[0].x, f.pos[1].x, f.pos[2].x) + v * dt,
+                gate_m: 1.2 * self.extent.radius_m + 0.05 + (v.norm() * dt).min(0.5),
+            }
+        });
+        let seg = segment(
+            &mut codes,
+            &frame.depth,
+            frame.depth_scale,
+            &frame.intrinsics,
+            &self.extent,
+            prior.as_ref(),
+            &mut self.seg_scratch,
+        );
+        let hidden = self.drop_occluders(frame, &mut codes)?;
+        if seg.pixels.saturating_sub(hidden) < self.opt.min_mask_pixels {
+            self.codes = codes;
+            return Ok((None, seg.dropped));
+        }
+        match vision::crop_codes(
+            &frame.rgb,
+            frame.width,
+            frame.height,
+            codes,
+            &self.prop.classifier,
+            m.crop,
+            m.paint,
+            m.input_size,
+        ) {
+            Ok(p) => Ok((Some(p), seg.dropped)),
+            Err(VisionError::NotFound) => Ok((None, seg.dropped)),
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// Clears the codes of pixels in front of the prop: with a filter state, the prop is
+    /// rendered at the state's prediction for this frame and every prop-coloured pixel whose
+    /// depth is over [`OCCLUDER_MARGIN_M`] nearer than the rendered surface is taken for
+    /// something between the camera and the prop (a finger, whose colour the JPEG stream mixes
+    /// with the prop's) and left out of the mask and the fit. Returns the pixels cleared.
+    fn drop_occluders(
+        &mut self,
+        frame: &CaptureFrame,
+        codes: &mut [u8],
+    ) -> Result<usize, TrackError> {
+        let Some(f) = &self.filters else {
+            return Ok(0);
+        };
+        if frame.depth.is_empty() {
+            return Ok(0);
+        }
+        let t = frame.timestamp_s;
+        let dt = (t - f.t).max(0.0) as f32;
+        let pose = crate::render::Pose {
+            rotation: f.rot.at(t),
+            translation: Vec3::new(
+                f.pos[0].x + f.pos[0].v * dt,
+                f.pos[1].x + f.pos[1].v * dt,
+                f.pos[2].x + f.pos[2].v * dt,
+            ),
+        };
+        let a: Vec<f32> = f
+            .shape
+            .iter()
+            .map(|k| (k.x + k.v * dt).clamp(-2.0, 2.0))
+            .collect();
+        self.render_check(frame, &pose, &crate::blendshape::weights_of(&a))?;
+        let Some(model) = &self.check else {
+            return Ok(0);
+        };
+        let margin = (OCCLUDER_MARGIN_M / frame.depth_scale.max(1e-6)) as i64;
+        let mut cleared = 0;
+        for ((k, &d), (&m, &md)) in codes
+            .iter_mut()
+            .zip(&frame.depth)
+            .zip(model.mask.iter().zip(&model.depth))
+        {
+            if *k != 0 && d != 0 && m != 0 && i64::from(md) - i64::from(d) > margin {
+                *k = 0;
+                cleared += 1;
+            }
+        }
+        Ok(cleared)
+    }
+
+    /// Renders the prop at `pose` with blend `weights` into the check frame (mask, depth,
+    /// colours), reusing its buffers.
+    fn render_check(
+        &mut self,
+        frame: &CaptureFrame,
+        pose: &crate::render::Pose,
+        weights: &[f32],
+    ) -> Result<(), TrackError> {
+        let positions = crate::render::deform(&self.prop.mesh, weights)
+            .map_err(|e| TrackError::Invalid(format!("re-rendering the prop: {e}")))?;
+        let check = self.check.get_or_insert_with(|| crate::render::Frame {
+            width: 0,
+            height: 0,
+            rgb: Vec::new(),
+            depth: Vec::new(),
+            mask: Vec::new(),
+        });
+        crate::render::render_into(
+            &self.prop.mesh,
+            Some(&positions),
+            pose,
+            &frame.intrinsics,
+            &crate::render::RenderOptions::default(),
+            check,
+            &mut self.check_zbuf,
+        )
+        .map_err(|e| TrackError::Invalid(format!("re-rendering the prop: {e}")))
+    }
+
+    /// The state of a frame where the prop was not found: coasting on the filters until
+    /// `lost_after` misses, then lost (the filters are dropped, so the next find starts afresh).
+    fn missed(
+        &mut self,
+        frame: &CaptureFrame,
+        t: f64,
+        latency: Latency,
+        t_start: Instant,
+        capture_ms: f32,
+    ) -> TrackState {
+        self.misses = self.misses.saturating_add(1);
+        let lost = self.misses >= self.opt.lost_after || self.filters.is_none();
+        if lost {
+            self.filters = None;
+        }
+        let status = if lost {
+            TrackStatus::Lost
+        } else {
+            TrackStatus::Coasting
+        };
+        let mut st = self.publish(frame, status, t);
+        st.latency = Latency {
+            total_ms: ms(t_start) + capture_ms,
+            ..latency
+        };
+        st
+    }
+
+    /// Whether a first measurement (no filter state yet) is the prop: the prop re-rendered at
+    /// the measured rotation, shape and position must overlap the mask by
+    /// [`TrackerOptions::acquire_iou`] (intersection over union of the pixels of the same
+    /// colour class; model pixels behind a nearer depth, a hand, are left out).
+    fn confirms(
+        &mut self,
+        frame: &CaptureFrame,
+        codes: &[u8],
+        d: &super::params::Decoded,
+        position: &Vec3,
+    ) -> Result<bool, TrackError> {
+        if self.opt.acquire_iou <= 0.0 || frame.depth.is_empty() {
+            return Ok(true);
+        }
+        let pose = crate::render::Pose {
+            rotation: Quat::from_matrix(&d.rotation),
+            translation: *position,
+        };
+        self.render_check(frame, &pose, &d.weights)?;
+        let Some(check) = &self.check else {
+            return Ok(true);
+        };
+        let iou = overlap(
+            check,
+            codes,
+            &frame.depth,
+            frame.depth_scale,
+            &self.prop.classifier,
+        );
+        if std::env::var_os("VRPROPS_DEBUG_FIT").is_some() {
+            eprintln!("DBG f{} acquire iou {iou:.2}", frame.number);
+        }
+        Ok(iou >= self.opt.acquire_iou)
     }
 
     fn publish(&self, frame: &CaptureFrame, status: TrackStatus, t: f64) -> TrackState {
@@ -559,6 +817,7 @@ impl Pipeline {
             mask_pixels: 0,
             in_view: false,
             has_depth: false,
+            clutter_pixels: 0,
             position_innovation: 0.0,
             rotation_innovation_deg: 0.0,
             latency: Latency::default(),
@@ -568,7 +827,7 @@ impl Pipeline {
         if let (Some(f), false) = (&self.filters, status == TrackStatus::Lost) {
             // Coasting frames extrapolate to this frame's time without changing the filters.
             let dt = (t - f.t).max(0.0) as f32;
-            st.valid = true;
+            st.valid = status == TrackStatus::Tracking;
             st.position = std::array::from_fn(|i| f.pos[i].x + f.pos[i].v * dt);
             let q = f.rot.at(t);
             st.rotation = to_quaternion(&q.to_rotation_matrix().into_inner());
@@ -589,9 +848,82 @@ impl Pipeline {
 /// the points pair.
 const SETTLED_NOISE_FACTOR: f32 = 2.0;
 
+/// Prop-coloured pixels this much nearer than the prop rendered at the filters' prediction are
+/// an occluder's, metres: the prediction's error plus three s.d. of depth noise.
+const OCCLUDER_MARGIN_M: f32 = 0.01;
+
+/// A state fit is fair when this fraction of the points pair...
+const FAIR_INLIERS: f32 = 0.75;
+/// ...and its RMS residual is within this factor of the D435's depth noise.
+const FAIR_NOISE_FACTOR: f32 = 4.0;
+/// A fair state fit is kept against a start whose fit turns more than this, degrees.
+const MAX_JUMP_DEG: f32 = 30.0;
+
 /// The fit from the network's prediction replaces the one from the filters' state when its
 /// cost is below this fraction of it.
 const STATE_MARGIN: f32 = 0.8;
+
+/// Intersection over union of the re-rendered prop `model` (its mask, depth and colours) and
+/// the observed class codes `codes`: a pixel counts for the intersection when both are the
+/// prop and of the same class; model pixels where the observed depth is over 15 mm nearer
+/// (something in front: a hand) are left out of the union.
+fn overlap(
+    model: &crate::render::Frame,
+    codes: &[u8],
+    depth: &[u16],
+    scale: f32,
+    classifier: &crate::vision::Classifier,
+) -> f32 {
+    let (mut inter, mut model_px, mut observed) = (0usize, 0usize, 0usize);
+    let near_units = (0.015 / scale.max(1e-6)) as i64;
+    for (i, &k) in codes.iter().enumerate() {
+        let on_model = model.mask.get(i).is_some_and(|&m| m != 0);
+        if on_model {
+            let d = depth.get(i).copied().unwrap_or(0);
+            let hidden = d != 0 && i64::from(model.depth[i]) - i64::from(d) > near_units;
+            if hidden && k == 0 {
+                continue;
+            }
+            model_px += 1;
+            if k != 0 {
+                let p = &model.rgb[3 * i..3 * i + 3];
+                if classifier.code([p[0], p[1], p[2]]) == k {
+                    inter += 1;
+                }
+            }
+        }
+        if k != 0 {
+            observed += 1;
+        }
+    }
+    let union = model_px + observed - inter;
+    if union == 0 {
+        0.0
+    } else {
+        inter as f32 / union as f32
+    }
+}
+
+/// The mean projected area of `mesh` over all view directions, m^2: a quarter of its surface
+/// area (Cauchy's formula for a convex body; a bound from above otherwise).
+pub fn mean_projected_area(mesh: &crate::mesh::Mesh) -> f32 {
+    let p = |v: u32| {
+        mesh.vertex_position
+            .get(v as usize)
+            .and_then(|&i| mesh.positions.get(i as usize))
+            .copied()
+            .unwrap_or_else(Vec3::zeros)
+    };
+    let area: f32 = mesh
+        .triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(p);
+            0.5 * (b - a).cross(&(c - a)).norm()
+        })
+        .sum();
+    area / 4.0
+}
 
 fn ms(t: Instant) -> f32 {
     t.elapsed().as_secs_f32() * 1000.0

@@ -7,6 +7,7 @@
 
 pub mod calibrate;
 pub mod palette;
+pub mod segment;
 
 pub use calibrate::{calibrate_from_frame, calibrate_from_mesh, swatch, CalibrateOptions};
 pub use palette::{Classifier, ColourClass, Palette};
@@ -75,7 +76,8 @@ pub struct Preprocessed {
 /// far from the object must not inflate the adaptive crop).
 const EXTENT_TRIM: f64 = 0.002;
 
-/// Segments, flattens, crops and resizes an RGB8 frame of `width x height`.
+/// Segments, flattens, crops and resizes an RGB8 frame of `width x height`: [`classify`] then
+/// [`crop_codes`].
 ///
 /// Output: `size x size` RGB8, object pixels painted with their class colour (times their
 /// shade with [`Paint::Shaded`]), the rest black;
@@ -91,6 +93,40 @@ pub fn preprocess(
     paint: Paint,
     size: u32,
 ) -> Result<Preprocessed, VisionError> {
+    check_crop(rule, size)?;
+    let mut codes = Vec::new();
+    classify(rgb, width, height, classifier, &mut codes)?;
+    crop_codes(rgb, width, height, codes, classifier, rule, paint, size)
+}
+
+/// Checks the crop rule and the network input size.
+fn check_crop(rule: CropRule, size: u32) -> Result<(), VisionError> {
+    if size == 0 || size > 4096 {
+        return Err(VisionError::Invalid(format!(
+            "network input size {size} must be between 1 and 4096"
+        )));
+    }
+    match rule {
+        CropRule::Fixed(s) if s == 0 || s > 16384 => Err(VisionError::Invalid(format!(
+            "fixed crop side {s} must be between 1 and 16384"
+        ))),
+        CropRule::Adaptive(f) if !(f.is_finite() && f > 0.0 && f <= 16.0) => Err(
+            VisionError::Invalid(format!("adaptive crop factor {f} must be in (0, 16]")),
+        ),
+        _ => Ok(()),
+    }
+}
+
+/// The class code of every pixel of an RGB8 frame of `width x height` into `codes` (resized to
+/// `width * height`; 0: not the object); returns the object pixels. Errors: a buffer of the
+/// wrong length.
+pub fn classify(
+    rgb: &[u8],
+    width: u32,
+    height: u32,
+    classifier: &Classifier,
+    codes: &mut Vec<u8>,
+) -> Result<usize, VisionError> {
     let (w, h) = (width as usize, height as usize);
     if w == 0 || h == 0 || rgb.len() != 3 * w * h {
         return Err(VisionError::Invalid(format!(
@@ -98,38 +134,44 @@ pub fn preprocess(
             rgb.len()
         )));
     }
-    if size == 0 || size > 4096 {
+    codes.clear();
+    codes.extend(
+        rgb.chunks_exact(3)
+            .map(|px| classifier.code([px[0], px[1], px[2]])),
+    );
+    Ok(codes.iter().filter(|&&k| k != 0).count())
+}
+
+/// Flattens, crops and resizes the object pixels of `codes` (class code per pixel of the
+/// `width x height` frame `rgb`, 0: not the object; from [`classify`], possibly narrowed by
+/// [`segment`]'s depth test): the second half of [`preprocess`], which owns the codes.
+#[allow(clippy::too_many_arguments)]
+pub fn crop_codes(
+    rgb: &[u8],
+    width: u32,
+    height: u32,
+    codes: Vec<u8>,
+    classifier: &Classifier,
+    rule: CropRule,
+    paint: Paint,
+    size: u32,
+) -> Result<Preprocessed, VisionError> {
+    check_crop(rule, size)?;
+    let (w, h) = (width as usize, height as usize);
+    if w == 0 || h == 0 || rgb.len() != 3 * w * h || codes.len() != w * h {
         return Err(VisionError::Invalid(format!(
-            "network input size {size} must be between 1 and 4096"
+            "{} bytes and {} codes are not a {width}x{height} RGB8 image",
+            rgb.len(),
+            codes.len()
         )));
     }
-    match rule {
-        CropRule::Fixed(s) if s == 0 || s > 16384 => {
-            return Err(VisionError::Invalid(format!(
-                "fixed crop side {s} must be between 1 and 16384"
-            )))
-        }
-        CropRule::Adaptive(f) if !(f.is_finite() && f > 0.0 && f <= 16.0) => {
-            return Err(VisionError::Invalid(format!(
-                "adaptive crop factor {f} must be in (0, 16]"
-            )))
-        }
-        _ => {}
-    }
-    let mut codes = vec![0u8; w * h];
     let mut cols = vec![0u32; w];
     let mut rows = vec![0u32; h];
     let (mut sx, mut sy, mut n) = (0u64, 0u64, 0usize);
-    for (y, (line, out)) in rgb
-        .chunks_exact(3 * w)
-        .zip(codes.chunks_exact_mut(w))
-        .enumerate()
-    {
+    for (y, line) in codes.chunks_exact(w).enumerate() {
         let mut row_n = 0u32;
-        for (x, (px, o)) in line.chunks_exact(3).zip(out.iter_mut()).enumerate() {
-            let k = classifier.code([px[0], px[1], px[2]]);
+        for (x, &k) in line.iter().enumerate() {
             if k != 0 {
-                *o = k;
                 sx += x as u64;
                 cols[x] += 1;
                 row_n += 1;

@@ -1,0 +1,516 @@
+//! Depth-aware segmentation: which of the pixels that the palette accepts are the prop.
+//!
+//! Colour alone takes anything of the prop's colours for the prop: a grey wall behind a grey
+//! prop, a red book on the shelf. The prop is one connected surface in depth, near where it
+//! was a frame ago, of about its own size. So the accepted pixels are grouped by depth and the
+//! prop's group kept:
+//! 1. **Blocks** ([`BLOCK`] x [`BLOCK`] pixels): a block is on with at least
+//!    [`MIN_BLOCK_PIXELS`] accepted pixels; its depth is the nearest accepted depth in it (the
+//!    prop's surface where a block straddles its silhouette and the room behind).
+//! 2. **Components**: on blocks with a depth join their 8 neighbours whose depth is within
+//!    `2 cm + 3% z`; blocks without depth (IR shadow, dark patches) never join two components.
+//! 3. **Choice**: with a prior (the filters' position), every component whose 3-D centroid lies
+//!    within the prior's gate (the prop split by a finger stays whole); without one (the first
+//!    frame, or after a loss), the largest component of plausible size (its metric area between
+//!    an eighth and three times the prop's mean projected area, the mesh's surface over 4 for a
+//!    convex body) within `max_range_m`, plus the components within the prop's radius of it.
+//! 4. **Mask**: the chosen blocks' accepted pixels whose depth is missing or within the chosen
+//!    components' depth range (2 cm before, 4 cm behind), and the accepted pixels of depthless
+//!    blocks that touch a chosen block (one ring, so holes on the prop stay in the mask but a
+//!    shadowed wall beside it does not).
+//!
+//! Frames without depth keep the colour mask. Threading: pure functions over the caller's
+//! buffers; [`SegmentScratch`] is reused across frames so nothing is allocated per frame.
+
+use crate::camera::Intrinsics;
+use crate::math::Vec3;
+
+/// Side of a block, pixels.
+pub const BLOCK: usize = 4;
+/// Accepted pixels that make a block on.
+pub const MIN_BLOCK_PIXELS: u32 = 3;
+
+/// What the prop is known to be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PropExtent {
+    /// Largest distance of the mesh from its centroid, metres.
+    pub radius_m: f32,
+    /// Mean projected area over all views, m^2 (surface area / 4 for a convex body).
+    pub mean_area_m2: f32,
+    /// Farthest distance from the camera at which a prop is acquired without a prior, metres.
+    pub max_range_m: f32,
+}
+
+/// Where the prop is expected: the filters' prediction for this frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior {
+    /// Centroid, camera frame, metres.
+    pub position: Vec3,
+    /// Components whose centroid is farther than this are not the prop, metres.
+    pub gate_m: f32,
+}
+
+/// What the segmentation found.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Segmented {
+    /// Pixels kept as the prop.
+    pub pixels: usize,
+    /// Depth components of accepted pixels in the frame.
+    pub components: usize,
+    /// Components kept.
+    pub chosen: usize,
+    /// Accepted pixels dropped (other things of the prop's colours).
+    pub dropped: usize,
+    /// Centroid of the kept components, camera frame, metres (`None`: nothing kept).
+    pub centroid: Option<Vec3>,
+}
+
+/// Buffers reused across frames.
+#[derive(Debug, Clone, Default)]
+pub struct SegmentScratch {
+    count: Vec<u32>,
+    zmin: Vec<u16>,
+    parent: Vec<u32>,
+    keep: Vec<u8>,
+    comps: Vec<Component>,
+    label: Vec<u32>,
+    roots: Vec<u32>,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Component {
+    pixels: u64,
+    sx: f64,
+    sy: f64,
+    sz: f64,
+    zmin: u16,
+    zmax: u16,
+    area_m2: f64,
+    centroid: Vec3,
+}
+
+fn find(parent: &mut [u32], mut i: u32) -> u32 {
+    while parent[i as usize] != i {
+        let p = parent[parent[i as usize] as usize];
+        parent[i as usize] = p;
+        i = p;
+    }
+    i
+}
+
+/// Narrows `codes` (class code per pixel of a `width x height` frame, 0: not the prop) to the
+/// prop's depth component (module doc), with `depth` (same size, `scale` metres per unit, 0: no
+/// measurement). Returns what it found; with no depth (`depth` empty) `codes` is unchanged.
+#[allow(clippy::too_many_arguments)]
+pub fn segment(
+    codes: &mut [u8],
+    depth: &[u16],
+    scale: f32,
+    intrinsics: &Intrinsics,
+    prop: &PropExtent,
+    prior: Option<&Prior>,
+    scratch: &mut SegmentScratch,
+) -> Segmented {
+    let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
+    let accepted = codes.iter().filter(|&&k| k != 0).count();
+    if depth.len() != w * h || codes.len() != w * h || !(scale > 0.0) {
+        return Segmented {
+            pixels: accepted,
+            components: usize::from(accepted > 0),
+            chosen: usize::from(accepted > 0),
+            ..Default::default()
+        };
+    }
+    let (bw, bh) = (w.div_ceil(BLOCK), h.div_ceil(BLOCK));
+    block_stats(codes, depth, w, bw, bh, scratch);
+    let n = label_components(bw, bh, scale, scratch);
+    measure_components(bw, n, scale, intrinsics, scratch);
+    let chosen = choose(prop, prior, scratch);
+    let keep = mask_of_chosen(codes, depth, w, bw, bh, &chosen, scratch);
+    let mut seg = Segmented {
+        pixels: keep,
+        components: n,
+        chosen: chosen.len(),
+        dropped: accepted - keep,
+        centroid: None,
+    };
+    let (mut acc, mut total) = (Vec3::zeros(), 0f64);
+    for &c in &chosen {
+        let comp = &scratch.comps[c as usize];
+        acc += comp.centroid * comp.pixels as f32;
+        total += comp.pixels as f64;
+    }
+    if total > 0.0 {
+        seg.centroid = Some(acc / total as f32);
+    }
+    seg
+}
+
+/// Per block: accepted pixels and the nearest accepted depth (0: none).
+fn block_stats(
+    codes: &[u8],
+    depth: &[u16],
+    w: usize,
+    bw: usize,
+    bh: usize,
+    s: &mut SegmentScratch,
+) {
+    s.count.clear();
+    s.count.resize(bw * bh, 0);
+    s.zmin.clear();
+    s.zmin.resize(bw * bh, 0);
+    for (y, (crow, drow)) in codes.chunks_exact(w).zip(depth.chunks_exact(w)).enumerate() {
+        let by = y / BLOCK;
+        for (x, (&k, &d)) in crow.iter().zip(drow).enumerate() {
+            if k == 0 {
+                continue;
+            }
+            let b = by * bw + x / BLOCK;
+            s.count[b] += 1;
+            if d != 0 && (s.zmin[b] == 0 || d < s.zmin[b]) {
+                s.zmin[b] = d;
+            }
+        }
+    }
+}
+
+/// Union-find over the on blocks with depth; `label` gets a component index per block
+/// (`u32::MAX`: none). Returns the number of components.
+fn label_components(bw: usize, bh: usize, scale: f32, s: &mut SegmentScratch) -> usize {
+    let nb = bw * bh;
+    s.parent.clear();
+    s.parent.extend(0..nb as u32);
+    let on = |s: &SegmentScratch, b: usize| s.count[b] >= MIN_BLOCK_PIXELS && s.zmin[b] != 0;
+    let joins = |a: u16, b: u16| {
+        let (za, zb) = (f32::from(a) * scale, f32::from(b) * scale);
+        (za - zb).abs() <= 0.02 + 0.03 * za.min(zb)
+    };
+    for by in 0..bh {
+        for bx in 0..bw {
+            let b = by * bw + bx;
+            if !on(s, b) {
+                continue;
+            }
+            // Left, up-left, up, up-right: each pair once.
+            let mut nbrs = [usize::MAX; 4];
+            if bx > 0 {
+                nbrs[0] = b - 1;
+            }
+            if by > 0 {
+                nbrs[2] = b - bw;
+                if bx > 0 {
+                    nbrs[1] = b - bw - 1;
+                }
+                if bx + 1 < bw {
+                    nbrs[3] = b - bw + 1;
+                }
+            }
+            for nb_ in nbrs {
+                if nb_ != usize::MAX && on(s, nb_) && joins(s.zmin[b], s.zmin[nb_]) {
+                    let (ra, rb) = (
+                        find(&mut s.parent, b as u32),
+                        find(&mut s.parent, nb_ as u32),
+                    );
+                    if ra != rb {
+                        s.parent[ra.max(rb) as usize] = ra.min(rb);
+                    }
+                }
+            }
+        }
+    }
+    s.label.clear();
+    s.label.resize(nb, u32::MAX);
+    s.roots.clear();
+    s.roots.resize(nb, u32::MAX);
+    let mut n = 0u32;
+    for b in 0..nb {
+        if !on(s, b) {
+            continue;
+        }
+        let r = find(&mut s.parent, b as u32) as usize;
+        if s.roots[r] == u32::MAX {
+            s.roots[r] = n;
+            n += 1;
+        }
+        s.label[b] = s.roots[r];
+    }
+    n as usize
+}
+
+/// Pixel counts, depth range, metric area and 3-D centroid per component.
+fn measure_components(bw: usize, n: usize, scale: f32, k: &Intrinsics, s: &mut SegmentScratch) {
+    s.comps.clear();
+    s.comps.resize(
+        n,
+        Component {
+            zmin: u16::MAX,
+            ..Default::default()
+        },
+    );
+    for (b, &l) in s.label.iter().enumerate() {
+        if l == u32::MAX {
+            continue;
+        }
+        let c = &mut s.comps[l as usize];
+        let cnt = u64::from(s.count[b]);
+        let z = f64::from(s.zmin[b]) * f64::from(scale);
+        let (bx, by) = ((b % bw) * BLOCK, (b / bw) * BLOCK);
+        c.pixels += cnt;
+        c.sx += cnt as f64 * (bx as f64 + 1.5);
+        c.sy += cnt as f64 * (by as f64 + 1.5);
+        c.sz += cnt as f64 * z;
+        c.zmin = c.zmin.min(s.zmin[b]);
+        c.zmax = c.zmax.max(s.zmin[b]);
+        c.area_m2 += cnt as f64 * z * z / (f64::from(k.fx) * f64::from(k.fy));
+    }
+    for c in &mut s.comps {
+        if c.pixels == 0 {
+            continue;
+        }
+        let p = c.pixels as f64;
+        let px = crate::math::Vec2::new((c.sx / p) as f32, (c.sy / p) as f32);
+        c.centroid = k.unproject(&px, (c.sz / p) as f32);
+    }
+}
+
+/// The components that are the prop (module doc, step 3).
+fn choose(prop: &PropExtent, prior: Option<&Prior>, s: &SegmentScratch) -> Vec<u32> {
+    let comps = &s.comps;
+    if let Some(p) = prior {
+        return (0..comps.len() as u32)
+            .filter(|&i| (comps[i as usize].centroid - p.position).norm() <= p.gate_m)
+            .collect();
+    }
+    let plausible = |c: &Component| {
+        let a = c.area_m2 as f32;
+        a >= prop.mean_area_m2 / 8.0
+            && a <= 3.0 * prop.mean_area_m2
+            && c.centroid.z <= prop.max_range_m
+    };
+    let Some(best) = (0..comps.len())
+        .filter(|&i| plausible(&comps[i]))
+        .max_by_key(|&i| comps[i].pixels)
+    else {
+        return Vec::new();
+    };
+    let at = comps[best].centroid;
+    (0..comps.len() as u32)
+        .filter(|&i| {
+            i as usize == best
+                || ((comps[i as usize].centroid - at).norm() <= prop.radius_m
+                    && comps[i as usize].area_m2 as f32 <= prop.mean_area_m2)
+        })
+        .collect()
+}
+
+/// Clears the codes outside the chosen components (module doc, step 4); returns the pixels
+/// kept.
+fn mask_of_chosen(
+    codes: &mut [u8],
+    depth: &[u16],
+    w: usize,
+    bw: usize,
+    bh: usize,
+    chosen: &[u32],
+    s: &mut SegmentScratch,
+) -> usize {
+    let nb = bw * bh;
+    // Per block: 1 chosen with depth, 2 depthless next to a chosen block, 0 dropped.
+    s.keep.clear();
+    s.keep.resize(nb, 0);
+    let (mut zlo, mut zhi) = (u16::MAX, 0u16);
+    for b in 0..nb {
+        let l = s.label[b];
+        if l != u32::MAX && chosen.contains(&l) {
+            s.keep[b] = 1;
+            let c = &s.comps[l as usize];
+            zlo = zlo.min(c.zmin);
+            zhi = zhi.max(c.zmax);
+        }
+    }
+    if chosen.is_empty() {
+        codes.iter_mut().for_each(|k| *k = 0);
+        return 0;
+    }
+    for by in 0..bh {
+        for bx in 0..bw {
+            let b = by * bw + bx;
+            if s.keep[b] != 0 || s.count[b] == 0 || s.zmin[b] != 0 {
+                continue;
+            }
+            let touches = (by.saturating_sub(1)..=(by + 1).min(bh - 1)).any(|yy| {
+                (bx.saturating_sub(1)..=(bx + 1).min(bw - 1)).any(|xx| s.keep[yy * bw + xx] == 1)
+            });
+            if touches {
+                s.keep[b] = 2;
+            }
+        }
+    }
+    // Depth units: 2 cm before and 4 cm behind the chosen range, at 1 mm per unit or finer.
+    let lo = zlo.saturating_sub(20);
+    let hi = zhi.saturating_add(40);
+    let mut kept = 0;
+    for (y, (crow, drow)) in codes
+        .chunks_exact_mut(w)
+        .zip(depth.chunks_exact(w))
+        .enumerate()
+    {
+        let by = y / BLOCK;
+        for (x, (k, &d)) in crow.iter_mut().zip(drow).enumerate() {
+            if *k == 0 {
+                continue;
+            }
+            let keep = match s.keep[by * bw + x / BLOCK] {
+                1 => d == 0 || (lo..=hi).contains(&d),
+                2 => true,
+                _ => false,
+            };
+            if keep {
+                kept += 1;
+            } else {
+                *k = 0;
+            }
+        }
+    }
+    kept
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn camera() -> Intrinsics {
+        Intrinsics::d435_colour()
+    }
+
+    /// A frame with a prop-coloured patch at 0.5 m (the prop, 80x60 px) and a big one on the
+    /// wall at 2.5 m (200x200 px), depth everywhere.
+    fn scene() -> (Vec<u8>, Vec<u16>) {
+        let k = camera();
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut codes = vec![0u8; w * h];
+        let mut depth = vec![2500u16; w * h];
+        for y in 50..250 {
+            for x in 500..700 {
+                codes[y * w + x] = 1;
+            }
+        }
+        for y in 200..260 {
+            for x in 200..280 {
+                codes[y * w + x] = 2;
+                depth[y * w + x] = 500;
+            }
+        }
+        (codes, depth)
+    }
+
+    fn extent() -> PropExtent {
+        // 80x60 px at 0.5 m is about 6.4 x 4.8 cm: 31 cm^2.
+        PropExtent {
+            radius_m: 0.05,
+            mean_area_m2: 0.003,
+            max_range_m: 1.5,
+        }
+    }
+
+    #[test]
+    fn the_prop_sized_near_component_is_kept_and_the_wall_dropped() {
+        let (mut codes, depth) = scene();
+        let mut s = SegmentScratch::default();
+        let seg = segment(
+            &mut codes,
+            &depth,
+            0.001,
+            &camera(),
+            &extent(),
+            None,
+            &mut s,
+        );
+        assert_eq!(seg.components, 2);
+        assert_eq!(seg.chosen, 1);
+        assert_eq!(seg.pixels, 80 * 60);
+        assert_eq!(seg.dropped, 200 * 200);
+        let c = seg.centroid.unwrap();
+        assert!((c.z - 0.5).abs() < 0.01, "{c:?}");
+        assert!(codes.iter().all(|&k| k != 1));
+    }
+
+    #[test]
+    fn a_prior_keeps_what_is_near_it_and_nothing_else() {
+        let (codes0, depth) = scene();
+        let k = camera();
+        let mut s = SegmentScratch::default();
+        // Near the wall patch: the wall patch is kept, however large.
+        let wall = k.unproject(&crate::math::Vec2::new(600.0, 150.0), 2.5);
+        let mut codes = codes0.clone();
+        let seg = segment(
+            &mut codes,
+            &depth,
+            0.001,
+            &k,
+            &extent(),
+            Some(&Prior {
+                position: wall,
+                gate_m: 0.2,
+            }),
+            &mut s,
+        );
+        assert_eq!(seg.pixels, 200 * 200);
+        // Far from both: nothing.
+        let mut codes = codes0.clone();
+        let seg = segment(
+            &mut codes,
+            &depth,
+            0.001,
+            &k,
+            &extent(),
+            Some(&Prior {
+                position: Vec3::new(0.0, 0.0, 1.2),
+                gate_m: 0.1,
+            }),
+            &mut s,
+        );
+        assert_eq!(seg.pixels, 0);
+        assert!(codes.iter().all(|&c| c == 0));
+    }
+
+    #[test]
+    fn holes_on_the_prop_stay_and_a_finger_does_not_split_it_away() {
+        let (mut codes, mut depth) = scene();
+        let w = camera().width as usize;
+        // A dark patch without depth on the prop, and a finger (not accepted) across it.
+        for y in 220..226 {
+            for x in 230..236 {
+                depth[y * w + x] = 0;
+            }
+        }
+        for y in 200..260 {
+            for x in 250..256 {
+                codes[y * w + x] = 0;
+                depth[y * w + x] = 480;
+            }
+        }
+        let mut s = SegmentScratch::default();
+        let seg = segment(
+            &mut codes,
+            &depth,
+            0.001,
+            &camera(),
+            &extent(),
+            None,
+            &mut s,
+        );
+        assert_eq!(seg.pixels, 80 * 60 - 60 * 6, "{seg:?}");
+        assert_eq!(codes[223 * w + 233], 2);
+    }
+
+    #[test]
+    fn without_depth_the_colour_mask_stays() {
+        let (mut codes, _) = scene();
+        let before = codes.clone();
+        let mut s = SegmentScratch::default();
+        let seg = segment(&mut codes, &[], 0.001, &camera(), &extent(), None, &mut s);
+        assert_eq!(codes, before);
+        assert_eq!(seg.pixels, 80 * 60 + 200 * 200);
+    }
+}
