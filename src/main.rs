@@ -1736,8 +1736,8 @@ fn print_eval(r: &vrprops::report::EvalReport) {
         );
         if let Some(w) = &t.away {
             eprintln!(
-                "{} ({}): away: lost after {:?} frames, {} valid of {} frames away, valid again after {:?} frames",
-                r.prop, q.scene, w.lost_after_frames, w.valid_while_away, w.away_frames, w.reacquired_after_frames
+                "{} ({}): away: lost {:?} frames after the centroid left the view, {} valid of {} frames entirely out of view ({} valid while partly visible), valid again {:?} frames after it came back",
+                r.prop, q.scene, w.lost_after_frames, w.valid_while_away, w.away_frames, w.valid_partly_out, w.reacquired_after_frames
             );
         }
     }
@@ -1884,6 +1884,7 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
             "quality": {
                 "mask_pixels": st.mask_pixels,
                 "in_view": st.in_view,
+                "clutter_pixels": st.clutter_pixels,
                 "has_depth": st.has_depth,
                 "position_innovation": st.position_innovation,
                 "rotation_innovation_deg": st.rotation_innovation_deg,

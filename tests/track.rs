@@ -214,9 +214,10 @@ fn the_object_leaving_the_view_is_coasted_then_lost_then_found() {
     assert!(states[..10]
         .iter()
         .all(|s| s.status == TrackStatus::Tracking));
+    // Coasting carries the extrapolated pose, flagged not valid.
     assert!(states[10..14]
         .iter()
-        .all(|s| s.status == TrackStatus::Coasting && s.valid));
+        .all(|s| s.status == TrackStatus::Coasting && !s.valid && s.position[2] > 0.1));
     assert!(states[14..30]
         .iter()
         .all(|s| s.status == TrackStatus::Lost && !s.valid));

@@ -118,6 +118,8 @@ pub struct GroundTruth {
     pub weights: Vec<f32>,
     /// Whether the centroid projects into the image (at least about half the prop in view).
     pub in_view: bool,
+    /// Whether any of the prop's bounding sphere is in the image (false: entirely out of view).
+    pub visible: bool,
 }
 
 /// Something that yields RGB-D frames.

@@ -350,13 +350,21 @@ impl Trajectory {
             })
             .collect();
         let translation = Vec3::new(x, y, z);
-        let in_view = cam.project(&translation).is_some_and(|p| cam.contains(&p));
+        let px = cam.project(&translation);
+        let in_view = px.is_some_and(|p| cam.contains(&p));
+        // Some of the bounding sphere in the image: the centroid within its projected radius
+        // of the frame.
+        let visible = px.is_some_and(|p| {
+            let m = cam.fx * r / z.max(1e-3);
+            p.x > -m && p.y > -m && p.x < cam.width as f32 + m && p.y < cam.height as f32 + m
+        });
         GroundTruth {
             rotation: q,
             translation,
             coefficients,
             weights,
             in_view,
+            visible,
         }
     }
 }

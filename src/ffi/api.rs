@@ -80,7 +80,9 @@ pub struct VrpPose {
     pub position: [f32; 3],
     /// Object-to-camera rotation, unit quaternion `[x, y, z, w]`.
     pub rotation: [f32; 4],
-    /// 1 when the pose is valid (tracking or briefly coasting), 0 when lost.
+    /// 1 when the pose was measured on this frame (tracking); 0 when coasting (the pose is
+    /// the filters' extrapolation, which an engine may show for the few frames until lost) or
+    /// lost.
     pub valid: i32,
 }
 
@@ -90,7 +92,7 @@ pub struct VrpPose {
 pub enum VrpTrackStatus {
     /// The object was measured in this frame.
     Tracking = 0,
-    /// Not found in this frame; the state is extrapolated.
+    /// Not found in this frame; the pose is extrapolated and `valid` is 0.
     Coasting = 1,
     /// Not found for a while, or never: the pose is not valid.
     Lost = 2,

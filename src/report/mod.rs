@@ -123,6 +123,8 @@ pub struct FrameError {
     pub status: TrackStatus,
     /// Whether the prop's centroid was in the image (the truth).
     pub in_view: bool,
+    /// Whether any of the prop was in the image (the truth).
+    pub visible: bool,
     /// Fraction of the prop's pixels the hands covered (0 in the studio).
     pub hand_cover: f32,
 }
@@ -182,15 +184,18 @@ pub struct TrackingMetrics {
     pub away: Option<AwayMetrics>,
 }
 
-/// How the tracker handled the prop leaving the view and coming back.
+/// How the tracker handled the prop leaving the view and coming back. "Out of view": the
+/// centroid outside the image; "away": all of the prop outside it.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct AwayMetrics {
     /// Frames from the first frame out of view to the first `lost` state (`None`: never).
     pub lost_after_frames: Option<u64>,
-    /// Valid poses while the prop was out of view.
+    /// Valid poses while the prop was away.
     pub valid_while_away: u64,
-    /// Frames out of view.
+    /// Frames away.
     pub away_frames: u64,
+    /// Valid poses while the prop was out of view but partly visible.
+    pub valid_partly_out: u64,
     /// Frames from the first frame back in view to the first valid pose (`None`: never).
     pub reacquired_after_frames: Option<u64>,
 }
@@ -421,6 +426,7 @@ fn track_sequence(
             vertex_rms_mm: f32::NAN,
             status: st.status,
             in_view: gt.in_view,
+            visible: gt.visible,
             hand_cover,
         };
         if st.valid {
@@ -491,8 +497,9 @@ fn away_metrics(per_frame: &[FrameError]) -> AwayMetrics {
     };
     AwayMetrics {
         lost_after_frames: after(left, &|f| f.status == TrackStatus::Lost),
-        valid_while_away: away.iter().filter(|f| f.valid).count() as u64,
-        away_frames: away.len() as u64,
+        valid_while_away: away.iter().filter(|f| f.valid && !f.visible).count() as u64,
+        away_frames: away.iter().filter(|f| !f.visible).count() as u64,
+        valid_partly_out: away.iter().filter(|f| f.valid && f.visible).count() as u64,
         reacquired_after_frames: after(back, &|f| f.valid),
     }
 }

@@ -2,21 +2,31 @@
 //! depth and the temporal filter; on a background thread or step by step.
 //!
 //! Per frame ([`Pipeline::process`]):
-//! 1. [`crate::vision::preprocess`] with the prop's palette, crop rule and input size (the same
-//!    pixels as in training);
+//! 1. segmentation (`segment_frame`): [`crate::vision::classify`] with the prop's
+//!    palette, then [`crate::vision::segment`]: the accepted pixels narrowed to the prop's depth
+//!    component (near the filters' prediction when there is one, else the one of the prop's
+//!    size), so that things of the prop's colours elsewhere in a room are not the prop; then the
+//!    occlusion test (`drop_occluders`): pixels in front of the prop rendered at the prediction
+//!    (a hand's fingers, whose colour a JPEG stream mixes with the prop's) are left out of the
+//!    mask and the fit; then the flattened crop ([`crate::vision::crop_codes`], the same pixels
+//!    as in training);
 //! 2. every `every`-th found frame, the network (ONNX Runtime) predicts the shape coefficients
 //!    and the rotation, decoded in the frame of the viewing ray through the mask centroid;
 //! 3. the position (the paper's Eq. 7): the median of the valid depth pixels under the mask
 //!    (zeros and the few edge pixels that see the background do not move a median) plus the
 //!    prop's surface-to-centroid offset, along the ray through the mask centroid; every frame,
-//!    whether or not the network runs;
-//! 4. filtering: a constant-velocity Kalman filter per position axis and per shape coefficient,
+//!    whether or not the network runs; with the depth fit ([`super::refine`]), its pose and
+//!    shape instead;
+//! 4. a first measurement (at the start or after a loss) is taken only when the prop
+//!    re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]);
+//! 5. filtering: a constant-velocity Kalman filter per position axis and per shape coefficient,
 //!    slerp for the rotation; frames without a prediction take the filters' extrapolation.
 //!
-//! Quality: mask pixels, whether the mask touches the frame border (`in_view`), the normalised
-//! innovation of the position and the rotation innovation in degrees, and a status: `tracking`
-//! (measured this frame), `coasting` (not found this frame, extrapolated), `lost` (not found for
-//! `lost_after` frames, or never found: the pose is not valid).
+//! Quality: mask pixels, whether the mask touches the frame border (`in_view`), the prop-coloured
+//! pixels the segmentation dropped (`clutter_pixels`), the normalised innovation of the position
+//! and the rotation innovation in degrees, and a status: `tracking` (measured this frame: the
+//! only valid state), `coasting` (not found this frame; the filters' extrapolation, flagged not
+//! valid), `lost` (not found for `lost_after` frames, or never found).
 //!
 //! Threading ([`Tracker`]): `start` moves the source to a capture thread and the pipeline to an
 //! inference thread; between them a one-frame mailbox where the newest frame wins (dropped
@@ -458,19 +468,6 @@ impl Pipeline {
                     && rep.inliers as f32 >= 0.9 * rep.points as f32
                     && rep.rms_m <= SETTLED_NOISE_FACTOR * noise_m
             });
-            if std::env::var_os("VRPROPS_DEBUG_FIT").is_some() {
-                if let Some((e, rep)) = &from_state {
-                    eprintln!(
-                        "DBG f{} state {}/{} rms {:.2}mm z {:.3} settled {}",
-                        frame.number,
-                        rep.inliers,
-                        rep.points,
-                        rep.rms_m * 1000.0,
-                        e.translation.z,
-                        settled
-                    );
-                }
-            }
             let from_net = match (&measured, settled) {
                 (Some(d), false) => fit
                     .fit_observed(&obs, &d.rotation, &fit.start_shape(&d.coefficients), true)
@@ -489,9 +486,6 @@ impl Pipeline {
                 (Some(s), Some(n)) => {
                     let jump = super::params::geodesic_deg(&n.0.rotation, &s.0.rotation);
                     let keep_state = fair(&s.1, s.0.translation.z) && jump > MAX_JUMP_DEG;
-                    if std::env::var_os("VRPROPS_DEBUG_FIT").is_some() {
-                        eprintln!("DBG f{} state {}/{} rms {:.2}mm cost {:.2e} | net {}/{} rms {:.2} cost {:.2e} jump {:.0} keep {}", frame.number, s.1.inliers, s.1.points, s.1.rms_m*1000.0, s.1.cost_m2, n.1.inliers, n.1.points, n.1.rms_m*1000.0, n.1.cost_m2, jump, keep_state);
-                    }
                     Some(if n.1.cost_m2 < STATE_MARGIN * s.1.cost_m2 && !keep_state {
                         n
                     } else {
@@ -627,7 +621,7 @@ impl Pipeline {
             let v = Vec3::new(f.pos[0].v, f.pos[1].v, f.pos[2].v);
             Prior {
                 position: Vec3::new(f.pos[0].x, f.pos[1].x, f.pos[2].x) + v * dt,
-                gate_m: 1.2 * self.extent.radius_m + 0.05 + (v.norm() * dt).min(0.5),
+                gate_m: 1.2 * self.extent.radius_m + 0.05 + (v.norm() * dt).min(MAX_GATE_MOTION_M),
             }
         });
         let seg = segment(
@@ -796,9 +790,6 @@ impl Pipeline {
             frame.depth_scale,
             &self.prop.classifier,
         );
-        if std::env::var_os("VRPROPS_DEBUG_FIT").is_some() {
-            eprintln!("DBG f{} acquire iou {iou:.2}", frame.number);
-        }
         Ok(iou >= self.opt.acquire_iou)
     }
 
@@ -851,6 +842,11 @@ const SETTLED_NOISE_FACTOR: f32 = 2.0;
 /// Prop-coloured pixels this much nearer than the prop rendered at the filters' prediction are
 /// an occluder's, metres: the prediction's error plus three s.d. of depth noise.
 const OCCLUDER_MARGIN_M: f32 = 0.01;
+
+/// Most motion of the prop between the filters' last update and this frame that widens the
+/// segmentation's gate, metres: larger steps are not followed (the prop leaving the view
+/// must not hand the gate to the clutter behind).
+const MAX_GATE_MOTION_M: f32 = 0.05;
 
 /// A state fit is fair when this fraction of the points pair...
 const FAIR_INLIERS: f32 = 0.75;

@@ -277,7 +277,9 @@ namespace VrProps.Unity
             {
                 throw new ArgumentNullException("s");
             }
-            bool valid = s.Valid && s.Status != TrackStatus.Lost;
+            // A coasting state is the filters' extrapolation (Valid is false): shown for the few
+            // frames until the tracker reports the prop lost.
+            bool valid = s.Status == TrackStatus.Coasting || (s.Valid && s.Status != TrackStatus.Lost);
             if (valid != tracking)
             {
                 tracking = valid;
