@@ -366,6 +366,10 @@ struct TrackArgs {
     /// Write the summary as JSON to this file too.
     #[arg(long)]
     summary: Option<PathBuf>,
+    /// Refine every tracked frame by the depth fit (on) or not (off); default: the prop's
+    /// setting (prop.json `track.depth_fit`, on unless its build.toml said otherwise).
+    #[arg(long, value_enum)]
+    depth_fit: Option<OnOff>,
 }
 
 #[derive(clap::Args)]
@@ -1479,7 +1483,14 @@ fn run(cli: Cli) -> Result<()> {
                     .unwrap_or("prop")
                     .to_string()
             });
-            let m = vrprops::prop::package(&model, &run, &dc, &name, &output)?;
+            let m = vrprops::prop::package(
+                &model,
+                &run,
+                &dc,
+                &name,
+                &output,
+                &vrprops::track::refine::TrackSettings::default(),
+            )?;
             eprintln!(
                 "wrote {} ('{}': {} components, {} outputs, input {}x{}, centroid {:.1} mm behind the surface)",
                 output.display(),
@@ -1796,10 +1807,17 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
     }
     let source = spec.open(&prop.mesh, &prop.dataset_config())?;
     let desc = source.describe();
+    let settings = prop.manifest.track;
+    let depth_fit = match a.depth_fit {
+        None => settings.options(),
+        Some(OnOff::On) => Some(settings.apply(Default::default())),
+        Some(OnOff::Off) => None,
+    };
     let opt = TrackerOptions {
         every: a.every,
         threads: a.threads,
         lossless: !spec.is_live(),
+        depth_fit,
         ..Default::default()
     };
     let names = prop.manifest.blendshapes.clone();
@@ -1810,6 +1828,7 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
     let mut lat: Vec<vrprops::track::Latency> = Vec::new();
     let mut predicted = 0usize;
     let t0 = std::time::Instant::now();
+    let cpu0 = process_cpu_s();
     let mut emit = |st: &TrackState, tracker: &Tracker| {
         let mut line = serde_json::json!({
             "frame": st.frame,
@@ -1886,6 +1905,10 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
         }
     }
     let wall = t0.elapsed().as_secs_f64();
+    let cpu = process_cpu_s() - cpu0;
+    let mut fit_ms: Vec<f32> = lat.iter().map(|l| l.fit_ms).collect();
+    fit_ms.sort_by(f32::total_cmp);
+    let p99 = fit_ms.get((fit_ms.len() * 99) / 100).copied();
     let med = |v: &mut Vec<f32>| {
         v.sort_by(f32::total_cmp);
         v.get(v.len() / 2).copied()
@@ -1903,9 +1926,12 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
             "capture": mean(|l| l.capture_ms),
             "preprocess": mean(|l| l.preprocess_ms),
             "inference": mean(|l| l.inference_ms),
+            "fit": mean(|l| l.fit_ms),
             "filter": mean(|l| l.filter_ms),
             "total": mean(|l| l.total_ms),
         },
+        "fit_ms": {"median": med(&mut fit_ms), "p99": p99},
+        "cpu_ms_per_frame": 1000.0 * cpu / frames.max(1) as f64,
         "rotation_error_deg": {"median": med(&mut rot_err), "p90": p90(&rot_err)},
         "position_error_mm": {"median": med(&mut pos_err).map(|v| v * 1000.0), "p90": p90(&pos_err).map(|v| v * 1000.0)},
         "weight_mae": {"median": med(&mut w_err), "p90": p90(&w_err)},
@@ -1916,6 +1942,18 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
             .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
+}
+
+/// CPU time of the whole process (all threads, user and system), seconds (`getrusage`).
+fn process_cpu_s() -> f64 {
+    // SAFETY: `getrusage` writes a `rusage` it is given; zeroed is a valid start.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid pointer to a `rusage`; RUSAGE_SELF is always supported.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
 }
 
 fn main() {

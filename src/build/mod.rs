@@ -252,6 +252,8 @@ pub struct BuildConfig {
     pub dataset: DatasetConfig,
     /// Training.
     pub train: TrainSection,
+    /// The tracker's depth fit, recorded in prop.json.
+    pub track: crate::track::refine::TrackSettings,
 }
 
 impl Default for BuildConfig {
@@ -266,6 +268,7 @@ impl Default for BuildConfig {
             blendshapes: BlendshapesSection::default(),
             dataset: DatasetConfig::default(),
             train: TrainSection::default(),
+            track: crate::track::refine::TrackSettings::default(),
         }
     }
 }
@@ -707,14 +710,20 @@ pub fn build(
 
     // package
     let name = prop_name(req);
-    let h = sha256_hex(&[b"package", train_hash.as_bytes(), name.as_bytes()]);
+    let track = serde_json::to_string(&cfg.track).unwrap_or_default();
+    let h = sha256_hex(&[
+        b"package",
+        train_hash.as_bytes(),
+        name.as_bytes(),
+        track.as_bytes(),
+    ]);
     let out = req.output.clone();
     // The package record lives in the work folder but its output is the prop folder: check it.
     if !out.join("prop.json").exists() {
         ctx.dirty = true;
     }
     ctx.stage("package", h, &[], |_| {
-        let m = crate::prop::package(&model_path, &train_dir, &dc, &name, &out)
+        let m = crate::prop::package(&model_path, &train_dir, &dc, &name, &out, &cfg.track)
             .map_err(|e| stage_err("package")(&e))?;
         // The package must load as the tracker will load it.
         crate::prop::load(&out).map_err(|e| stage_err("package")(&e))?;

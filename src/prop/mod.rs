@@ -91,6 +91,10 @@ pub struct PropManifest {
     pub model: String,
     /// The network file, relative to the package.
     pub network: String,
+    /// The tracker's depth-fit settings (build.toml `[track]`; defaults for props written
+    /// before this field existed).
+    #[serde(default)]
+    pub track: crate::track::refine::TrackSettings,
 }
 
 /// A loaded prop. Threading: immutable after loading, `Send + Sync`.
@@ -285,7 +289,11 @@ pub fn package(
     dataset: &DatasetConfig,
     name: &str,
     out: &Path,
+    track: &crate::track::refine::TrackSettings,
 ) -> Result<PropManifest, PropError> {
+    track
+        .validate()
+        .map_err(|e| PropError::Invalid(format!("[track]: {e}")))?;
     let io = |path: &Path, e: &dyn std::fmt::Display| PropError::Io {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -391,6 +399,7 @@ pub fn package(
         metrics,
         model: "model.glb".into(),
         network: "model.onnx".into(),
+        track: *track,
     };
     std::fs::create_dir_all(out).map_err(|e| io(out, &e))?;
     // The mesh is written recentred: its frame is the pose's (origin at the vertex centroid).

@@ -17,7 +17,30 @@
 //!   intrinsics, strided to at most `max_points`;
 //! - correspondences: each observed point pairs with the nearest model point of the same class
 //!   among those facing the camera (the paper's colour-aware ICP, with the flattened colours), if
-//!   nearer than a gate that shrinks from `gate_m` to `final_gate_m` over the iterations;
+//!   nearer than a gate that shrinks from `gate_m` to `final_gate_m` over the iterations. Two
+//!   ways to find it ([`Correspondence`]):
+//!   - `field` (default, [`NearestField`]): a grid around the mean shape (object frame, cells of
+//!     1.5 mm or more, the gate as margin) holds per class the index of the nearest model
+//!     point, computed once per prop; an observed point is taken into the object frame with the
+//!     current pose and looked up (O(1)), then paired with that model point deformed by the
+//!     current coefficients (only the points paired are deformed). The normal equations are
+//!     summed per model point (a point-to-plane row depends on the model point alone), then
+//!     solved in place on the fixed `(6 + C)^2` system, all on the caller's thread, no
+//!     allocation once a [`FitScratch`] has grown;
+//!   - `kdtree`: k-d trees of the facing model points, rebuilt every iteration (the first
+//!     implementation; kept for the benchmark `examples/bench_depth_fit.rs`).
+//!
+//!   Why a field rather than projective association (ICG, Stoiber et al. 2022; KinectFusion):
+//!   projective association pairs a model point with the pixel it projects to, which needs a
+//!   visibility pass (a z-buffer of the model) per iteration on non-convex props such as Spot,
+//!   and its capture range is the search window, which must grow to the 3 cm gate for the
+//!   network's starts and the half turns (tens of degrees off). The field keeps today's cost
+//!   function exactly (nearest same-class point, point-to-plane, the same gate), and with it
+//!   the cost that compares starts and the accuracy that was tuned (docs/results.md), while a
+//!   lookup is a few nanoseconds whatever the gate. What it gives up: the nearest point is that
+//!   of the mean shape (the coefficients move points by up to about a centimetre at 2 s.d.,
+//!   mostly along the normal, where point-to-plane does not care) and of the grid cell.
+//!   Measured: examples/bench_depth_fit.rs, docs/performance.md.
 //! - residuals: point-to-plane (Huber, `huber_m`) plus `point_weight` times point-to-point,
 //!   and a Gaussian prior on the coefficients, `prior_m2 * |a|^2` (a coefficient is N(0, 1) in
 //!   s.d.; `prior_m2` is the depth noise variance that one s.d. of prior is worth);
@@ -25,9 +48,15 @@
 //!   coefficients (C), solved by Cholesky on the `(6 + C)^2` normal equations; the coefficients
 //!   stay in [-2, 2], where the blendshape pairs are linear.
 //!
-//! Threading: [`ShapeModel`] is immutable and `Sync`; [`refine`] runs on the caller's thread
-//! and spreads the per-point sums of each iteration over the global rayon pool (fixed chunks
-//! added in order, so the result does not depend on the thread count).
+//! Starts: a frame of a tracked sequence starts from the filters' state with few iterations
+//! ([`DepthFit::fit_tracked_with`]); the network's prediction and its half turns
+//! ([`DepthFit::fit_observed_with`]) are for frames whose state is doubtful (the tracker
+//! decides).
+//!
+//! Threading: [`ShapeModel`], [`NearestField`] and [`DepthFit`] are immutable and `Sync`; the
+//! field path runs on the caller's thread; the k-d tree path ([`refine`]) spreads the per-point
+//! sums of each iteration over the global rayon pool (fixed chunks added in order, so the
+//! result does not depend on the thread count).
 
 use crate::camera::Intrinsics;
 use crate::math::{Mat3, Vec2, Vec3};
@@ -35,6 +64,9 @@ use crate::mesh::Mesh;
 use crate::vision::Classifier;
 use kiddo::{KdTree, SquaredEuclidean};
 use rayon::prelude::*;
+
+mod field;
+pub use field::{FitScratch, NearestField};
 
 /// Errors of the refinement.
 #[derive(Debug, thiserror::Error)]
@@ -47,9 +79,31 @@ pub enum RefineError {
     Invalid(String),
 }
 
-/// Settings of [`refine`].
+/// How observed points find their model points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Correspondence {
+    /// The nearest point of the same class in a field precomputed once per prop (module doc;
+    /// [`field`]): a few milliseconds a frame on one core.
+    #[default]
+    Field,
+    /// The nearest point of the same class among the facing model points, by k-d trees
+    /// rebuilt every iteration (the first implementation, kept for comparison: tens of
+    /// milliseconds a frame).
+    Kdtree,
+}
+
+/// Settings of [`refine`] and [`DepthFit`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefineOptions {
+    /// How correspondences are found.
+    pub correspondence: Correspondence,
+    /// Pose-only iterations of a fit started from the filters' state
+    /// ([`DepthFit::fit_tracked_with`]; the field path only, the k-d tree path uses
+    /// `rigid_iterations`).
+    pub tracking_rigid_iterations: u32,
+    /// Pose-and-shape iterations (at most) of a fit started from the filters' state.
+    pub tracking_iterations: u32,
     /// Gauss-Newton iterations of the pose alone before the shape joins (a far start would
     /// otherwise bend the shape to fit a wrong pose).
     pub rigid_iterations: u32,
@@ -85,6 +139,9 @@ pub struct RefineOptions {
 impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
+            correspondence: Correspondence::Field,
+            tracking_rigid_iterations: 1,
+            tracking_iterations: 4,
             rigid_iterations: 6,
             iterations: 15,
             max_points: 12000,
@@ -109,6 +166,15 @@ impl RefineOptions {
             return Err(RefineError::Invalid(format!(
                 "rigid_iterations = {} must be at most 1000",
                 self.rigid_iterations
+            )));
+        }
+        if self.tracking_rigid_iterations > 1000
+            || self.tracking_iterations == 0
+            || self.tracking_iterations > 1000
+        {
+            return Err(RefineError::Invalid(format!(
+                "tracking iterations {} rigid + {} must be at most 1000 each, the second at least 1",
+                self.tracking_rigid_iterations, self.tracking_iterations
             )));
         }
         if self.iterations == 0 || self.iterations > 1000 {
@@ -146,6 +212,61 @@ impl RefineOptions {
     }
 }
 
+/// The depth fit's settings that belong to a prop: the `[track]` section of `build.toml`,
+/// recorded in `prop.json` (`track`; props written before it existed get these defaults).
+/// Every key optional.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackSettings {
+    /// Refine each tracked frame by the depth fit. Default true.
+    pub depth_fit: bool,
+    /// `field` (default) or `kdtree` ([`Correspondence`]).
+    pub correspondence: Correspondence,
+    /// Most observed points a frame (the fit's point budget; [`RefineOptions::max_points`]).
+    pub points: usize,
+    /// Pose-and-shape iterations (at most) of a frame started from the filters' state.
+    pub tracking_iterations: u32,
+    /// Try the half-turn starts when the state is doubtful. Default true.
+    pub flips: bool,
+}
+
+impl Default for TrackSettings {
+    fn default() -> Self {
+        let o = RefineOptions::default();
+        TrackSettings {
+            depth_fit: true,
+            correspondence: o.correspondence,
+            points: o.max_points,
+            tracking_iterations: o.tracking_iterations,
+            flips: o.flips,
+        }
+    }
+}
+
+impl TrackSettings {
+    /// The fit's options, `None` with the fit off.
+    pub fn options(&self) -> Option<RefineOptions> {
+        self.depth_fit.then(|| self.apply(RefineOptions::default()))
+    }
+
+    /// `base` with these settings.
+    pub fn apply(&self, base: RefineOptions) -> RefineOptions {
+        RefineOptions {
+            correspondence: self.correspondence,
+            max_points: self.points,
+            coarse_points: base.coarse_points.min(self.points),
+            tracking_iterations: self.tracking_iterations,
+            flips: self.flips,
+            ..base
+        }
+    }
+
+    /// Checks ranges (those of [`RefineOptions::validate`]).
+    pub fn validate(&self) -> Result<(), RefineError> {
+        self.apply(RefineOptions::default()).validate()
+    }
+}
+
 /// Most model points kept (triangle centroids, strided).
 const MAX_MODEL_POINTS: usize = 6000;
 
@@ -164,6 +285,12 @@ pub struct ShapeModel {
     radius: f32,
     class: Vec<u8>,
     classes: usize,
+    /// Per model point, mean shape, object frame: the triangle's centroid and its edges
+    /// `p1 - p0`, `p2 - p0`, with the edges' component deltas (`j * C + k`) for the deformed
+    /// normal (the field path deforms only the points it pairs).
+    centroids: Vec<Vec3>,
+    edges: Vec<[Vec3; 2]>,
+    edge_basis: Vec<[Vec3; 2]>,
 }
 
 impl ShapeModel {
@@ -251,7 +378,25 @@ impl ShapeModel {
             }
         }
         let radius = mesh.positions.iter().map(|p| p.norm()).fold(0.0, f32::max);
+        let mut edge_basis = Vec::new();
+        edge_basis
+            .try_reserve_exact(triangles.len().saturating_mul(components))
+            .map_err(|e| RefineError::Model(format!("{} triangles: {e}", triangles.len())))?;
+        let mut centroids = Vec::with_capacity(triangles.len());
+        let mut edges = Vec::with_capacity(triangles.len());
+        for tri in &triangles {
+            let [p0, p1, p2] = tri.map(|q| mesh.positions[q as usize]);
+            centroids.push((p0 + p1 + p2) / 3.0);
+            edges.push([p1 - p0, p2 - p0]);
+            for k in 0..components {
+                let [b0, b1, b2] = tri.map(|q| position_basis[q as usize * components + k]);
+                edge_basis.push([b1 - b0, b2 - b0]);
+            }
+        }
         Ok(ShapeModel {
+            centroids,
+            edges,
+            edge_basis,
             radius,
             components,
             positions: mesh.positions.clone(),
@@ -306,6 +451,68 @@ impl ShapeModel {
         (total > 0.0 && total.is_finite()).then(|| mean_obs - acc / total)
     }
 
+    /// The deformed centroid of model point `j` and its unit normal (zero for a degenerate
+    /// triangle), object frame, coefficients `a` (s.d., `components` of them).
+    #[inline]
+    fn deformed_point(&self, j: usize, a: &[f64]) -> (Vec3, Vec3) {
+        let c = self.components;
+        let mut x = self.centroids[j];
+        let [mut e1, mut e2] = self.edges[j];
+        let pb = &self.point_basis[j * c..(j + 1) * c];
+        let eb = &self.edge_basis[j * c..(j + 1) * c];
+        for ((&ak, b), [d1, d2]) in a.iter().zip(pb).zip(eb) {
+            let ak = ak as f32;
+            x += b * ak;
+            e1 += d1 * ak;
+            e2 += d2 * ak;
+        }
+        let n = e1.cross(&e2).try_normalize(1e-12).unwrap_or_else(Vec3::zeros);
+        (x, n)
+    }
+
+    /// The component deltas of model point `j` (per s.d., object frame).
+    #[inline]
+    fn centroid_basis(&self, j: usize) -> &[Vec3] {
+        let c = self.components;
+        &self.point_basis[j * c..(j + 1) * c]
+    }
+
+    /// [`ShapeModel::initial_translation`] without allocating: every model point's deformed
+    /// triangle, weighted by its area seen along the mean viewing direction.
+    pub fn initial_translation_with(
+        &self,
+        obs: &Observed,
+        rotation: &Mat3,
+        a: &[f64],
+    ) -> Option<Vec3> {
+        if obs.is_empty() || a.len() != self.components {
+            return None;
+        }
+        let mean_obs = obs.points.iter().sum::<Vec3>() / obs.len() as f32;
+        let dir = rotation.transpose() * mean_obs.try_normalize(1e-9)?;
+        let c = self.components;
+        let (mut acc, mut total) = (Vec3::zeros(), 0f32);
+        for j in 0..self.points() {
+            let mut x = self.centroids[j];
+            let [mut e1, mut e2] = self.edges[j];
+            let pb = &self.point_basis[j * c..(j + 1) * c];
+            let eb = &self.edge_basis[j * c..(j + 1) * c];
+            for ((&ak, b), [d1, d2]) in a.iter().zip(pb).zip(eb) {
+                let ak = (ak as f32).clamp(-2.0, 2.0);
+                x += b * ak;
+                e1 += d1 * ak;
+                e2 += d2 * ak;
+            }
+            // Twice the triangle's area times its cosine to the view, facing the camera only.
+            let w = -e1.cross(&e2).dot(&dir);
+            if w > 0.0 {
+                acc += x * w;
+                total += w;
+            }
+        }
+        (total > 0.0 && total.is_finite()).then(|| mean_obs - rotation * (acc / total))
+    }
+
     fn deformed(&self, a: &[f64], out: &mut Vec<Vec3>) {
         out.clear();
         let c = self.components;
@@ -344,7 +551,37 @@ impl Observed {
         max_points: usize,
         window_m: f32,
     ) -> Result<Observed, RefineError> {
+        let mut o = Observed::default();
+        o.fill(
+            depth,
+            scale,
+            codes,
+            width,
+            height,
+            intrinsics,
+            (max_points, window_m),
+            &mut FitScratch::default(),
+        )?;
+        Ok(o)
+    }
+
+    /// [`Observed::from_frame`] into `self`, reusing its buffers and `scratch`'s (no
+    /// allocation once they have grown): `(max_points, window_m)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fill(
+        &mut self,
+        depth: &[u16],
+        scale: f32,
+        codes: &[u8],
+        width: u32,
+        height: u32,
+        intrinsics: &Intrinsics,
+        (max_points, window_m): (usize, f32),
+        scratch: &mut FitScratch,
+    ) -> Result<(), RefineError> {
         let (w, h) = (width as usize, height as usize);
+        self.points.clear();
+        self.class.clear();
         if depth.len() != w * h || codes.len() != w * h {
             return Err(RefineError::Invalid(format!(
                 "{} depth values and {} codes for a {width}x{height} frame",
@@ -352,55 +589,109 @@ impl Observed {
                 codes.len()
             )));
         }
-        let valid = |i: usize| codes[i] != 0 && depth[i] != 0;
-        let n = (0..w * h).filter(|&i| valid(i)).count();
-        let stride = ((n as f64 / max_points.max(1) as f64).sqrt().ceil() as usize).max(1);
-        let mut o = Observed::default();
-        for y in (0..h).step_by(stride) {
-            for x in (0..w).step_by(stride) {
-                let i = y * w + x;
-                if !valid(i) {
-                    continue;
-                }
-                let z = f32::from(depth[i]) * scale;
-                if !(z > 0.0 && z <= 10.0) {
-                    continue;
-                }
-                o.points
-                    .push(intrinsics.unproject(&Vec2::new(x as f32, y as f32), z));
-                o.class.push(codes[i]);
+        if !(scale.is_finite() && scale > 0.0 && window_m.is_finite() && window_m >= 0.0) {
+            return Err(RefineError::Invalid(format!(
+                "depth scale {scale} and window {window_m} m must be positive and finite"
+            )));
+        }
+        // Count the valid pixels and bound them, row by row (rows without a code are skipped
+        // at memory speed).
+        let (mut n, mut y0, mut y1, mut x0, mut x1) = (0usize, h, 0usize, w, 0usize);
+        for y in 0..h {
+            let row = &codes[y * w..(y + 1) * w];
+            let (Some(first), Some(last)) = (
+                row.iter().position(|&c| c != 0),
+                row.iter().rposition(|&c| c != 0),
+            ) else {
+                continue;
+            };
+            let drow = &depth[y * w + first..=y * w + last];
+            let k: usize = row[first..=last]
+                .iter()
+                .zip(drow)
+                .map(|(&c, &d)| usize::from(c != 0 && d != 0))
+                .sum();
+            if k > 0 {
+                n += k;
+                y0 = y0.min(y);
+                y1 = y;
+                x0 = x0.min(first);
+                x1 = x1.max(last);
             }
         }
-        if o.points.is_empty() {
-            return Ok(o);
+        if n == 0 {
+            return Ok(());
+        }
+        let stride = ((n as f64 / max_points.max(1) as f64).sqrt().ceil() as usize).max(1);
+        // The same grid as a scan of the whole frame from (0, 0).
+        let (gy0, gx0) = (y0.div_ceil(stride) * stride, x0.div_ceil(stride) * stride);
+        let max_raw = (10.0 / scale).min(65535.0) as u16;
+        scratch.raw.clear();
+        for y in (gy0..=y1).step_by(stride) {
+            for x in (gx0..=x1).step_by(stride) {
+                let i = y * w + x;
+                let d = depth[i];
+                if codes[i] == 0 || d == 0 || d > max_raw {
+                    continue;
+                }
+                let z = f32::from(d) * scale;
+                self.points
+                    .push(intrinsics.unproject(&Vec2::new(x as f32, y as f32), z));
+                self.class.push(codes[i]);
+                scratch.raw.push(d);
+            }
+        }
+        if self.points.is_empty() {
+            return Ok(());
         }
         // The nearest cluster in depth with at least a tenth of the points: the prop in front of
-        // anything of its colours further back.
-        let mut zs: Vec<f32> = o.points.iter().map(|p| p.z).collect();
-        zs.sort_by(f32::total_cmp);
-        let need = (zs.len() / 10).max(16).min(zs.len());
-        let mut j = 0;
-        let mut median = zs[zs.len() / 2];
-        for i in 0..zs.len() {
-            j = j.max(i);
-            while j < zs.len() && zs[j] <= zs[i] + 2.0 * window_m {
-                j += 1;
+        // anything of its colours further back. On a histogram of the raw depths (cumulative
+        // counts): the first depth d whose window [d, d + 2 window] holds enough points.
+        let (dmin, dmax) = scratch
+            .raw
+            .iter()
+            .fold((u16::MAX, 0u16), |(a, b), &d| (a.min(d), b.max(d)));
+        let span = usize::from(dmax - dmin) + 1;
+        let cum = &mut scratch.hist;
+        cum.clear();
+        cum.resize(span, 0);
+        for &d in &scratch.raw {
+            cum[usize::from(d - dmin)] += 1;
+        }
+        for b in 1..span {
+            cum[b] += cum[b - 1];
+        }
+        let total = cum[span - 1] as usize;
+        let need = (total / 10).max(16).min(total);
+        let win = ((2.0 * window_m / scale) as usize).min(span);
+        let mut median = {
+            let mid = (total / 2) as u32;
+            cum.partition_point(|&c| c <= mid)
+        };
+        for b in 0..span {
+            let before = if b == 0 { 0 } else { cum[b - 1] };
+            if cum[b] == before {
+                continue;
             }
-            if j - i >= need {
-                median = zs[(i + j) / 2];
+            let end = cum[(b + win).min(span - 1)];
+            if (end - before) as usize >= need {
+                let mid = (before + end) / 2;
+                median = cum.partition_point(|&c| c <= mid);
                 break;
             }
         }
-        let keep: Vec<bool> = o
-            .points
-            .iter()
-            .map(|p| (p.z - median).abs() <= window_m)
-            .collect();
-        let mut k = keep.iter();
-        o.points.retain(|_| *k.next().unwrap_or(&false));
-        let mut k = keep.iter();
-        o.class.retain(|_| *k.next().unwrap_or(&false));
-        Ok(o)
+        let median_m = (dmin as usize + median) as f32 * scale;
+        let mut k = 0;
+        for i in 0..self.points.len() {
+            if (self.points[i].z - median_m).abs() <= window_m {
+                self.points[k] = self.points[i];
+                self.class[k] = self.class[i];
+                k += 1;
+            }
+        }
+        self.points.truncate(k);
+        self.class.truncate(k);
+        Ok(())
     }
 
     /// Points kept.
@@ -441,13 +732,15 @@ pub struct RefineReport {
     pub cost_m2: f32,
 }
 
-/// A prop's refinement: its shape model and the fit's settings. Immutable, `Sync`.
+/// A prop's refinement: its shape model, the fit's settings and, for
+/// [`Correspondence::Field`], the model's nearest-point field. Immutable, `Sync`.
 #[derive(Debug, Clone)]
 pub struct DepthFit {
     /// The shape model.
     pub model: ShapeModel,
     /// The fit's settings.
     pub options: RefineOptions,
+    field: Option<NearestField>,
 }
 
 impl DepthFit {
@@ -459,10 +752,46 @@ impl DepthFit {
         options: RefineOptions,
     ) -> Result<DepthFit, RefineError> {
         options.validate()?;
+        let model = ShapeModel::new(mesh, classifier, components)?;
+        let field = match options.correspondence {
+            Correspondence::Field => Some(NearestField::new(&model, options.gate_m)?),
+            Correspondence::Kdtree => None,
+        };
         Ok(DepthFit {
-            model: ShapeModel::new(mesh, classifier, components)?,
+            model,
             options,
+            field,
         })
+    }
+
+    /// The nearest-point field (the field path only).
+    pub fn field(&self) -> Option<&NearestField> {
+        self.field.as_ref()
+    }
+
+    /// [`DepthFit::observe`] into `out`, reusing its buffers and `scratch`'s.
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe_into(
+        &self,
+        depth: &[u16],
+        scale: f32,
+        codes: &[u8],
+        width: u32,
+        height: u32,
+        intrinsics: &Intrinsics,
+        scratch: &mut FitScratch,
+        out: &mut Observed,
+    ) -> Result<(), RefineError> {
+        out.fill(
+            depth,
+            scale,
+            codes,
+            width,
+            height,
+            intrinsics,
+            (self.options.max_points, self.model.depth_window_m()),
+            scratch,
+        )
     }
 
     /// The shape to start a fit from the network's prediction `predicted` with
@@ -510,6 +839,37 @@ impl DepthFit {
         coefficients: &[f32],
         try_flips: bool,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        self.fit_observed_with(
+            &mut FitScratch::default(),
+            obs,
+            rotation,
+            coefficients,
+            try_flips,
+        )
+    }
+
+    /// [`DepthFit::fit_observed`] with the caller's scratch (no allocation but the returned
+    /// coefficients on the field path, once `scratch` has grown).
+    pub fn fit_observed_with(
+        &self,
+        scratch: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+        try_flips: bool,
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        if let Some(field) = &self.field {
+            let o = &self.options;
+            return self.fit_field(
+                field,
+                scratch,
+                obs,
+                rotation,
+                coefficients,
+                try_flips && o.flips,
+                (o.rigid_iterations, o.iterations),
+            );
+        }
         let flips: &[Mat3] = if self.options.flips && try_flips {
             &FLIPS
         } else {
@@ -561,6 +921,135 @@ impl DepthFit {
         }
         Ok(best)
     }
+}
+
+impl DepthFit {
+    /// The fit of a frame started from the filters' state (rotation, coefficients): one start,
+    /// [`RefineOptions::tracking_rigid_iterations`] and
+    /// [`RefineOptions::tracking_iterations`] on the field path (the k-d tree path: as
+    /// [`DepthFit::fit_observed`] without flips). `None` when too few points pair.
+    pub fn fit_tracked_with(
+        &self,
+        scratch: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        match &self.field {
+            Some(field) => self.fit_field(
+                field,
+                scratch,
+                obs,
+                rotation,
+                coefficients,
+                false,
+                (
+                    self.options.tracking_rigid_iterations,
+                    self.options.tracking_iterations,
+                ),
+            ),
+            None => self.fit_observed_with(scratch, obs, rotation, coefficients, false),
+        }
+    }
+
+    /// The field path of [`DepthFit::fit_observed_with`]: each start's pose alone first
+    /// (`rigid_iterations`), the full fit (`phases`) from the best of them.
+    #[allow(clippy::too_many_arguments)]
+    fn fit_field(
+        &self,
+        field: &NearestField,
+        s: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+        flips: bool,
+        (rigid, full): (u32, u32),
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        let o = &self.options;
+        o.validate()?;
+        let c = self.model.components;
+        check_start(rotation, &Vec3::zeros(), coefficients, c)?;
+        s.start_a.clear();
+        s.start_a
+            .extend(coefficients.iter().map(|&v| f64::from(v).clamp(-2.0, 2.0)));
+        let starts: &[Mat3] = if flips { &FLIPS } else { &FLIPS[..1] };
+        let mut best: Option<(field::Pose, RefineReport)> = None;
+        for f in starts {
+            let r = rotation * f;
+            let Some(t) = self.model.initial_translation_with(obs, &r, &s.start_a) else {
+                return Ok(None);
+            };
+            let mut pose = field::Pose {
+                q: nalgebra::UnitQuaternion::from_matrix(&r.cast::<f64>()),
+                t: t.cast::<f64>(),
+            };
+            s.a.clone_from(&s.start_a);
+            let (phases, fine) = if starts.len() > 1 {
+                ((rigid.max(1), 0), 0)
+            } else {
+                ((rigid, full), o.fine_iterations)
+            };
+            let rep = field::run(&self.model, field, s, obs, o, &mut pose, phases, fine);
+            let margin = if best.is_some() { FLIP_MARGIN } else { 1.0 };
+            if rep.inliers > 0
+                && best
+                    .as_ref()
+                    .is_none_or(|b| rep.cost_m2 < margin * b.1.cost_m2)
+            {
+                best = Some((pose, rep));
+            }
+        }
+        if starts.len() > 1 {
+            if let Some((mut pose, _)) = best {
+                s.a.clone_from(&s.start_a);
+                let rep = field::run(
+                    &self.model,
+                    field,
+                    s,
+                    obs,
+                    o,
+                    &mut pose,
+                    (rigid, full),
+                    o.fine_iterations,
+                );
+                best = (rep.inliers > 0).then_some((pose, rep));
+            }
+        }
+        Ok(best.map(|(pose, rep)| {
+            (
+                Estimate {
+                    rotation: pose.q.to_rotation_matrix().into_inner().cast::<f32>(),
+                    translation: pose.t.cast::<f32>(),
+                    coefficients: s.a.iter().map(|&v| v as f32).collect(),
+                },
+                rep,
+            )
+        }))
+    }
+}
+
+/// A start must be finite and have one coefficient per component.
+fn check_start(
+    rotation: &Mat3,
+    translation: &Vec3,
+    coefficients: &[f32],
+    c: usize,
+) -> Result<(), RefineError> {
+    let finite = rotation.iter().all(|v| v.is_finite())
+        && translation.iter().all(|v| v.is_finite())
+        && coefficients.iter().all(|v| v.is_finite());
+    if !finite {
+        return Err(RefineError::Invalid(
+            "the start's rotation, translation and coefficients must be finite".into(),
+        ));
+    }
+    if coefficients.len() != c {
+        return Err(RefineError::Invalid(format!(
+            "{} coefficients for a model of {c} components",
+            coefficients.len()
+        )));
+    }
+    Ok(())
 }
 
 /// A half turn replaces the prediction's own fit when its cost is below this fraction of it.

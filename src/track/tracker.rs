@@ -28,7 +28,7 @@
 use super::filter::{Kalman1, RotationFilter};
 use super::params::{ray_rotation, to_quaternion, ParamLayout};
 use super::predict::{image_to_chw, PredictError, Predictor, PredictorOptions};
-use super::refine::{DepthFit, RefineOptions};
+use super::refine::{DepthFit, FitScratch, Observed, RefineOptions};
 use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
@@ -255,6 +255,9 @@ pub struct Pipeline {
     chw: Vec<f32>,
     depth_scratch: Vec<u16>,
     fit: Option<DepthFit>,
+    /// The fit's buffers, reused frame to frame.
+    fit_scratch: FitScratch,
+    observed: Observed,
 }
 
 impl std::fmt::Debug for Pipeline {
@@ -309,6 +312,8 @@ impl Pipeline {
             processed: 0,
             chw: Vec::new(),
             depth_scratch: Vec::new(),
+            fit_scratch: FitScratch::default(),
+            observed: Observed::default(),
         })
     }
 
@@ -403,42 +408,56 @@ impl Pipeline {
             measured = Some(d);
         }
         let t1 = Instant::now();
-        // The depth fit, from the filters' state (the temporally consistent start) and from the
-        // prediction with its half turns; the prediction's fit must explain the points clearly
-        // better to win.
+        // The depth fit, from the filters' state (the temporally consistent start, few
+        // iterations) and, unless that fit explains the points, from the prediction; the half
+        // turns only when the state is doubtful (none yet, or its fit explains the points
+        // poorly). The prediction's fit must explain the points clearly better to win.
         let mut fitted_t = None;
         if let (Some(fit), false) = (&self.fit, frame.depth.is_empty()) {
-            let obs = fit
-                .observe(
-                    &frame.depth,
-                    frame.depth_scale,
-                    &pre.codes,
-                    frame.width,
-                    frame.height,
-                    &frame.intrinsics,
-                )
-                .map_err(|e| TrackError::Invalid(e.to_string()))?;
             let err = |e: super::refine::RefineError| TrackError::Invalid(e.to_string());
+            fit.observe_into(
+                &frame.depth,
+                frame.depth_scale,
+                &pre.codes,
+                frame.width,
+                frame.height,
+                &frame.intrinsics,
+                &mut self.fit_scratch,
+                &mut self.observed,
+            )
+            .map_err(err)?;
+            let obs = &self.observed;
             let from_state = match &self.filters {
                 Some(f) => {
                     let dt = (t - f.t).max(0.0) as f32;
                     let r = f.rot.at(t).to_rotation_matrix().into_inner();
                     let a: Vec<f32> = f.shape.iter().map(|k| k.x + k.v * dt).collect();
-                    fit.fit_observed(&obs, &r, &a, false).map_err(err)?
+                    fit.fit_tracked_with(&mut self.fit_scratch, obs, &r, &a)
+                        .map_err(err)?
                 }
                 None => None,
             };
             // A state fit that explains the points to the depth noise needs no second start.
-            let settled = from_state.as_ref().is_some_and(|(e, rep)| {
-                let z = e.translation.z.max(0.1);
-                let noise_m = 0.001 * crate::capture::synthetic::depth_sigma_mm(z);
-                rep.points > 0
-                    && rep.inliers as f32 >= 0.9 * rep.points as f32
-                    && rep.rms_m <= SETTLED_NOISE_FACTOR * noise_m
-            });
+            let explains = |factor: f32, share: f32| {
+                from_state.as_ref().is_some_and(|(e, rep)| {
+                    let z = e.translation.z.max(0.1);
+                    let noise_m = 0.001 * crate::capture::synthetic::depth_sigma_mm(z);
+                    rep.points > 0
+                        && rep.inliers as f32 >= share * rep.points as f32
+                        && rep.rms_m <= factor * noise_m
+                })
+            };
+            let settled = explains(SETTLED_NOISE_FACTOR, 0.9);
+            let doubtful = !explains(DOUBTFUL_NOISE_FACTOR, 0.7);
             let from_net = match (&measured, settled) {
                 (Some(d), false) => fit
-                    .fit_observed(&obs, &d.rotation, &fit.start_shape(&d.coefficients), true)
+                    .fit_observed_with(
+                        &mut self.fit_scratch,
+                        obs,
+                        &d.rotation,
+                        &fit.start_shape(&d.coefficients),
+                        doubtful,
+                    )
                     .map_err(err)?,
                 _ => None,
             };
@@ -588,6 +607,10 @@ impl Pipeline {
 /// residual is within this factor of the D435's depth noise at its distance and nine tenths of
 /// the points pair.
 const SETTLED_NOISE_FACTOR: f32 = 2.0;
+
+/// The state is doubtful (the prediction's fit tries the half turns) unless its fit's RMS
+/// residual is within this factor of the depth noise with seven tenths of the points paired.
+const DOUBTFUL_NOISE_FACTOR: f32 = 3.0;
 
 /// The fit from the network's prediction replaces the one from the filters' state when its
 /// cost is below this fraction of it.

@@ -1,0 +1,528 @@
+//! The depth fit's fast path ([`super::Correspondence::Field`], the parent module's doc says
+//! why): correspondences from a nearest-point field of the model precomputed once per prop,
+//! the normal equations summed per model point, the `(6 + C)^2` system solved in place.
+//!
+//! Frames: the field lives in the object frame of the mean shape (metres); an observed point is
+//! taken into the object frame with the current pose (`q = R^T (p - t)`), looked up, and paired
+//! with the model point the field names, deformed by the current coefficients.
+//!
+//! Why the sums are per model point: a point-to-plane row `[(R x) x n, n, n . b_k]` depends on
+//! the model point alone, so the `N` observed points pairing with `M` model points cost `N`
+//! lookups and residuals plus `M` outer products, instead of `N` outer products (`M` is about
+//! a tenth of `N` here).
+//!
+//! Threading: [`NearestField`] is immutable and `Sync`; a fit runs on the caller's thread with
+//! the caller's [`FitScratch`] (no allocation once the scratch has grown to the model's size).
+
+use super::{Observed, RefineError, RefineOptions, RefineReport, ShapeModel};
+use crate::math::Vec3;
+use kiddo::{KdTree, SquaredEuclidean};
+use rayon::prelude::*;
+
+/// No model point of the class (a class absent from the model).
+const NONE: u16 = u16::MAX;
+
+/// Smallest cell of the field, metres: finer buys nothing against 1-2 mm of depth noise (the
+/// pairing is point-to-plane, so a neighbour along the surface costs nothing).
+const MIN_CELL_M: f32 = 0.0015;
+
+/// Most cells per class; the cell grows for large props (memory: 2 bytes a cell a class).
+const MAX_CELLS: usize = 1 << 18;
+
+/// For every cell of a grid around the mean shape and every colour class, the nearest model
+/// point of that class (its index). Object frame, metres. Immutable, `Sync`.
+#[derive(Debug, Clone)]
+pub struct NearestField {
+    origin: Vec3,
+    inv_cell: f32,
+    dims: [usize; 3],
+    cells: usize,
+    classes: usize,
+    /// `(class - 1) * cells + cell`, cells x fastest.
+    index: Vec<u16>,
+}
+
+impl NearestField {
+    /// The field of `model`'s points (mean shape) over their bounding box widened by
+    /// `margin_m` on every side (beyond it no pair passes the gate). Built in parallel on the
+    /// global rayon pool, once per prop (a few tenths of a second).
+    pub fn new(model: &ShapeModel, margin_m: f32) -> Result<NearestField, RefineError> {
+        let pts = &model.centroids;
+        if pts.len() >= usize::from(NONE) {
+            return Err(RefineError::Model(format!(
+                "{} model points (at most {})",
+                pts.len(),
+                NONE - 1
+            )));
+        }
+        if !(margin_m.is_finite() && margin_m >= 0.0) {
+            return Err(RefineError::Invalid(format!("field margin {margin_m} m")));
+        }
+        let mut lo = Vec3::repeat(f32::INFINITY);
+        let mut hi = Vec3::repeat(f32::NEG_INFINITY);
+        for p in pts {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        if !lo.iter().chain(hi.iter()).all(|v| v.is_finite()) {
+            return Err(RefineError::Model("model points are not finite".into()));
+        }
+        lo -= Vec3::repeat(margin_m);
+        hi += Vec3::repeat(margin_m);
+        let ext = hi - lo;
+        let cell = ((ext.x * ext.y * ext.z) / MAX_CELLS as f32)
+            .cbrt()
+            .max(MIN_CELL_M);
+        let dims = [0, 1, 2].map(|i| ((ext[i] / cell).ceil() as usize).clamp(1, 4096));
+        let cells = dims[0] * dims[1] * dims[2];
+        let classes = model.classes;
+        let mut trees: Vec<KdTree<f32, 3>> = (0..classes).map(|_| KdTree::new()).collect();
+        for (j, p) in pts.iter().enumerate() {
+            if let Some(t) = trees.get_mut(usize::from(model.class[j]).wrapping_sub(1)) {
+                t.add(&[p.x, p.y, p.z], j as u64);
+            }
+        }
+        let total = classes.saturating_mul(cells);
+        let mut index = Vec::new();
+        index
+            .try_reserve_exact(total)
+            .map_err(|e| RefineError::Model(format!("a field of {total} cells: {e}")))?;
+        index.resize(total, NONE);
+        let slab = dims[0] * dims[1];
+        index
+            .par_chunks_mut(slab)
+            .enumerate()
+            .for_each(|(s, out)| {
+                let (k, z) = (s / dims[2], s % dims[2]);
+                let tree = &trees[k];
+                if tree.size() == 0 {
+                    return;
+                }
+                for y in 0..dims[1] {
+                    for x in 0..dims[0] {
+                        let c = lo + Vec3::new(x as f32 + 0.5, y as f32 + 0.5, z as f32 + 0.5) * cell;
+                        let nn = tree.nearest_one::<SquaredEuclidean>(&[c.x, c.y, c.z]);
+                        out[y * dims[0] + x] = nn.item as u16;
+                    }
+                }
+            });
+        Ok(NearestField {
+            origin: lo,
+            inv_cell: 1.0 / cell,
+            dims,
+            cells,
+            classes,
+            index,
+        })
+    }
+
+    /// The nearest model point of class `code` to `p` (object frame), as far as the grid
+    /// resolves it; `None` outside the grid or for a class the model lacks.
+    #[inline]
+    pub fn lookup(&self, p: &Vec3, code: u8) -> Option<usize> {
+        let f = (p - self.origin) * self.inv_cell;
+        let [dx, dy, dz] = self.dims;
+        // Written so that NaN fails too.
+        if !(f.x >= 0.0
+            && f.y >= 0.0
+            && f.z >= 0.0
+            && f.x < dx as f32
+            && f.y < dy as f32
+            && f.z < dz as f32)
+        {
+            return None;
+        }
+        let k = usize::from(code);
+        if k == 0 || k > self.classes {
+            return None;
+        }
+        let cell = (f.z as usize * dy + f.y as usize) * dx + f.x as usize;
+        let j = *self.index.get((k - 1) * self.cells + cell)?;
+        (j != NONE).then_some(usize::from(j))
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.index.len() * 2
+    }
+}
+
+/// Buffers of the fast fit and the observation, reused frame to frame (one per tracker
+/// thread). `Default` is empty; the first fit grows it to the model's size.
+#[derive(Debug, Clone, Default)]
+pub struct FitScratch {
+    epoch: u32,
+    /// Per model point: the iteration (`epoch`) its deformed centroid and normal are of.
+    stamp: Vec<u32>,
+    /// Deformed centroid and unit normal, object frame; `facing`: seen from the camera.
+    x: Vec<Vec3>,
+    n: Vec<Vec3>,
+    facing: Vec<bool>,
+    /// Per model point sums of weight, weighted residual and weighted offset (object frame).
+    sw: Vec<f64>,
+    swr: Vec<f64>,
+    swd: Vec<[f64; 3]>,
+    touched: Vec<u32>,
+    jtj: Vec<f64>,
+    jtr: Vec<f64>,
+    row: Vec<f64>,
+    /// Coefficients: current, start, best start.
+    pub(super) a: Vec<f64>,
+    pub(super) start_a: Vec<f64>,
+    /// Depth histogram of the observation (raw units from the nearest depth).
+    pub(super) hist: Vec<u32>,
+    pub(super) raw: Vec<u16>,
+}
+
+impl FitScratch {
+    fn prepare(&mut self, points: usize, dim: usize) {
+        for v in [&mut self.sw, &mut self.swr] {
+            v.clear();
+            v.resize(points, 0.0);
+        }
+        self.swd.clear();
+        self.swd.resize(points, [0.0; 3]);
+        if self.stamp.len() != points {
+            self.stamp.clear();
+            self.stamp.resize(points, 0);
+            self.epoch = 0;
+        }
+        self.x.resize(points, Vec3::zeros());
+        self.n.resize(points, Vec3::zeros());
+        self.facing.resize(points, false);
+        self.jtj.resize(dim * dim, 0.0);
+        self.jtr.resize(dim, 0.0);
+        self.row.resize(dim, 0.0);
+        self.touched.clear();
+    }
+
+    fn next_epoch(&mut self) {
+        self.epoch = self.epoch.wrapping_add(1);
+        if self.epoch == 0 {
+            self.stamp.fill(0);
+            self.epoch = 1;
+        }
+    }
+}
+
+/// A pose in f64: `x_cam = q * x_obj + t`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Pose {
+    pub q: nalgebra::UnitQuaternion<f64>,
+    pub t: nalgebra::Vector3<f64>,
+}
+
+/// Runs `rigid` pose-only then `full` pose-and-shape Gauss-Newton iterations on `pose` and
+/// `s.a` (updated in place), the last `fine` of them on every observed point and the others
+/// on every `step`-th of about `opt.coarse_points`; the gate shrinks from `gate_m` to
+/// `final_gate_m`. Returns the report of the last iteration that paired enough points
+/// (`inliers = 0` and `pose`, `s.a` unchanged when none did).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn run(
+    model: &ShapeModel,
+    field: &NearestField,
+    s: &mut FitScratch,
+    obs: &Observed,
+    opt: &RefineOptions,
+    pose: &mut Pose,
+    (rigid, full): (u32, u32),
+    fine: u32,
+) -> RefineReport {
+    let c = model.components;
+    let dim = 6 + c;
+    let mut report = RefineReport {
+        points: obs.len(),
+        ..Default::default()
+    };
+    let min_pairs = (6 + c).max(12);
+    if obs.len() < min_pairs || s.a.len() != c {
+        return report;
+    }
+    s.prepare(model.points(), dim);
+    let iters = rigid + full;
+    let huber = f64::from(opt.huber_m);
+    let cap = f64::from(opt.final_gate_m).powi(2);
+    let pw = f64::from(opt.point_weight);
+    let mut last = None;
+    for it in 0..iters {
+        let frac = if iters > 1 {
+            f64::from(it) / f64::from(iters - 1)
+        } else {
+            1.0
+        };
+        let gate = f64::from(opt.gate_m)
+            * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac);
+        let gate2 = (gate * gate) as f32;
+        let step = if it + fine >= iters {
+            1
+        } else {
+            obs.len().div_ceil(opt.coarse_points).max(1)
+        };
+        let used = obs.len().div_ceil(step);
+        let shape = it >= rigid;
+        let n_eff = if shape { dim } else { 6 };
+        s.next_epoch();
+        let rot = pose.q.to_rotation_matrix().into_inner();
+        let r32 = rot.cast::<f32>();
+        let rt = r32.transpose();
+        let t32 = pose.t.cast::<f32>();
+        // The camera centre in the object frame: facing tests without rotating normals.
+        let eye = -(rt * t32);
+        let epoch = s.epoch;
+        let (mut pairs, mut sq, mut capped) = (0usize, 0f64, 0f64);
+        let FitScratch {
+            stamp,
+            x,
+            n,
+            facing,
+            sw,
+            swr,
+            swd,
+            touched,
+            jtj,
+            jtr,
+            row,
+            a,
+            ..
+        } = s;
+        for i in (0..obs.len()).step_by(step) {
+            let p = obs.points[i];
+            let q = rt * (p - t32);
+            let Some(j) = field.lookup(&q, obs.class[i]) else {
+                continue;
+            };
+            if stamp[j] != epoch {
+                stamp[j] = epoch;
+                let (xj, nj) = model.deformed_point(j, a);
+                x[j] = xj;
+                n[j] = nj;
+                // Facing the camera, a little past grazing counting (as the k-d tree path).
+                let v = xj - eye;
+                facing[j] = nj != Vec3::zeros() && nj.dot(&v) <= 0.1 * v.norm();
+            }
+            if !facing[j] {
+                continue;
+            }
+            let d = x[j] - q;
+            if d.norm_squared() > gate2 {
+                continue;
+            }
+            let r = f64::from(n[j].dot(&d));
+            let w = if r.abs() <= huber {
+                1.0
+            } else {
+                huber / r.abs()
+            };
+            if sw[j] == 0.0 {
+                touched.push(j as u32);
+            }
+            sw[j] += w;
+            swr[j] += w * r;
+            if pw > 0.0 {
+                for e in 0..3 {
+                    swd[j][e] += w * f64::from(d[e]);
+                }
+            }
+            pairs += 1;
+            sq += r * r;
+            capped += (r * r).min(cap);
+        }
+        report.iterations = it + 1;
+        report.inliers = pairs;
+        report.cost_m2 = ((capped + used.saturating_sub(pairs) as f64 * cap) / used as f64) as f32;
+        report.rms_m = if pairs > 0 {
+            (sq / pairs as f64).sqrt() as f32
+        } else {
+            0.0
+        };
+        jtj[..dim * dim].fill(0.0);
+        jtr[..dim].fill(0.0);
+        for &j in touched.iter() {
+            let j = j as usize;
+            let xj = x[j].cast::<f64>();
+            let nj = n[j].cast::<f64>();
+            let u = rot * xj.cross(&nj);
+            let nc = rot * nj;
+            row[..3].copy_from_slice(u.as_slice());
+            row[3..6].copy_from_slice(nc.as_slice());
+            let basis = model.centroid_basis(j);
+            if shape {
+                for (k, b) in basis.iter().enumerate() {
+                    row[6 + k] = nj.dot(&b.cast::<f64>());
+                }
+            }
+            add_outer(jtj, jtr, dim, &row[..n_eff], sw[j], swr[j]);
+            if pw > 0.0 {
+                // Point-to-point per camera axis e: row [(R x) x e, e, (R b_k)_e], residual
+                // (R d)_e summed over the points.
+                let rx = rot * xj;
+                let sd = rot * nalgebra::Vector3::from(swd[j]);
+                for e in 0..3 {
+                    let mut unit = nalgebra::Vector3::zeros();
+                    unit[e] = 1.0;
+                    let g = rx.cross(&unit);
+                    row[..3].copy_from_slice(g.as_slice());
+                    row[3..6].copy_from_slice(unit.as_slice());
+                    if shape {
+                        for (k, b) in basis.iter().enumerate() {
+                            row[6 + k] = (rot * b.cast::<f64>())[e];
+                        }
+                    }
+                    add_outer(jtj, jtr, dim, &row[..n_eff], pw * sw[j], pw * sd[e]);
+                }
+            }
+            sw[j] = 0.0;
+            swr[j] = 0.0;
+            swd[j] = [0.0; 3];
+        }
+        touched.clear();
+        if pairs < min_pairs {
+            break;
+        }
+        if shape {
+            // The N(0, 1) prior on each coefficient.
+            let lambda = f64::from(opt.prior_m2);
+            for k in 0..c {
+                jtj[(6 + k) * dim + 6 + k] += lambda;
+                jtr[6 + k] += lambda * a[k];
+            }
+        }
+        let scale = (0..n_eff)
+            .map(|i| jtj[i * dim + i])
+            .fold(0.0, f64::max)
+            .max(1e-12);
+        for i in 0..n_eff {
+            jtj[i * dim + i] += 1e-9 * scale;
+        }
+        if !cholesky_solve(jtj, dim, n_eff, jtr) {
+            break;
+        }
+        let delta = &jtr[..n_eff];
+        if delta.iter().any(|v| !v.is_finite()) {
+            break;
+        }
+        let mut omega = -nalgebra::Vector3::new(delta[0], delta[1], delta[2]);
+        let on = omega.norm();
+        if on > 0.2 {
+            omega *= 0.2 / on;
+        }
+        let mut dt = -nalgebra::Vector3::new(delta[3], delta[4], delta[5]);
+        let tn = dt.norm();
+        if tn > 0.01 {
+            dt *= 0.01 / tn;
+        }
+        pose.q = nalgebra::UnitQuaternion::new(omega) * pose.q;
+        pose.t += dt;
+        let mut da_max = 0f64;
+        if shape {
+            for k in 0..c {
+                let v = (a[k] - delta[6 + k]).clamp(-2.0, 2.0);
+                da_max = da_max.max((v - a[k]).abs());
+                a[k] = v;
+            }
+        }
+        last = Some(report);
+        if shape
+            && step == 1
+            && omega.norm() < STOP_RAD
+            && dt.norm() < STOP_M
+            && da_max < STOP_SD
+        {
+            break;
+        }
+    }
+    last.unwrap_or(RefineReport {
+        inliers: 0,
+        ..report
+    })
+}
+
+/// Converged: the last update turned less than this (radians), moved less than this (metres)
+/// and changed no coefficient by more than this (s.d.): a hundredth of the depth noise's
+/// effect, far below what the filters pass on.
+const STOP_RAD: f64 = 5e-5;
+const STOP_M: f64 = 1e-5;
+const STOP_SD: f64 = 5e-3;
+
+/// Adds `w row^T row` and `row * wr` to the leading `row.len()` block of `jtj` (row-major,
+/// stride `dim`, full: the rows are contiguous so the inner loop vectorises) and `jtr`.
+#[inline]
+fn add_outer(jtj: &mut [f64], jtr: &mut [f64], dim: usize, row: &[f64], w: f64, wr: f64) {
+    for (i, &ri) in row.iter().enumerate() {
+        jtr[i] += ri * wr;
+        let wi = w * ri;
+        let dst = &mut jtj[i * dim..i * dim + row.len()];
+        for (d, &rj) in dst.iter_mut().zip(row) {
+            *d += wi * rj;
+        }
+    }
+}
+
+/// Solves `m x = b` in place (`x` into `b`) for the leading `n x n` block of the symmetric
+/// positive definite `m` (row-major, stride `dim`; its lower triangle is overwritten by the
+/// Cholesky factor). False when `m` is not positive definite.
+fn cholesky_solve(m: &mut [f64], dim: usize, n: usize, b: &mut [f64]) -> bool {
+    for j in 0..n {
+        let mut d = m[j * dim + j];
+        for k in 0..j {
+            d -= m[j * dim + k] * m[j * dim + k];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let d = d.sqrt();
+        m[j * dim + j] = d;
+        for i in j + 1..n {
+            let mut v = m[i * dim + j];
+            for k in 0..j {
+                v -= m[i * dim + k] * m[j * dim + k];
+            }
+            m[i * dim + j] = v / d;
+        }
+    }
+    for i in 0..n {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= m[i * dim + k] * b[k];
+        }
+        b[i] = v / m[i * dim + i];
+    }
+    for i in (0..n).rev() {
+        let mut v = b[i];
+        for k in i + 1..n {
+            v -= m[k * dim + i] * b[k];
+        }
+        b[i] = v / m[i * dim + i];
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_solves_a_small_system() {
+        // A = L L^T with L = [[2,0,0],[1,3,0],[0.5,-1,1]], stored with stride 4.
+        let a = [
+            [4.0, 2.0, 1.0],
+            [2.0, 10.0, -2.5],
+            [1.0, -2.5, 2.25],
+        ];
+        let x = [1.0, -2.0, 0.5];
+        let mut m = vec![0.0; 16];
+        let mut b = vec![0.0; 4];
+        for i in 0..3 {
+            for j in 0..3 {
+                m[i * 4 + j] = a[i][j];
+                b[i] += a[i][j] * x[j];
+            }
+        }
+        assert!(cholesky_solve(&mut m, 4, 3, &mut b));
+        for i in 0..3 {
+            assert!((b[i] - x[i]).abs() < 1e-12, "{b:?}");
+        }
+        let mut bad = vec![1.0, 2.0, 2.0, 1.0];
+        assert!(!cholesky_solve(&mut bad, 2, 2, &mut [1.0, 1.0]));
+    }
+}
