@@ -20,7 +20,8 @@
 //! `CLOCK_THREAD_CPUTIME_ID`), plus the observation alone.
 //!
 //! Run: `cargo run --release --example bench_depth_fit [PROP_DIR]` (default: the test prop
-//! tests/data/sponge.vrprop).
+//! tests/data/sponge.vrprop). Environment: `N SEED ANGLE`, the options `POINTS COARSE
+//! TRACK_RIGID TRACK_ITERS TRACK_FINE` ([`RefineOptions`]), `ONLY=field|kdtree`.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -148,15 +149,28 @@ fn main() {
         .num_threads(1)
         .build()
         .expect("a one-thread pool");
-    for corr in [Correspondence::Kdtree, Correspondence::Field] {
+    let methods: &[Correspondence] = match std::env::var("ONLY").as_deref() {
+        Ok("field") => &[Correspondence::Field],
+        Ok("kdtree") => &[Correspondence::Kdtree],
+        _ => &[Correspondence::Kdtree, Correspondence::Field],
+    };
+    for &corr in methods {
         let t0 = Instant::now();
         let fit = DepthFit::new(
             &prop.mesh,
             &prop.classifier,
             c,
-            RefineOptions {
-                correspondence: corr,
-                ..Default::default()
+            {
+                let d = RefineOptions::default();
+                RefineOptions {
+                    correspondence: corr,
+                    max_points: env("POINTS", d.max_points),
+                    coarse_points: env("COARSE", d.coarse_points),
+                    tracking_rigid_iterations: env("TRACK_RIGID", d.tracking_rigid_iterations),
+                    tracking_iterations: env("TRACK_ITERS", d.tracking_iterations),
+                    tracking_fine_iterations: env("TRACK_FINE", d.tracking_fine_iterations),
+                    ..d
+                }
             },
         )
         .expect("the fit");

@@ -70,6 +70,12 @@ pub struct VrpSourceDesc {
     pub every: u32,
     /// ONNX Runtime intra-op threads (0: its default).
     pub threads: u32,
+    /// The depth fit on every tracked frame: -1 the prop's setting (`prop.json` `track`, on
+    /// unless its `build.toml` said otherwise), 0 off, 1 on.
+    pub depth_fit: i32,
+    /// Most observed depth points the fit uses a frame (its point budget; 0: the prop's
+    /// setting; 16..=1000000).
+    pub fit_points: u32,
 }
 
 /// A pose in the camera frame (OpenCV axes: x right, y down, z forward; metres).
@@ -142,6 +148,8 @@ pub struct VrpFrameInfo {
     pub preprocess_ms: f32,
     /// The network, ms (0 without a prediction).
     pub inference_ms: f32,
+    /// The depth fit (observation and Gauss-Newton), ms (0 with the fit off).
+    pub fit_ms: f32,
     /// Decoding and filtering, ms.
     pub filter_ms: f32,
     /// From the frame's arrival to the published state, ms.
@@ -375,7 +383,7 @@ pub unsafe extern "C" fn vrp_prop_name(
 }
 
 /// Fills `*out` with the defaults: the synthetic source, seed 0, endless, 30 fps, not paced,
-/// the network on every frame, ONNX Runtime's default threads.
+/// the network on every frame, ONNX Runtime's default threads, the prop's depth-fit settings.
 ///
 /// # Safety
 /// `out` NULL or writable.
@@ -400,6 +408,8 @@ pub unsafe extern "C" fn vrp_source_desc_default(out: *mut VrpSourceDesc) -> Vrp
             realtime: 0,
             every: 1,
             threads: 0,
+            depth_fit: -1,
+            fit_points: 0,
         }
     };
     VrpStatus::Ok
@@ -455,10 +465,29 @@ fn open_impl(prop: &VrpProp, d: &VrpSourceDesc) -> Result<Box<VrpTracker>, FfiEr
     let source = spec
         .open(&prop.mesh, &prop.dataset_config())
         .map_err(|e| err(capture_status(&e), e.to_string()))?;
+    let mut settings = prop.manifest.track;
+    match d.depth_fit {
+        -1 => {}
+        0 => settings.depth_fit = false,
+        1 => settings.depth_fit = true,
+        v => {
+            return Err(err(
+                VrpStatus::InvalidArgument,
+                format!("source.depth_fit {v} must be -1 (the prop's), 0 (off) or 1 (on)"),
+            ))
+        }
+    }
+    if d.fit_points != 0 {
+        settings.points = d.fit_points as usize;
+    }
+    settings
+        .validate()
+        .map_err(|e| err(VrpStatus::InvalidArgument, format!("source.fit_points: {e}")))?;
     let opt = TrackerOptions {
         every: d.every.max(1),
         threads: d.threads as usize,
         lossless: !spec.is_live(),
+        depth_fit: settings.options(),
         ..Default::default()
     };
     let components = prop.manifest.layout.components;
@@ -574,6 +603,7 @@ fn info_of(s: &TrackState, run: RunState) -> VrpFrameInfo {
         capture_ms: s.latency.capture_ms,
         preprocess_ms: s.latency.preprocess_ms,
         inference_ms: s.latency.inference_ms,
+        fit_ms: s.latency.fit_ms,
         filter_ms: s.latency.filter_ms,
         total_ms: s.latency.total_ms,
         dropped: s.dropped,

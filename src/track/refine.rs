@@ -104,6 +104,9 @@ pub struct RefineOptions {
     pub tracking_rigid_iterations: u32,
     /// Pose-and-shape iterations (at most) of a fit started from the filters' state.
     pub tracking_iterations: u32,
+    /// The last iterations of a fit from the filters' state that use every observed point
+    /// (the others use `coarse_points`).
+    pub tracking_fine_iterations: u32,
     /// Gauss-Newton iterations of the pose alone before the shape joins (a far start would
     /// otherwise bend the shape to fit a wrong pose).
     pub rigid_iterations: u32,
@@ -140,8 +143,9 @@ impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
             correspondence: Correspondence::Field,
-            tracking_rigid_iterations: 1,
-            tracking_iterations: 4,
+            tracking_rigid_iterations: 0,
+            tracking_iterations: 3,
+            tracking_fine_iterations: 1,
             rigid_iterations: 6,
             iterations: 15,
             max_points: 12000,
@@ -599,10 +603,7 @@ impl Observed {
         let (mut n, mut y0, mut y1, mut x0, mut x1) = (0usize, h, 0usize, w, 0usize);
         for y in 0..h {
             let row = &codes[y * w..(y + 1) * w];
-            let (Some(first), Some(last)) = (
-                row.iter().position(|&c| c != 0),
-                row.iter().rposition(|&c| c != 0),
-            ) else {
+            let Some((first, last)) = nonzero_span(row) else {
                 continue;
             };
             let drow = &depth[y * w + first..=y * w + last];
@@ -703,6 +704,31 @@ impl Observed {
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }
+}
+
+/// The first and last index of a nonzero byte of `row`, by blocks of 32 (the OR of a block
+/// vectorises, so the rows without the object cost little).
+fn nonzero_span(row: &[u8]) -> Option<(usize, usize)> {
+    const B: usize = 32;
+    let any = |c: &[u8]| c.iter().fold(0u8, |a, &b| a | b) != 0;
+    let full = row.len() / B * B;
+    let first = row[..full]
+        .chunks_exact(B)
+        .position(any)
+        .and_then(|b| row[b * B..].iter().position(|&v| v != 0).map(|p| b * B + p))
+        .or_else(|| row[full..].iter().position(|&v| v != 0).map(|p| full + p))?;
+    let last = row[full..]
+        .iter()
+        .rposition(|&v| v != 0)
+        .map(|p| full + p)
+        .or_else(|| {
+            row[..full]
+                .chunks_exact(B)
+                .rposition(any)
+                .and_then(|b| row[b * B..(b + 1) * B].iter().rposition(|&v| v != 0).map(|p| b * B + p))
+        })
+        .unwrap_or(first);
+    Some((first, last))
 }
 
 /// A pose and shape: `x_cam = rotation * v(coefficients) + translation`.
@@ -868,6 +894,7 @@ impl DepthFit {
                 coefficients,
                 try_flips && o.flips,
                 (o.rigid_iterations, o.iterations),
+                None,
             );
         }
         let flips: &[Mat3] = if self.options.flips && try_flips {
@@ -947,6 +974,7 @@ impl DepthFit {
                     self.options.tracking_rigid_iterations,
                     self.options.tracking_iterations,
                 ),
+                Some(self.options.tracking_fine_iterations),
             ),
             None => self.fit_observed_with(scratch, obs, rotation, coefficients, false),
         }
@@ -964,8 +992,10 @@ impl DepthFit {
         coefficients: &[f32],
         flips: bool,
         (rigid, full): (u32, u32),
+        fine: Option<u32>,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
         let o = &self.options;
+        let fine = fine.unwrap_or(o.fine_iterations);
         o.validate()?;
         let c = self.model.components;
         check_start(rotation, &Vec3::zeros(), coefficients, c)?;
@@ -984,12 +1014,12 @@ impl DepthFit {
                 t: t.cast::<f64>(),
             };
             s.a.clone_from(&s.start_a);
-            let (phases, fine) = if starts.len() > 1 {
+            let (phases, f) = if starts.len() > 1 {
                 ((rigid.max(1), 0), 0)
             } else {
-                ((rigid, full), o.fine_iterations)
+                ((rigid, full), fine)
             };
-            let rep = field::run(&self.model, field, s, obs, o, &mut pose, phases, fine);
+            let rep = field::run(&self.model, field, s, obs, o, &mut pose, phases, f);
             let margin = if best.is_some() { FLIP_MARGIN } else { 1.0 };
             if rep.inliers > 0
                 && best
@@ -1010,7 +1040,7 @@ impl DepthFit {
                     o,
                     &mut pose,
                     (rigid, full),
-                    o.fine_iterations,
+                    fine,
                 );
                 best = (rep.inliers > 0).then_some((pose, rep));
             }

@@ -110,6 +110,7 @@ int main(int argc, char **argv) {
     CHECK(vrp_source_desc_default(NULL) == VRP_STATUS_NULL_ARGUMENT);
     CHECK(vrp_source_desc_default(&desc) == VRP_STATUS_OK);
     CHECK(desc.kind == VRP_SOURCE_KIND_SYNTHETIC && desc.every == 1);
+    CHECK(desc.depth_fit == -1 && desc.fit_points == 0);
     VrpTracker *tr = NULL;
     CHECK(vrp_tracker_open(NULL, &desc, &tr) == VRP_STATUS_NULL_ARGUMENT && tr == NULL);
     CHECK(vrp_tracker_open(prop, NULL, &tr) == VRP_STATUS_NULL_ARGUMENT);

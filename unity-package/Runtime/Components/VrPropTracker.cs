@@ -50,6 +50,13 @@ namespace VrProps.Unity
         [Range(1, 8)]
         public int predictEvery = 2;
 
+        [Tooltip("Refine every frame's pose and shape by fitting the prop's shape model to the depth (about 2 ms a frame on one core). Off: the network and the depth median alone.")]
+        public bool depthFit = true;
+
+        [Tooltip("Most depth points the fit uses a frame (its point budget); 0: the prop's setting.")]
+        [Range(0, 50000)]
+        public int fitPoints = 0;
+
         [Tooltip("The RealSense camera's place in the scene; poses are relative to it. Empty: world origin.")]
         public Transform cameraTransform;
 
@@ -151,7 +158,12 @@ namespace VrProps.Unity
             try
             {
                 prop = global::VrProps.VrProp.Load(ResolvePath(propPath));
-                var src = new TrackerSource { Every = (uint)Math.Max(1, predictEvery) };
+                var src = new TrackerSource
+                {
+                    Every = (uint)Math.Max(1, predictEvery),
+                    DepthFit = depthFit,
+                    FitPoints = fitPoints > 0 ? (uint)Math.Max(16, fitPoints) : 0u,
+                };
                 switch (source)
                 {
                     case Source.Camera:

@@ -131,6 +131,10 @@ namespace VrProps
         public uint Every = 1;
         /// <summary>ONNX Runtime intra-op threads (0: its default).</summary>
         public uint Threads;
+        /// <summary>The depth fit on every tracked frame: null the prop's setting (on unless its build.toml said otherwise), true on, false off.</summary>
+        public bool? DepthFit;
+        /// <summary>Most depth points the fit uses a frame (its point budget); 0: the prop's setting (16 to 1000000 otherwise).</summary>
+        public uint FitPoints;
 
         /// <summary>A RealSense camera (serial null: the first one).</summary>
         public static TrackerSource Camera(string serial = null)
@@ -189,6 +193,8 @@ namespace VrProps
         public uint MaskPixels;
         /// <summary>The network's time on this frame, ms.</summary>
         public float InferenceMs;
+        /// <summary>The depth fit's time on this frame, ms (0 with the fit off).</summary>
+        public float FitMs;
         /// <summary>From the frame's arrival to the published state, ms.</summary>
         public float TotalMs;
         /// <summary>Frames dropped by capture so far.</summary>
@@ -228,6 +234,7 @@ namespace VrProps
             HasDepth = info.has_depth != 0;
             MaskPixels = info.mask_pixels;
             InferenceMs = info.inference_ms;
+            FitMs = info.fit_ms;
             TotalMs = info.total_ms;
             Dropped = info.dropped;
             Processed = info.processed;
@@ -298,6 +305,8 @@ namespace VrProps
             desc.realtime = source.Realtime ? 1 : 0;
             desc.every = source.Every;
             desc.threads = source.Threads;
+            desc.depth_fit = source.DepthFit.HasValue ? (source.DepthFit.Value ? 1 : 0) : -1;
+            desc.fit_points = source.FitPoints;
             byte[] path = string.IsNullOrEmpty(source.Path) ? null : Interop.Utf8Z(source.Path);
             TrackerHandle handle = new TrackerHandle();
             bool added = false;
