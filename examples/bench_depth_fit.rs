@@ -156,23 +156,18 @@ fn main() {
     };
     for &corr in methods {
         let t0 = Instant::now();
-        let fit = DepthFit::new(
-            &prop.mesh,
-            &prop.classifier,
-            c,
-            {
-                let d = RefineOptions::default();
-                RefineOptions {
-                    correspondence: corr,
-                    max_points: env("POINTS", d.max_points),
-                    coarse_points: env("COARSE", d.coarse_points),
-                    tracking_rigid_iterations: env("TRACK_RIGID", d.tracking_rigid_iterations),
-                    tracking_iterations: env("TRACK_ITERS", d.tracking_iterations),
-                    tracking_fine_iterations: env("TRACK_FINE", d.tracking_fine_iterations),
-                    ..d
-                }
-            },
-        )
+        let fit = DepthFit::new(&prop.mesh, &prop.classifier, c, {
+            let d = RefineOptions::default();
+            RefineOptions {
+                correspondence: corr,
+                max_points: env("POINTS", d.max_points),
+                coarse_points: env("COARSE", d.coarse_points),
+                tracking_rigid_iterations: env("TRACK_RIGID", d.tracking_rigid_iterations),
+                tracking_iterations: env("TRACK_ITERS", d.tracking_iterations),
+                tracking_fine_iterations: env("TRACK_FINE", d.tracking_fine_iterations),
+                ..d
+            }
+        })
         .expect("the fit");
         let build_s = t0.elapsed().as_secs_f64();
         for mode in ["tracking", "cold"] {
@@ -182,7 +177,13 @@ fn main() {
     }
 }
 
-fn run(fit: &DepthFit, mesh: &vrprops::mesh::Mesh, frames: &[Frame], mode: &str, angle: f32) -> Stats {
+fn run(
+    fit: &DepthFit,
+    mesh: &vrprops::mesh::Mesh,
+    frames: &[Frame],
+    mode: &str,
+    angle: f32,
+) -> Stats {
     let c = fit.model.components();
     let mut st = Stats::default();
     let mut scratch = FitScratch::default();

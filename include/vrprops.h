@@ -8,7 +8,7 @@
 
 // Version of the C ABI. Bumped on any incompatible change to an exported signature or struct;
 // bindings (C#) refuse a library whose version differs from the one they were generated for.
-#define VRP_ABI_VERSION 1
+#define VRP_ABI_VERSION 2
 
 // Status codes returned by every C function that can fail. The numbers are fixed: new codes get
 // new numbers, and retired numbers are never reused.
@@ -147,6 +147,12 @@ typedef struct VrpSourceDesc {
   uint32_t every;
   // ONNX Runtime intra-op threads (0: its default).
   uint32_t threads;
+  // The depth fit on every tracked frame: -1 the prop's setting (`prop.json` `track`, on
+  // unless its `build.toml` said otherwise), 0 off, 1 on.
+  int32_t depth_fit;
+  // Most observed depth points the fit uses a frame (its point budget; 0: the prop's
+  // setting; 16..=1000000).
+  uint32_t fit_points;
 } VrpSourceDesc;
 
 // A pose in the camera frame (OpenCV axes: x right, y down, z forward; metres).
@@ -187,6 +193,8 @@ typedef struct VrpFrameInfo {
   float preprocess_ms;
   // The network, ms (0 without a prediction).
   float inference_ms;
+  // The depth fit (observation and Gauss-Newton), ms (0 with the fit off).
+  float fit_ms;
   // Decoding and filtering, ms.
   float filter_ms;
   // From the frame's arrival to the published state, ms.
@@ -261,7 +269,7 @@ VrpStatus vrp_prop_blendshape_name(const struct VrpProp *prop,
 VrpStatus vrp_prop_name(const struct VrpProp *prop, char *buf, size_t len, size_t *out_len);
 
 // Fills `*out` with the defaults: the synthetic source, seed 0, endless, 30 fps, not paced,
-// the network on every frame, ONNX Runtime's default threads.
+// the network on every frame, ONNX Runtime's default threads, the prop's depth-fit settings.
 //
 // # Safety
 // `out` NULL or writable.

@@ -1713,7 +1713,9 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         every: a.every,
         threads: a.threads,
         images: a.images,
-        depth_fit: (a.depth_fit == OnOff::On).then(vrprops::track::refine::RefineOptions::default),
+        // The prop's settings (prop.json `track`: correspondence, point budget), on or off here.
+        depth_fit: (a.depth_fit == OnOff::On)
+            .then(|| prop.manifest.track.apply(Default::default())),
     };
     let r = vrprops::report::evaluate(prop, &opt, &out, &mut |_, _| {})?;
     print_eval(&r);

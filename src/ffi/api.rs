@@ -480,9 +480,12 @@ fn open_impl(prop: &VrpProp, d: &VrpSourceDesc) -> Result<Box<VrpTracker>, FfiEr
     if d.fit_points != 0 {
         settings.points = d.fit_points as usize;
     }
-    settings
-        .validate()
-        .map_err(|e| err(VrpStatus::InvalidArgument, format!("source.fit_points: {e}")))?;
+    settings.validate().map_err(|e| {
+        err(
+            VrpStatus::InvalidArgument,
+            format!("source.fit_points: {e}"),
+        )
+    })?;
     let opt = TrackerOptions {
         every: d.every.max(1),
         threads: d.threads as usize,

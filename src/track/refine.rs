@@ -470,7 +470,10 @@ impl ShapeModel {
             e1 += d1 * ak;
             e2 += d2 * ak;
         }
-        let n = e1.cross(&e2).try_normalize(1e-12).unwrap_or_else(Vec3::zeros);
+        let n = e1
+            .cross(&e2)
+            .try_normalize(1e-12)
+            .unwrap_or_else(Vec3::zeros);
         (x, n)
     }
 
@@ -722,10 +725,12 @@ fn nonzero_span(row: &[u8]) -> Option<(usize, usize)> {
         .rposition(|&v| v != 0)
         .map(|p| full + p)
         .or_else(|| {
-            row[..full]
-                .chunks_exact(B)
-                .rposition(any)
-                .and_then(|b| row[b * B..(b + 1) * B].iter().rposition(|&v| v != 0).map(|p| b * B + p))
+            row[..full].chunks_exact(B).rposition(any).and_then(|b| {
+                row[b * B..(b + 1) * B]
+                    .iter()
+                    .rposition(|&v| v != 0)
+                    .map(|p| b * B + p)
+            })
         })
         .unwrap_or(first);
     Some((first, last))
@@ -884,6 +889,12 @@ impl DepthFit {
         coefficients: &[f32],
         try_flips: bool,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        check_start(
+            rotation,
+            &Vec3::zeros(),
+            coefficients,
+            self.model.components,
+        )?;
         if let Some(field) = &self.field {
             let o = &self.options;
             return self.fit_field(
@@ -1545,6 +1556,168 @@ mod tests {
             ..init
         };
         assert!(refine(&model, &obs, &nan, &RefineOptions::default()).is_err());
+    }
+
+    #[test]
+    fn the_field_fit_matches_the_kdtree_fit_and_reuses_its_scratch() {
+        let mesh = bent_sponge();
+        let classifier = Classifier::new(&Palette::demo()).unwrap();
+        let k = Intrinsics::default();
+        let truth_a = [1.1f32, -0.7];
+        let q = Quat::from_euler_angles(-0.5, 0.7, 0.2);
+        let pose = Pose {
+            rotation: q,
+            translation: Vec3::new(-0.01, 0.02, 0.5),
+        };
+        let pos = render::deform(&mesh, &crate::blendshape::weights_of(&truth_a)).unwrap();
+        let f = render::render(&mesh, Some(&pos), &pose, &k, &RenderOptions::default()).unwrap();
+        let codes: Vec<u8> = f
+            .rgb
+            .chunks_exact(3)
+            .zip(&f.mask)
+            .map(|(p, &m)| {
+                if m != 0 {
+                    classifier.code([p[0], p[1], p[2]])
+                } else {
+                    0
+                }
+            })
+            .collect();
+        let truth_r = q.to_rotation_matrix().into_inner();
+        let off = Quat::from_axis_angle(&Vec3::x_axis(), 15f32.to_radians());
+        let start = (off * q).to_rotation_matrix().into_inner();
+        let mut errs = Vec::new();
+        for corr in [Correspondence::Kdtree, Correspondence::Field] {
+            let opt = RefineOptions {
+                correspondence: corr,
+                ..Default::default()
+            };
+            let fit = DepthFit::new(&mesh, &classifier, 2, opt).unwrap();
+            assert_eq!(fit.field().is_some(), corr == Correspondence::Field);
+            let mut s = FitScratch::default();
+            let mut obs = Observed::default();
+            fit.observe_into(
+                &f.depth, 0.001, &codes, f.width, f.height, &k, &mut s, &mut obs,
+            )
+            .unwrap();
+            assert_eq!(
+                obs.points,
+                fit.observe(&f.depth, 0.001, &codes, f.width, f.height, &k)
+                    .unwrap()
+                    .points
+            );
+            let (e, rep) = fit
+                .fit_observed_with(&mut s, &obs, &start, &[0.0, 0.0], true)
+                .unwrap()
+                .unwrap();
+            // The same scratch again: the same bytes (nothing carried over).
+            let (e2, rep2) = fit
+                .fit_observed_with(&mut s, &obs, &start, &[0.0, 0.0], true)
+                .unwrap()
+                .unwrap();
+            assert_eq!((&e, rep), (&e2, rep2));
+            // From the converged state, the tracking fit stays put.
+            let (t, _) = fit
+                .fit_tracked_with(&mut s, &obs, &e.rotation, &e.coefficients)
+                .unwrap()
+                .unwrap();
+            let rot = crate::track::params::geodesic_deg(&e.rotation, &truth_r);
+            let rot_t = crate::track::params::geodesic_deg(&t.rotation, &truth_r);
+            let pos = (e.translation - pose.translation).norm();
+            eprintln!(
+                "{corr:?}: rotation {rot:.2} deg (tracked {rot_t:.2}), position {:.2} mm, \
+                 coefficients {:?} tracked {:?}, {} iterations",
+                pos * 1000.0,
+                e.coefficients,
+                t.coefficients,
+                rep.iterations
+            );
+            assert!(rot < 1.5 && rot_t < 1.5, "{rot} {rot_t}");
+            assert!(pos < 0.0015, "{pos}");
+            for ((a, b), c) in e.coefficients.iter().zip(truth_a).zip(&t.coefficients) {
+                assert!((a - b).abs() < 0.15 && (c - b).abs() < 0.15, "{e:?} {t:?}");
+            }
+            errs.push(rot);
+            // Errors, not panics.
+            assert!(fit
+                .fit_observed_with(&mut s, &obs, &start, &[0.0], true)
+                .is_err());
+            let nan = Mat3::from_element(f32::NAN);
+            assert!(fit
+                .fit_tracked_with(&mut s, &obs, &nan, &[0.0, 0.0])
+                .is_err());
+            let none = fit
+                .fit_tracked_with(&mut s, &Observed::default(), &start, &[0.0, 0.0])
+                .unwrap();
+            assert!(none.is_none());
+        }
+    }
+
+    #[test]
+    fn the_field_names_the_nearest_point_of_the_class() {
+        let mesh = bent_sponge();
+        let classifier = Classifier::new(&Palette::demo()).unwrap();
+        let model = ShapeModel::new(&mesh, &classifier, 2).unwrap();
+        let field = NearestField::new(&model, 0.02).unwrap();
+        let mut rng = crate::rng::Rng::new(5, 0);
+        let mut exact = 0;
+        for _ in 0..500 {
+            let j = (rng.next_u64() % model.points() as u64) as usize;
+            let p = model.centroids[j] + rng.direction() * 0.003;
+            let code = model.class[j];
+            let got = field.lookup(&p, code).expect("inside the field");
+            assert_eq!(model.class[got], code);
+            let best = (0..model.points())
+                .filter(|&i| model.class[i] == code)
+                .map(|i| (model.centroids[i] - p).norm())
+                .fold(f32::INFINITY, f32::min);
+            let d = (model.centroids[got] - p).norm();
+            // Within a cell's diagonal of the true nearest.
+            assert!(d <= best + 0.0045, "{d} vs {best}");
+            exact += usize::from(d <= best + 1e-6);
+        }
+        assert!(exact > 250, "{exact} of 500 exact");
+        // Outside, a class the model lacks, NaN: nothing.
+        assert!(field.lookup(&Vec3::repeat(1.0), 1).is_none());
+        assert!(field.lookup(&Vec3::zeros(), 0).is_none());
+        assert!(field.lookup(&Vec3::zeros(), 200).is_none());
+        assert!(field.lookup(&Vec3::repeat(f32::NAN), 1).is_none());
+    }
+
+    #[test]
+    fn nonzero_span_finds_the_ends() {
+        let mut row = vec![0u8; 100];
+        assert_eq!(nonzero_span(&row), None);
+        row[40] = 1;
+        assert_eq!(nonzero_span(&row), Some((40, 40)));
+        row[3] = 2;
+        row[97] = 3;
+        assert_eq!(nonzero_span(&row), Some((3, 97)));
+        row[97] = 0;
+        row[70] = 1;
+        assert_eq!(nonzero_span(&row), Some((3, 70)));
+        assert_eq!(nonzero_span(&[0, 5]), Some((1, 1)));
+        assert_eq!(nonzero_span(&[]), None);
+    }
+
+    #[test]
+    fn track_settings_default_for_old_props_and_reject_bad_budgets() {
+        let s: TrackSettings = serde_json::from_str("{}").unwrap();
+        assert_eq!(s, TrackSettings::default());
+        assert!(s.options().is_some());
+        let off: TrackSettings = serde_json::from_str(r#"{"depth_fit": false}"#).unwrap();
+        assert!(off.options().is_none());
+        let k: TrackSettings =
+            serde_json::from_str(r#"{"correspondence": "kdtree", "points": 5000}"#).unwrap();
+        let o = k.options().unwrap();
+        assert_eq!(o.correspondence, Correspondence::Kdtree);
+        assert_eq!((o.max_points, o.coarse_points), (5000, 4000));
+        let bad = TrackSettings {
+            points: 3,
+            ..Default::default()
+        };
+        assert!(bad.validate().is_err());
+        assert!(serde_json::from_str::<TrackSettings>(r#"{"pionts": 5}"#).is_err());
     }
 
     #[test]

@@ -100,7 +100,7 @@ namespace VrProps.Native
 
         /// <summary>
         ///  Fills `*out` with the defaults: the synthetic source, seed 0, endless, 30 fps, not paced,
-        ///  the network on every frame, ONNX Runtime's default threads.
+        ///  the network on every frame, ONNX Runtime's default threads, the prop's depth-fit settings.
         ///
         ///  # Safety
         ///  `out` NULL or writable.
@@ -263,6 +263,16 @@ namespace VrProps.Native
         ///  ONNX Runtime intra-op threads (0: its default).
         /// </summary>
         public uint threads;
+        /// <summary>
+        ///  The depth fit on every tracked frame: -1 the prop's setting (`prop.json` `track`, on
+        ///  unless its `build.toml` said otherwise), 0 off, 1 on.
+        /// </summary>
+        public int depth_fit;
+        /// <summary>
+        ///  Most observed depth points the fit uses a frame (its point budget; 0: the prop's
+        ///  setting; 16..=1000000).
+        /// </summary>
+        public uint fit_points;
     }
 
     /// <summary>
@@ -343,6 +353,10 @@ namespace VrProps.Native
         ///  The network, ms (0 without a prediction).
         /// </summary>
         public float inference_ms;
+        /// <summary>
+        ///  The depth fit (observation and Gauss-Newton), ms (0 with the fit off).
+        /// </summary>
+        public float fit_ms;
         /// <summary>
         ///  Decoding and filtering, ms.
         /// </summary>

@@ -89,23 +89,20 @@ impl NearestField {
             .map_err(|e| RefineError::Model(format!("a field of {total} cells: {e}")))?;
         index.resize(total, NONE);
         let slab = dims[0] * dims[1];
-        index
-            .par_chunks_mut(slab)
-            .enumerate()
-            .for_each(|(s, out)| {
-                let (k, z) = (s / dims[2], s % dims[2]);
-                let tree = &trees[k];
-                if tree.size() == 0 {
-                    return;
+        index.par_chunks_mut(slab).enumerate().for_each(|(s, out)| {
+            let (k, z) = (s / dims[2], s % dims[2]);
+            let tree = &trees[k];
+            if tree.size() == 0 {
+                return;
+            }
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let c = lo + Vec3::new(x as f32 + 0.5, y as f32 + 0.5, z as f32 + 0.5) * cell;
+                    let nn = tree.nearest_one::<SquaredEuclidean>(&[c.x, c.y, c.z]);
+                    out[y * dims[0] + x] = nn.item as u16;
                 }
-                for y in 0..dims[1] {
-                    for x in 0..dims[0] {
-                        let c = lo + Vec3::new(x as f32 + 0.5, y as f32 + 0.5, z as f32 + 0.5) * cell;
-                        let nn = tree.nearest_one::<SquaredEuclidean>(&[c.x, c.y, c.z]);
-                        out[y * dims[0] + x] = nn.item as u16;
-                    }
-                }
-            });
+            }
+        });
         Ok(NearestField {
             origin: lo,
             inv_cell: 1.0 / cell,
@@ -449,12 +446,7 @@ pub(super) fn run(
             }
         }
         last = Some(report);
-        if shape
-            && step == 1
-            && omega.norm() < STOP_RAD
-            && dt.norm() < STOP_M
-            && da_max < STOP_SD
-        {
+        if shape && step == 1 && omega.norm() < STOP_RAD && dt.norm() < STOP_M && da_max < STOP_SD {
             break;
         }
     }
@@ -531,11 +523,7 @@ mod tests {
     #[test]
     fn cholesky_solves_a_small_system() {
         // A = L L^T with L = [[2,0,0],[1,3,0],[0.5,-1,1]], stored with stride 4.
-        let a = [
-            [4.0, 2.0, 1.0],
-            [2.0, 10.0, -2.5],
-            [1.0, -2.5, 2.25],
-        ];
+        let a = [[4.0, 2.0, 1.0], [2.0, 10.0, -2.5], [1.0, -2.5, 2.25]];
         let x = [1.0, -2.0, 0.5];
         let mut m = vec![0.0; 16];
         let mut b = vec![0.0; 4];
