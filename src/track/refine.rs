@@ -17,7 +17,30 @@
 //!   intrinsics, strided to at most `max_points`;
 //! - correspondences: each observed point pairs with the nearest model point of the same class
 //!   among those facing the camera (the paper's colour-aware ICP, with the flattened colours), if
-//!   nearer than a gate that shrinks from `gate_m` to `final_gate_m` over the iterations;
+//!   nearer than a gate that shrinks from `gate_m` to `final_gate_m` over the iterations. Two
+//!   ways to find it ([`Correspondence`]):
+//!   - `field` (default, [`NearestField`]): a grid around the mean shape (object frame, cells of
+//!     1.5 mm or more, the gate as margin) holds per class the index of the nearest model
+//!     point, computed once per prop; an observed point is taken into the object frame with the
+//!     current pose and looked up (O(1)), then paired with that model point deformed by the
+//!     current coefficients (only the points paired are deformed). The normal equations are
+//!     summed per model point (a point-to-plane row depends on the model point alone), then
+//!     solved in place on the fixed `(6 + C)^2` system, all on the caller's thread, no
+//!     allocation once a [`FitScratch`] has grown;
+//!   - `kdtree`: k-d trees of the facing model points, rebuilt every iteration (the first
+//!     implementation; kept for the benchmark `examples/bench_depth_fit.rs`).
+//!
+//!   Why a field rather than projective association (ICG, Stoiber et al. 2022; KinectFusion):
+//!   projective association pairs a model point with the pixel it projects to, which needs a
+//!   visibility pass (a z-buffer of the model) per iteration on non-convex props such as Spot,
+//!   and its capture range is the search window, which must grow to the 3 cm gate for the
+//!   network's starts and the half turns (tens of degrees off). The field keeps today's cost
+//!   function exactly (nearest same-class point, point-to-plane, the same gate), and with it
+//!   the cost that compares starts and the accuracy that was tuned (docs/results.md), while a
+//!   lookup is a few nanoseconds whatever the gate. What it gives up: the nearest point is that
+//!   of the mean shape (the coefficients move points by up to about a centimetre at 2 s.d.,
+//!   mostly along the normal, where point-to-plane does not care) and of the grid cell.
+//!   Measured: examples/bench_depth_fit.rs, docs/performance.md.
 //! - residuals: point-to-plane (Huber, `huber_m`) plus `point_weight` times point-to-point,
 //!   and a Gaussian prior on the coefficients, `prior_m2 * |a|^2` (a coefficient is N(0, 1) in
 //!   s.d.; `prior_m2` is the depth noise variance that one s.d. of prior is worth);
@@ -25,9 +48,15 @@
 //!   coefficients (C), solved by Cholesky on the `(6 + C)^2` normal equations; the coefficients
 //!   stay in [-2, 2], where the blendshape pairs are linear.
 //!
-//! Threading: [`ShapeModel`] is immutable and `Sync`; [`refine`] runs on the caller's thread
-//! and spreads the per-point sums of each iteration over the global rayon pool (fixed chunks
-//! added in order, so the result does not depend on the thread count).
+//! Starts: a frame of a tracked sequence starts from the filters' state with few iterations
+//! ([`DepthFit::fit_tracked_with`]); the network's prediction and its half turns
+//! ([`DepthFit::fit_observed_with`]) are for frames whose state is doubtful (the tracker
+//! decides).
+//!
+//! Threading: [`ShapeModel`], [`NearestField`] and [`DepthFit`] are immutable and `Sync`; the
+//! field path runs on the caller's thread; the k-d tree path ([`refine`]) spreads the per-point
+//! sums of each iteration over the global rayon pool (fixed chunks added in order, so the
+//! result does not depend on the thread count).
 
 use crate::camera::Intrinsics;
 use crate::math::{Mat3, Vec2, Vec3};
@@ -35,6 +64,9 @@ use crate::mesh::Mesh;
 use crate::vision::Classifier;
 use kiddo::{KdTree, SquaredEuclidean};
 use rayon::prelude::*;
+
+mod field;
+pub use field::{FitScratch, NearestField};
 
 /// Errors of the refinement.
 #[derive(Debug, thiserror::Error)]
@@ -47,9 +79,34 @@ pub enum RefineError {
     Invalid(String),
 }
 
-/// Settings of [`refine`].
+/// How observed points find their model points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Correspondence {
+    /// The nearest point of the same class in a field precomputed once per prop (module doc;
+    /// [`field`]): a few milliseconds a frame on one core.
+    #[default]
+    Field,
+    /// The nearest point of the same class among the facing model points, by k-d trees
+    /// rebuilt every iteration (the first implementation, kept for comparison: tens of
+    /// milliseconds a frame).
+    Kdtree,
+}
+
+/// Settings of [`refine`] and [`DepthFit`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefineOptions {
+    /// How correspondences are found.
+    pub correspondence: Correspondence,
+    /// Pose-only iterations of a fit started from the filters' state
+    /// ([`DepthFit::fit_tracked_with`]; the field path only, the k-d tree path uses
+    /// `rigid_iterations`).
+    pub tracking_rigid_iterations: u32,
+    /// Pose-and-shape iterations (at most) of a fit started from the filters' state.
+    pub tracking_iterations: u32,
+    /// The last iterations of a fit from the filters' state that use every observed point
+    /// (the others use `coarse_points`).
+    pub tracking_fine_iterations: u32,
     /// Gauss-Newton iterations of the pose alone before the shape joins (a far start would
     /// otherwise bend the shape to fit a wrong pose).
     pub rigid_iterations: u32,
@@ -85,6 +142,10 @@ pub struct RefineOptions {
 impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
+            correspondence: Correspondence::Field,
+            tracking_rigid_iterations: 0,
+            tracking_iterations: 3,
+            tracking_fine_iterations: 1,
             rigid_iterations: 6,
             iterations: 15,
             max_points: 12000,
@@ -109,6 +170,15 @@ impl RefineOptions {
             return Err(RefineError::Invalid(format!(
                 "rigid_iterations = {} must be at most 1000",
                 self.rigid_iterations
+            )));
+        }
+        if self.tracking_rigid_iterations > 1000
+            || self.tracking_iterations == 0
+            || self.tracking_iterations > 1000
+        {
+            return Err(RefineError::Invalid(format!(
+                "tracking iterations {} rigid + {} must be at most 1000 each, the second at least 1",
+                self.tracking_rigid_iterations, self.tracking_iterations
             )));
         }
         if self.iterations == 0 || self.iterations > 1000 {
@@ -146,6 +216,61 @@ impl RefineOptions {
     }
 }
 
+/// The depth fit's settings that belong to a prop: the `[track]` section of `build.toml`,
+/// recorded in `prop.json` (`track`; props written before it existed get these defaults).
+/// Every key optional.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackSettings {
+    /// Refine each tracked frame by the depth fit. Default true.
+    pub depth_fit: bool,
+    /// `field` (default) or `kdtree` ([`Correspondence`]).
+    pub correspondence: Correspondence,
+    /// Most observed points a frame (the fit's point budget; [`RefineOptions::max_points`]).
+    pub points: usize,
+    /// Pose-and-shape iterations (at most) of a frame started from the filters' state.
+    pub tracking_iterations: u32,
+    /// Try the half-turn starts when the state is doubtful. Default true.
+    pub flips: bool,
+}
+
+impl Default for TrackSettings {
+    fn default() -> Self {
+        let o = RefineOptions::default();
+        TrackSettings {
+            depth_fit: true,
+            correspondence: o.correspondence,
+            points: o.max_points,
+            tracking_iterations: o.tracking_iterations,
+            flips: o.flips,
+        }
+    }
+}
+
+impl TrackSettings {
+    /// The fit's options, `None` with the fit off.
+    pub fn options(&self) -> Option<RefineOptions> {
+        self.depth_fit.then(|| self.apply(RefineOptions::default()))
+    }
+
+    /// `base` with these settings.
+    pub fn apply(&self, base: RefineOptions) -> RefineOptions {
+        RefineOptions {
+            correspondence: self.correspondence,
+            max_points: self.points,
+            coarse_points: base.coarse_points.min(self.points),
+            tracking_iterations: self.tracking_iterations,
+            flips: self.flips,
+            ..base
+        }
+    }
+
+    /// Checks ranges (those of [`RefineOptions::validate`]).
+    pub fn validate(&self) -> Result<(), RefineError> {
+        self.apply(RefineOptions::default()).validate()
+    }
+}
+
 /// Most model points kept (triangle centroids, strided).
 const MAX_MODEL_POINTS: usize = 6000;
 
@@ -164,6 +289,12 @@ pub struct ShapeModel {
     radius: f32,
     class: Vec<u8>,
     classes: usize,
+    /// Per model point, mean shape, object frame: the triangle's centroid and its edges
+    /// `p1 - p0`, `p2 - p0`, with the edges' component deltas (`j * C + k`) for the deformed
+    /// normal (the field path deforms only the points it pairs).
+    centroids: Vec<Vec3>,
+    edges: Vec<[Vec3; 2]>,
+    edge_basis: Vec<[Vec3; 2]>,
 }
 
 impl ShapeModel {
@@ -251,7 +382,25 @@ impl ShapeModel {
             }
         }
         let radius = mesh.positions.iter().map(|p| p.norm()).fold(0.0, f32::max);
+        let mut edge_basis = Vec::new();
+        edge_basis
+            .try_reserve_exact(triangles.len().saturating_mul(components))
+            .map_err(|e| RefineError::Model(format!("{} triangles: {e}", triangles.len())))?;
+        let mut centroids = Vec::with_capacity(triangles.len());
+        let mut edges = Vec::with_capacity(triangles.len());
+        for tri in &triangles {
+            let [p0, p1, p2] = tri.map(|q| mesh.positions[q as usize]);
+            centroids.push((p0 + p1 + p2) / 3.0);
+            edges.push([p1 - p0, p2 - p0]);
+            for k in 0..components {
+                let [b0, b1, b2] = tri.map(|q| position_basis[q as usize * components + k]);
+                edge_basis.push([b1 - b0, b2 - b0]);
+            }
+        }
         Ok(ShapeModel {
+            centroids,
+            edges,
+            edge_basis,
             radius,
             components,
             positions: mesh.positions.clone(),
@@ -306,6 +455,71 @@ impl ShapeModel {
         (total > 0.0 && total.is_finite()).then(|| mean_obs - acc / total)
     }
 
+    /// The deformed centroid of model point `j` and its unit normal (zero for a degenerate
+    /// triangle), object frame, coefficients `a` (s.d., `components` of them).
+    #[inline]
+    fn deformed_point(&self, j: usize, a: &[f64]) -> (Vec3, Vec3) {
+        let c = self.components;
+        let mut x = self.centroids[j];
+        let [mut e1, mut e2] = self.edges[j];
+        let pb = &self.point_basis[j * c..(j + 1) * c];
+        let eb = &self.edge_basis[j * c..(j + 1) * c];
+        for ((&ak, b), [d1, d2]) in a.iter().zip(pb).zip(eb) {
+            let ak = ak as f32;
+            x += b * ak;
+            e1 += d1 * ak;
+            e2 += d2 * ak;
+        }
+        let n = e1
+            .cross(&e2)
+            .try_normalize(1e-12)
+            .unwrap_or_else(Vec3::zeros);
+        (x, n)
+    }
+
+    /// The component deltas of model point `j` (per s.d., object frame).
+    #[inline]
+    fn centroid_basis(&self, j: usize) -> &[Vec3] {
+        let c = self.components;
+        &self.point_basis[j * c..(j + 1) * c]
+    }
+
+    /// [`ShapeModel::initial_translation`] without allocating: every model point's deformed
+    /// triangle, weighted by its area seen along the mean viewing direction.
+    pub fn initial_translation_with(
+        &self,
+        obs: &Observed,
+        rotation: &Mat3,
+        a: &[f64],
+    ) -> Option<Vec3> {
+        if obs.is_empty() || a.len() != self.components {
+            return None;
+        }
+        let mean_obs = obs.points.iter().sum::<Vec3>() / obs.len() as f32;
+        let dir = rotation.transpose() * mean_obs.try_normalize(1e-9)?;
+        let c = self.components;
+        let (mut acc, mut total) = (Vec3::zeros(), 0f32);
+        for j in 0..self.points() {
+            let mut x = self.centroids[j];
+            let [mut e1, mut e2] = self.edges[j];
+            let pb = &self.point_basis[j * c..(j + 1) * c];
+            let eb = &self.edge_basis[j * c..(j + 1) * c];
+            for ((&ak, b), [d1, d2]) in a.iter().zip(pb).zip(eb) {
+                let ak = (ak as f32).clamp(-2.0, 2.0);
+                x += b * ak;
+                e1 += d1 * ak;
+                e2 += d2 * ak;
+            }
+            // Twice the triangle's area times its cosine to the view, facing the camera only.
+            let w = -e1.cross(&e2).dot(&dir);
+            if w > 0.0 {
+                acc += x * w;
+                total += w;
+            }
+        }
+        (total > 0.0 && total.is_finite()).then(|| mean_obs - rotation * (acc / total))
+    }
+
     fn deformed(&self, a: &[f64], out: &mut Vec<Vec3>) {
         out.clear();
         let c = self.components;
@@ -344,7 +558,37 @@ impl Observed {
         max_points: usize,
         window_m: f32,
     ) -> Result<Observed, RefineError> {
+        let mut o = Observed::default();
+        o.fill(
+            depth,
+            scale,
+            codes,
+            width,
+            height,
+            intrinsics,
+            (max_points, window_m),
+            &mut FitScratch::default(),
+        )?;
+        Ok(o)
+    }
+
+    /// [`Observed::from_frame`] into `self`, reusing its buffers and `scratch`'s (no
+    /// allocation once they have grown): `(max_points, window_m)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fill(
+        &mut self,
+        depth: &[u16],
+        scale: f32,
+        codes: &[u8],
+        width: u32,
+        height: u32,
+        intrinsics: &Intrinsics,
+        (max_points, window_m): (usize, f32),
+        scratch: &mut FitScratch,
+    ) -> Result<(), RefineError> {
         let (w, h) = (width as usize, height as usize);
+        self.points.clear();
+        self.class.clear();
         if depth.len() != w * h || codes.len() != w * h {
             return Err(RefineError::Invalid(format!(
                 "{} depth values and {} codes for a {width}x{height} frame",
@@ -352,55 +596,106 @@ impl Observed {
                 codes.len()
             )));
         }
-        let valid = |i: usize| codes[i] != 0 && depth[i] != 0;
-        let n = (0..w * h).filter(|&i| valid(i)).count();
-        let stride = ((n as f64 / max_points.max(1) as f64).sqrt().ceil() as usize).max(1);
-        let mut o = Observed::default();
-        for y in (0..h).step_by(stride) {
-            for x in (0..w).step_by(stride) {
-                let i = y * w + x;
-                if !valid(i) {
-                    continue;
-                }
-                let z = f32::from(depth[i]) * scale;
-                if !(z > 0.0 && z <= 10.0) {
-                    continue;
-                }
-                o.points
-                    .push(intrinsics.unproject(&Vec2::new(x as f32, y as f32), z));
-                o.class.push(codes[i]);
+        if !(scale.is_finite() && scale > 0.0 && window_m.is_finite() && window_m >= 0.0) {
+            return Err(RefineError::Invalid(format!(
+                "depth scale {scale} and window {window_m} m must be positive and finite"
+            )));
+        }
+        // Count the valid pixels and bound them, row by row (rows without a code are skipped
+        // at memory speed).
+        let (mut n, mut y0, mut y1, mut x0, mut x1) = (0usize, h, 0usize, w, 0usize);
+        for y in 0..h {
+            let row = &codes[y * w..(y + 1) * w];
+            let Some((first, last)) = nonzero_span(row) else {
+                continue;
+            };
+            let drow = &depth[y * w + first..=y * w + last];
+            let k: usize = row[first..=last]
+                .iter()
+                .zip(drow)
+                .map(|(&c, &d)| usize::from(c != 0 && d != 0))
+                .sum();
+            if k > 0 {
+                n += k;
+                y0 = y0.min(y);
+                y1 = y;
+                x0 = x0.min(first);
+                x1 = x1.max(last);
             }
         }
-        if o.points.is_empty() {
-            return Ok(o);
+        if n == 0 {
+            return Ok(());
+        }
+        let stride = ((n as f64 / max_points.max(1) as f64).sqrt().ceil() as usize).max(1);
+        // The same grid as a scan of the whole frame from (0, 0).
+        let (gy0, gx0) = (y0.div_ceil(stride) * stride, x0.div_ceil(stride) * stride);
+        let max_raw = (10.0 / scale).min(65535.0) as u16;
+        scratch.raw.clear();
+        for y in (gy0..=y1).step_by(stride) {
+            for x in (gx0..=x1).step_by(stride) {
+                let i = y * w + x;
+                let d = depth[i];
+                if codes[i] == 0 || d == 0 || d > max_raw {
+                    continue;
+                }
+                let z = f32::from(d) * scale;
+                self.points
+                    .push(intrinsics.unproject(&Vec2::new(x as f32, y as f32), z));
+                self.class.push(codes[i]);
+                scratch.raw.push(d);
+            }
+        }
+        if self.points.is_empty() {
+            return Ok(());
         }
         // The nearest cluster in depth with at least a tenth of the points: the prop in front of
-        // anything of its colours further back.
-        let mut zs: Vec<f32> = o.points.iter().map(|p| p.z).collect();
-        zs.sort_by(f32::total_cmp);
-        let need = (zs.len() / 10).max(16).min(zs.len());
-        let mut j = 0;
-        let mut median = zs[zs.len() / 2];
-        for i in 0..zs.len() {
-            j = j.max(i);
-            while j < zs.len() && zs[j] <= zs[i] + 2.0 * window_m {
-                j += 1;
+        // anything of its colours further back. On a histogram of the raw depths (cumulative
+        // counts): the first depth d whose window [d, d + 2 window] holds enough points.
+        let (dmin, dmax) = scratch
+            .raw
+            .iter()
+            .fold((u16::MAX, 0u16), |(a, b), &d| (a.min(d), b.max(d)));
+        let span = usize::from(dmax - dmin) + 1;
+        let cum = &mut scratch.hist;
+        cum.clear();
+        cum.resize(span, 0);
+        for &d in &scratch.raw {
+            cum[usize::from(d - dmin)] += 1;
+        }
+        for b in 1..span {
+            cum[b] += cum[b - 1];
+        }
+        let total = cum[span - 1] as usize;
+        let need = (total / 10).max(16).min(total);
+        let win = ((2.0 * window_m / scale) as usize).min(span);
+        let mut median = {
+            let mid = (total / 2) as u32;
+            cum.partition_point(|&c| c <= mid)
+        };
+        for b in 0..span {
+            let before = if b == 0 { 0 } else { cum[b - 1] };
+            if cum[b] == before {
+                continue;
             }
-            if j - i >= need {
-                median = zs[(i + j) / 2];
+            let end = cum[(b + win).min(span - 1)];
+            if (end - before) as usize >= need {
+                let mid = (before + end) / 2;
+                median = cum.partition_point(|&c| c <= mid);
                 break;
             }
         }
-        let keep: Vec<bool> = o
-            .points
-            .iter()
-            .map(|p| (p.z - median).abs() <= window_m)
-            .collect();
-        let mut k = keep.iter();
-        o.points.retain(|_| *k.next().unwrap_or(&false));
-        let mut k = keep.iter();
-        o.class.retain(|_| *k.next().unwrap_or(&false));
-        Ok(o)
+        let median_m = (dmin as usize + median) as f32 * scale;
+        let mut k = 0;
+        for i in 0..self.points.len() {
+            if (self.points[i].z - median_m).abs() <= window_m {
+                self.points[k] = self.points[i];
+                self.class[k] = self.class[i];
+                k += 1;
+            }
+        }
+        self.points.truncate(k);
+        self.class.truncate(k);
+        Ok(())
     }
 
     /// Points kept.
@@ -412,6 +707,33 @@ impl Observed {
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }
+}
+
+/// The first and last index of a nonzero byte of `row`, by blocks of 32 (the OR of a block
+/// vectorises, so the rows without the object cost little).
+fn nonzero_span(row: &[u8]) -> Option<(usize, usize)> {
+    const B: usize = 32;
+    let any = |c: &[u8]| c.iter().fold(0u8, |a, &b| a | b) != 0;
+    let full = row.len() / B * B;
+    let first = row[..full]
+        .chunks_exact(B)
+        .position(any)
+        .and_then(|b| row[b * B..].iter().position(|&v| v != 0).map(|p| b * B + p))
+        .or_else(|| row[full..].iter().position(|&v| v != 0).map(|p| full + p))?;
+    let last = row[full..]
+        .iter()
+        .rposition(|&v| v != 0)
+        .map(|p| full + p)
+        .or_else(|| {
+            row[..full].chunks_exact(B).rposition(any).and_then(|b| {
+                row[b * B..(b + 1) * B]
+                    .iter()
+                    .rposition(|&v| v != 0)
+                    .map(|p| b * B + p)
+            })
+        })
+        .unwrap_or(first);
+    Some((first, last))
 }
 
 /// A pose and shape: `x_cam = rotation * v(coefficients) + translation`.
@@ -441,13 +763,15 @@ pub struct RefineReport {
     pub cost_m2: f32,
 }
 
-/// A prop's refinement: its shape model and the fit's settings. Immutable, `Sync`.
+/// A prop's refinement: its shape model, the fit's settings and, for
+/// [`Correspondence::Field`], the model's nearest-point field. Immutable, `Sync`.
 #[derive(Debug, Clone)]
 pub struct DepthFit {
     /// The shape model.
     pub model: ShapeModel,
     /// The fit's settings.
     pub options: RefineOptions,
+    field: Option<NearestField>,
 }
 
 impl DepthFit {
@@ -459,10 +783,46 @@ impl DepthFit {
         options: RefineOptions,
     ) -> Result<DepthFit, RefineError> {
         options.validate()?;
+        let model = ShapeModel::new(mesh, classifier, components)?;
+        let field = match options.correspondence {
+            Correspondence::Field => Some(NearestField::new(&model, options.gate_m)?),
+            Correspondence::Kdtree => None,
+        };
         Ok(DepthFit {
-            model: ShapeModel::new(mesh, classifier, components)?,
+            model,
             options,
+            field,
         })
+    }
+
+    /// The nearest-point field (the field path only).
+    pub fn field(&self) -> Option<&NearestField> {
+        self.field.as_ref()
+    }
+
+    /// [`DepthFit::observe`] into `out`, reusing its buffers and `scratch`'s.
+    #[allow(clippy::too_many_arguments)]
+    pub fn observe_into(
+        &self,
+        depth: &[u16],
+        scale: f32,
+        codes: &[u8],
+        width: u32,
+        height: u32,
+        intrinsics: &Intrinsics,
+        scratch: &mut FitScratch,
+        out: &mut Observed,
+    ) -> Result<(), RefineError> {
+        out.fill(
+            depth,
+            scale,
+            codes,
+            width,
+            height,
+            intrinsics,
+            (self.options.max_points, self.model.depth_window_m()),
+            scratch,
+        )
     }
 
     /// The shape to start a fit from the network's prediction `predicted` with
@@ -510,6 +870,44 @@ impl DepthFit {
         coefficients: &[f32],
         try_flips: bool,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        self.fit_observed_with(
+            &mut FitScratch::default(),
+            obs,
+            rotation,
+            coefficients,
+            try_flips,
+        )
+    }
+
+    /// [`DepthFit::fit_observed`] with the caller's scratch (no allocation but the returned
+    /// coefficients on the field path, once `scratch` has grown).
+    pub fn fit_observed_with(
+        &self,
+        scratch: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+        try_flips: bool,
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        check_start(
+            rotation,
+            &Vec3::zeros(),
+            coefficients,
+            self.model.components,
+        )?;
+        if let Some(field) = &self.field {
+            let o = &self.options;
+            return self.fit_field(
+                field,
+                scratch,
+                obs,
+                rotation,
+                coefficients,
+                try_flips && o.flips,
+                (o.rigid_iterations, o.iterations),
+                None,
+            );
+        }
         let flips: &[Mat3] = if self.options.flips && try_flips {
             &FLIPS
         } else {
@@ -561,6 +959,138 @@ impl DepthFit {
         }
         Ok(best)
     }
+}
+
+impl DepthFit {
+    /// The fit of a frame started from the filters' state (rotation, coefficients): one start,
+    /// [`RefineOptions::tracking_rigid_iterations`] and
+    /// [`RefineOptions::tracking_iterations`] on the field path (the k-d tree path: as
+    /// [`DepthFit::fit_observed`] without flips). `None` when too few points pair.
+    pub fn fit_tracked_with(
+        &self,
+        scratch: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        match &self.field {
+            Some(field) => self.fit_field(
+                field,
+                scratch,
+                obs,
+                rotation,
+                coefficients,
+                false,
+                (
+                    self.options.tracking_rigid_iterations,
+                    self.options.tracking_iterations,
+                ),
+                Some(self.options.tracking_fine_iterations),
+            ),
+            None => self.fit_observed_with(scratch, obs, rotation, coefficients, false),
+        }
+    }
+
+    /// The field path of [`DepthFit::fit_observed_with`]: each start's pose alone first
+    /// (`rigid_iterations`), the full fit (`phases`) from the best of them.
+    #[allow(clippy::too_many_arguments)]
+    fn fit_field(
+        &self,
+        field: &NearestField,
+        s: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+        flips: bool,
+        (rigid, full): (u32, u32),
+        fine: Option<u32>,
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        let o = &self.options;
+        let fine = fine.unwrap_or(o.fine_iterations);
+        o.validate()?;
+        let c = self.model.components;
+        check_start(rotation, &Vec3::zeros(), coefficients, c)?;
+        s.start_a.clear();
+        s.start_a
+            .extend(coefficients.iter().map(|&v| f64::from(v).clamp(-2.0, 2.0)));
+        let starts: &[Mat3] = if flips { &FLIPS } else { &FLIPS[..1] };
+        let mut best: Option<(field::Pose, RefineReport)> = None;
+        for f in starts {
+            let r = rotation * f;
+            let Some(t) = self.model.initial_translation_with(obs, &r, &s.start_a) else {
+                return Ok(None);
+            };
+            let mut pose = field::Pose {
+                q: nalgebra::UnitQuaternion::from_matrix(&r.cast::<f64>()),
+                t: t.cast::<f64>(),
+            };
+            s.a.clone_from(&s.start_a);
+            let (phases, f) = if starts.len() > 1 {
+                ((rigid.max(1), 0), 0)
+            } else {
+                ((rigid, full), fine)
+            };
+            let rep = field::run(&self.model, field, s, obs, o, &mut pose, phases, f);
+            let margin = if best.is_some() { FLIP_MARGIN } else { 1.0 };
+            if rep.inliers > 0
+                && best
+                    .as_ref()
+                    .is_none_or(|b| rep.cost_m2 < margin * b.1.cost_m2)
+            {
+                best = Some((pose, rep));
+            }
+        }
+        if starts.len() > 1 {
+            if let Some((mut pose, _)) = best {
+                s.a.clone_from(&s.start_a);
+                let rep = field::run(
+                    &self.model,
+                    field,
+                    s,
+                    obs,
+                    o,
+                    &mut pose,
+                    (rigid, full),
+                    fine,
+                );
+                best = (rep.inliers > 0).then_some((pose, rep));
+            }
+        }
+        Ok(best.map(|(pose, rep)| {
+            (
+                Estimate {
+                    rotation: pose.q.to_rotation_matrix().into_inner().cast::<f32>(),
+                    translation: pose.t.cast::<f32>(),
+                    coefficients: s.a.iter().map(|&v| v as f32).collect(),
+                },
+                rep,
+            )
+        }))
+    }
+}
+
+/// A start must be finite and have one coefficient per component.
+fn check_start(
+    rotation: &Mat3,
+    translation: &Vec3,
+    coefficients: &[f32],
+    c: usize,
+) -> Result<(), RefineError> {
+    let finite = rotation.iter().all(|v| v.is_finite())
+        && translation.iter().all(|v| v.is_finite())
+        && coefficients.iter().all(|v| v.is_finite());
+    if !finite {
+        return Err(RefineError::Invalid(
+            "the start's rotation, translation and coefficients must be finite".into(),
+        ));
+    }
+    if coefficients.len() != c {
+        return Err(RefineError::Invalid(format!(
+            "{} coefficients for a model of {c} components",
+            coefficients.len()
+        )));
+    }
+    Ok(())
 }
 
 /// A half turn replaces the prediction's own fit when its cost is below this fraction of it.
@@ -1026,6 +1556,168 @@ mod tests {
             ..init
         };
         assert!(refine(&model, &obs, &nan, &RefineOptions::default()).is_err());
+    }
+
+    #[test]
+    fn the_field_fit_matches_the_kdtree_fit_and_reuses_its_scratch() {
+        let mesh = bent_sponge();
+        let classifier = Classifier::new(&Palette::demo()).unwrap();
+        let k = Intrinsics::default();
+        let truth_a = [1.1f32, -0.7];
+        let q = Quat::from_euler_angles(-0.5, 0.7, 0.2);
+        let pose = Pose {
+            rotation: q,
+            translation: Vec3::new(-0.01, 0.02, 0.5),
+        };
+        let pos = render::deform(&mesh, &crate::blendshape::weights_of(&truth_a)).unwrap();
+        let f = render::render(&mesh, Some(&pos), &pose, &k, &RenderOptions::default()).unwrap();
+        let codes: Vec<u8> = f
+            .rgb
+            .chunks_exact(3)
+            .zip(&f.mask)
+            .map(|(p, &m)| {
+                if m != 0 {
+                    classifier.code([p[0], p[1], p[2]])
+                } else {
+                    0
+                }
+            })
+            .collect();
+        let truth_r = q.to_rotation_matrix().into_inner();
+        let off = Quat::from_axis_angle(&Vec3::x_axis(), 15f32.to_radians());
+        let start = (off * q).to_rotation_matrix().into_inner();
+        let mut errs = Vec::new();
+        for corr in [Correspondence::Kdtree, Correspondence::Field] {
+            let opt = RefineOptions {
+                correspondence: corr,
+                ..Default::default()
+            };
+            let fit = DepthFit::new(&mesh, &classifier, 2, opt).unwrap();
+            assert_eq!(fit.field().is_some(), corr == Correspondence::Field);
+            let mut s = FitScratch::default();
+            let mut obs = Observed::default();
+            fit.observe_into(
+                &f.depth, 0.001, &codes, f.width, f.height, &k, &mut s, &mut obs,
+            )
+            .unwrap();
+            assert_eq!(
+                obs.points,
+                fit.observe(&f.depth, 0.001, &codes, f.width, f.height, &k)
+                    .unwrap()
+                    .points
+            );
+            let (e, rep) = fit
+                .fit_observed_with(&mut s, &obs, &start, &[0.0, 0.0], true)
+                .unwrap()
+                .unwrap();
+            // The same scratch again: the same bytes (nothing carried over).
+            let (e2, rep2) = fit
+                .fit_observed_with(&mut s, &obs, &start, &[0.0, 0.0], true)
+                .unwrap()
+                .unwrap();
+            assert_eq!((&e, rep), (&e2, rep2));
+            // From the converged state, the tracking fit stays put.
+            let (t, _) = fit
+                .fit_tracked_with(&mut s, &obs, &e.rotation, &e.coefficients)
+                .unwrap()
+                .unwrap();
+            let rot = crate::track::params::geodesic_deg(&e.rotation, &truth_r);
+            let rot_t = crate::track::params::geodesic_deg(&t.rotation, &truth_r);
+            let pos = (e.translation - pose.translation).norm();
+            eprintln!(
+                "{corr:?}: rotation {rot:.2} deg (tracked {rot_t:.2}), position {:.2} mm, \
+                 coefficients {:?} tracked {:?}, {} iterations",
+                pos * 1000.0,
+                e.coefficients,
+                t.coefficients,
+                rep.iterations
+            );
+            assert!(rot < 1.5 && rot_t < 1.5, "{rot} {rot_t}");
+            assert!(pos < 0.0015, "{pos}");
+            for ((a, b), c) in e.coefficients.iter().zip(truth_a).zip(&t.coefficients) {
+                assert!((a - b).abs() < 0.15 && (c - b).abs() < 0.15, "{e:?} {t:?}");
+            }
+            errs.push(rot);
+            // Errors, not panics.
+            assert!(fit
+                .fit_observed_with(&mut s, &obs, &start, &[0.0], true)
+                .is_err());
+            let nan = Mat3::from_element(f32::NAN);
+            assert!(fit
+                .fit_tracked_with(&mut s, &obs, &nan, &[0.0, 0.0])
+                .is_err());
+            let none = fit
+                .fit_tracked_with(&mut s, &Observed::default(), &start, &[0.0, 0.0])
+                .unwrap();
+            assert!(none.is_none());
+        }
+    }
+
+    #[test]
+    fn the_field_names_the_nearest_point_of_the_class() {
+        let mesh = bent_sponge();
+        let classifier = Classifier::new(&Palette::demo()).unwrap();
+        let model = ShapeModel::new(&mesh, &classifier, 2).unwrap();
+        let field = NearestField::new(&model, 0.02).unwrap();
+        let mut rng = crate::rng::Rng::new(5, 0);
+        let mut exact = 0;
+        for _ in 0..500 {
+            let j = (rng.next_u64() % model.points() as u64) as usize;
+            let p = model.centroids[j] + rng.direction() * 0.003;
+            let code = model.class[j];
+            let got = field.lookup(&p, code).expect("inside the field");
+            assert_eq!(model.class[got], code);
+            let best = (0..model.points())
+                .filter(|&i| model.class[i] == code)
+                .map(|i| (model.centroids[i] - p).norm())
+                .fold(f32::INFINITY, f32::min);
+            let d = (model.centroids[got] - p).norm();
+            // Within a cell's diagonal of the true nearest.
+            assert!(d <= best + 0.0045, "{d} vs {best}");
+            exact += usize::from(d <= best + 1e-6);
+        }
+        assert!(exact > 250, "{exact} of 500 exact");
+        // Outside, a class the model lacks, NaN: nothing.
+        assert!(field.lookup(&Vec3::repeat(1.0), 1).is_none());
+        assert!(field.lookup(&Vec3::zeros(), 0).is_none());
+        assert!(field.lookup(&Vec3::zeros(), 200).is_none());
+        assert!(field.lookup(&Vec3::repeat(f32::NAN), 1).is_none());
+    }
+
+    #[test]
+    fn nonzero_span_finds_the_ends() {
+        let mut row = vec![0u8; 100];
+        assert_eq!(nonzero_span(&row), None);
+        row[40] = 1;
+        assert_eq!(nonzero_span(&row), Some((40, 40)));
+        row[3] = 2;
+        row[97] = 3;
+        assert_eq!(nonzero_span(&row), Some((3, 97)));
+        row[97] = 0;
+        row[70] = 1;
+        assert_eq!(nonzero_span(&row), Some((3, 70)));
+        assert_eq!(nonzero_span(&[0, 5]), Some((1, 1)));
+        assert_eq!(nonzero_span(&[]), None);
+    }
+
+    #[test]
+    fn track_settings_default_for_old_props_and_reject_bad_budgets() {
+        let s: TrackSettings = serde_json::from_str("{}").unwrap();
+        assert_eq!(s, TrackSettings::default());
+        assert!(s.options().is_some());
+        let off: TrackSettings = serde_json::from_str(r#"{"depth_fit": false}"#).unwrap();
+        assert!(off.options().is_none());
+        let k: TrackSettings =
+            serde_json::from_str(r#"{"correspondence": "kdtree", "points": 5000}"#).unwrap();
+        let o = k.options().unwrap();
+        assert_eq!(o.correspondence, Correspondence::Kdtree);
+        assert_eq!((o.max_points, o.coarse_points), (5000, 4000));
+        let bad = TrackSettings {
+            points: 3,
+            ..Default::default()
+        };
+        assert!(bad.validate().is_err());
+        assert!(serde_json::from_str::<TrackSettings>(r#"{"pionts": 5}"#).is_err());
     }
 
     #[test]

@@ -38,7 +38,7 @@
 use super::filter::{Kalman1, RotationFilter};
 use super::params::{ray_rotation, to_quaternion, ParamLayout};
 use super::predict::{image_to_chw, PredictError, Predictor, PredictorOptions};
-use super::refine::{DepthFit, RefineOptions};
+use super::refine::{DepthFit, FitScratch, Observed, RefineOptions};
 use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
@@ -300,6 +300,9 @@ pub struct Pipeline {
     seg_scratch: SegmentScratch,
     check: Option<crate::render::Frame>,
     check_zbuf: Vec<f32>,
+    /// The fit's buffers, reused frame to frame.
+    fit_scratch: FitScratch,
+    observed: Observed,
 }
 
 impl std::fmt::Debug for Pipeline {
@@ -364,6 +367,8 @@ impl Pipeline {
             processed: 0,
             chw: Vec::new(),
             depth_scratch: Vec::new(),
+            fit_scratch: FitScratch::default(),
+            observed: Observed::default(),
         })
     }
 
@@ -435,57 +440,67 @@ impl Pipeline {
             measured = Some(d);
         }
         let t1 = Instant::now();
-        // The depth fit, from the filters' state (the temporally consistent start) and from the
-        // prediction with its half turns; the prediction's fit must explain the points clearly
-        // better to win.
+        // The depth fit, from the filters' state (the temporally consistent start, few
+        // iterations) and, unless that fit explains the points, from the prediction; the half
+        // turns only when the state is doubtful (none yet, or its fit explains the points
+        // poorly). The prediction's fit must explain the points clearly better to win.
         let mut fitted_t = None;
         if let (Some(fit), false) = (&self.fit, frame.depth.is_empty()) {
-            let obs = fit
-                .observe(
-                    &frame.depth,
-                    frame.depth_scale,
-                    &pre.codes,
-                    frame.width,
-                    frame.height,
-                    &frame.intrinsics,
-                )
-                .map_err(|e| TrackError::Invalid(e.to_string()))?;
             let err = |e: super::refine::RefineError| TrackError::Invalid(e.to_string());
+            fit.observe_into(
+                &frame.depth,
+                frame.depth_scale,
+                &pre.codes,
+                frame.width,
+                frame.height,
+                &frame.intrinsics,
+                &mut self.fit_scratch,
+                &mut self.observed,
+            )
+            .map_err(err)?;
+            let obs = &self.observed;
             let from_state = match &self.filters {
                 Some(f) => {
                     let dt = (t - f.t).max(0.0) as f32;
                     let r = f.rot.at(t).to_rotation_matrix().into_inner();
                     let a: Vec<f32> = f.shape.iter().map(|k| k.x + k.v * dt).collect();
-                    fit.fit_observed(&obs, &r, &a, false).map_err(err)?
+                    fit.fit_tracked_with(&mut self.fit_scratch, obs, &r, &a)
+                        .map_err(err)?
                 }
                 None => None,
             };
             // A state fit that explains the points to the depth noise needs no second start.
-            let settled = from_state.as_ref().is_some_and(|(e, rep)| {
-                let z = e.translation.z.max(0.1);
-                let noise_m = 0.001 * crate::capture::synthetic::depth_sigma_mm(z);
-                rep.points > 0
-                    && rep.inliers as f32 >= 0.9 * rep.points as f32
-                    && rep.rms_m <= SETTLED_NOISE_FACTOR * noise_m
-            });
+            let explains = |factor: f32, share: f32| {
+                from_state.as_ref().is_some_and(|(e, rep)| {
+                    let z = e.translation.z.max(0.1);
+                    let noise_m = 0.001 * crate::capture::synthetic::depth_sigma_mm(z);
+                    rep.points > 0
+                        && rep.inliers as f32 >= share * rep.points as f32
+                        && rep.rms_m <= factor * noise_m
+                })
+            };
+            let settled = explains(SETTLED_NOISE_FACTOR, 0.9);
+            let doubtful = !explains(DOUBTFUL_NOISE_FACTOR, 0.7);
             let from_net = match (&measured, settled) {
                 (Some(d), false) => fit
-                    .fit_observed(&obs, &d.rotation, &fit.start_shape(&d.coefficients), true)
+                    .fit_observed_with(
+                        &mut self.fit_scratch,
+                        obs,
+                        &d.rotation,
+                        &fit.start_shape(&d.coefficients),
+                        doubtful,
+                    )
                     .map_err(err)?,
                 _ => None,
             };
             // A fair state fit is not given up for a start that jumps far from it: at camera
             // rate a held prop turns a few degrees a frame, and an occluded or edge-on view can
             // let a wrong pose explain the points about as well.
-            let fair = |rep: &super::refine::RefineReport, z: f32| {
-                let noise_m = 0.001 * crate::capture::synthetic::depth_sigma_mm(z.max(0.1));
-                rep.inliers as f32 >= FAIR_INLIERS * rep.points as f32
-                    && rep.rms_m <= FAIR_NOISE_FACTOR * noise_m
-            };
+            let fair = explains(FAIR_NOISE_FACTOR, FAIR_INLIERS);
             let best = match (from_state, from_net) {
                 (Some(s), Some(n)) => {
                     let jump = super::params::geodesic_deg(&n.0.rotation, &s.0.rotation);
-                    let keep_state = fair(&s.1, s.0.translation.z) && jump > MAX_JUMP_DEG;
+                    let keep_state = fair && jump > MAX_JUMP_DEG;
                     Some(if n.1.cost_m2 < STATE_MARGIN * s.1.cost_m2 && !keep_state {
                         n
                     } else {
@@ -854,6 +869,9 @@ const FAIR_INLIERS: f32 = 0.75;
 const FAIR_NOISE_FACTOR: f32 = 4.0;
 /// A fair state fit is kept against a start whose fit turns more than this, degrees.
 const MAX_JUMP_DEG: f32 = 30.0;
+/// The state is doubtful (the prediction's fit tries the half turns) unless its fit's RMS
+/// residual is within this factor of the depth noise with seven tenths of the points paired.
+const DOUBTFUL_NOISE_FACTOR: f32 = 3.0;
 
 /// The fit from the network's prediction replaces the one from the filters' state when its
 /// cost is below this fraction of it.
