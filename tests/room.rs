@@ -18,10 +18,19 @@ fn prop() -> Arc<vrprops::prop::Prop> {
     Arc::new(vrprops::prop::load(&test_prop()).expect("the test prop loads"))
 }
 
-/// Per frame: the status, whether the centroid was in view, whether any of the prop was, and
-/// the rotation (deg) and position (mm) errors of valid states.
+/// One tracked frame.
+struct Frame {
+    status: TrackStatus,
+    /// The centroid was in the image.
+    in_view: bool,
+    /// Some of the prop was in the image.
+    visible: bool,
+    /// Rotation (deg) and position (mm) errors of a valid state.
+    err: Option<(f32, f32)>,
+}
+
 struct Run {
-    frames: Vec<(TrackStatus, bool, bool, Option<(f32, f32)>)>,
+    frames: Vec<Frame>,
     hand_cover: Vec<f32>,
 }
 
@@ -54,7 +63,12 @@ fn track(scene: Scene, seed: u64, frames: u64, away: Option<Away>) -> Run {
             let e = vrprops::track::tracker::truth_errors(&st, &gt);
             (e.rotation_deg, 1000.0 * e.position_m)
         });
-        run.frames.push((st.status, gt.in_view, gt.visible, err));
+        run.frames.push(Frame {
+            status: st.status,
+            in_view: gt.in_view,
+            visible: gt.visible,
+            err,
+        });
     }
     run
 }
@@ -66,14 +80,14 @@ fn median(mut v: Vec<f32>) -> f32 {
 
 impl Run {
     fn tracked_in_view(&self) -> f32 {
-        let in_view: Vec<_> = self.frames.iter().filter(|f| f.1).collect();
-        in_view.iter().filter(|f| f.3.is_some()).count() as f32 / in_view.len() as f32
+        let in_view: Vec<_> = self.frames.iter().filter(|f| f.in_view).collect();
+        in_view.iter().filter(|f| f.err.is_some()).count() as f32 / in_view.len() as f32
     }
     fn rotation_median(&self) -> f32 {
         median(
             self.frames
                 .iter()
-                .filter_map(|f| f.3.map(|e| e.0))
+                .filter_map(|f| f.err.map(|e| e.0))
                 .collect(),
         )
     }
@@ -81,7 +95,7 @@ impl Run {
         median(
             self.frames
                 .iter()
-                .filter_map(|f| f.3.map(|e| e.1))
+                .filter_map(|f| f.err.map(|e| e.1))
                 .collect(),
         )
     }
@@ -137,29 +151,29 @@ fn a_prop_taken_out_of_view_is_lost_quickly_and_found_again() {
     };
     let run = track(Scene::Room, 8, 110, Some(away));
     let f = &run.frames;
-    let left = f.iter().position(|x| !x.1).expect("the prop leaves");
+    let left = f.iter().position(|x| !x.in_view).expect("the prop leaves");
     let back = left
         + f[left..]
             .iter()
-            .position(|x| x.1)
+            .position(|x| x.in_view)
             .expect("the prop comes back");
     let lost = f[left..]
         .iter()
-        .position(|x| x.0 == TrackStatus::Lost)
+        .position(|x| x.status == TrackStatus::Lost)
         .expect("lost");
     assert!(lost <= 5, "lost {lost} frames after leaving");
     let valid_away = f[left..back]
         .iter()
-        .filter(|x| !x.2 && x.3.is_some())
+        .filter(|x| !x.visible && x.err.is_some())
         .count();
     assert_eq!(valid_away, 0, "valid poses while the prop was away");
     // Coasting is flagged, never valid.
     assert!(f
         .iter()
-        .all(|x| x.0 != TrackStatus::Coasting || x.3.is_none()));
+        .all(|x| x.status != TrackStatus::Coasting || x.err.is_none()));
     let again = f[back..]
         .iter()
-        .position(|x| x.3.is_some())
+        .position(|x| x.err.is_some())
         .expect("found again");
     assert!(again <= 10, "valid again {again} frames after coming back");
 }

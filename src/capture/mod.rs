@@ -183,10 +183,9 @@ impl std::str::FromStr for SourceSpec {
             }
             ("images", Some(p)) if !p.is_empty() => Ok(SourceSpec::Images(PathBuf::from(p))),
             ("synthetic", a) => {
-                let (seed, scene) = match a.map(|a| a.split_once(':').unwrap_or((a, ""))) {
-                    None => ("", ""),
-                    Some(p) => p,
-                };
+                let (seed, scene) = a
+                    .map(|a| a.split_once(':').unwrap_or((a, "")))
+                    .unwrap_or_default();
                 let seed = match seed {
                     "" => 0,
                     v => v.parse().map_err(|_| {

@@ -470,8 +470,12 @@ impl Room {
                 continue;
             }
             let r = self.radiance[i];
-            for k in 0..3 {
-                frame.rgb[3 * i + k] = encode_srgb8(r[k] * light.cast[k]);
+            for ((o, v), c) in frame.rgb[3 * i..3 * i + 3]
+                .iter_mut()
+                .zip(r)
+                .zip(light.cast)
+            {
+                *o = encode_srgb8(v * c);
             }
             frame.depth[i] = self.depth_mm[i];
         }
@@ -542,12 +546,13 @@ fn motion_blur(frame: &mut Frame, obj: [usize; 4], blur: Vec2) {
                 let sx = (x as f32 + f * blur.x).round().clamp(0.0, (w - 1) as f32) as usize;
                 let sy = (y as f32 + f * blur.y).round().clamp(0.0, (h - 1) as f32) as usize;
                 let p = &src[3 * (sy * w + sx)..3 * (sy * w + sx) + 3];
-                for k in 0..3 {
-                    acc[k] += decode_srgb8(p[k]);
+                for (a, &c) in acc.iter_mut().zip(p) {
+                    *a += decode_srgb8(c);
                 }
             }
-            for k in 0..3 {
-                frame.rgb[3 * (y * w + x) + k] = encode_srgb8(acc[k] / steps as f32);
+            let out = &mut frame.rgb[3 * (y * w + x)..3 * (y * w + x) + 3];
+            for (o, a) in out.iter_mut().zip(acc) {
+                *o = encode_srgb8(a / steps as f32);
             }
         }
     }
@@ -745,20 +750,21 @@ mod tests {
         let (w, h) = (cam.width as usize, cam.height as usize);
         let mut rng = Rng::new(3, 0);
         let grey = vec![128u8; 3 * w * h];
-        for (z, lo, hi) in [(500u16, 0.8, 2.5), (2000, 5.0, 14.0)] {
+        for (z, lo, hi) in [(500u16, 0.8f64, 2.5f64), (2000, 5.0, 14.0)] {
             let truth = vec![z; w * h];
             let d = d435_depth(&truth, &grey, &cam, &mut rng);
-            let valid: Vec<f32> = d
+            // f64 sums: 390,000 depths of 500 overflow an f32's exact range.
+            let valid: Vec<f64> = d
                 .iter()
                 .filter(|&&v| v > 0)
-                .map(|&v| f32::from(v))
+                .map(|&v| f64::from(v))
                 .collect();
-            let fill = valid.len() as f32 / d.len() as f32;
+            let fill = valid.len() as f64 / d.len() as f64;
             assert!(fill > 0.9 && fill < 0.99, "fill {fill}");
-            let mean = valid.iter().sum::<f32>() / valid.len() as f32;
+            let mean = valid.iter().sum::<f64>() / valid.len() as f64;
             let sd =
-                (valid.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / valid.len() as f32).sqrt();
-            assert!((mean - f32::from(z)).abs() < 1.0, "{mean}");
+                (valid.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / valid.len() as f64).sqrt();
+            assert!((mean - f64::from(z)).abs() < 0.5, "z {z}: mean {mean}");
             assert!(sd > lo && sd < hi, "z {z}: s.d. {sd} mm");
         }
         // Dark surfaces lose most of their depth.

@@ -113,7 +113,7 @@ pub fn segment(
 ) -> Segmented {
     let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
     let accepted = codes.iter().filter(|&&k| k != 0).count();
-    if depth.len() != w * h || codes.len() != w * h || !(scale > 0.0) {
+    if depth.len() != w * h || codes.len() != w * h || scale.is_nan() || scale <= 0.0 {
         return Segmented {
             pixels: accepted,
             components: usize::from(accepted > 0),
