@@ -83,7 +83,7 @@ enum VrpTrackStatus
  {
   // The object was measured in this frame.
   VRP_TRACK_STATUS_TRACKING = 0,
-  // Not found in this frame; the state is extrapolated.
+  // Not found in this frame; the pose is extrapolated and `valid` is 0.
   VRP_TRACK_STATUS_COASTING = 1,
   // Not found for a while, or never: the pose is not valid.
   VRP_TRACK_STATUS_LOST = 2,
@@ -161,7 +161,9 @@ typedef struct VrpPose {
   float position[3];
   // Object-to-camera rotation, unit quaternion `[x, y, z, w]`.
   float rotation[4];
-  // 1 when the pose is valid (tracking or briefly coasting), 0 when lost.
+  // 1 when the pose was measured on this frame (tracking); 0 when coasting (the pose is
+  // the filters' extrapolation, which an engine may show for the few frames until lost) or
+  // lost.
   int32_t valid;
 } VrpPose;
 

@@ -290,7 +290,9 @@ namespace VrProps.Native
         /// </summary>
         public fixed float rotation[4];
         /// <summary>
-        ///  1 when the pose is valid (tracking or briefly coasting), 0 when lost.
+        ///  1 when the pose was measured on this frame (tracking); 0 when coasting (the pose is
+        ///  the filters' extrapolation, which an engine may show for the few frames until lost) or
+        ///  lost.
         /// </summary>
         public int valid;
     }
@@ -469,7 +471,7 @@ namespace VrProps.Native
         /// </summary>
         Tracking = 0,
         /// <summary>
-        ///  Not found in this frame; the state is extrapolated.
+        ///  Not found in this frame; the pose is extrapolated and `valid` is 0.
         /// </summary>
         Coasting = 1,
         /// <summary>
