@@ -18,7 +18,7 @@
 //! - **Light**: a key light whose direction circles at 35 deg from the view axis (0.3 rad/s),
 //!   a colour cast of 3,200-7,500 K for the whole sequence, the camera's auto-exposure drifting
 //!   by +-25% (periods of 9-15 s) and its white balance by +-5% per channel, and Blinn-Phong
-//!   highlights on the prop (strength 0.25-0.45, exponent 24).
+//!   highlights on the prop (strength 0.1-0.25, exponent 24).
 //! - **Camera**: motion blur along the prop's image motion over a 20 ms exposure (0.6 of a
 //!   frame at 30 fps), row noise (rolling-shutter banding, 1.2 levels s.d. per row) and shot
 //!   noise (2 levels s.d. at mid grey, growing with the square root of the level), then a JPEG
@@ -373,7 +373,7 @@ impl Room {
             });
         }
         let cast = kelvin_to_linear_gain(rng.range(3200.0, 7500.0));
-        let specular = rng.range(0.25, 0.45);
+        let specular = rng.range(0.1, 0.25);
         let phases = std::array::from_fn(|_| rng.range(0.0, std::f32::consts::TAU));
         let periods = [rng.range(9.0, 15.0), rng.range(9.0, 15.0)];
         Room {

@@ -117,7 +117,7 @@ impl Default for Randomisation {
             white_balance: Effect::new(0.5, 0.0, 0.06),
             blur_sigma: Effect::new(0.5, 0.3, 1.2),
             noise_sigma: Effect::new(0.9, 1.0, 6.0),
-            specular: Effect::new(0.5, 0.0, 0.45),
+            specular: Effect::new(0.5, 0.0, 0.25),
         }
     }
 }

@@ -95,15 +95,13 @@ impl ColourClass {
     }
 
     /// Human skin (the hands holding the prop), from light to dark skin tones: never the
-    /// object unless a palette drops it. The shade range reaches down to 0.03 so that dark skin
-    /// in shadow (sRGB about 60, 38, 25) is still skin; the tolerance stays at 12 deg, which
-    /// keeps yellow (17 deg away) apart.
+    /// object unless a palette drops it.
     pub fn skin() -> ColourClass {
         ColourClass {
             name: "skin".into(),
             albedo: [224, 172, 140],
             tolerance_deg: 12.0,
-            shade: [0.03, 3.0],
+            shade: [0.1, 2.5],
             paint: [0, 0, 0],
         }
     }
