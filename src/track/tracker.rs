@@ -96,8 +96,7 @@ pub struct TrackerOptions {
     /// Farthest distance at which the prop is acquired without a prior (a prop is held within
     /// reach), metres.
     pub max_range_m: f32,
-    /// Least overlap (intersection over union, same colour class, pixels hidden by nearer
-    /// things left out) between the mask and the prop re-rendered at its measured pose for a
+    /// Least overlap (intersection over union, pixels hidden by nearer things left out) between the mask and the prop re-rendered at its measured pose for a
     /// first measurement (start or reacquisition) to be taken: things of the prop's colours
     /// that are not the prop fail it.
     pub acquire_iou: f32,
@@ -705,15 +704,30 @@ impl Pipeline {
             return Ok(0);
         };
         let margin = (OCCLUDER_MARGIN_M / frame.depth_scale.max(1e-6)) as i64;
-        let mut cleared = 0;
+        let in_front = |(k, d, m, md): (u8, u16, u8, u16)| {
+            k != 0 && d != 0 && m != 0 && i64::from(md) - i64::from(d) > margin
+        };
+        let pixels = || {
+            codes
+                .iter()
+                .zip(&frame.depth)
+                .zip(model.mask.iter().zip(&model.depth))
+                .map(|((&k, &d), (&m, &md))| (k, d, m, md))
+        };
+        let cleared = pixels().filter(|&p| in_front(p)).count();
+        let total = codes.iter().filter(|&&k| k != 0).count();
+        // More than hands hide means the prediction is off (the prop is in front of where the
+        // state puts it): clearing then would take the prop away from its own fit.
+        if cleared as f32 > MAX_OCCLUDED * total as f32 {
+            return Ok(0);
+        }
         for ((k, &d), (&m, &md)) in codes
             .iter_mut()
             .zip(&frame.depth)
             .zip(model.mask.iter().zip(&model.depth))
         {
-            if *k != 0 && d != 0 && m != 0 && i64::from(md) - i64::from(d) > margin {
+            if in_front((*k, d, m, md)) {
                 *k = 0;
-                cleared += 1;
             }
         }
         Ok(cleared)
@@ -778,8 +792,8 @@ impl Pipeline {
 
     /// Whether a first measurement (no filter state yet) is the prop: the prop re-rendered at
     /// the measured rotation, shape and position must overlap the mask by
-    /// [`TrackerOptions::acquire_iou`] (intersection over union of the pixels of the same
-    /// colour class; model pixels behind a nearer depth, a hand, are left out).
+    /// [`TrackerOptions::acquire_iou`] (intersection over union; model pixels behind a nearer
+    /// depth, a hand, are left out).
     fn confirms(
         &mut self,
         frame: &CaptureFrame,
@@ -798,13 +812,7 @@ impl Pipeline {
         let Some(check) = &self.check else {
             return Ok(true);
         };
-        let iou = overlap(
-            check,
-            codes,
-            &frame.depth,
-            frame.depth_scale,
-            &self.prop.classifier,
-        );
+        let iou = overlap(check, codes, &frame.depth, frame.depth_scale);
         Ok(iou >= self.opt.acquire_iou)
     }
 
@@ -858,6 +866,9 @@ const SETTLED_NOISE_FACTOR: f32 = 2.0;
 /// an occluder's, metres: the prediction's error plus three s.d. of depth noise.
 const OCCLUDER_MARGIN_M: f32 = 0.01;
 
+/// Largest share of the mask the occlusion test clears (hands hide 10-40% of a held prop).
+const MAX_OCCLUDED: f32 = 0.45;
+
 /// Most motion of the prop between the filters' last update and this frame that widens the
 /// segmentation's gate, metres: larger steps are not followed (the prop leaving the view
 /// must not hand the gate to the clutter behind).
@@ -877,17 +888,12 @@ const DOUBTFUL_NOISE_FACTOR: f32 = 3.0;
 /// cost is below this fraction of it.
 const STATE_MARGIN: f32 = 0.8;
 
-/// Intersection over union of the re-rendered prop `model` (its mask, depth and colours) and
-/// the observed class codes `codes`: a pixel counts for the intersection when both are the
-/// prop and of the same class; model pixels where the observed depth is over 15 mm nearer
-/// (something in front: a hand) are left out of the union.
-fn overlap(
-    model: &crate::render::Frame,
-    codes: &[u8],
-    depth: &[u16],
-    scale: f32,
-    classifier: &crate::vision::Classifier,
-) -> f32 {
+/// Intersection over union of the re-rendered prop `model` (its mask and depth) and the
+/// observed mask `codes` (non-zero: the prop): model pixels where the observed depth is over
+/// 15 mm nearer (something in front: a hand) are left out of the union. Classes are not
+/// compared: the room's light moves pixels between achromatic classes (white, grey) that only
+/// their shade tells apart.
+fn overlap(model: &crate::render::Frame, codes: &[u8], depth: &[u16], scale: f32) -> f32 {
     let (mut inter, mut model_px, mut observed) = (0usize, 0usize, 0usize);
     let near_units = (0.015 / scale.max(1e-6)) as i64;
     for (i, &k) in codes.iter().enumerate() {
@@ -900,10 +906,7 @@ fn overlap(
             }
             model_px += 1;
             if k != 0 {
-                let p = &model.rgb[3 * i..3 * i + 3];
-                if classifier.code([p[0], p[1], p[2]]) == k {
-                    inter += 1;
-                }
+                inter += 1;
             }
         }
         if k != 0 {

@@ -8,7 +8,7 @@
 //!    [`MIN_BLOCK_PIXELS`] accepted pixels; its depth is the nearest accepted depth in it (the
 //!    prop's surface where a block straddles its silhouette and the room behind).
 //! 2. **Components**: on blocks with a depth join their 8 neighbours whose depth is within
-//!    `2 cm + 3% z`; blocks without depth (IR shadow, dark patches) never join two components.
+//!    [`JOIN_M`] + [`JOIN_PER_M`] z (3.2 cm at 0.4 m); blocks without depth (IR shadow, dark patches) never join two components.
 //! 3. **Choice**: with a prior (the filters' position), every component whose 3-D centroid lies
 //!    within the prior's gate (the prop split by a finger stays whole); without one (the first
 //!    frame, or after a loss), the largest component of plausible size (its metric area between
@@ -29,6 +29,13 @@ use crate::math::Vec3;
 pub const BLOCK: usize = 4;
 /// Accepted pixels that make a block on.
 pub const MIN_BLOCK_PIXELS: u32 = 3;
+/// Neighbouring blocks join when their depths differ by at most `JOIN_M + JOIN_PER_M * z`,
+/// metres (3.2 cm at 0.4 m): a steeply turned surface stays one piece. A hand touching the prop
+/// joins it; the occlusion test of the tracker removes it once the prop is tracked (a tighter
+/// 1.2 cm split Spot's silhouette without keeping skin-coloured hands apart).
+pub const JOIN_M: f32 = 0.02;
+/// See [`JOIN_M`] (per metre of depth).
+pub const JOIN_PER_M: f32 = 0.03;
 
 /// What the prop is known to be.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -183,7 +190,7 @@ fn label_components(bw: usize, bh: usize, scale: f32, s: &mut SegmentScratch) ->
     let on = |s: &SegmentScratch, b: usize| s.count[b] >= MIN_BLOCK_PIXELS && s.zmin[b] != 0;
     let joins = |a: u16, b: u16| {
         let (za, zb) = (f32::from(a) * scale, f32::from(b) * scale);
-        (za - zb).abs() <= 0.02 + 0.03 * za.min(zb)
+        (za - zb).abs() <= JOIN_M + JOIN_PER_M * za.min(zb)
     };
     for by in 0..bh {
         for bx in 0..bw {
