@@ -96,7 +96,8 @@ pub struct TrackerOptions {
     /// Farthest distance at which the prop is acquired without a prior (a prop is held within
     /// reach), metres.
     pub max_range_m: f32,
-    /// Least overlap (intersection over union, pixels hidden by nearer things left out) between the mask and the prop re-rendered at its measured pose for a
+    /// Least overlap (intersection over union, same colour class, pixels hidden by nearer
+    /// things left out) between the mask and the prop re-rendered at its measured pose for a
     /// first measurement (start or reacquisition) to be taken: things of the prop's colours
     /// that are not the prop fail it.
     pub acquire_iou: f32,
@@ -792,8 +793,8 @@ impl Pipeline {
 
     /// Whether a first measurement (no filter state yet) is the prop: the prop re-rendered at
     /// the measured rotation, shape and position must overlap the mask by
-    /// [`TrackerOptions::acquire_iou`] (intersection over union; model pixels behind a nearer
-    /// depth, a hand, are left out).
+    /// [`TrackerOptions::acquire_iou`] (intersection over union of the pixels of the same
+    /// colour class; model pixels behind a nearer depth, a hand, are left out).
     fn confirms(
         &mut self,
         frame: &CaptureFrame,
@@ -812,7 +813,13 @@ impl Pipeline {
         let Some(check) = &self.check else {
             return Ok(true);
         };
-        let iou = overlap(check, codes, &frame.depth, frame.depth_scale);
+        let iou = overlap(
+            check,
+            codes,
+            &frame.depth,
+            frame.depth_scale,
+            &self.prop.classifier,
+        );
         Ok(iou >= self.opt.acquire_iou)
     }
 
@@ -888,12 +895,18 @@ const DOUBTFUL_NOISE_FACTOR: f32 = 3.0;
 /// cost is below this fraction of it.
 const STATE_MARGIN: f32 = 0.8;
 
-/// Intersection over union of the re-rendered prop `model` (its mask and depth) and the
-/// observed mask `codes` (non-zero: the prop): model pixels where the observed depth is over
-/// 15 mm nearer (something in front: a hand) are left out of the union. Classes are not
-/// compared: the room's light moves pixels between achromatic classes (white, grey) that only
-/// their shade tells apart.
-fn overlap(model: &crate::render::Frame, codes: &[u8], depth: &[u16], scale: f32) -> f32 {
+/// Intersection over union of the re-rendered prop `model` (its mask, depth and colours) and
+/// the observed class codes `codes`: a pixel counts for the intersection when both are the
+/// prop and of the same class (a thing of one of the prop's colours does not pass for the
+/// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
+/// hand) are left out of the union.
+fn overlap(
+    model: &crate::render::Frame,
+    codes: &[u8],
+    depth: &[u16],
+    scale: f32,
+    classifier: &crate::vision::Classifier,
+) -> f32 {
     let (mut inter, mut model_px, mut observed) = (0usize, 0usize, 0usize);
     let near_units = (0.015 / scale.max(1e-6)) as i64;
     for (i, &k) in codes.iter().enumerate() {
@@ -906,7 +919,10 @@ fn overlap(model: &crate::render::Frame, codes: &[u8], depth: &[u16], scale: f32
             }
             model_px += 1;
             if k != 0 {
-                inter += 1;
+                let p = &model.rgb[3 * i..3 * i + 3];
+                if classifier.code([p[0], p[1], p[2]]) == k {
+                    inter += 1;
+                }
             }
         }
         if k != 0 {
