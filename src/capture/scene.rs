@@ -126,6 +126,8 @@ impl TryFrom<String> for Scene {
 const BASELINE_M: f32 = 0.05;
 /// Camera exposure as a fraction of the frame interval (motion blur length).
 const EXPOSURE_FRACTION: f32 = 0.6;
+/// Palm (and finger) size factor of each hand when two hold the prop.
+const TWO_HAND_SCALE: f32 = 0.6;
 /// JPEG quality of the colour stream.
 const JPEG_QUALITY: u8 = 80;
 
@@ -363,7 +365,10 @@ impl Room {
             sway_hz: rng.range(0.1, 0.3),
         }];
         if rng.chance(0.5) {
+            // Two hands share the 10-40%: each grips with smaller fingers over the prop.
+            hands[0].hand.size *= TWO_HAND_SCALE;
             let mut second = grip(&mut rng);
+            second.size *= TWO_HAND_SCALE;
             // The other hand holds the opposite side.
             second.angle = hands[0].hand.angle + std::f32::consts::PI + rng.range(-0.5, 0.5);
             hands.push(HandTrack {

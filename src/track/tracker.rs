@@ -671,9 +671,10 @@ impl Pipeline {
 
     /// Clears the codes of pixels in front of the prop: with a filter state, the prop is
     /// rendered at the state's prediction for this frame and every prop-coloured pixel whose
-    /// depth is over [`OCCLUDER_MARGIN_M`] nearer than the rendered surface is taken for
-    /// something between the camera and the prop (a finger, whose colour the JPEG stream mixes
-    /// with the prop's) and left out of the mask and the fit. Returns the pixels cleared.
+    /// depth is over [`OCCLUDER_MARGIN_M`] nearer than the rendered surface (or, beside it,
+    /// than its nearest point) is taken for something between the camera and the prop (a
+    /// finger, whose colour the JPEG stream mixes with the prop's; a palm of a prop-like
+    /// colour) and left out of the mask and the fit. Returns the pixels cleared.
     fn drop_occluders(
         &mut self,
         frame: &CaptureFrame,
@@ -705,8 +706,24 @@ impl Pipeline {
             return Ok(0);
         };
         let margin = (OCCLUDER_MARGIN_M / frame.depth_scale.max(1e-6)) as i64;
+        // Beside the rendered prop, in front of its nearest point: a palm holding it.
+        let nearest = model
+            .mask
+            .iter()
+            .zip(&model.depth)
+            .filter(|(&m, _)| m != 0)
+            .map(|(_, &md)| i64::from(md))
+            .min()
+            .unwrap_or(0);
         let in_front = |(k, d, m, md): (u8, u16, u8, u16)| {
-            k != 0 && d != 0 && m != 0 && i64::from(md) - i64::from(d) > margin
+            let d = i64::from(d);
+            k != 0
+                && d != 0
+                && if m != 0 {
+                    i64::from(md) - d > margin
+                } else {
+                    nearest - d > margin
+                }
         };
         let pixels = || {
             codes
