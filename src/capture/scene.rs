@@ -180,6 +180,14 @@ impl Surface {
     }
 }
 
+/// One step of xorshift64 (13, 7, 17): the per-pixel random stream of the camera and depth
+/// models (a full RNG draw per pixel would cost more than the rest of the model).
+fn xorshift(x: &mut u64) {
+    *x ^= *x << 13;
+    *x ^= *x >> 7;
+    *x ^= *x << 17;
+}
+
 /// Smooth noise in [-1, 1]: bilinear interpolation of hashed lattice values.
 fn value_noise(x: f32, y: f32, seed: u64) -> f32 {
     let (x0, y0) = (x.floor(), y.floor());
@@ -583,9 +591,7 @@ fn sensor_noise(rgb: &mut [u8], w: usize, rng: &mut Rng) {
         let offset = 1.2 * rng.normal();
         let mut x = rng.next_u64() | 1;
         for c in row.iter_mut() {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
+            xorshift(&mut x);
             // Sum of four uniforms: a cheap near-normal of unit s.d.
             let u = ((x & 0xffff) + ((x >> 16) & 0xffff) + ((x >> 32) & 0xffff) + (x >> 48)) as f32
                 / 65536.0;
@@ -625,9 +631,7 @@ pub fn d435_depth(truth: &[u16], rgb: &[u8], camera: &Intrinsics, rng: &mut Rng)
     let blob_seed = rng.next_u64();
     let mut out = vec![0u16; w * h];
     for (i, o) in out.iter_mut().enumerate() {
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
+        xorshift(&mut x);
         let zi = z[i];
         if zi <= 0.0 {
             continue;
@@ -692,9 +696,7 @@ fn flying_pixels(z: &mut [f32], truth: &[u16], w: usize, h: usize, rng: &mut Rng
                 .filter(|&n| n > 0.0)
                 .fold(here, f32::min);
             if here - near > 25.0 {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
+                xorshift(&mut x);
                 let u = (x >> 40) as f32 / (1u64 << 24) as f32;
                 if u < 0.5 {
                     z[i] = near + (here - near) * (2.0 * u);

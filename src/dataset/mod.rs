@@ -554,6 +554,15 @@ impl Generator {
         rng: &mut Rng,
         scratch: &mut Scratch,
     ) -> Result<usize, DatasetError> {
+        let weights = self.weights_of(coefficients)?;
+        let (object_px, _) =
+            self.render_degraded(&weights, pose, rng, &mut scratch.frame, &mut scratch.zbuf)?;
+        Ok(object_px)
+    }
+
+    /// The blend weights of `coefficients` (one per component, s.d.); an error for a wrong
+    /// count.
+    fn weights_of(&self, coefficients: &[f32]) -> Result<Vec<f32>, DatasetError> {
         if coefficients.len() != self.components {
             return Err(DatasetError::Invalid(format!(
                 "{} shape coefficients for a model of {} components",
@@ -561,10 +570,7 @@ impl Generator {
                 self.components
             )));
         }
-        let weights: Vec<f32> = crate::blendshape::weights_of(coefficients);
-        let (object_px, _) =
-            self.render_degraded(&weights, pose, rng, &mut scratch.frame, &mut scratch.zbuf)?;
-        Ok(object_px)
+        Ok(crate::blendshape::weights_of(coefficients))
     }
 
     /// Renders the model with shape coefficients `coefficients` at `pose` under `light`, with
@@ -577,22 +583,9 @@ impl Generator {
         light: &RenderOptions,
         scratch: &mut Scratch,
     ) -> Result<usize, DatasetError> {
-        if coefficients.len() != self.components {
-            return Err(DatasetError::Invalid(format!(
-                "{} shape coefficients for a model of {} components",
-                coefficients.len(),
-                self.components
-            )));
-        }
-        let weights: Vec<f32> = crate::blendshape::weights_of(coefficients);
+        let weights = self.weights_of(coefficients)?;
         let positions = render::deform(&self.mesh, &weights)?;
-        let frame = scratch.frame.get_or_insert_with(|| Frame {
-            width: 0,
-            height: 0,
-            rgb: Vec::new(),
-            depth: Vec::new(),
-            mask: Vec::new(),
-        });
+        let frame = scratch.frame.get_or_insert_with(Frame::default);
         render::render_into(
             &self.mesh,
             Some(&positions),
@@ -619,13 +612,7 @@ impl Generator {
     ) -> Result<(usize, usize), DatasetError> {
         let looks = self.config.randomise.draw(rng);
         let positions = render::deform(&self.mesh, weights)?;
-        let frame = frame.get_or_insert_with(|| Frame {
-            width: 0,
-            height: 0,
-            rgb: Vec::new(),
-            depth: Vec::new(),
-            mask: Vec::new(),
-        });
+        let frame = frame.get_or_insert_with(Frame::default);
         let opt = RenderOptions {
             light: looks.light,
             ambient: looks.ambient,

@@ -66,8 +66,9 @@ impl Default for RenderOptions {
     }
 }
 
-/// A rendered frame, row-major, row 0 at the top.
-#[derive(Debug, Clone, PartialEq)]
+/// A rendered frame, row-major, row 0 at the top (`Default`: empty, for buffers that
+/// [`render_into`] sizes).
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Frame {
     /// Width, pixels.
     pub width: u32,
@@ -171,13 +172,7 @@ pub fn render(
     camera: &Intrinsics,
     opt: &RenderOptions,
 ) -> Result<Frame, RenderError> {
-    let mut frame = Frame {
-        width: 0,
-        height: 0,
-        rgb: Vec::new(),
-        depth: Vec::new(),
-        mask: Vec::new(),
-    };
+    let mut frame = Frame::default();
     let mut zbuf = Vec::new();
     render_into(mesh, positions, pose, camera, opt, &mut frame, &mut zbuf)?;
     Ok(frame)

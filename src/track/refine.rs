@@ -1093,6 +1093,18 @@ fn check_start(
     Ok(())
 }
 
+/// The correspondence gate of iteration `it` of `iters`, metres: geometric from
+/// [`RefineOptions::gate_m`] to [`RefineOptions::final_gate_m`] (the last one, or the only one,
+/// at the final gate). Shared by the k-d tree and the field fits.
+fn gate_at(opt: &RefineOptions, it: u32, iters: u32) -> f64 {
+    let frac = if iters > 1 {
+        f64::from(it) / f64::from(iters - 1)
+    } else {
+        1.0
+    };
+    f64::from(opt.gate_m) * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac)
+}
+
 /// A half turn replaces the prediction's own fit when its cost is below this fraction of it.
 const FLIP_MARGIN: f32 = 0.8;
 
@@ -1177,13 +1189,7 @@ fn refine_phases(
     let iters = rigid + full;
     let mut best: Option<(Estimate, RefineReport)> = None;
     for it in 0..iters {
-        let frac = if iters > 1 {
-            f64::from(it) / f64::from(iters - 1)
-        } else {
-            1.0
-        };
-        let gate = f64::from(opt.gate_m)
-            * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac);
+        let gate = gate_at(opt, it, iters);
         model.deformed(&a, &mut deformed);
         cam_pts.clear();
         cam_nrm.clear();

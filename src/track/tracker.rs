@@ -283,6 +283,24 @@ struct Filters {
     t: f64,
 }
 
+impl Filters {
+    /// Seconds from the last update to `t` (0 for earlier times).
+    fn dt(&self, t: f64) -> f32 {
+        (t - self.t).max(0.0) as f32
+    }
+
+    /// The position extrapolated to time `t`, metres.
+    fn position_at(&self, t: f64) -> Vec3 {
+        let dt = self.dt(t);
+        Vec3::from(std::array::from_fn(|i| self.pos[i].x + self.pos[i].v * dt))
+    }
+
+    /// The velocity, metres per second.
+    fn velocity(&self) -> Vec3 {
+        Vec3::new(self.pos[0].v, self.pos[1].v, self.pos[2].v)
+    }
+}
+
 /// One frame at a time: preprocessing, prediction, pose, filter. Threading: `Send`, one user.
 pub struct Pipeline {
     prop: Arc<Prop>,
@@ -632,11 +650,10 @@ impl Pipeline {
             &mut codes,
         )?;
         let prior = self.filters.as_ref().map(|f| {
-            let dt = (frame.timestamp_s - f.t).max(0.0) as f32;
-            let v = Vec3::new(f.pos[0].v, f.pos[1].v, f.pos[2].v);
+            let motion = f.velocity().norm() * f.dt(frame.timestamp_s);
             Prior {
-                position: Vec3::new(f.pos[0].x, f.pos[1].x, f.pos[2].x) + v * dt,
-                gate_m: 1.2 * self.extent.radius_m + 0.05 + (v.norm() * dt).min(MAX_GATE_MOTION_M),
+                position: f.position_at(frame.timestamp_s),
+                gate_m: 1.2 * self.extent.radius_m + 0.05 + motion.min(MAX_GATE_MOTION_M),
             }
         });
         let seg = segment(
@@ -687,14 +704,10 @@ impl Pipeline {
             return Ok(0);
         }
         let t = frame.timestamp_s;
-        let dt = (t - f.t).max(0.0) as f32;
+        let dt = f.dt(t);
         let pose = crate::render::Pose {
             rotation: f.rot.at(t),
-            translation: Vec3::new(
-                f.pos[0].x + f.pos[0].v * dt,
-                f.pos[1].x + f.pos[1].v * dt,
-                f.pos[2].x + f.pos[2].v * dt,
-            ),
+            translation: f.position_at(t),
         };
         let a: Vec<f32> = f
             .shape
@@ -761,13 +774,7 @@ impl Pipeline {
     ) -> Result<(), TrackError> {
         let positions = crate::render::deform(&self.prop.mesh, weights)
             .map_err(|e| TrackError::Invalid(format!("re-rendering the prop: {e}")))?;
-        let check = self.check.get_or_insert_with(|| crate::render::Frame {
-            width: 0,
-            height: 0,
-            rgb: Vec::new(),
-            depth: Vec::new(),
-            mask: Vec::new(),
-        });
+        let check = self.check.get_or_insert_with(crate::render::Frame::default);
         crate::render::render_into(
             &self.prop.mesh,
             Some(&positions),
@@ -864,9 +871,9 @@ impl Pipeline {
         };
         if let (Some(f), false) = (&self.filters, status == TrackStatus::Lost) {
             // Coasting frames extrapolate to this frame's time without changing the filters.
-            let dt = (t - f.t).max(0.0) as f32;
+            let dt = f.dt(t);
             st.valid = status == TrackStatus::Tracking;
-            st.position = std::array::from_fn(|i| f.pos[i].x + f.pos[i].v * dt);
+            st.position = f.position_at(t).into();
             let q = f.rot.at(t);
             st.rotation = to_quaternion(&q.to_rotation_matrix().into_inner());
             for (k, s) in f.shape.iter().enumerate() {

@@ -93,7 +93,6 @@ pub fn preprocess(
     paint: Paint,
     size: u32,
 ) -> Result<Preprocessed, VisionError> {
-    check_crop(rule, size)?;
     let mut codes = Vec::new();
     classify(rgb, width, height, classifier, &mut codes)?;
     crop_codes(rgb, width, height, codes, classifier, rule, paint, size)

@@ -242,13 +242,7 @@ pub(super) fn run(
     let pw = f64::from(opt.point_weight);
     let mut last = None;
     for it in 0..iters {
-        let frac = if iters > 1 {
-            f64::from(it) / f64::from(iters - 1)
-        } else {
-            1.0
-        };
-        let gate = f64::from(opt.gate_m)
-            * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac);
+        let gate = super::gate_at(opt, it, iters);
         let gate2 = (gate * gate) as f32;
         let step = if it + fine >= iters {
             1
