@@ -176,6 +176,19 @@ impl Intrinsics {
         }
     }
 
+    /// The same camera seen through the `width x height` window of its image whose top-left
+    /// pixel is `(x0, y0)`: pixel `(x, y)` of the window is pixel `(x0 + x, y0 + y)` of the
+    /// image (so a renderer can draw only the part of a frame an object covers).
+    pub fn window(&self, x0: u32, y0: u32, width: u32, height: u32) -> Intrinsics {
+        Intrinsics {
+            width,
+            height,
+            cx: self.cx - x0 as f32,
+            cy: self.cy - y0 as f32,
+            ..*self
+        }
+    }
+
     /// Horizontal field of view, radians.
     pub fn fov_x(&self) -> f32 {
         2.0 * (self.width as f32 / (2.0 * self.fx)).atan()
@@ -190,6 +203,18 @@ pub fn depth_to_metres(raw: u16, scale: f32) -> Option<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_window_sees_the_same_points_shifted() {
+        let k = Intrinsics::d435_colour();
+        let win = k.window(100, 40, 200, 120);
+        let p = Vec3::new(-0.1, -0.05, 0.8);
+        let (a, b) = (k.project(&p).unwrap(), win.project(&p).unwrap());
+        assert!((a.x - 100.0 - b.x).abs() < 1e-4 && (a.y - 40.0 - b.y).abs() < 1e-4);
+        assert_eq!((win.width, win.height), (200, 120));
+        let back = win.unproject(&b, 0.8);
+        assert!((back - p).norm() < 1e-5);
+    }
 
     #[test]
     fn d435_defaults() {

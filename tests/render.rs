@@ -354,3 +354,50 @@ fn textured_quad_reproduces_its_texture() {
     assert!(psnr > 45.0, "PSNR {psnr} dB");
     assert_eq!(f.depth[(100 + 128) * 848 + 300 + 128], 500);
 }
+
+/// Rendering only the window the object covers (`covered_window`, `Intrinsics::window`) draws
+/// exactly the full frame's pixels there, and nothing of the object lies outside it: the
+/// tracker's occlusion and acquisition checks rely on this to render a small window per frame.
+#[test]
+fn the_covered_window_renders_the_same_pixels_as_the_full_frame() {
+    use vrprops::render::covered_window;
+    let m = DemoObject::Sponge.mesh();
+    let k = Intrinsics::d435_colour();
+    let opt = RenderOptions::default();
+    for (i, (x, turn)) in [(0.0f32, 0.4f32), (0.21, 1.3), (-0.26, 2.2)]
+        .iter()
+        .enumerate()
+    {
+        let pose = Pose {
+            rotation: Quat::from_euler_angles(*turn, 0.3 * i as f32, 0.2),
+            translation: Vec3::new(*x, 0.05, 0.55),
+        };
+        let full = render(&m, None, &pose, &k, &opt).unwrap();
+        let [x0, y0, w, h] = covered_window(&m.positions, &pose, &k, 1).expect("in view");
+        let win = render(&m, None, &pose, &k.window(x0, y0, w, h), &opt).unwrap();
+        let (fw, (w, h)) = (k.width as usize, (w as usize, h as usize));
+        let mut inside = 0;
+        for y in 0..k.height as usize {
+            for x in 0..fw {
+                let i = y * fw + x;
+                let (wx, wy) = (x.wrapping_sub(x0 as usize), y.wrapping_sub(y0 as usize));
+                if wx < w && wy < h {
+                    let j = wy * w + wx;
+                    assert_eq!(full.mask[i], win.mask[j], "mask at {x},{y}");
+                    assert_eq!(full.depth[i], win.depth[j], "depth at {x},{y}");
+                    assert_eq!(full.rgb[3 * i..3 * i + 3], win.rgb[3 * j..3 * j + 3]);
+                    inside += usize::from(full.mask[i] != 0);
+                } else {
+                    assert_eq!(full.mask[i], 0, "object pixel {x},{y} outside the window");
+                }
+            }
+        }
+        assert!(inside > 1000, "{inside} object pixels");
+    }
+    // Wholly out of view: no window.
+    let away = Pose {
+        rotation: Quat::identity(),
+        translation: Vec3::new(3.0, 0.0, 0.5),
+    };
+    assert!(covered_window(&m.positions, &away, &k, 1).is_none());
+}

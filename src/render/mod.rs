@@ -84,6 +84,13 @@ pub struct Frame {
 
 /// Positions of `mesh` deformed by morph-target `weights` (one per target, missing ones 0).
 pub fn deform(mesh: &Mesh, weights: &[f32]) -> Result<Vec<Vec3>, RenderError> {
+    let mut p = Vec::new();
+    deform_into(mesh, weights, &mut p)?;
+    Ok(p)
+}
+
+/// [`deform`] into `out` (cleared first), reusing its allocation.
+pub fn deform_into(mesh: &Mesh, weights: &[f32], out: &mut Vec<Vec3>) -> Result<(), RenderError> {
     if weights.len() > mesh.morph_targets.len() {
         return Err(RenderError::Invalid(format!(
             "{} weights for {} morph targets",
@@ -94,15 +101,55 @@ pub fn deform(mesh: &Mesh, weights: &[f32]) -> Result<Vec<Vec3>, RenderError> {
     if weights.iter().any(|w| !w.is_finite()) {
         return Err(RenderError::Invalid("a weight is not finite".into()));
     }
-    let mut p = mesh.positions.clone();
+    out.clear();
+    out.extend_from_slice(&mesh.positions);
     for (t, &w) in mesh.morph_targets.iter().zip(weights) {
         if w != 0.0 {
-            for (q, d) in p.iter_mut().zip(&t.deltas) {
+            for (q, d) in out.iter_mut().zip(&t.deltas) {
                 *q += d * w;
             }
         }
     }
-    Ok(p)
+    Ok(())
+}
+
+/// The window of `camera`'s image that `positions` (object frame, metres) cover at `pose`:
+/// `[x0, y0, width, height]` in pixels, containing every pixel [`render_into`] can draw for them
+/// (plus `pad` pixels), clipped to the image; `None` when none of it is in view.
+pub fn covered_window(
+    positions: &[Vec3],
+    pose: &Pose,
+    camera: &Intrinsics,
+    pad: u32,
+) -> Option<[u32; 4]> {
+    let (mut lo, mut hi) = (Vec2::repeat(f32::INFINITY), Vec2::repeat(f32::NEG_INFINITY));
+    for p in positions {
+        let c = pose.rotation * p + pose.translation;
+        // The renderer skips triangles with a vertex this near, so such vertices draw nothing.
+        if c.z <= 1e-3 {
+            continue;
+        }
+        if let Some(q) = camera.project(&c) {
+            lo = lo.inf(&q);
+            hi = hi.sup(&q);
+        }
+    }
+    if !(lo.x.is_finite() && lo.y.is_finite() && hi.x.is_finite() && hi.y.is_finite()) {
+        return None;
+    }
+    let (w, h) = (camera.width as f32, camera.height as f32);
+    let x0 = (lo.x.floor() - pad as f32).max(0.0);
+    let y0 = (lo.y.floor() - pad as f32).max(0.0);
+    let x1 = (hi.x.ceil() + pad as f32).min(w - 1.0);
+    let y1 = (hi.y.ceil() + pad as f32).min(h - 1.0);
+    (x0 <= x1 && y0 <= y1).then(|| {
+        [
+            x0 as u32,
+            y0 as u32,
+            (x1 - x0) as u32 + 1,
+            (y1 - y0) as u32 + 1,
+        ]
+    })
 }
 
 /// True when some position's render vertices carry different normals (hard edges, as on a box):
@@ -154,6 +201,18 @@ pub fn encode_srgb8(l: f32) -> u8 {
 #[inline]
 pub fn decode_srgb8(v: u8) -> f32 {
     srgb8_to_linear_table()[v as usize]
+}
+
+/// [`srgb_to_linear`] by table for the 8-bit levels (`k / 255`, the colours meshes carry), so
+/// a frame does not pay three `powf` per vertex; exactly equal to it everywhere.
+#[inline]
+fn srgb_to_linear_fast(table: &[f32; 256], v: f32) -> f32 {
+    let k = (v * 255.0).round();
+    if (0.0..=255.0).contains(&k) && k / 255.0 == v {
+        table[k as usize]
+    } else {
+        srgb_to_linear(v)
+    }
 }
 
 #[inline]
@@ -244,9 +303,11 @@ pub fn render_into(
     let colours: Option<Vec<[f32; 3]>> = if texture.is_some() {
         None
     } else {
-        mesh.colours
-            .as_ref()
-            .map(|c| c.iter().map(|c| c.map(srgb_to_linear)).collect())
+        mesh.colours.as_ref().map(|c| {
+            c.iter()
+                .map(|c| c.map(|v| srgb_to_linear_fast(lin, v)))
+                .collect()
+        })
     };
     let lc = opt.light_colour;
     for t in &mesh.triangles {

@@ -196,7 +196,14 @@ impl Predictor {
                 "no such file; build the prop first (vrprops train / build)".into(),
             ));
         }
-        let mut b = Session::builder(&env).map_err(|e| merr(e.to_string()))?;
+        // No spinning: ONNX Runtime's pool otherwise busy-waits for the next frame's work,
+        // burning the cores a game needs (about 10 ms of CPU per 33 ms camera frame).
+        let mut b = Session::builder(&env)
+            .map_err(|e| merr(e.to_string()))?
+            .with_intra_op_spinning(false)
+            .map_err(|e| merr(e.to_string()))?
+            .with_inter_op_spinning(false)
+            .map_err(|e| merr(e.to_string()))?;
         if opt.threads > 0 {
             b = b
                 .with_intra_threads(opt.threads)

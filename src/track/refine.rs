@@ -48,10 +48,20 @@
 //!   coefficients (C), solved by Cholesky on the `(6 + C)^2` normal equations; the coefficients
 //!   stay in [-2, 2], where the blendshape pairs are linear.
 //!
-//! Starts: a frame of a tracked sequence starts from the filters' state with few iterations
-//! ([`DepthFit::fit_tracked_with`]); the network's prediction and its half turns
-//! ([`DepthFit::fit_observed_with`]) are for frames whose state is doubtful (the tracker
-//! decides).
+//! Starts and budgets (field path; iterations x points, about 57 ns a point-iteration on the
+//! 2-core development machine): a frame of a tracked sequence starts from the filters' state
+//! with 3 iterations, the last on all points ([`DepthFit::fit_tracked_with`], about 1.3 ms);
+//! when that fit does not explain the points to the noise, the network's prediction is a
+//! second hypothesis with the warm budget, 2 pose + 6 full iterations
+//! ([`DepthFit::fit_predicted_with`], about 2 ms), and when the state is doubtful its half
+//! turns are screened first, 6 pose iterations on 4,000 points each (about 5 ms; fewer
+//! points or iterations lost Spot's flips), so that a doubtful frame costs at most about 9 ms
+//! and a tracked sequence's p99 stays under 5 ms. A first measurement, with no state, and
+//! `vrprops eval`'s crops get the full budget, 6 + 15 iterations
+//! ([`DepthFit::fit_observed_with`], 7-12 ms). Why the warm budget is enough: the next frames'
+//! fits from the state finish what it leaves unconverged; measured on room and studio
+//! sequences (docs/results.md) it tracks about as the full budget did (within the spread
+//! between seeds, except Spot's hardest studio sequence, rotation p90 7.4 -> 10.1 deg).
 //!
 //! Threading: [`ShapeModel`], [`NearestField`] and [`DepthFit`] are immutable and `Sync`; the
 //! field path runs on the caller's thread; the k-d tree path ([`refine`]) spreads the per-point
@@ -107,6 +117,20 @@ pub struct RefineOptions {
     /// The last iterations of a fit from the filters' state that use every observed point
     /// (the others use `coarse_points`).
     pub tracking_fine_iterations: u32,
+    /// Pose-only iterations of a fit started from the network's prediction while the filters
+    /// hold a state ([`DepthFit::fit_predicted_with`], the field path): the prediction is then
+    /// a second hypothesis beside the state's fit, a few degrees from it, and what it leaves
+    /// unconverged the next frames' fits from the state finish.
+    pub warm_rigid_iterations: u32,
+    /// Pose-and-shape iterations (at most) of such a fit.
+    pub warm_iterations: u32,
+    /// The last iterations of such a fit that use every observed point.
+    pub warm_fine_iterations: u32,
+    /// Observed points (an even subset) each half-turn start is screened with before the full
+    /// fit runs from the best start: telling a flip from the truth needs a coarse cost only.
+    pub screen_points: usize,
+    /// Pose-only iterations of that screening (the field path).
+    pub screen_iterations: u32,
     /// Gauss-Newton iterations of the pose alone before the shape joins (a far start would
     /// otherwise bend the shape to fit a wrong pose).
     pub rigid_iterations: u32,
@@ -146,6 +170,11 @@ impl Default for RefineOptions {
             tracking_rigid_iterations: 0,
             tracking_iterations: 3,
             tracking_fine_iterations: 1,
+            warm_rigid_iterations: 2,
+            warm_iterations: 6,
+            warm_fine_iterations: 1,
+            screen_points: 4000,
+            screen_iterations: 6,
             rigid_iterations: 6,
             iterations: 15,
             max_points: 12000,
@@ -179,6 +208,23 @@ impl RefineOptions {
             return Err(RefineError::Invalid(format!(
                 "tracking iterations {} rigid + {} must be at most 1000 each, the second at least 1",
                 self.tracking_rigid_iterations, self.tracking_iterations
+            )));
+        }
+        if self.warm_rigid_iterations > 1000
+            || self.warm_iterations == 0
+            || self.warm_iterations > 1000
+            || self.screen_iterations == 0
+            || self.screen_iterations > 1000
+        {
+            return Err(RefineError::Invalid(format!(
+                "warm iterations {} rigid + {} and screen iterations {} must be in 1..=1000 (warm rigid 0..=1000)",
+                self.warm_rigid_iterations, self.warm_iterations, self.screen_iterations
+            )));
+        }
+        if self.screen_points < 16 || self.screen_points > 1_000_000 {
+            return Err(RefineError::Invalid(format!(
+                "screen_points = {} must be in 16..=1000000",
+                self.screen_points
             )));
         }
         if self.iterations == 0 || self.iterations > 1000 {
@@ -904,8 +950,12 @@ impl DepthFit {
                 rotation,
                 coefficients,
                 try_flips && o.flips,
-                (o.rigid_iterations, o.iterations),
-                None,
+                field::Budget {
+                    rigid: o.rigid_iterations,
+                    full: o.iterations,
+                    fine: o.fine_iterations,
+                    coarse_points: o.coarse_points,
+                },
             );
         }
         let flips: &[Mat3] = if self.options.flips && try_flips {
@@ -981,18 +1031,53 @@ impl DepthFit {
                 rotation,
                 coefficients,
                 false,
-                (
-                    self.options.tracking_rigid_iterations,
-                    self.options.tracking_iterations,
-                ),
-                Some(self.options.tracking_fine_iterations),
+                field::Budget {
+                    rigid: self.options.tracking_rigid_iterations,
+                    full: self.options.tracking_iterations,
+                    fine: self.options.tracking_fine_iterations,
+                    coarse_points: self.options.coarse_points,
+                },
             ),
             None => self.fit_observed_with(scratch, obs, rotation, coefficients, false),
         }
     }
 
-    /// The field path of [`DepthFit::fit_observed_with`]: each start's pose alone first
-    /// (`rigid_iterations`), the full fit (`phases`) from the best of them.
+    /// The fit of a frame started from the network's prediction while the filters hold a
+    /// state: on the field path with the warm budget
+    /// ([`RefineOptions::warm_rigid_iterations`] and the next two), with `try_flips` also from
+    /// the half turns; the k-d tree path and a tracker with no state use
+    /// [`DepthFit::fit_observed_with`]. `None` when too few points pair.
+    pub fn fit_predicted_with(
+        &self,
+        scratch: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+        try_flips: bool,
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        let o = &self.options;
+        match &self.field {
+            Some(field) => self.fit_field(
+                field,
+                scratch,
+                obs,
+                rotation,
+                coefficients,
+                try_flips && o.flips,
+                field::Budget {
+                    rigid: o.warm_rigid_iterations,
+                    full: o.warm_iterations,
+                    fine: o.warm_fine_iterations,
+                    coarse_points: o.coarse_points,
+                },
+            ),
+            None => self.fit_observed_with(scratch, obs, rotation, coefficients, try_flips),
+        }
+    }
+
+    /// The field path of the fits: with `flips`, each start's pose alone first on a coarse
+    /// subset ([`RefineOptions::screen_points`], [`RefineOptions::screen_iterations`]), then
+    /// `budget` from the best of them; else `budget` from the one start.
     #[allow(clippy::too_many_arguments)]
     fn fit_field(
         &self,
@@ -1002,11 +1087,9 @@ impl DepthFit {
         rotation: &Mat3,
         coefficients: &[f32],
         flips: bool,
-        (rigid, full): (u32, u32),
-        fine: Option<u32>,
+        budget: field::Budget,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
         let o = &self.options;
-        let fine = fine.unwrap_or(o.fine_iterations);
         o.validate()?;
         let c = self.model.components;
         check_start(rotation, &Vec3::zeros(), coefficients, c)?;
@@ -1025,12 +1108,17 @@ impl DepthFit {
                 t: t.cast::<f64>(),
             };
             s.a.clone_from(&s.start_a);
-            let (phases, f) = if starts.len() > 1 {
-                ((rigid.max(1), 0), 0)
+            let b = if starts.len() > 1 {
+                field::Budget {
+                    rigid: o.screen_iterations,
+                    full: 0,
+                    fine: 0,
+                    coarse_points: o.screen_points,
+                }
             } else {
-                ((rigid, full), fine)
+                budget
             };
-            let rep = field::run(&self.model, field, s, obs, o, &mut pose, phases, f);
+            let rep = field::run(&self.model, field, s, obs, o, &mut pose, b);
             let margin = if best.is_some() { FLIP_MARGIN } else { 1.0 };
             if rep.inliers > 0
                 && best
@@ -1043,16 +1131,7 @@ impl DepthFit {
         if starts.len() > 1 {
             if let Some((mut pose, _)) = best {
                 s.a.clone_from(&s.start_a);
-                let rep = field::run(
-                    &self.model,
-                    field,
-                    s,
-                    obs,
-                    o,
-                    &mut pose,
-                    (rigid, full),
-                    fine,
-                );
+                let rep = field::run(&self.model, field, s, obs, o, &mut pose, budget);
                 best = (rep.inliers > 0).then_some((pose, rep));
             }
         }
@@ -1644,6 +1723,22 @@ mod tests {
                 assert!((a - b).abs() < 0.15 && (c - b).abs() < 0.15, "{e:?} {t:?}");
             }
             errs.push(rot);
+            // The warm budget with the screened half turns, from a start turned half a turn
+            // (the flip a doubtful state tries): back within a few degrees of the truth.
+            let flipped = start * Mat3::from_diagonal(&Vec3::new(1.0, -1.0, -1.0));
+            let (w, _) = fit
+                .fit_predicted_with(&mut s, &obs, &flipped, &[0.0, 0.0], true)
+                .unwrap()
+                .unwrap();
+            let rot_w = crate::track::params::geodesic_deg(&w.rotation, &truth_r);
+            assert!(rot_w < 5.0, "warm fit from the half turn: {rot_w} deg");
+            // Without the half turns it cannot leave the flip.
+            let (n, _) = fit
+                .fit_predicted_with(&mut s, &obs, &flipped, &[0.0, 0.0], false)
+                .unwrap()
+                .unwrap();
+            let rot_n = crate::track::params::geodesic_deg(&n.rotation, &truth_r);
+            assert!(rot_n > 90.0, "no flips, yet {rot_n} deg");
             // Errors, not panics.
             assert!(fit
                 .fit_observed_with(&mut s, &obs, &start, &[0.0], true)

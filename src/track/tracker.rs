@@ -316,8 +316,7 @@ pub struct Pipeline {
     extent: PropExtent,
     codes: Vec<u8>,
     seg_scratch: SegmentScratch,
-    check: Option<crate::render::Frame>,
-    check_zbuf: Vec<f32>,
+    check: Check,
     /// The fit's buffers, reused frame to frame.
     fit_scratch: FitScratch,
     observed: Observed,
@@ -374,8 +373,7 @@ impl Pipeline {
             extent,
             codes: Vec::new(),
             seg_scratch: SegmentScratch::default(),
-            check: None,
-            check_zbuf: Vec::new(),
+            check: Check::default(),
             prop,
             predictor,
             opt,
@@ -499,16 +497,19 @@ impl Pipeline {
             };
             let settled = explains(SETTLED_NOISE_FACTOR, 0.9);
             let doubtful = !explains(DOUBTFUL_NOISE_FACTOR, 0.7);
+            // With a state the prediction is a second hypothesis (the warm budget); without
+            // one it is the only start (the full budget).
             let from_net = match (&measured, settled) {
-                (Some(d), false) => fit
-                    .fit_observed_with(
-                        &mut self.fit_scratch,
-                        obs,
-                        &d.rotation,
-                        &fit.start_shape(&d.coefficients),
-                        doubtful,
-                    )
-                    .map_err(err)?,
+                (Some(d), false) => {
+                    let a = fit.start_shape(&d.coefficients);
+                    let s = &mut self.fit_scratch;
+                    if from_state.is_some() {
+                        fit.fit_predicted_with(s, obs, &d.rotation, &a, doubtful)
+                    } else {
+                        fit.fit_observed_with(s, obs, &d.rotation, &a, doubtful)
+                    }
+                    .map_err(err)?
+                }
                 _ => None,
             };
             // A fair state fit is not given up for a start that jumps far from it: at camera
@@ -714,77 +715,80 @@ impl Pipeline {
             .iter()
             .map(|k| (k.x + k.v * dt).clamp(-2.0, 2.0))
             .collect();
-        self.render_check(frame, &pose, &crate::blendshape::weights_of(&a))?;
-        let Some(model) = &self.check else {
+        if !self.render_check(frame, &pose, &crate::blendshape::weights_of(&a))? {
             return Ok(0);
-        };
+        }
+        let model = &self.check;
         let margin = (OCCLUDER_MARGIN_M / frame.depth_scale.max(1e-6)) as i64;
         // Beside the rendered prop, in front of its nearest point: a palm holding it.
         let nearest = model
+            .frame
             .mask
             .iter()
-            .zip(&model.depth)
+            .zip(&model.frame.depth)
             .filter(|(&m, _)| m != 0)
             .map(|(_, &md)| i64::from(md))
             .min()
             .unwrap_or(0);
-        let in_front = |(k, d, m, md): (u8, u16, u8, u16)| {
+        let w = frame.width as usize;
+        let in_front = |i: usize, d: u16| {
             let d = i64::from(d);
-            k != 0
-                && d != 0
-                && if m != 0 {
-                    i64::from(md) - d > margin
-                } else {
-                    nearest - d > margin
+            d != 0
+                && match model.depth_at(i % w, i / w) {
+                    Some(md) => i64::from(md) - d > margin,
+                    None => nearest - d > margin,
                 }
         };
-        let pixels = || {
-            codes
-                .iter()
-                .zip(&frame.depth)
-                .zip(model.mask.iter().zip(&model.depth))
-                .map(|((&k, &d), (&m, &md))| (k, d, m, md))
-        };
-        let cleared = pixels().filter(|&p| in_front(p)).count();
-        let total = codes.iter().filter(|&&k| k != 0).count();
+        let (mut cleared, mut total) = (0usize, 0usize);
+        for (i, (&k, &d)) in codes.iter().zip(&frame.depth).enumerate() {
+            if k != 0 {
+                total += 1;
+                cleared += usize::from(in_front(i, d));
+            }
+        }
         // More than hands hide means the prediction is off (the prop is in front of where the
         // state puts it): clearing then would take the prop away from its own fit.
         if cleared as f32 > MAX_OCCLUDED * total as f32 {
             return Ok(0);
         }
-        for ((k, &d), (&m, &md)) in codes
-            .iter_mut()
-            .zip(&frame.depth)
-            .zip(model.mask.iter().zip(&model.depth))
-        {
-            if in_front((*k, d, m, md)) {
+        for (i, (k, &d)) in codes.iter_mut().zip(&frame.depth).enumerate() {
+            if *k != 0 && in_front(i, d) {
                 *k = 0;
             }
         }
         Ok(cleared)
     }
 
-    /// Renders the prop at `pose` with blend `weights` into the check frame (mask, depth,
-    /// colours), reusing its buffers.
+    /// Renders the prop at `pose` with blend `weights` into the check (only the window of the
+    /// image it covers), reusing its buffers; `false` when none of it is in view.
     fn render_check(
         &mut self,
         frame: &CaptureFrame,
         pose: &crate::render::Pose,
         weights: &[f32],
-    ) -> Result<(), TrackError> {
-        let positions = crate::render::deform(&self.prop.mesh, weights)
-            .map_err(|e| TrackError::Invalid(format!("re-rendering the prop: {e}")))?;
-        let check = self.check.get_or_insert_with(crate::render::Frame::default);
+    ) -> Result<bool, TrackError> {
+        let err = |e: crate::render::RenderError| {
+            TrackError::Invalid(format!("re-rendering the prop: {e}"))
+        };
+        let ch = &mut self.check;
+        crate::render::deform_into(&self.prop.mesh, weights, &mut ch.positions).map_err(err)?;
+        let Some(win) = crate::render::covered_window(&ch.positions, pose, &frame.intrinsics, 1)
+        else {
+            ch.window = [0; 4];
+            return Ok(false);
+        };
+        ch.window = win;
         crate::render::render_into(
             &self.prop.mesh,
-            Some(&positions),
+            Some(&ch.positions),
             pose,
-            &frame.intrinsics,
+            &frame.intrinsics.window(win[0], win[1], win[2], win[3]),
             &crate::render::RenderOptions::default(),
-            check,
-            &mut self.check_zbuf,
+            &mut ch.frame,
+            &mut ch.zbuf,
         )
-        .map_err(|e| TrackError::Invalid(format!("re-rendering the prop: {e}")))
+        .map_err(err)?;
+        Ok(true)
     }
 
     /// The state of a frame where the prop was not found: coasting on the filters until
@@ -833,16 +837,16 @@ impl Pipeline {
             rotation: Quat::from_matrix(&d.rotation),
             translation: *position,
         };
-        self.render_check(frame, &pose, &d.weights)?;
-        let Some(check) = &self.check else {
-            return Ok(true);
-        };
+        if !self.render_check(frame, &pose, &d.weights)? {
+            return Ok(false);
+        }
         let iou = overlap(
-            check,
+            &self.check,
             codes,
             &frame.depth,
             frame.depth_scale,
             &self.prop.classifier,
+            frame.width as usize,
         );
         Ok(iou >= self.opt.acquire_iou)
     }
@@ -925,32 +929,34 @@ const STATE_MARGIN: f32 = 0.8;
 /// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
 /// hand) are left out of the union.
 fn overlap(
-    model: &crate::render::Frame,
+    model: &Check,
     codes: &[u8],
     depth: &[u16],
     scale: f32,
     classifier: &crate::vision::Classifier,
+    width: usize,
 ) -> f32 {
-    let (mut inter, mut model_px, mut observed) = (0usize, 0usize, 0usize);
+    let (mut inter, mut model_px) = (0usize, 0usize);
+    let observed = codes.iter().filter(|&&k| k != 0).count();
     let near_units = (0.015 / scale.max(1e-6)) as i64;
-    for (i, &k) in codes.iter().enumerate() {
-        let on_model = model.mask.get(i).is_some_and(|&m| m != 0);
-        if on_model {
-            let d = depth.get(i).copied().unwrap_or(0);
-            let hidden = d != 0 && i64::from(model.depth[i]) - i64::from(d) > near_units;
-            if hidden && k == 0 {
-                continue;
-            }
-            model_px += 1;
-            if k != 0 {
-                let p = &model.rgb[3 * i..3 * i + 3];
-                if classifier.code([p[0], p[1], p[2]]) == k {
-                    inter += 1;
-                }
-            }
+    let [x0, y0, ww, _] = model.window.map(|v| v as usize);
+    for (j, (&m, &md)) in model.frame.mask.iter().zip(&model.frame.depth).enumerate() {
+        if m == 0 || ww == 0 {
+            continue;
         }
+        let i = (y0 + j / ww) * width + x0 + j % ww;
+        let k = codes.get(i).copied().unwrap_or(0);
+        let d = depth.get(i).copied().unwrap_or(0);
+        let hidden = d != 0 && i64::from(md) - i64::from(d) > near_units;
+        if hidden && k == 0 {
+            continue;
+        }
+        model_px += 1;
         if k != 0 {
-            observed += 1;
+            let p = &model.frame.rgb[3 * j..3 * j + 3];
+            if classifier.code([p[0], p[1], p[2]]) == k {
+                inter += 1;
+            }
         }
     }
     let union = model_px + observed - inter;
@@ -958,6 +964,33 @@ fn overlap(
         0.0
     } else {
         inter as f32 / union as f32
+    }
+}
+
+/// The prop re-rendered at a pose for the occlusion and acquisition checks: only the window of
+/// the image it covers (so a frame costs the prop's pixels, not the image's), with its buffers
+/// reused frame to frame.
+#[derive(Debug, Default)]
+struct Check {
+    /// The window's pixels (`window[2] x window[3]`).
+    frame: crate::render::Frame,
+    zbuf: Vec<f32>,
+    /// The deformed vertex positions, object frame, metres.
+    positions: Vec<Vec3>,
+    /// `[x0, y0, width, height]` of the window in image pixels; all 0 when nothing is in view.
+    window: [u32; 4],
+}
+
+impl Check {
+    /// The rendered depth (millimetres) at image pixel `(x, y)`, `None` off the prop.
+    fn depth_at(&self, x: usize, y: usize) -> Option<u16> {
+        let [x0, y0, w, h] = self.window.map(|v| v as usize);
+        let (wx, wy) = (x.wrapping_sub(x0), y.wrapping_sub(y0));
+        if wx >= w || wy >= h {
+            return None;
+        }
+        let j = wy * w + wx;
+        (self.frame.mask.get(j).copied().unwrap_or(0) != 0).then(|| self.frame.depth[j])
     }
 }
 

@@ -13,7 +13,6 @@
 //! [`Classifier`] tabulates the decision for every colour at 7 bits per channel (2 MiB, built in
 //! parallel once), so classifying a pixel is one table lookup.
 
-use crate::mesh::srgb_to_linear;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -46,9 +45,10 @@ pub struct Palette {
     pub min_intensity: f32,
 }
 
-/// Linear RGB of an 8-bit sRGB colour.
+/// Linear RGB of an 8-bit sRGB colour ([`crate::mesh::srgb_to_linear`] of `k / 255`, by table: the
+/// classifier's table build calls this for two million colours and every class).
 pub fn linear(c: [u8; 3]) -> [f32; 3] {
-    c.map(|v| srgb_to_linear(f32::from(v) / 255.0))
+    c.map(crate::render::decode_srgb8)
 }
 
 fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {

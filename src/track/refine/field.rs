@@ -215,6 +215,19 @@ pub(super) struct Pose {
 /// `final_gate_m`. Returns the report of the last iteration that paired enough points
 /// (`inliers = 0` and `pose`, `s.a` unchanged when none did).
 #[allow(clippy::too_many_arguments)]
+/// The iterations and points of one fit (one start).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Budget {
+    /// Iterations of the pose alone.
+    pub rigid: u32,
+    /// Iterations of pose and shape after them (at most: converged fits stop).
+    pub full: u32,
+    /// The last iterations that use every observed point.
+    pub fine: u32,
+    /// Points (an even subset) the other iterations use.
+    pub coarse_points: usize,
+}
+
 pub(super) fn run(
     model: &ShapeModel,
     field: &NearestField,
@@ -222,9 +235,14 @@ pub(super) fn run(
     obs: &Observed,
     opt: &RefineOptions,
     pose: &mut Pose,
-    (rigid, full): (u32, u32),
-    fine: u32,
+    budget: Budget,
 ) -> RefineReport {
+    let Budget {
+        rigid,
+        full,
+        fine,
+        coarse_points,
+    } = budget;
     let c = model.components;
     let dim = 6 + c;
     let mut report = RefineReport {
@@ -247,7 +265,7 @@ pub(super) fn run(
         let step = if it + fine >= iters {
             1
         } else {
-            obs.len().div_ceil(opt.coarse_points).max(1)
+            obs.len().div_ceil(coarse_points.max(1)).max(1)
         };
         let used = obs.len().div_ceil(step);
         let shape = it >= rigid;
