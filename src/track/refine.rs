@@ -53,16 +53,15 @@
 //! with 3 iterations, the last on all points ([`DepthFit::fit_tracked_with`], about 1.3 ms);
 //! when that fit does not explain the points to the noise, the network's prediction is a
 //! second hypothesis with the warm budget, 2 pose + 6 full iterations
-//! ([`DepthFit::fit_predicted_with`], about 2 ms), and when the state is doubtful its half
-//! turns are screened first, 6 pose iterations on 4,000 points each (about 5 ms; fewer
-//! points or iterations lost Spot's flips), so that a doubtful frame costs at most about 9 ms
-//! and a tracked sequence's p99 stays under 5 ms. A first measurement, with no state, and
-//! `vrprops eval`'s crops get the full budget, 6 + 15 iterations
-//! ([`DepthFit::fit_observed_with`], 7-12 ms). Why the warm budget is enough: the next frames'
-//! fits from the state finish what it leaves unconverged; measured on room and studio
-//! sequences (docs/results.md) it tracks about as the full budget did (within the spread
-//! between seeds, except Spot's hardest studio sequence, rotation p90 7.4 -> 10.1 deg).
-//!
+//! ([`DepthFit::fit_predicted_with`], about 2 ms): the next frames' fits from the state
+//! finish what it leaves unconverged. Only when the state is doubtful (it explains the points
+//! poorly) does the prediction get the full budget, its half turns screened first by 6 pose
+//! iterations on 4,000 points each, then 6 + 15 iterations from the best
+//! ([`DepthFit::fit_observed_with`], 7-12 ms), as do a first measurement and `vrprops eval`'s
+//! crops: cheaper screening or a warm budget there lost Spot's flips (rotation p90 of a
+//! studio sequence 1.3 -> 17.8 deg). Doubtful frames are rare (a tracked sequence's p99 is
+//! 4-6 ms, docs/performance.md).
+
 //! Threading: [`ShapeModel`], [`NearestField`] and [`DepthFit`] are immutable and `Sync`; the
 //! field path runs on the caller's thread; the k-d tree path ([`refine`]) spreads the per-point
 //! sums of each iteration over the global rayon pool (fixed chunks added in order, so the

@@ -497,14 +497,14 @@ impl Pipeline {
             };
             let settled = explains(SETTLED_NOISE_FACTOR, 0.9);
             let doubtful = !explains(DOUBTFUL_NOISE_FACTOR, 0.7);
-            // With a state the prediction is a second hypothesis (the warm budget); without
-            // one it is the only start (the full budget).
+            // Beside a fair state the prediction is a second hypothesis (the warm budget);
+            // with a doubtful state or none it gets the full budget and the half turns.
             let from_net = match (&measured, settled) {
                 (Some(d), false) => {
                     let a = fit.start_shape(&d.coefficients);
                     let s = &mut self.fit_scratch;
-                    if from_state.is_some() {
-                        fit.fit_predicted_with(s, obs, &d.rotation, &a, doubtful)
+                    if from_state.is_some() && !doubtful {
+                        fit.fit_predicted_with(s, obs, &d.rotation, &a, false)
                     } else {
                         fit.fit_observed_with(s, obs, &d.rotation, &a, doubtful)
                     }
