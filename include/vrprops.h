@@ -41,7 +41,9 @@ enum VrpStatus
   VRP_STATUS_CAPTURE = 10,
   // The source has no more frames (a recording's end, a finite synthetic run).
   VRP_STATUS_END_OF_STREAM = 11,
-  // A Rust panic was caught at the boundary: a bug in vrprops; please report it.
+  // A failure inside vrprops, not caused by the arguments: a Rust panic caught at the
+  // boundary, a worker thread that could not start or that panicked. A bug or an exhausted
+  // system; please report it if it repeats.
   VRP_STATUS_INTERNAL = 99,
 };
 #ifndef __cplusplus

@@ -195,6 +195,43 @@ impl Intrinsics {
     }
 }
 
+/// The median depth (metres) of valid pixels (`depth > 0`) where `mask != 0`, using `scratch`;
+/// `None` with fewer than 16 valid pixels.
+pub fn robust_depth_with(
+    depth: &[u16],
+    mask: &[u8],
+    scale: f32,
+    scratch: &mut Vec<u16>,
+) -> Option<f32> {
+    scratch.clear();
+    scratch.extend(
+        depth
+            .iter()
+            .zip(mask)
+            .filter(|(&d, &m)| d > 0 && m != 0)
+            .map(|(&d, _)| d),
+    );
+    if scratch.len() < 16 {
+        return None;
+    }
+    let mid = scratch.len() / 2;
+    let (_, m, _) = scratch.select_nth_unstable(mid);
+    Some(f32::from(*m) * scale)
+}
+
+/// [`robust_depth_with`] with its own scratch.
+pub fn robust_depth_m(depth: &[u16], mask: &[u8], scale: f32) -> Option<f32> {
+    robust_depth_with(depth, mask, scale, &mut Vec::new())
+}
+
+/// The s.d. of a D435's depth noise at distance `z` metres, millimetres: `1 + 2 z^2` (9 mm at
+/// 2 m, inside Intel's published RMS error of under 2% there; 1.5 mm at half a metre). The
+/// camera model's,
+/// used by the synthetic source to add noise and by the tracker to judge a fit's residual.
+pub fn depth_sigma_mm(z: f32) -> f32 {
+    1.0 + 2.0 * z * z
+}
+
 /// A raw depth sample (u16 counts, 0 = no data) in metres; `None` for no data.
 pub fn depth_to_metres(raw: u16, scale: f32) -> Option<f32> {
     (raw != 0).then(|| f32::from(raw) * scale)

@@ -1767,8 +1767,9 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         threads: a.threads,
         images: a.images,
         // The prop's settings (prop.json `track`: correspondence, point budget), on or off here.
-        depth_fit: (a.depth_fit == OnOff::On)
-            .then(|| prop.manifest.track.apply(Default::default())),
+        depth_fit: (a.depth_fit == OnOff::On).then(|| {
+            vrprops::track::refine::RefineOptions::default().with_settings(&prop.manifest.track)
+        }),
         scenes: a.scene,
         away: a.away,
     };
@@ -1872,8 +1873,10 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
     let desc = source.describe();
     let settings = prop.manifest.track;
     let depth_fit = match a.depth_fit {
-        None => settings.options(),
-        Some(OnOff::On) => Some(settings.apply(Default::default())),
+        None => vrprops::track::refine::RefineOptions::from_settings(&settings),
+        Some(OnOff::On) => {
+            Some(vrprops::track::refine::RefineOptions::default().with_settings(&settings))
+        }
         Some(OnOff::Off) => None,
     };
     let opt = TrackerOptions {

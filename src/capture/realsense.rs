@@ -12,7 +12,7 @@
 
 use super::{CaptureError, CaptureFrame, FrameSource};
 use crate::camera::{Distortion, Intrinsics};
-use crate::ffi::realsense::{AlignToColour, Next, Playback};
+mod sys;
 use realsense_rust::config::Config;
 use realsense_rust::context::Context;
 use realsense_rust::frame::{ColorFrame, CompositeFrame, DepthFrame, PixelKind};
@@ -21,6 +21,7 @@ use realsense_rust::pipeline::{ActivePipeline, InactivePipeline};
 use realsense_rust::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+use sys::{AlignToColour, Next, Playback};
 
 enum Inner {
     Camera(ActivePipeline),

@@ -166,10 +166,7 @@ pub struct DepthNoise {
     normals: Vec<f32>,
 }
 
-/// The s.d. of the D435-like depth noise at distance `z` metres, millimetres: `1 + 2 z^2`.
-pub fn depth_sigma_mm(z: f32) -> f32 {
-    1.0 + 2.0 * z * z
-}
+pub use crate::camera::depth_sigma_mm;
 
 impl DepthNoise {
     /// The table of normal samples, drawn from `rng`.

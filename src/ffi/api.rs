@@ -194,6 +194,7 @@ fn track_error(e: TrackError) -> FfiError {
         TrackError::Capture(c) => capture_status(c),
         TrackError::Vision(_) | TrackError::Invalid(_) => VrpStatus::InvalidArgument,
         TrackError::State(_) => VrpStatus::WrongState,
+        TrackError::Internal(_) => VrpStatus::Internal,
     };
     err(status, e.to_string())
 }
@@ -492,7 +493,7 @@ fn open_impl(prop: &VrpProp, d: &VrpSourceDesc) -> Result<Box<VrpTracker>, FfiEr
         every: d.every.max(1),
         threads: d.threads as usize,
         lossless: !spec.is_live(),
-        depth_fit: settings.options(),
+        depth_fit: crate::track::refine::RefineOptions::from_settings(&settings),
         ..Default::default()
     };
     let components = prop.manifest.layout.components;
@@ -826,4 +827,34 @@ pub unsafe extern "C" fn vrp_tracker_ground_truth(
 pub unsafe extern "C" fn vrp_tracker_free(tracker: *mut VrpTracker) {
     // SAFETY: NULL or a live handle from `Box::into_raw`, by the caller's contract.
     unsafe { free_boxed(tracker) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracker_errors_keep_their_kind_across_the_boundary() {
+        let cases = [
+            (
+                TrackError::Internal("a tracker thread panicked".into()),
+                VrpStatus::Internal,
+            ),
+            (TrackError::State("running".into()), VrpStatus::WrongState),
+            (
+                TrackError::Invalid("every = 0".into()),
+                VrpStatus::InvalidArgument,
+            ),
+            (
+                TrackError::Capture(CaptureError::EndOfStream(3)),
+                VrpStatus::EndOfStream,
+            ),
+        ];
+        for (e, want) in cases {
+            let text = e.to_string();
+            let f = track_error(e);
+            assert_eq!(f.status, want, "{text}");
+            assert_eq!(f.message, text);
+        }
+    }
 }

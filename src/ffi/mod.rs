@@ -1,4 +1,5 @@
-//! The C ABI: the only module allowed `unsafe`. Header: `include/vrprops.h` (cbindgen,
+//! The C ABI: with `capture::realsense::sys` (the outbound calls into librealsense that
+//! realsense-rust does not wrap) the only module allowed `unsafe`. Header: `include/vrprops.h` (cbindgen,
 //! `cbindgen.toml`); a test fails when the committed header is stale.
 //!
 //! Rules every export follows (see `DESIGN.md`): a thin wrapper over a safe `_impl` returning
@@ -13,8 +14,6 @@
 
 mod api;
 pub use api::*;
-#[cfg(feature = "realsense")]
-pub mod realsense;
 
 use std::cell::RefCell;
 use std::ffi::c_char;
@@ -53,7 +52,9 @@ pub enum VrpStatus {
     Capture = 10,
     /// The source has no more frames (a recording's end, a finite synthetic run).
     EndOfStream = 11,
-    /// A Rust panic was caught at the boundary: a bug in vrprops; please report it.
+    /// A failure inside vrprops, not caused by the arguments: a Rust panic caught at the
+    /// boundary, a worker thread that could not start or that panicked. A bug or an exhausted
+    /// system; please report it if it repeats.
     Internal = 99,
 }
 

@@ -10,11 +10,21 @@
 use crate::camera::Intrinsics;
 use crate::dataset::{DatasetConfig, DatasetError, Generator, Scratch};
 use crate::mesh::{self, Mesh};
-use crate::track::predict::{IMAGE_MEAN, IMAGE_STD};
-use crate::track::ParamLayout;
 use crate::vision::{Classifier, CropRule, Paint, Palette};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+pub mod params;
+pub mod settings;
+pub use params::ParamLayout;
+pub use settings::{Correspondence, TrackSettings};
+
+/// Per-channel mean of the network's input normalisation (ImageNet), RGB in `[0, 1]`: what
+/// training uses and [`package`] records in `prop.json` (`image_mean`), which the run time
+/// reads back.
+pub const IMAGE_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+/// Per-channel s.d. of the input normalisation (ImageNet), RGB (`image_std`).
+pub const IMAGE_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
 /// `prop.json`'s `format` value.
 pub const PROP_FORMAT: &str = "vrprops-prop";
@@ -94,7 +104,7 @@ pub struct PropManifest {
     /// The tracker's depth-fit settings (build.toml `[track]`; defaults for props written
     /// before this field existed).
     #[serde(default)]
-    pub track: crate::track::refine::TrackSettings,
+    pub track: TrackSettings,
 }
 
 /// A loaded prop. Threading: immutable after loading, `Send + Sync`.
@@ -196,6 +206,21 @@ pub fn load(dir: &Path) -> Result<Prop, PropError> {
     }
     let manifest: PropManifest = serde_json::from_value(v).map_err(|e| fmt(e.to_string()))?;
     manifest.layout.validate().map_err(fmt)?;
+    let norm_ok = manifest.image_mean.iter().all(|v| v.is_finite())
+        && manifest
+            .image_std
+            .iter()
+            .all(|v| v.is_finite() && *v > 1e-6);
+    if !norm_ok {
+        return Err(fmt(format!(
+            "image_mean {:?} and image_std {:?} must be finite, the s.d. positive",
+            manifest.image_mean, manifest.image_std
+        )));
+    }
+    manifest
+        .track
+        .validate()
+        .map_err(|e| fmt(format!("track: {e}")))?;
     if manifest.blendshapes.len() != 2 * manifest.layout.components {
         return Err(fmt(format!(
             "{} blendshape names for {} components (expected two per component)",
@@ -289,7 +314,7 @@ pub fn package(
     dataset: &DatasetConfig,
     name: &str,
     out: &Path,
-    track: &crate::track::refine::TrackSettings,
+    track: &TrackSettings,
 ) -> Result<PropManifest, PropError> {
     track
         .validate()
@@ -373,7 +398,7 @@ pub fn package(
     for i in 0..OFFSET_VIEWS {
         let s = gc.sample(i, &mut scratch)?;
         if let Some(f) = scratch.frame() {
-            if let Some(d) = crate::track::robust_depth_m(&f.depth, &f.mask, 0.001) {
+            if let Some(d) = crate::camera::robust_depth_m(&f.depth, &f.mask, 0.001) {
                 offsets.push(s.labels[tz] - d);
             }
         }

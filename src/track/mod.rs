@@ -4,7 +4,8 @@
 
 pub mod eval;
 pub mod filter;
-pub mod params;
+/// The network's output layout belongs to the prop's contract ([`crate::prop::params`]).
+pub use crate::prop::params;
 pub mod predict;
 pub mod refine;
 pub mod tracker;

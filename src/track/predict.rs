@@ -17,10 +17,7 @@ use ort::session::Session;
 use ort::value::TensorRef;
 use std::path::{Path, PathBuf};
 
-/// Per-channel mean of the input normalisation (ImageNet), RGB.
-pub const IMAGE_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-/// Per-channel s.d. of the input normalisation (ImageNet), RGB.
-pub const IMAGE_STD: [f32; 3] = [0.229, 0.224, 0.225];
+pub use crate::prop::{IMAGE_MEAN, IMAGE_STD};
 /// The ONNX Runtime version `scripts/setup.sh` installs.
 pub const ORT_VERSION: &str = "1.32.0";
 
@@ -46,9 +43,21 @@ pub enum PredictError {
     Run(String),
 }
 
-/// Converts an RGB8 HWC image of `size x size` into the network's normalised CHW f32 layout,
-/// appending to `out`.
+/// Converts an RGB8 HWC image of `size x size` into the network's normalised CHW f32 layout
+/// with the training normalisation ([`IMAGE_MEAN`], [`IMAGE_STD`]), appending to `out`.
 pub fn image_to_chw(rgb: &[u8], size: usize, out: &mut Vec<f32>) -> Result<(), PredictError> {
+    image_to_chw_with(rgb, size, &IMAGE_MEAN, &IMAGE_STD, out)
+}
+
+/// [`image_to_chw`] with the normalisation `mean`, `std` (per channel, RGB in `[0, 1]`; a
+/// prop's `image_mean` and `image_std`).
+pub fn image_to_chw_with(
+    rgb: &[u8],
+    size: usize,
+    mean: &[f32; 3],
+    std: &[f32; 3],
+    out: &mut Vec<f32>,
+) -> Result<(), PredictError> {
     if rgb.len() != 3 * size * size {
         return Err(PredictError::Invalid(format!(
             "{} bytes are not a {size}x{size} RGB8 image",
@@ -58,9 +67,8 @@ pub fn image_to_chw(rgb: &[u8], size: usize, out: &mut Vec<f32>) -> Result<(), P
     let base = out.len();
     out.resize(base + 3 * size * size, 0.0);
     let plane = size * size;
-    let lut: [[f32; 256]; 3] = std::array::from_fn(|c| {
-        std::array::from_fn(|v| (v as f32 / 255.0 - IMAGE_MEAN[c]) / IMAGE_STD[c])
-    });
+    let lut: [[f32; 256]; 3] =
+        std::array::from_fn(|c| std::array::from_fn(|v| (v as f32 / 255.0 - mean[c]) / std[c]));
     for (i, px) in rgb.chunks_exact(3).enumerate() {
         for c in 0..3 {
             out[base + c * plane + i] = lut[c][px[c] as usize];

@@ -88,19 +88,7 @@ pub enum RefineError {
     Invalid(String),
 }
 
-/// How observed points find their model points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Correspondence {
-    /// The nearest point of the same class in a field precomputed once per prop (module doc;
-    /// [`field`]): a few milliseconds a frame on one core.
-    #[default]
-    Field,
-    /// The nearest point of the same class among the facing model points, by k-d trees
-    /// rebuilt every iteration (the first implementation, kept for comparison: tens of
-    /// milliseconds a frame).
-    Kdtree,
-}
+pub use crate::prop::settings::{Correspondence, TrackSettings};
 
 /// Settings of [`refine`] and [`DepthFit`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -164,10 +152,12 @@ pub struct RefineOptions {
 
 impl Default for RefineOptions {
     fn default() -> Self {
+        // The keys a prop can set take their defaults from there (one set of defaults).
+        let t = TrackSettings::default();
         RefineOptions {
-            correspondence: Correspondence::Field,
+            correspondence: t.correspondence,
             tracking_rigid_iterations: 0,
-            tracking_iterations: 3,
+            tracking_iterations: t.tracking_iterations,
             tracking_fine_iterations: 1,
             warm_rigid_iterations: 2,
             warm_iterations: 6,
@@ -176,7 +166,7 @@ impl Default for RefineOptions {
             screen_iterations: 6,
             rigid_iterations: 6,
             iterations: 15,
-            max_points: 12000,
+            max_points: t.points,
             coarse_points: 4000,
             fine_iterations: 4,
             gate_m: 0.03,
@@ -185,7 +175,7 @@ impl Default for RefineOptions {
             point_weight: 0.0,
             prior_m2: 2e-6,
             network_shape: false,
-            flips: true,
+            flips: t.flips,
         }
     }
 }
@@ -261,58 +251,24 @@ impl RefineOptions {
     }
 }
 
-/// The depth fit's settings that belong to a prop: the `[track]` section of `build.toml`,
-/// recorded in `prop.json` (`track`; props written before it existed get these defaults).
-/// Every key optional.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrackSettings {
-    /// Refine each tracked frame by the depth fit. Default true.
-    pub depth_fit: bool,
-    /// `field` (default) or `kdtree` ([`Correspondence`]).
-    pub correspondence: Correspondence,
-    /// Most observed points a frame (the fit's point budget; [`RefineOptions::max_points`]).
-    pub points: usize,
-    /// Pose-and-shape iterations (at most) of a frame started from the filters' state.
-    pub tracking_iterations: u32,
-    /// Try the half-turn starts when the state is doubtful. Default true.
-    pub flips: bool,
-}
-
-impl Default for TrackSettings {
-    fn default() -> Self {
-        let o = RefineOptions::default();
-        TrackSettings {
-            depth_fit: true,
-            correspondence: o.correspondence,
-            points: o.max_points,
-            tracking_iterations: o.tracking_iterations,
-            flips: o.flips,
-        }
-    }
-}
-
-impl TrackSettings {
-    /// The fit's options, `None` with the fit off.
-    pub fn options(&self) -> Option<RefineOptions> {
-        self.depth_fit.then(|| self.apply(RefineOptions::default()))
+impl RefineOptions {
+    /// The fit's options for a prop's `[track]` settings, `None` with the fit off.
+    pub fn from_settings(settings: &TrackSettings) -> Option<RefineOptions> {
+        settings
+            .depth_fit
+            .then(|| RefineOptions::default().with_settings(settings))
     }
 
-    /// `base` with these settings.
-    pub fn apply(&self, base: RefineOptions) -> RefineOptions {
+    /// These options with a prop's `[track]` settings (the fit's on/off aside).
+    pub fn with_settings(self, s: &TrackSettings) -> RefineOptions {
         RefineOptions {
-            correspondence: self.correspondence,
-            max_points: self.points,
-            coarse_points: base.coarse_points.min(self.points),
-            tracking_iterations: self.tracking_iterations,
-            flips: self.flips,
-            ..base
+            correspondence: s.correspondence,
+            max_points: s.points,
+            coarse_points: self.coarse_points.min(s.points),
+            tracking_iterations: s.tracking_iterations,
+            flips: s.flips,
+            ..self
         }
-    }
-
-    /// Checks ranges (those of [`RefineOptions::validate`]).
-    pub fn validate(&self) -> Result<(), RefineError> {
-        self.apply(RefineOptions::default()).validate()
     }
 }
 
@@ -1804,12 +1760,12 @@ mod tests {
     fn track_settings_default_for_old_props_and_reject_bad_budgets() {
         let s: TrackSettings = serde_json::from_str("{}").unwrap();
         assert_eq!(s, TrackSettings::default());
-        assert!(s.options().is_some());
+        assert!(RefineOptions::from_settings(&s).is_some());
         let off: TrackSettings = serde_json::from_str(r#"{"depth_fit": false}"#).unwrap();
-        assert!(off.options().is_none());
+        assert!(RefineOptions::from_settings(&off).is_none());
         let k: TrackSettings =
             serde_json::from_str(r#"{"correspondence": "kdtree", "points": 5000}"#).unwrap();
-        let o = k.options().unwrap();
+        let o = RefineOptions::from_settings(&k).unwrap();
         assert_eq!(o.correspondence, Correspondence::Kdtree);
         assert_eq!((o.max_points, o.coarse_points), (5000, 4000));
         let bad = TrackSettings {
@@ -1817,6 +1773,22 @@ mod tests {
             ..Default::default()
         };
         assert!(bad.validate().is_err());
+        // Every budget the settings accept, the fit accepts.
+        for points in [
+            *crate::prop::settings::POINTS.start(),
+            *crate::prop::settings::POINTS.end(),
+        ] {
+            let edge = TrackSettings {
+                points,
+                tracking_iterations: *crate::prop::settings::ITERATIONS.end(),
+                ..Default::default()
+            };
+            assert!(edge.validate().is_ok());
+            assert!(RefineOptions::from_settings(&edge)
+                .unwrap()
+                .validate()
+                .is_ok());
+        }
         assert!(serde_json::from_str::<TrackSettings>(r#"{"pionts": 5}"#).is_err());
     }
 

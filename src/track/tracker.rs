@@ -37,7 +37,7 @@
 
 use super::filter::{Kalman1, RotationFilter};
 use super::params::{ray_rotation, to_quaternion, ParamLayout};
-use super::predict::{image_to_chw, PredictError, Predictor, PredictorOptions};
+use super::predict::{image_to_chw_with, PredictError, Predictor, PredictorOptions};
 use super::refine::{DepthFit, FitScratch, Observed, RefineOptions};
 use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
@@ -70,6 +70,11 @@ pub enum TrackError {
     /// A call in the wrong state (start while running, step while running).
     #[error("tracker: {0}")]
     State(String),
+    /// A failure inside the tracker, not caused by the caller's input: a thread that could not
+    /// start or that panicked, a broken internal invariant. Open the tracker again; report it
+    /// if it repeats.
+    #[error("internal tracker error: {0}")]
+    Internal(String),
 }
 
 /// Tracker settings.
@@ -247,34 +252,7 @@ pub struct TrackState {
     pub processed: u64,
 }
 
-/// The median depth (metres) of valid pixels (`depth > 0`) where `mask != 0`, using `scratch`;
-/// `None` with fewer than 16 valid pixels.
-pub fn robust_depth_with(
-    depth: &[u16],
-    mask: &[u8],
-    scale: f32,
-    scratch: &mut Vec<u16>,
-) -> Option<f32> {
-    scratch.clear();
-    scratch.extend(
-        depth
-            .iter()
-            .zip(mask)
-            .filter(|(&d, &m)| d > 0 && m != 0)
-            .map(|(&d, _)| d),
-    );
-    if scratch.len() < 16 {
-        return None;
-    }
-    let mid = scratch.len() / 2;
-    let (_, m, _) = scratch.select_nth_unstable(mid);
-    Some(f32::from(*m) * scale)
-}
-
-/// [`robust_depth_with`] with its own scratch.
-pub fn robust_depth_m(depth: &[u16], mask: &[u8], scale: f32) -> Option<f32> {
-    robust_depth_with(depth, mask, scale, &mut Vec::new())
-}
+pub use crate::camera::{robust_depth_m, robust_depth_with};
 
 struct Filters {
     pos: [Kalman1; 3],
@@ -448,7 +426,14 @@ impl Pipeline {
         if predict {
             let t0 = Instant::now();
             self.chw.clear();
-            image_to_chw(&pre.image, m.input_size as usize, &mut self.chw)?;
+            // The normalisation the prop was trained with, as prop.json records it.
+            image_to_chw_with(
+                &pre.image,
+                m.input_size as usize,
+                &m.image_mean,
+                &m.image_std,
+                &mut self.chw,
+            )?;
             let out = self.predictor.predict(&self.chw, 1)?;
             latency.inference_ms = ms(t0);
             let ray = ray_rotation(&frame.intrinsics, pre.centroid);
@@ -462,7 +447,8 @@ impl Pipeline {
         // poorly). The prediction's fit must explain the points clearly better to win.
         let mut fitted_t = None;
         if let (Some(fit), false) = (&self.fit, frame.depth.is_empty()) {
-            let err = |e: super::refine::RefineError| TrackError::Invalid(e.to_string());
+            // The fit's inputs are the tracker's own (validated at load): its errors are ours.
+            let err = |e: super::refine::RefineError| TrackError::Internal(e.to_string());
             fit.observe_into(
                 &frame.depth,
                 frame.depth_scale,
@@ -489,7 +475,7 @@ impl Pipeline {
             let explains = |factor: f32, share: f32| {
                 from_state.as_ref().is_some_and(|(e, rep)| {
                     let z = e.translation.z.max(0.1);
-                    let noise_m = 0.001 * crate::capture::synthetic::depth_sigma_mm(z);
+                    let noise_m = 0.001 * crate::camera::depth_sigma_mm(z);
                     rep.points > 0
                         && rep.inliers as f32 >= share * rep.points as f32
                         && rep.rms_m <= factor * noise_m
@@ -609,11 +595,7 @@ impl Pipeline {
                 }
                 f.t = t;
             }
-            (None, None) => {
-                return Err(TrackError::Invalid(
-                    "internal: no filter and no prediction".into(),
-                ))
-            }
+            (None, None) => return Err(TrackError::Internal("no filter and no prediction".into())),
         }
         self.misses = 0;
         let mut st = self.publish(frame, TrackStatus::Tracking, t);
@@ -768,7 +750,7 @@ impl Pipeline {
         weights: &[f32],
     ) -> Result<bool, TrackError> {
         let err = |e: crate::render::RenderError| {
-            TrackError::Invalid(format!("re-rendering the prop: {e}"))
+            TrackError::Internal(format!("re-rendering the prop: {e}"))
         };
         let ch = &mut self.check;
         crate::render::deform_into(&self.prop.mesh, weights, &mut ch.positions).map_err(err)?;
@@ -1117,7 +1099,7 @@ impl Tracker {
         let (mut source, mut pipeline) = self
             .parts
             .take()
-            .ok_or_else(|| TrackError::Invalid("the tracker lost its parts".into()))?;
+            .ok_or_else(|| TrackError::Internal("the tracker lost its parts".into()))?;
         let sh = &self.shared;
         sh.stop.store(false, Ordering::SeqCst);
         sh.capture_done.store(false, Ordering::SeqCst);
@@ -1137,7 +1119,7 @@ impl Tracker {
             Ok(h) => h,
             Err(e) => {
                 *self.shared.state.lock() = RunState::Stopped;
-                return Err(TrackError::Invalid(format!(
+                return Err(TrackError::Internal(format!(
                     "cannot start the capture thread: {e}"
                 )));
             }
@@ -1159,7 +1141,7 @@ impl Tracker {
                 // The capture thread ends at its next frame; its source is lost with it.
                 let _ = capture.join();
                 *self.shared.state.lock() = RunState::Failed;
-                Err(TrackError::Invalid(format!(
+                Err(TrackError::Internal(format!(
                     "cannot start the tracking thread: {e}"
                 )))
             }
@@ -1186,7 +1168,7 @@ impl Tracker {
                 self.parts = Some((s, p));
                 Ok(())
             }
-            _ => Err(TrackError::Invalid(
+            _ => Err(TrackError::Internal(
                 "a tracker thread panicked; open the tracker again".into(),
             )),
         }
@@ -1207,7 +1189,7 @@ impl Tracker {
         let (source, pipeline) = self
             .parts
             .as_mut()
-            .ok_or_else(|| TrackError::Invalid("the tracker lost its parts".into()))?;
+            .ok_or_else(|| TrackError::Internal("the tracker lost its parts".into()))?;
         let t0 = Instant::now();
         let frame = source.next_frame(self.opt.timeout)?;
         let mut st = pipeline.process(&frame, ms(t0))?;

@@ -433,7 +433,9 @@ namespace VrProps.Native
         /// </summary>
         EndOfStream = 11,
         /// <summary>
-        ///  A Rust panic was caught at the boundary: a bug in vrprops; please report it.
+        ///  A failure inside vrprops, not caused by the arguments: a Rust panic caught at the
+        ///  boundary, a worker thread that could not start or that panicked. A bug or an exhausted
+        ///  system; please report it if it repeats.
         /// </summary>
         Internal = 99,
     }

@@ -475,14 +475,16 @@ const STOP_RAD: f64 = 5e-5;
 const STOP_M: f64 = 1e-5;
 const STOP_SD: f64 = 5e-3;
 
-/// Adds `w row^T row` and `row * wr` to the leading `row.len()` block of `jtj` (row-major,
-/// stride `dim`, full: the rows are contiguous so the inner loop vectorises) and `jtr`.
+/// Adds `w row^T row` and `row * wr` to the lower triangle (diagonal included) of the leading
+/// `row.len()` block of `jtj` (row-major, stride `dim`; the upper triangle is left as it is:
+/// [`cholesky_solve`] reads only the lower one, and half the products is half this loop, the
+/// fit's largest cost with the shape's columns in) and to `jtr`.
 #[inline]
 fn add_outer(jtj: &mut [f64], jtr: &mut [f64], dim: usize, row: &[f64], w: f64, wr: f64) {
     for (i, &ri) in row.iter().enumerate() {
         jtr[i] += ri * wr;
         let wi = w * ri;
-        let dst = &mut jtj[i * dim..i * dim + row.len()];
+        let dst = &mut jtj[i * dim..i * dim + i + 1];
         for (d, &rj) in dst.iter_mut().zip(row) {
             *d += wi * rj;
         }
@@ -490,8 +492,9 @@ fn add_outer(jtj: &mut [f64], jtr: &mut [f64], dim: usize, row: &[f64], w: f64, 
 }
 
 /// Solves `m x = b` in place (`x` into `b`) for the leading `n x n` block of the symmetric
-/// positive definite `m` (row-major, stride `dim`; its lower triangle is overwritten by the
-/// Cholesky factor). False when `m` is not positive definite.
+/// positive definite `m` given by its lower triangle (row-major, stride `dim`; the upper is
+/// never read; the lower is overwritten by the Cholesky factor). False when `m` is not
+/// positive definite.
 fn cholesky_solve(m: &mut [f64], dim: usize, n: usize, b: &mut [f64]) -> bool {
     for j in 0..n {
         let mut d = m[j * dim + j];
@@ -531,6 +534,38 @@ fn cholesky_solve(m: &mut [f64], dim: usize, n: usize, b: &mut [f64]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lower_triangle_normal_equations_solve_as_the_full_ones() {
+        // Least squares of 40 rows of 8 unknowns: the lower-triangle sums solved by Cholesky
+        // against nalgebra's solve of the full normal equations.
+        let (dim, n) = (10, 8);
+        let mut jtj = vec![0.0; dim * dim];
+        let mut jtr = vec![0.0; dim];
+        let mut full = nalgebra::DMatrix::<f64>::zeros(n, n);
+        let mut rhs = nalgebra::DVector::<f64>::zeros(n);
+        let mut x = 0.37f64;
+        let mut next = || {
+            x = (x * 3.9 * (1.0 - x)).clamp(1e-6, 1.0 - 1e-6);
+            x - 0.5
+        };
+        for _ in 0..40 {
+            let row: Vec<f64> = (0..n).map(|_| next()).collect();
+            let (w, r) = (1.0 + next(), next());
+            add_outer(&mut jtj, &mut jtr, dim, &row, w, w * r);
+            let v = nalgebra::DVector::from_vec(row);
+            full += w * &v * v.transpose();
+            rhs += w * r * &v;
+        }
+        assert!(cholesky_solve(&mut jtj, dim, n, &mut jtr));
+        let want = full.lu().solve(&rhs).unwrap();
+        for i in 0..n {
+            assert!(
+                (jtr[i] - want[i]).abs() < 1e-9 * want.amax().max(1.0),
+                "{i}"
+            );
+        }
+    }
 
     #[test]
     fn cholesky_solves_a_small_system() {

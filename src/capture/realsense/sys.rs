@@ -2,7 +2,9 @@
 //! playback of a recording with real-time mode off (made before anything streams, then handed
 //! to a pipeline, so no frame is dropped) and the align processing block as a `Send` value.
 //! Everything else (frames, profiles, live pipelines) goes through realsense-rust in
-//! `crate::capture::realsense`.
+//! `crate::capture::realsense`. The one module outside `crate::ffi` allowed `unsafe`: these are
+//! calls out of Rust into librealsense, kept with the capture code that owns them (so `capture`
+//! never depends on `ffi`, which depends on `capture`).
 //!
 //! Threading: each value is used by one thread at a time; librealsense objects may move between
 //! threads (they are reference-counted C++ objects with internal locking), hence `Send`.
