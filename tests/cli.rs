@@ -590,3 +590,50 @@ fn build_resumes_after_a_kill_and_eval_reports() {
         "{text}"
     );
 }
+
+/// Mistakes that would otherwise surface after the FEM stop `vrprops build` before its first
+/// stage (the preset, with a list of the valid ones) or right after the import (a mesh far
+/// outside hand size, with its measured size and the `[import] scale` that fixes it), and
+/// leave no simulation behind.
+#[test]
+fn build_refuses_bad_settings_before_the_fem() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("sponge.glb");
+    let o = vrprops(&["demo-object", "sponge", "-o", mesh.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run = |name: &str, toml: &str, extra: &[&str]| {
+        let cfg = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&cfg, toml).unwrap();
+        let work = dir.path().join(format!("{name}.work"));
+        let out = dir.path().join(format!("{name}.vrprop"));
+        let mut args = vec![
+            "build",
+            mesh.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--work",
+            work.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = vrprops(&args);
+        assert!(!o.status.success(), "{name} built");
+        assert!(
+            !work.join("deformations.npy").exists(),
+            "{name}: the FEM ran"
+        );
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    // A scan in millimetres read as metres: 120 m across.
+    let e = run("mm", "[import]\nscale = 1000.0\n", &[]);
+    assert!(
+        e.contains("millimetres") && e.contains("scale = 1 ") && e.contains("120.000"),
+        "{e}"
+    );
+    // Too small to hold: 1.2 mm.
+    let e = run("tiny", "[import]\nscale = 0.01\n", &[]);
+    assert!(e.contains("largest side must be 0.02 to 1 m"), "{e}");
+    let e = run("preset", "", &["--preset", "huge"]);
+    assert!(e.contains("huge") && e.contains("compact"), "{e}");
+}

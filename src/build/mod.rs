@@ -504,6 +504,7 @@ pub fn build(
             cfg.simulate.count
         )));
     }
+    preflight(cfg)?;
     let work = req
         .work
         .clone()
@@ -555,6 +556,7 @@ pub fn build(
         }))
     })?;
     let m = imported.mesh;
+    check_size(&m, cfg.import.scale)?;
 
     // simulate, align, blendshapes (soft); a rigid prop's model is the mesh.
     let model_path = work.join("model.glb");
@@ -742,6 +744,86 @@ pub fn build(
         message: format!("wrote {}", req.output.display()),
     });
     Ok(report)
+}
+
+/// What can be checked before any stage runs (so a mistake costs seconds, not the FEM): the
+/// trainer is compiled in and the preset exists.
+fn preflight(cfg: &BuildConfig) -> Result<(), BuildError> {
+    #[cfg(feature = "train")]
+    {
+        crate::train::TrainConfig::preset(&cfg.train.preset).map_err(|e| {
+            BuildError::Invalid(format!("[train] preset = \"{}\": {e}", cfg.train.preset))
+        })?;
+        Ok(())
+    }
+    #[cfg(not(feature = "train"))]
+    {
+        let _ = cfg;
+        Err(BuildError::NoTrainer)
+    }
+}
+
+/// Props are held in a hand: the imported mesh's largest side must be 2 cm to 1 m.
+pub const HAND_SIZE_M: std::ops::RangeInclusive<f32> = 0.02..=1.0;
+
+/// Refuses a mesh far outside hand size (a scan in millimetres or centimetres, read as metres)
+/// before the FEM runs, with its measured size and the `[import] scale` that would fix it.
+/// `scale` is the one the import applied.
+pub fn check_size(m: &mesh::Mesh, scale: f32) -> Result<(), BuildError> {
+    let (mut lo, mut hi) = (
+        crate::math::Vec3::repeat(f32::INFINITY),
+        crate::math::Vec3::repeat(f32::NEG_INFINITY),
+    );
+    for p in &m.positions {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let side = (hi - lo).max();
+    if HAND_SIZE_M.contains(&side) {
+        return Ok(());
+    }
+    let size = format!(
+        "the mesh measures {:.3} x {:.3} x {:.3} (after [import] scale = {scale}), read as metres",
+        hi.x - lo.x,
+        hi.y - lo.y,
+        hi.z - lo.z
+    );
+    if !side.is_finite() || side <= 0.0 {
+        return Err(BuildError::Invalid(format!(
+            "{size}: it has no extent; check the file"
+        )));
+    }
+    // The unit conversions that bring it to hand size, then a scale to 10 cm.
+    let fits: Vec<String> = [
+        ("millimetres", 0.001f32),
+        ("centimetres", 0.01),
+        ("inches", 0.0254),
+    ]
+    .iter()
+    .filter(|(_, f)| HAND_SIZE_M.contains(&(side * f)))
+    .map(|(u, f)| {
+        format!(
+            "in {u}, set [import] scale = {} ({:.3} m)",
+            scale * f,
+            side * f
+        )
+    })
+    .collect();
+    let to_10cm = scale * 0.1 / side;
+    let advice = if fits.is_empty() {
+        format!("set [import] scale = {to_10cm:.4} for a 10 cm prop")
+    } else {
+        format!(
+            "if the scan is {}; or set [import] scale = {to_10cm:.4} for a 10 cm prop",
+            fits.join("; if ")
+        )
+    };
+    Err(BuildError::Invalid(format!(
+        "{size}: a prop's largest side must be {} to {} m; {advice} (in build.toml, or the \
+         Unity window's units)",
+        HAND_SIZE_M.start(),
+        HAND_SIZE_M.end()
+    )))
 }
 
 #[cfg(not(feature = "train"))]
