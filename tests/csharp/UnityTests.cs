@@ -10,7 +10,7 @@ using VrProps.EditorTools;
 
 namespace VrProps.Tests
 {
-    using TrackerComponent = VrProps.Unity.VrPropTracker;
+    using TrackerComponent = VrProps.Unity.TrackedProp;
 
     internal static class UnityTests
     {

@@ -162,7 +162,7 @@ namespace VrProps.EditorTools
             }
             else if (code == 0)
             {
-                status = "built " + request.OutputPath + ": set a VR Prop Tracker's prop path to it";
+                status = "built " + request.OutputPath + ": set a Tracked Prop's prop path to it";
                 statusType = MessageType.Info;
                 AssetDatabase.Refresh();
             }

@@ -1,4 +1,4 @@
-// vrprops sample: puts a VR Prop Tracker on a model at play time and shows its status.
+// vrprops sample: puts a Tracked Prop component on a model at play time and shows its status.
 // Import the sample (Package Manager > VR Props > Samples), drop this on an empty GameObject,
 // drag your imported model.glb (with its SkinnedMeshRenderer) into "Prop Model", and press Play.
 // With "Use Synthetic Source" on, no camera is needed: the prop moves along a known path.
@@ -6,9 +6,7 @@ using UnityEngine;
 
 namespace VrProps.Samples
 {
-    // The component (VrProps.Unity.VrPropTracker) and the native wrapper (VrProps.VrPropTracker)
-    // share a name: inside a VrProps.* namespace the wrapper wins, so name the component here.
-    using VrPropTracker = VrProps.Unity.VrPropTracker;
+    using VrProps.Unity;
 
     /// <summary>Sets up tracking of one prop in the open scene.</summary>
     public sealed class VrPropSampleSetup : MonoBehaviour
@@ -22,7 +20,7 @@ namespace VrProps.Samples
         [Tooltip("On: the synthetic source (no camera). Off: the first RealSense camera.")]
         public bool useSyntheticSource = true;
 
-        VrPropTracker tracker;
+        TrackedProp tracker;
 
         void Awake()
         {
@@ -31,9 +29,9 @@ namespace VrProps.Samples
                 Debug.LogError("VR Props sample: set Prop Model to the imported model.glb", this);
                 return;
             }
-            tracker = propModel.AddComponent<VrPropTracker>();
+            tracker = propModel.AddComponent<TrackedProp>();
             tracker.propPath = propPath;
-            tracker.source = useSyntheticSource ? VrPropTracker.Source.Synthetic : VrPropTracker.Source.Camera;
+            tracker.source = useSyntheticSource ? TrackedProp.Source.Synthetic : TrackedProp.Source.Camera;
             // The camera sits where this GameObject is; the prop appears in front of it (+z).
             tracker.cameraTransform = transform;
             tracker.onTrackingLost.AddListener(() => Debug.Log("VR Props sample: tracking lost"));

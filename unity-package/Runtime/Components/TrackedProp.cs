@@ -17,9 +17,11 @@ namespace VrProps.Unity
     /// prop's (<c>pc1+</c>, <c>pc1-</c>, ...) to <c>100 * w</c>. On disable it stops the threads.
     /// </para>
     /// Main-thread only, as every MonoBehaviour; the native threads never call back into Unity.
+    /// Named apart from <see cref="VrProps.VrPropTracker"/>, the native tracker it drives, so that
+    /// both can be used in one file without an alias.
     /// </summary>
-    [AddComponentMenu("VR Props/VR Prop Tracker")]
-    public sealed class VrPropTracker : MonoBehaviour
+    [AddComponentMenu("VR Props/Tracked Prop")]
+    public sealed class TrackedProp : MonoBehaviour
     {
         /// <summary>Where frames come from.</summary>
         public enum Source
