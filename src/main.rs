@@ -443,6 +443,9 @@ struct BuildArgs {
     /// Overrides the seed.
     #[arg(long)]
     seed: Option<u64>,
+    /// Overrides `[import] scale`: metres per mesh unit (0.001 for a scan in millimetres).
+    #[arg(long)]
+    scale: Option<f32>,
     /// Overrides the training time limit, minutes (0: none).
     #[arg(long)]
     time_limit_min: Option<f64>,
@@ -1657,6 +1660,9 @@ fn build_cmd(a: BuildArgs) -> Result<()> {
     }
     if let Some(s) = a.seed {
         cfg.seed = s;
+    }
+    if let Some(s) = a.scale {
+        cfg.import.scale = s;
     }
     if let Some(t) = a.time_limit_min {
         cfg.train.time_limit_min = Some(t);

@@ -631,6 +631,12 @@ fn build_refuses_bad_settings_before_the_fem() {
         e.contains("millimetres") && e.contains("scale = 1 ") && e.contains("120.000"),
         "{e}"
     );
+    // The same through the flag the Unity window passes.
+    let e = run("flag", "", &["--scale", "1000"]);
+    assert!(
+        e.contains("millimetres") && e.contains("scale = 1000"),
+        "{e}"
+    );
     // Too small to hold: 1.2 mm.
     let e = run("tiny", "[import]\nscale = 0.01\n", &[]);
     assert!(e.contains("largest side must be 0.02 to 1 m"), "{e}");

@@ -239,6 +239,37 @@ namespace VrProps.Tests
                 TestKit.True(new PropBuildRequest { MeshPath = mesh, OutputFolder = dir, YoungModulusPa = -1f }.Validate().Contains("stiffness"), "a bad stiffness");
             });
 
+            t.Case("editor: the scan's units and measured size", () =>
+            {
+                string dir = Path.Combine(tmp, "units");
+                Directory.CreateDirectory(dir);
+                string mesh = Path.Combine(dir, "scan.obj");
+                File.WriteAllText(mesh, "v 0 0 0\n");
+                var req = new PropBuildRequest { MeshPath = mesh, OutputFolder = dir, Units = MeshUnits.Millimetres, Kind = PropKind.Rigid };
+                TestKit.True(req.Validate() == null && req.Scale == 0.001f, "millimetres: " + req.Scale);
+                TestKit.True(req.Arguments().EndsWith(" --scale 0.001"), "the scale is passed: " + req.Arguments());
+                TestKit.True(!new PropBuildRequest { MeshPath = mesh, OutputFolder = dir }.Arguments().Contains("--scale"), "metres pass no scale");
+                TestKit.True(new PropBuildRequest { MeshPath = mesh, OutputFolder = dir, Units = MeshUnits.Custom, CustomScale = 0f }.Validate().Contains("scale"), "a zero scale is refused");
+                // What vrprops info --json prints, and a child that prints it.
+                string json = "{\n  \"positions\": 8,\n  \"size\": [\n    120.6,\n    80,\n    4e1\n  ],\n  \"has_uvs\": false\n}";
+                float[] size = MeshSize.Parse(json);
+                TestKit.True(size != null && size[0] == 120.6f && size[1] == 80f && size[2] == 40f, "parsed");
+                TestKit.True(MeshSize.Parse("{\"size\": [1, 2]}") == null && MeshSize.Parse("") == null, "no size");
+                string info = WriteScript(dir, "info", "[ \"$1\" = info ] && [ \"$3\" = --json ] && printf '%s' '" + json.Replace("\n", "") + "'");
+                string error;
+                float[] measured = MeshSize.Measure(info, mesh, 20000, out error);
+                TestKit.True(measured != null && measured[0] == 120.6f && error == null, "measured through the child: " + error);
+                string failing = WriteScript(dir, "fails", "echo 'no such mesh' >&2; exit 1");
+                TestKit.True(MeshSize.Measure(failing, mesh, 20000, out error) == null && error == "no such mesh", "its error: " + error);
+                string slow = WriteScript(dir, "slow", "sleep 30");
+                TestKit.True(MeshSize.Measure(slow, mesh, 300, out error) == null && error.Contains("300 ms"), "bounded wait: " + error);
+                bool fits;
+                string said = MeshSize.Describe(size, 1f, out fits);
+                TestKit.True(!fits && said.Contains("millimetres (0.121 m)") && said.Contains("120.6 x 80 x 40 m"), "read as metres: " + said);
+                said = MeshSize.Describe(size, 0.001f, out fits);
+                TestKit.True(fits && said == "0.121 x 0.08 x 0.04 m", "as millimetres: " + said);
+            });
+
             t.Case("editor: progress from a running child; exit codes and stderr", () =>
             {
                 string dir = Path.Combine(tmp, "run");

@@ -18,6 +18,10 @@ namespace VrProps.EditorTools
         string executable = "";
         string status = "";
         MessageType statusType = MessageType.None;
+        // The scan's size in mesh units (vrprops info), measured once per path.
+        string measuredPath;
+        float[] measuredSize;
+        string measureError;
 
         /// <summary>Opens the window.</summary>
         [MenuItem("Tools/VR Props/Build Prop...")]
@@ -62,6 +66,12 @@ namespace VrProps.EditorTools
                 }
             }
             EditorGUILayout.EndHorizontal();
+            request.Units = (MeshUnits)EditorGUILayout.EnumPopup("Mesh units", request.Units);
+            if (request.Units == MeshUnits.Custom)
+            {
+                request.CustomScale = EditorGUILayout.FloatField("Metres per mesh unit", request.CustomScale);
+            }
+            ShowMeasuredSize();
             request.Kind = (PropKind)EditorGUILayout.EnumPopup("Object type", request.Kind);
             if (request.Kind == PropKind.Soft)
             {
@@ -105,6 +115,44 @@ namespace VrProps.EditorTools
             if (!string.IsNullOrEmpty(status))
             {
                 EditorGUILayout.HelpBox(status, statusType);
+            }
+        }
+
+        /// <summary>
+        /// Shows the scan's size in metres at the chosen units, with a warning and the likely units
+        /// when it is not hand-sized (a scan in millimetres read as metres is 1,000 times too big).
+        /// </summary>
+        void ShowMeasuredSize()
+        {
+            if (string.IsNullOrEmpty(request.MeshPath) || !File.Exists(request.MeshPath))
+            {
+                return;
+            }
+            if (request.MeshPath != measuredPath)
+            {
+                measuredPath = request.MeshPath;
+                string exe = VrPropsSettings.Find(executable, Environment.GetEnvironmentVariable("PATH"));
+                measuredSize = null;
+                measureError = exe == null ? "set the vrprops executable to measure the mesh" : null;
+                if (exe != null)
+                {
+                    measuredSize = MeshSize.Measure(exe, request.MeshPath, 10000, out measureError);
+                }
+            }
+            if (measuredSize == null)
+            {
+                EditorGUILayout.LabelField("Measured size", measureError ?? "");
+                return;
+            }
+            bool fits;
+            string text = MeshSize.Describe(measuredSize, request.Scale, out fits);
+            if (fits)
+            {
+                EditorGUILayout.LabelField("Measured size", text);
+            }
+            else
+            {
+                EditorGUILayout.HelpBox("Measured size " + text, MessageType.Warning);
             }
         }
 

@@ -5,6 +5,7 @@ using System.Diagnostics;
 using System.Globalization;
 using System.IO;
 using System.Text;
+using System.Text.RegularExpressions;
 
 namespace VrProps.EditorTools
 {
@@ -26,6 +27,21 @@ namespace VrProps.EditorTools
         Paper,
     }
 
+    /// <summary>The length unit the scan's coordinates are in (scanners often write millimetres).</summary>
+    public enum MeshUnits
+    {
+        /// <summary>Metres (the scale 1).</summary>
+        Metres,
+        /// <summary>Centimetres (the scale 0.01).</summary>
+        Centimetres,
+        /// <summary>Millimetres (the scale 0.001).</summary>
+        Millimetres,
+        /// <summary>Inches (the scale 0.0254).</summary>
+        Inches,
+        /// <summary>Any factor (<see cref="PropBuildRequest.CustomScale"/>).</summary>
+        Custom,
+    }
+
     /// <summary>What the Build Prop window asks <c>vrprops build</c> for.</summary>
     public sealed class PropBuildRequest
     {
@@ -43,6 +59,26 @@ namespace VrProps.EditorTools
         public string Name = "";
         /// <summary>The seed of every random stage.</summary>
         public int Seed = 1;
+        /// <summary>The unit of the scan's coordinates.</summary>
+        public MeshUnits Units = MeshUnits.Metres;
+        /// <summary>With <see cref="MeshUnits.Custom"/>: metres per mesh unit.</summary>
+        public float CustomScale = 1f;
+
+        /// <summary>Metres per mesh unit (<c>vrprops build --scale</c>, build.toml <c>[import] scale</c>).</summary>
+        public float Scale
+        {
+            get
+            {
+                switch (Units)
+                {
+                    case MeshUnits.Centimetres: return 0.01f;
+                    case MeshUnits.Millimetres: return 0.001f;
+                    case MeshUnits.Inches: return 0.0254f;
+                    case MeshUnits.Custom: return CustomScale;
+                    default: return 1f;
+                }
+            }
+        }
 
         /// <summary>The prop folder this request produces.</summary>
         public string OutputPath
@@ -70,6 +106,10 @@ namespace VrProps.EditorTools
             {
                 return "choose the output folder (Assets/StreamingAssets to use the prop at run time)";
             }
+            if (!(Scale > 0f && Scale < 1e6f))
+            {
+                return "the scale (metres per mesh unit) must be a positive number";
+            }
             if (Kind == PropKind.Soft && !(YoungModulusPa > 0f && YoungModulusPa < 1e12f))
             {
                 return "the material stiffness (Young's modulus) must be a positive number of pascals";
@@ -95,6 +135,11 @@ namespace VrProps.EditorTools
                 "--progress",
                 "json",
             };
+            if (Scale != 1f)
+            {
+                a.Add("--scale");
+                a.Add(Scale.ToString("R", CultureInfo.InvariantCulture));
+            }
             if (Kind == PropKind.Soft)
             {
                 a.Add("--young");
@@ -142,6 +187,118 @@ namespace VrProps.EditorTools
             b.Append('\\', slashes * 2);
             b.Append('"');
             return b.ToString();
+        }
+    }
+
+    /// <summary>
+    /// The scan's measured size, from <c>vrprops info MESH --json</c> (its bounding box in mesh
+    /// units), and what it means for a prop held in a hand. Main-thread use; <see cref="Measure"/>
+    /// waits for the child at most its timeout.
+    /// </summary>
+    public static class MeshSize
+    {
+        /// <summary>The largest side a prop may have, metres (as <c>vrprops build</c> checks).</summary>
+        public const float MaxSideMetres = 1f;
+        /// <summary>The smallest side's limit, metres.</summary>
+        public const float MinSideMetres = 0.02f;
+
+        static readonly Regex SizeField = new Regex(
+            "\"size\"\\s*:\\s*\\[\\s*([-+0-9.eE]+)\\s*,\\s*([-+0-9.eE]+)\\s*,\\s*([-+0-9.eE]+)\\s*\\]");
+
+        /// <summary>The bounding-box size (x, y, z, mesh units) in <c>vrprops info --json</c> output, or null.</summary>
+        public static float[] Parse(string json)
+        {
+            Match m = SizeField.Match(json ?? "");
+            if (!m.Success)
+            {
+                return null;
+            }
+            var s = new float[3];
+            for (int i = 0; i < 3; i++)
+            {
+                if (!float.TryParse(m.Groups[i + 1].Value, NumberStyles.Float, CultureInfo.InvariantCulture, out s[i]) || !(s[i] >= 0f))
+                {
+                    return null;
+                }
+            }
+            return s;
+        }
+
+        /// <summary>
+        /// Runs <c>executable info MESH --json</c> and returns the size in mesh units, or null with
+        /// <paramref name="error"/> set (the child is killed after <paramref name="timeoutMs"/>).
+        /// </summary>
+        public static float[] Measure(string executable, string meshPath, int timeoutMs, out string error)
+        {
+            error = null;
+            var psi = new ProcessStartInfo(executable, "info " + PropBuildRequest.Quote(meshPath) + " --json")
+            {
+                UseShellExecute = false,
+                RedirectStandardOutput = true,
+                RedirectStandardError = true,
+                CreateNoWindow = true,
+            };
+            try
+            {
+                using (Process p = Process.Start(psi))
+                {
+                    var stdout = p.StandardOutput.ReadToEndAsync();
+                    var stderr = p.StandardError.ReadToEndAsync();
+                    if (!p.WaitForExit(timeoutMs))
+                    {
+                        try { p.Kill(); } catch (InvalidOperationException) { }
+                        error = "vrprops info did not answer within " + timeoutMs + " ms";
+                        return null;
+                    }
+                    p.WaitForExit();
+                    if (p.ExitCode != 0)
+                    {
+                        error = stderr.Result.Trim();
+                        return null;
+                    }
+                    float[] s = Parse(stdout.Result);
+                    if (s == null)
+                    {
+                        error = "vrprops info printed no size";
+                    }
+                    return s;
+                }
+            }
+            catch (Exception e) when (e is System.ComponentModel.Win32Exception || e is InvalidOperationException || e is IOException)
+            {
+                error = "cannot run " + executable + ": " + e.Message;
+                return null;
+            }
+        }
+
+        /// <summary>
+        /// The size in metres at <paramref name="scale"/> and, when its largest side is outside
+        /// hand size, the units that would bring it there: one line for the window.
+        /// </summary>
+        public static string Describe(float[] size, float scale, out bool fits)
+        {
+            float side = Math.Max(size[0], Math.Max(size[1], size[2]));
+            float metres = side * scale;
+            fits = metres >= MinSideMetres && metres <= MaxSideMetres;
+            string text = string.Format(CultureInfo.InvariantCulture, "{0:0.###} x {1:0.###} x {2:0.###} m",
+                size[0] * scale, size[1] * scale, size[2] * scale);
+            if (fits)
+            {
+                return text;
+            }
+            var options = new List<string>();
+            foreach (MeshUnits u in new[] { MeshUnits.Metres, MeshUnits.Centimetres, MeshUnits.Millimetres, MeshUnits.Inches })
+            {
+                float m = side * new PropBuildRequest { Units = u }.Scale;
+                if (m >= MinSideMetres && m <= MaxSideMetres)
+                {
+                    options.Add(u.ToString().ToLowerInvariant() + string.Format(CultureInfo.InvariantCulture, " ({0:0.###} m)", m));
+                }
+            }
+            return text + ": a prop held in a hand is " + MinSideMetres.ToString(CultureInfo.InvariantCulture) + " to "
+                + MaxSideMetres.ToString(CultureInfo.InvariantCulture) + " m across; "
+                + (options.Count > 0 ? "the scan is probably in " + string.Join(" or ", options) : "set a custom scale")
+                + " (Units)";
         }
     }
 
