@@ -1,11 +1,15 @@
 //! vrprops: turn a real object, rigid or soft, into a tracked virtual prop for VR and AR.
 //!
-//! The crate is laid out by pipeline stage (see `DESIGN.md` and the README): [`mesh`] imports
-//! and exports triangle meshes, [`camera`] is the pinhole camera model shared by rendering and
-//! tracking, [`math`] holds the nalgebra aliases. Later stages (fem, align, blendshape, render,
-//! vision, dataset, train, track, capture, prop, ffi) arrive as their own modules.
+//! The crate is laid out by pipeline stage (the data contracts: `docs/design.md`): [`mesh`]
+//! imports and exports triangle meshes, [`fem`] simulates deformations, [`align`] and
+//! [`blendshape`] make the shape model, [`dataset`] and `train` (feature `train`) make the
+//! network, [`prop`] is the package contract, [`capture`], [`vision`] and [`track`] are the run
+//! time, [`ffi`] its C API; [`camera`] is the pinhole and D435 model shared by rendering and
+//! tracking, [`math`] holds the nalgebra aliases.
 //!
-//! Unsafe code is denied everywhere but the C boundary, [`ffi`].
+//! Unsafe code is denied everywhere but the C boundary, [`ffi`], and the calls out into
+//! librealsense that realsense-rust does not wrap (`capture::realsense::sys`, feature
+//! `realsense`).
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

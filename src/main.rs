@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use vrprops::align::{align_set, icp, icp_set, Cloud, IcpOptions, Reference};
 use vrprops::blendshape::{fit, model_mesh, validate_rig, PcaOptions};
+use vrprops::build::{BlendshapesSection, ImportSection, SimulateSection};
 use vrprops::fem::batch::{mesh_hash, RandomConfig};
 use vrprops::fem::random::Intensity;
 use vrprops::fem::{self, Scenario};
@@ -28,6 +29,32 @@ struct ImportArgs {
     /// Base-colour texture image (PNG/JPEG) for a mesh whose file names none (OBJ without MTL).
     #[arg(long)]
     texture: Option<PathBuf>,
+}
+
+/// The import stage's own settings: its defaults are `vrprops build`'s `[import]` (it
+/// recentres), while the commands that read an already imported mesh keep its frame.
+#[derive(clap::Args, Clone)]
+struct ImportStageArgs {
+    /// Multiply every coordinate by this factor (0.001 for a scan in millimetres).
+    #[arg(long, default_value_t = ImportSection::default().scale)]
+    scale: f32,
+    /// Move the bounding-box centre to the origin (`--recentre false` keeps the scan's origin).
+    #[arg(long, default_value_t = ImportSection::default().recentre, num_args = 0..=1,
+          default_missing_value = "true", action = clap::ArgAction::Set)]
+    recentre: bool,
+    /// Base-colour texture image (PNG/JPEG) for a mesh whose file names none (OBJ without MTL).
+    #[arg(long)]
+    texture: Option<PathBuf>,
+}
+
+impl From<ImportStageArgs> for ImportArgs {
+    fn from(a: ImportStageArgs) -> Self {
+        ImportArgs {
+            scale: a.scale,
+            recentre: a.recentre,
+            texture: a.texture,
+        }
+    }
 }
 
 impl From<ImportArgs> for ImportOptions {
@@ -66,7 +93,7 @@ enum Command {
         #[arg(short, long)]
         output: PathBuf,
         #[command(flatten)]
-        import: ImportArgs,
+        import: ImportStageArgs,
     },
     /// Deform a mesh with the volumetric FEM: one load case from a TOML scenario (output
     /// `[1, V, 3]`), or `--count K` random handling deformations (output `[K, V, 3]`); positions
@@ -86,20 +113,22 @@ enum Command {
         /// Output .npy file.
         #[arg(short, long)]
         output: PathBuf,
-        /// Grid cells along the longest side (default: the scenario's, else 16; random mode 12).
+        /// Grid cells along the longest side (default: the scenario's, else 16; random mode as
+        /// `vrprops build`'s `[simulate] resolution`, 12).
         #[arg(long)]
         resolution: Option<usize>,
-        /// Random mode: Young's modulus, Pa.
-        #[arg(long, default_value_t = 1.0e5)]
+        /// Random mode: Young's modulus, Pa (the defaults of random mode are `vrprops build`'s
+        /// `[simulate]`).
+        #[arg(long, default_value_t = SimulateSection::default().young_pa)]
         young: f64,
         /// Random mode: Poisson ratio (at most 0.49).
-        #[arg(long, default_value_t = 0.3)]
+        #[arg(long, default_value_t = SimulateSection::default().poisson)]
         poisson: f64,
         /// Random mode: grip force of a hand, N (caps deformations of stiff objects).
-        #[arg(long, default_value_t = 40.0)]
+        #[arg(long, default_value_t = SimulateSection::default().hand_force_n)]
         hand_force: f64,
         /// Random mode: cap on an imposed displacement, fraction of the bounding-box diagonal.
-        #[arg(long, default_value_t = 0.25)]
+        #[arg(long, default_value_t = SimulateSection::default().max_fraction)]
         max_fraction: f64,
         /// Random mode: continue an interrupted run with the same parameters.
         #[arg(long)]
@@ -145,13 +174,13 @@ enum Command {
         #[arg(long, value_enum, default_value_t = AlignReference::Rest)]
         reference: AlignReference,
         /// ICP: weight of the position term (per bounding-box diagonal).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = vrprops::align::IcpOptions::default().alpha)]
         alpha: f64,
         /// ICP-colour: weight of the colour term (per RGB-cube diagonal).
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, default_value_t = vrprops::align::IcpOptions::default().beta)]
         beta: f64,
         /// ICP: iteration cap.
-        #[arg(long, default_value_t = 100)]
+        #[arg(long, default_value_t = vrprops::align::IcpOptions::default().max_iterations)]
         max_iterations: usize,
         #[command(flatten)]
         import: ImportArgs,
@@ -172,11 +201,11 @@ enum Command {
         /// Output GLB.
         #[arg(short, long)]
         output: PathBuf,
-        /// Fraction of the variance to keep.
-        #[arg(long, default_value_t = 0.90)]
+        /// Fraction of the variance to keep (`vrprops build`'s `[blendshapes]` default).
+        #[arg(long, default_value_t = BlendshapesSection::default().variance)]
         variance: f64,
         /// Cap on the number of components.
-        #[arg(long, default_value_t = 32)]
+        #[arg(long, default_value_t = BlendshapesSection::default().max_components)]
         max_components: usize,
         /// Fraction of samples (the last ones) held out to measure reconstruction.
         #[arg(long, default_value_t = 0.1)]
@@ -996,7 +1025,7 @@ fn run(cli: Cli) -> Result<()> {
             output,
             import,
         } => {
-            let m = load(&mesh, import)?;
+            let m = load(&mesh, import.into())?;
             mesh::save(&m, &output).with_context(|| format!("writing {}", output.display()))?;
             eprintln!(
                 "wrote {} ({} positions, {} triangles)",
@@ -1044,7 +1073,7 @@ fn run(cli: Cli) -> Result<()> {
                     let config = RandomConfig {
                         count,
                         seed,
-                        resolution: resolution.unwrap_or(12),
+                        resolution: resolution.unwrap_or(SimulateSection::default().resolution),
                         material: fem::Material { young, poisson },
                         intensity: Intensity {
                             hand_force,

@@ -1,7 +1,7 @@
 //! nalgebra aliases shared by every stage: single-precision 3D geometry.
 //!
 //! Units are metres unless a doc comment says otherwise. Frames are named where a value is used
-//! (mesh frame, object frame, camera frame; see `DESIGN.md`).
+//! (mesh frame, object frame, camera frame; see `docs/design.md`).
 
 /// A 3-vector (position in metres, direction, or RGB in `[0, 1]`).
 pub type Vec3 = nalgebra::Vector3<f32>;

@@ -643,3 +643,83 @@ fn build_refuses_bad_settings_before_the_fem() {
     let e = run("preset", "", &["--preset", "huge"]);
     assert!(e.contains("huge") && e.contains("compact"), "{e}");
 }
+
+/// The default a stage subcommand's `--help` shows for `flag`.
+fn help_default(command: &str, flag: &str) -> f64 {
+    let o = vrprops(&[command, "--help"]);
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let at = text
+        .find(&format!("--{flag} <"))
+        .unwrap_or_else(|| panic!("{command} --help has no --{flag}: {text}"));
+    let rest = &text[at..];
+    let d = rest.find("[default: ").expect("a default") + "[default: ".len();
+    let end = rest[d..].find(']').unwrap();
+    rest[d..d + end].parse().unwrap()
+}
+
+/// The stage commands and `vrprops build` take their defaults from one place: what
+/// `vrprops simulate --help` shows is what `vrprops build --print-config` prints, and the stage
+/// run alone does what the build's stage does (the import recentres).
+#[test]
+fn stage_commands_and_build_share_their_defaults() {
+    let o = vrprops(&["build", "--print-config"]);
+    let cfg: toml::Value = toml::from_str(&String::from_utf8_lossy(&o.stdout)).unwrap();
+    let num = |section: &str, key: &str| -> f64 {
+        let v = &cfg[section][key];
+        v.as_float()
+            .or_else(|| v.as_integer().map(|i| i as f64))
+            .unwrap_or_else(|| panic!("{section}.{key}: {v:?}"))
+    };
+    for (cmd, flag, section, key) in [
+        ("simulate", "young", "simulate", "young_pa"),
+        ("simulate", "poisson", "simulate", "poisson"),
+        ("simulate", "hand-force", "simulate", "hand_force_n"),
+        ("simulate", "max-fraction", "simulate", "max_fraction"),
+        ("align", "alpha", "align", "alpha"),
+        ("align", "beta", "align", "beta"),
+        ("blendshapes", "variance", "blendshapes", "variance"),
+        (
+            "blendshapes",
+            "max-components",
+            "blendshapes",
+            "max_components",
+        ),
+        ("import", "scale", "import", "scale"),
+    ] {
+        assert_eq!(
+            help_default(cmd, flag),
+            num(section, key),
+            "vrprops {cmd} --{flag} vs [{section}] {key}"
+        );
+    }
+    // The dataset's default input size is the default preset's: `vrprops train --dataset`
+    // takes what `vrprops dataset` writes.
+    assert_eq!(num("dataset", "input_size"), 96.0);
+    // `vrprops import` recentres as the build's import does; `--recentre false` keeps the origin.
+    let dir = tempfile::tempdir().unwrap();
+    let bob = bob_obj();
+    let centre = |args: &[&str]| -> f64 {
+        let out = dir.path().join("bob.glb");
+        let mut a = vec![
+            "import",
+            bob.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--scale",
+            "0.1",
+        ];
+        a.extend_from_slice(args);
+        let o = vrprops(&a);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let j = json_info(out.to_str().unwrap(), &[]);
+        (0..3)
+            .map(|k| {
+                let c =
+                    0.5 * (j["bbox_min"][k].as_f64().unwrap() + j["bbox_max"][k].as_f64().unwrap());
+                c.abs()
+            })
+            .fold(0.0, f64::max)
+    };
+    assert!(centre(&[]) < 1e-6, "recentred by default");
+    assert!(centre(&["--recentre", "false"]) > 1e-3, "kept");
+}

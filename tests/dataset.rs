@@ -119,7 +119,7 @@ fn labels_match_the_shape_and_pose_rendered() {
     assert!((0.9..1.4).contains(&sd), "coefficient s.d. {sd}");
     // numpy reads the arrays (when numpy is there; required in CI).
     let py = format!(
-        "import numpy as np, json\nm=json.load(open('{0}/meta.json'))\ni=np.load('{0}/images.npy'); l=np.load('{0}/labels.npy'); p=np.load('{0}/poses.npy')\nassert i.shape==(200,128,128,3) and i.dtype==np.uint8\nassert l.shape==(200,len(m['parameter_names'])) and p.shape==(200,12)\nprint('ok')",
+        "import numpy as np, json\nm=json.load(open('{0}/meta.json'))\ni=np.load('{0}/images.npy'); l=np.load('{0}/labels.npy'); p=np.load('{0}/poses.npy')\nassert i.shape==(200,96,96,3) and i.dtype==np.uint8\nassert l.shape==(200,len(m['parameter_names'])) and p.shape==(200,12)\nprint('ok')",
         d.display()
     );
     match Command::new("python3").arg("-c").arg(&py).output() {

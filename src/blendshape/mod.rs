@@ -2,7 +2,7 @@
 //! keep a given fraction of the variance of an aligned deformation set; component `i` with
 //! coefficient s.d. `sigma_i` becomes the morph targets `pc{i}+` = `+2 sigma_i v_i` and `pc{i}-` =
 //! `-2 sigma_i v_i`, so a coefficient `a` (in s.d.) maps to weights `w+ = clamp(a/2, 0, 1)`,
-//! `w- = clamp(-a/2, 0, 1)` (DESIGN.md).
+//! `w- = clamp(-a/2, 0, 1)` (docs/design.md).
 //!
 //! Scale: the `3V x 3V` covariance is never formed. A randomised SVD (Halko, Martinsson & Tropp,
 //! with power iterations) of the centred `K x 3V` data matrix in f64 costs `O(K 3V l)` for `l`

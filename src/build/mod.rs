@@ -165,9 +165,11 @@ impl Default for SimulateSection {
 pub struct AlignSection {
     /// Method. Default kabsch.
     pub method: AlignMethod,
-    /// ICP-colour: weight of the position distance (per metre). Default 1.
+    /// ICP-colour: weight of the position term (per bounding-box diagonal). Default 1, as
+    /// `vrprops align` ([`crate::align::IcpOptions`]).
     pub alpha: f64,
-    /// ICP-colour: weight of the colour distance (per unit RGB). Default 0.05.
+    /// ICP-colour: weight of the colour term (per RGB-cube diagonal). Default 2, as
+    /// `vrprops align`.
     pub beta: f64,
 }
 
@@ -175,8 +177,8 @@ impl Default for AlignSection {
     fn default() -> Self {
         AlignSection {
             method: AlignMethod::Kabsch,
-            alpha: 1.0,
-            beta: 0.05,
+            alpha: crate::align::IcpOptions::default().alpha,
+            beta: crate::align::IcpOptions::default().beta,
         }
     }
 }

@@ -5,7 +5,7 @@
 //! Sampling (per sample `i`, ChaCha8 stream `i` of the seed: the same seed gives the same bytes
 //! whatever the thread count, chunking or sharding):
 //! - shape: one coefficient `a_k` per PCA component in standard deviations, from which the
-//!   blend weights follow (`w+ = clamp(a/2, 0, 1)`, `w- = clamp(-a/2, 0, 1)`, DESIGN.md).
+//!   blend weights follow (`w+ = clamp(a/2, 0, 1)`, `w- = clamp(-a/2, 0, 1)`, docs/design.md).
 //!   Default [`ShapeSampling::Gaussian`]: `a ~ N(0, widen^2)` clipped to `[-2, 2]`. By
 //!   construction of the PCA the FEM samples' coefficients have unit variance per component and
 //!   concentrate near 0, so this covers what the FEM produced, widened (default 1.25) so that the
@@ -94,11 +94,16 @@ pub enum ShapeSampling {
     Uniform,
 }
 
+/// The network input side of the default (compact) training preset, pixels: the dataset's
+/// default, so that `vrprops dataset` then `vrprops train --dataset` agree out of the box.
+pub const DEFAULT_INPUT_SIZE: u32 = 96;
+
 /// Settings of a dataset (`dataset.toml`; every key optional, defaults below).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DatasetConfig {
-    /// Network input side, pixels (default 128).
+    /// Network input side, pixels (default [`DEFAULT_INPUT_SIZE`], the compact preset's; `vrprops
+    /// build` sets it from its preset).
     pub input_size: u32,
     /// Crop rule (default adaptive, 1.3 x the mask's larger extent).
     pub crop: CropRule,
@@ -132,7 +137,7 @@ pub struct DatasetConfig {
 impl Default for DatasetConfig {
     fn default() -> Self {
         DatasetConfig {
-            input_size: 128,
+            input_size: DEFAULT_INPUT_SIZE,
             crop: CropRule::Adaptive(1.3),
             paint: Paint::Flat,
             near: 0.3,
@@ -264,7 +269,7 @@ const ATTEMPTS: u64 = 16;
 impl Generator {
     /// A generator for `model` (a mean mesh with morph targets `pc1+`, `pc1-`, ... as written
     /// by the blendshape stage; a rigid prop has none). The model is recentred on its vertex
-    /// centroid: poses refer to that origin (DESIGN.md).
+    /// centroid: poses refer to that origin (docs/design.md).
     pub fn new(model: &Mesh, config: &DatasetConfig, seed: u64) -> Result<Generator, DatasetError> {
         config.validate()?;
         model

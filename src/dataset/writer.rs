@@ -1,4 +1,4 @@
-//! The dataset directory (DESIGN.md): `meta.json`, `images.npy` (`[K, S, S, 3]` u8, the
+//! The dataset directory (docs/design.md): `meta.json`, `images.npy` (`[K, S, S, 3]` u8, the
 //! preprocessed crops, HWC sRGB), `labels.npy` (`[K, P]` f32), `poses.npy` (`[K, 12]` f32:
 //! `tx ty tz r00 .. r22`).
 //!

@@ -2,7 +2,7 @@
 //! realsense-rust does not wrap) the only module allowed `unsafe`. Header: `include/vrprops.h` (cbindgen,
 //! `cbindgen.toml`); a test fails when the committed header is stale.
 //!
-//! Rules every export follows (see `DESIGN.md`): a thin wrapper over a safe `_impl` returning
+//! Rules every export follows (see `docs/design.md`): a thin wrapper over a safe `_impl` returning
 //! `Result`, run inside [`boundary`] (a `catch_unwind`, so a panic never crosses into the host
 //! engine), null pointers give [`VrpStatus::NullArgument`], out-parameters are written only on
 //! success (and the needed size on [`VrpStatus::BufferTooSmall`]), and a failure leaves a message

@@ -48,7 +48,7 @@ pub struct Texture {
 /// A morph target (blendshape): per-position displacements in metres, mesh frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MorphTarget {
-    /// Its name (`pc1+`, `pc1-`, ... for props; see `DESIGN.md`).
+    /// Its name (`pc1+`, `pc1-`, ... for props; see `docs/design.md`).
     pub name: String,
     /// One delta per position (`deltas.len() == mesh.positions.len()`).
     pub deltas: Vec<Vec3>,

@@ -1,4 +1,4 @@
-//! The prop package `NAME.vrprop/`: what the run-time loads (DESIGN.md).
+//! The prop package `NAME.vrprop/`: what the run-time loads (docs/design.md).
 //!
 //! A directory holding `prop.json` (the [`PropManifest`]: format version, parameter layout and
 //! target statistics, input normalisation, palette, crop rule, input size, training intrinsics,

@@ -3,7 +3,7 @@
 //! Targets (in this order): the `C` shape coefficients `a1..aC` (PCA s.d.), then the rotation as
 //! the paper's 9 matrix entries (row-major) or the 6-D representation (the first two columns of
 //! the matrix, Zhou et al. 2019). Each target is standardised with the training set's mean and
-//! s.d. Decoding de-standardises, turns the coefficients into blend weights (DESIGN.md) and
+//! s.d. Decoding de-standardises, turns the coefficients into blend weights (docs/design.md) and
 //! projects the rotation onto SO(3): SVD for the 9 entries (the nearest rotation), Gram-Schmidt
 //! for the 6-D form; what leaves here is always a proper rotation.
 //!

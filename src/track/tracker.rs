@@ -210,7 +210,7 @@ pub struct Latency {
     pub total_ms: f32,
 }
 
-/// The tracker's output for one frame. Camera frame (DESIGN.md): metres, OpenCV axes.
+/// The tracker's output for one frame. Camera frame (docs/design.md): metres, OpenCV axes.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrackState {
     /// Source frame number.

@@ -171,7 +171,7 @@ impl TrainConfig {
                 net: NetConfig {
                     blocks: [1, 1, 1, 1],
                     width: 16,
-                    input_size: 96,
+                    input_size: crate::dataset::DEFAULT_INPUT_SIZE as usize,
                     outputs: 0,
                     head: Head::Pool,
                 },

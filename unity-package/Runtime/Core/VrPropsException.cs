@@ -33,7 +33,7 @@ namespace VrProps
         Capture = 10,
         /// <summary>The source has no more frames.</summary>
         EndOfStream = 11,
-        /// <summary>A bug in vrprops (a caught Rust panic); please report it.</summary>
+        /// <summary>A failure inside vrprops (a caught Rust panic, a worker thread that could not start or panicked); please report it.</summary>
         Internal = 99,
         /// <summary>The native library vrprops was not found.</summary>
         LibraryMissing = -1,
