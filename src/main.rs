@@ -107,8 +107,8 @@ enum Command {
         /// Random mode: the number of deformations to draw.
         #[arg(long, required_unless_present = "scenario")]
         count: Option<usize>,
-        /// Random mode: the seed (same seed, same bytes).
-        #[arg(long, default_value_t = 0)]
+        /// Random mode: the seed (same seed, same bytes; default `vrprops build`'s).
+        #[arg(long, default_value_t = vrprops::build::BuildConfig::default().seed)]
         seed: u64,
         /// Output .npy file.
         #[arg(short, long)]
@@ -210,8 +210,8 @@ enum Command {
         /// Fraction of samples (the last ones) held out to measure reconstruction.
         #[arg(long, default_value_t = 0.1)]
         held_out: f64,
-        /// Seed of the randomised SVD.
-        #[arg(long, default_value_t = 0)]
+        /// Seed of the randomised SVD (default `vrprops build`'s).
+        #[arg(long, default_value_t = vrprops::build::BuildConfig::default().seed)]
         seed: u64,
         #[command(flatten)]
         import: ImportArgs,
@@ -425,8 +425,8 @@ struct DatasetArgs {
     /// Samples in the whole dataset.
     #[arg(long, default_value_t = 1000)]
     count: u64,
-    /// Seed: the same seed gives the same bytes.
-    #[arg(long, default_value_t = 0)]
+    /// Seed: the same seed gives the same bytes (default `vrprops build`'s).
+    #[arg(long, default_value_t = vrprops::build::BuildConfig::default().seed)]
     seed: u64,
     /// Settings (TOML, every key optional; see README).
     #[arg(long)]
@@ -596,8 +596,8 @@ struct TrainArgs {
     /// Initial weights: a torchvision ResNet .pth or .safetensors (ImageNet).
     #[arg(long)]
     init: Option<PathBuf>,
-    /// Seed.
-    #[arg(long, default_value_t = 0)]
+    /// Seed (default `vrprops build`'s).
+    #[arg(long, default_value_t = vrprops::build::BuildConfig::default().seed)]
     seed: u64,
     /// Override the preset's epochs.
     #[arg(long)]

@@ -723,3 +723,99 @@ fn stage_commands_and_build_share_their_defaults() {
     assert!(centre(&[]) < 1e-6, "recentred by default");
     assert!(centre(&["--recentre", "false"]) > 1e-3, "kept");
 }
+
+/// The stages one by one with their defaults make what `vrprops build` makes with its defaults
+/// (same mesh, same default seed): byte-identical `mesh.glb`, `deformations.npy`, `aligned.npy`
+/// and `model.glb`, and training from the same settings on the same samples. Small: 12 FEM
+/// samples, the tiny preset.
+#[test]
+fn the_stages_one_by_one_make_what_build_makes() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let ok = |args: &[&str]| {
+        let o = vrprops(args);
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    ok(&["demo-object", "sponge", "-o", &d("scan.glb")]);
+    let cfg = "[simulate]\ncount = 12\n[train]\npreset = \"tiny\"\ntime_limit_min = 0.2\ntest_samples = 16\n";
+    std::fs::write(d("b.toml"), cfg).unwrap();
+    ok(&[
+        "build",
+        &d("scan.glb"),
+        "-o",
+        &d("sp.vrprop"),
+        "--config",
+        &d("b.toml"),
+        "--work",
+        &d("work"),
+        "--progress",
+        "none",
+    ]);
+    ok(&["import", &d("scan.glb"), "-o", &d("mesh.glb")]);
+    ok(&[
+        "simulate",
+        &d("mesh.glb"),
+        "--count",
+        "12",
+        "-o",
+        &d("deformations.npy"),
+        "--progress",
+        "none",
+    ]);
+    ok(&[
+        "align",
+        &d("deformations.npy"),
+        "--mesh",
+        &d("mesh.glb"),
+        "-o",
+        &d("aligned.npy"),
+    ]);
+    ok(&[
+        "blendshapes",
+        &d("aligned.npy"),
+        "--mesh",
+        &d("mesh.glb"),
+        "-o",
+        &d("model.glb"),
+    ]);
+    for (mine, built) in [
+        ("mesh.glb", "work/mesh.glb"),
+        ("deformations.npy", "work/deformations.npy"),
+        ("aligned.npy", "work/aligned.npy"),
+        ("model.glb", "work/model.glb"),
+    ] {
+        let (a, b) = (
+            std::fs::read(d(mine)).unwrap(),
+            std::fs::read(d(built)).unwrap(),
+        );
+        assert!(a == b, "{mine} differs from the build's {built}");
+    }
+    // Training: the same settings and the same samples (the online generator's description
+    // names the seed and the sample ranges).
+    ok(&[
+        "train",
+        "--online",
+        &d("model.glb"),
+        "--preset",
+        "tiny",
+        "--time-limit-min",
+        "0.2",
+        "--test-samples",
+        "16",
+        "-o",
+        &d("run"),
+        "--progress",
+        "none",
+    ]);
+    let json = |p: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d(p)).unwrap()).unwrap()
+    };
+    let (mine, built) = (json("run/train.json"), json("work/train/train.json"));
+    assert_eq!(mine["config"], built["config"], "training settings");
+    assert_eq!(mine["data"], built["data"], "training samples");
+    assert_eq!(mine["layout"], built["layout"], "output layout");
+}
