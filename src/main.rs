@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::{Path, PathBuf};
 use vrprops::align::{align_set, icp, icp_set, Cloud, IcpOptions, Reference};
-use vrprops::blendshape::{fit, model_mesh, validate_rig, PcaOptions};
+use vrprops::blendshape::{validate_rig, PcaOptions};
 use vrprops::build::{BlendshapesSection, ImportSection, SimulateSection};
 use vrprops::fem::batch::{mesh_hash, RandomConfig};
 use vrprops::fem::random::Intensity;
@@ -208,7 +208,7 @@ enum Command {
         #[arg(long, default_value_t = BlendshapesSection::default().max_components)]
         max_components: usize,
         /// Fraction of samples (the last ones) held out to measure reconstruction.
-        #[arg(long, default_value_t = 0.1)]
+        #[arg(long, default_value_t = PcaOptions::default().held_out)]
         held_out: f64,
         /// Seed of the randomised SVD (default `vrprops build`'s).
         #[arg(long, default_value_t = vrprops::build::BuildConfig::default().seed)]
@@ -1248,15 +1248,6 @@ fn run(cli: Cli) -> Result<()> {
             };
             let m = load(&mesh_path, import)?;
             let a = vrprops::npy::read(&aligned)?;
-            let v = m.positions.len();
-            if a.shape.len() != 3 || a.shape[1] != v || a.shape[2] != 3 {
-                bail!(
-                    "{} has shape {:?}; expected [K, {v}, 3] for {}",
-                    aligned.display(),
-                    a.shape,
-                    mesh_path.display()
-                );
-            }
             let opts = PcaOptions {
                 variance,
                 max_components,
@@ -1265,28 +1256,20 @@ fn run(cli: Cli) -> Result<()> {
                 ..PcaOptions::default()
             };
             let t0 = std::time::Instant::now();
-            let pca = fit(&a.data, a.shape[0], 3 * v, &opts)?;
+            let (model, report) = vrprops::blendshape::run_stage(&m, &a.data, &a.shape, &opts)
+                .with_context(|| format!("{} for {}", aligned.display(), mesh_path.display()))?;
             let seconds = t0.elapsed().as_secs_f64();
-            let model = model_mesh(&m, &pca)?;
             mesh::save(&model, &output)?;
-            let report = serde_json::json!({
-                "components": pca.components.len(), "sigma_m": pca.sigma,
-                "explained_variance_ratio": pca.explained_variance_ratio, "variance_kept": pca.variance_kept,
-                "total_variance_m2": pca.total_variance,
-                "reconstruction_rms_m": {"train": pca.train_rms, "held_out": if pca.held_out_rms.is_finite() { Some(pca.held_out_rms) } else { None }},
-                "samples": {"train": pca.train_samples, "held_out": pca.held_out_samples},
-                "options": opts, "seconds": seconds, "working_bytes": pca.working_bytes,
-                "target_names": model.morph_targets.iter().map(|t| t.name.clone()).collect::<Vec<_>>(),
-            });
             let json_path = output.with_file_name("blendshapes.json");
             vrprops::fsio::write_atomic(
                 &json_path,
                 serde_json::to_string_pretty(&report)?.as_bytes(),
             )
             .with_context(|| format!("writing {}", json_path.display()))?;
+            let rms = report.reconstruction_rms_m;
             eprintln!(
                 "wrote {} ({} components keep {:.1}% of the variance; reconstruction RMS train {:.3} mm, held-out {:.3} mm; {seconds:.2} s, {:.0} MB working set)",
-                output.display(), pca.components.len(), 100.0 * pca.variance_kept, 1000.0 * pca.train_rms, 1000.0 * pca.held_out_rms, pca.working_bytes as f64 / 1e6
+                output.display(), report.components, 100.0 * report.variance_kept, 1000.0 * rms.train, 1000.0 * rms.held_out.unwrap_or(f64::NAN), report.working_bytes as f64 / 1e6
             );
         }
         Command::Render {

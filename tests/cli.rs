@@ -787,6 +787,7 @@ fn the_stages_one_by_one_make_what_build_makes() {
         ("deformations.npy", "work/deformations.npy"),
         ("aligned.npy", "work/aligned.npy"),
         ("model.glb", "work/model.glb"),
+        ("blendshapes.json", "work/blendshapes.json"),
     ] {
         let (a, b) = (
             std::fs::read(d(mine)).unwrap(),

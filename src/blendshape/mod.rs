@@ -51,6 +51,91 @@ impl Default for PcaOptions {
     }
 }
 
+/// What the blendshapes stage writes beside `model.glb` (`blendshapes.json`): one schema for
+/// `vrprops blendshapes` and `vrprops build` (docs/design.md). Deterministic: no timings, so the
+/// same inputs and seed give the same bytes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StageReport {
+    /// Components kept.
+    pub components: usize,
+    /// Standard deviation of each component's coefficient, metres.
+    pub sigma_m: Vec<f64>,
+    /// Fraction of the total variance each component explains.
+    pub explained_variance_ratio: Vec<f64>,
+    /// Their sum.
+    pub variance_kept: f64,
+    /// Total variance (sum over coordinates), m^2.
+    pub total_variance_m2: f64,
+    /// RMS vertex distance to the reconstruction, metres: `train` and `held_out` (null when no
+    /// sample was held out).
+    pub reconstruction_rms_m: RmsReport,
+    /// Samples fitted and held out.
+    pub samples: SampleCounts,
+    /// The PCA settings.
+    pub options: PcaOptions,
+    /// Bytes of the largest matrices held during the fit.
+    pub working_bytes: usize,
+    /// The morph targets of `model.glb`, in order (`pc1+`, `pc1-`, ...).
+    pub target_names: Vec<String>,
+}
+
+/// Reconstruction RMS of [`StageReport`], metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RmsReport {
+    /// Of the fitted samples.
+    pub train: f64,
+    /// Of the held-out samples (`None`: none held out).
+    pub held_out: Option<f64>,
+}
+
+/// Sample counts of [`StageReport`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct SampleCounts {
+    /// Fitted.
+    pub train: usize,
+    /// Held out.
+    pub held_out: usize,
+}
+
+/// The blendshapes stage, as `vrprops blendshapes` and `vrprops build` run it: the PCA of
+/// `aligned` (`[K, V, 3]` f32 positions of `rest`'s V vertices, metres, row-major, `shape` its
+/// dimensions) and the model mesh (the rest mesh with the mean shape and the `pcK+`/`pcK-`
+/// morph targets), with the report written beside it.
+pub fn run_stage(
+    rest: &Mesh,
+    aligned: &[f32],
+    shape: &[usize],
+    opts: &PcaOptions,
+) -> Result<(Mesh, StageReport), BlendshapeError> {
+    let v = rest.positions.len();
+    if shape.len() != 3 || shape[1] != v || shape[2] != 3 {
+        return Err(BlendshapeError::Invalid(format!(
+            "the aligned set has shape {shape:?}; expected [K, {v}, 3] for a mesh of {v} positions"
+        )));
+    }
+    let pca = fit(aligned, shape[0], 3 * v, opts)?;
+    let model = model_mesh(rest, &pca)?;
+    let report = StageReport {
+        components: pca.components.len(),
+        sigma_m: pca.sigma.clone(),
+        explained_variance_ratio: pca.explained_variance_ratio.clone(),
+        variance_kept: pca.variance_kept,
+        total_variance_m2: pca.total_variance,
+        reconstruction_rms_m: RmsReport {
+            train: pca.train_rms,
+            held_out: pca.held_out_rms.is_finite().then_some(pca.held_out_rms),
+        },
+        samples: SampleCounts {
+            train: pca.train_samples,
+            held_out: pca.held_out_samples,
+        },
+        options: *opts,
+        working_bytes: pca.working_bytes,
+        target_names: model.morph_targets.iter().map(|t| t.name.clone()).collect(),
+    };
+    Ok((model, report))
+}
+
 /// A fitted PCA model over `d = 3V` coordinates (metres).
 #[derive(Debug, Clone, Serialize)]
 pub struct Pca {

@@ -22,7 +22,7 @@
 //! Threading: [`build`] runs on the caller's thread and uses the global rayon pool.
 
 use crate::align::{align_set, Reference};
-use crate::blendshape::{fit, model_mesh, PcaOptions};
+use crate::blendshape::PcaOptions;
 use crate::dataset::DatasetConfig;
 use crate::fem::batch::{mesh_hash, run_random, RandomConfig};
 use crate::fem::random::Intensity;
@@ -195,9 +195,10 @@ pub struct BlendshapesSection {
 
 impl Default for BlendshapesSection {
     fn default() -> Self {
+        let p = PcaOptions::default();
         BlendshapesSection {
-            variance: 0.9,
-            max_components: 32,
+            variance: p.variance,
+            max_components: p.max_components,
         }
     }
 }
@@ -674,29 +675,20 @@ pub fn build(
             &["model.glb", "blendshapes.json"],
             |_| {
                 let a = crate::npy::read(&aligned_path).map_err(|e| stage_err("blendshapes")(&e))?;
-                let v = m.positions.len();
                 let opts = PcaOptions {
                     variance: cfg.blendshapes.variance,
                     max_components: cfg.blendshapes.max_components,
                     seed: cfg.seed,
                     ..PcaOptions::default()
                 };
-                let pca = fit(&a.data, a.shape[0], 3 * v, &opts)
-                    .map_err(|e| stage_err("blendshapes")(&e))?;
-                let model = model_mesh(&m, &pca).map_err(|e| stage_err("blendshapes")(&e))?;
+                let (model, report) =
+                    crate::blendshape::run_stage(&m, &a.data, &a.shape, &opts)
+                        .map_err(|e| stage_err("blendshapes")(&e))?;
                 mesh::save(&model, &model_path).map_err(|e| stage_err("blendshapes")(&e))?;
-                let report = serde_json::json!({
-                    "components": pca.components.len(), "sigma_m": pca.sigma,
-                    "explained_variance_ratio": pca.explained_variance_ratio,
-                    "variance_kept": pca.variance_kept,
-                    "reconstruction_rms_m": {"train": pca.train_rms,
-                        "held_out": if pca.held_out_rms.is_finite() { Some(pca.held_out_rms) } else { None }},
-                    "target_names": model.morph_targets.iter().map(|t| t.name.clone()).collect::<Vec<_>>(),
-                });
                 let jp = work.join("blendshapes.json");
                 let bytes = serde_json::to_vec_pretty(&report).map_err(|e| io(&jp, e))?;
                 crate::fsio::write_atomic(&jp, &bytes).map_err(|e| io(&jp, e))?;
-                Ok(serde_json::json!({"components": pca.components.len(), "variance_kept": pca.variance_kept}))
+                Ok(serde_json::json!({"components": report.components, "variance_kept": report.variance_kept}))
             },
         )?
     } else {
