@@ -29,6 +29,7 @@ pub mod prop;
 pub mod render;
 pub mod report;
 pub mod rng;
+pub mod stats;
 pub mod track;
 #[cfg(feature = "train")]
 pub mod train;

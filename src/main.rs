@@ -1992,14 +1992,10 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
     let wall = t0.elapsed().as_secs_f64();
     let cpu = process_cpu_s() - cpu0;
     let capture_ms: f64 = lat.iter().map(|l| f64::from(l.capture_ms)).sum();
-    let mut fit_ms: Vec<f32> = lat.iter().map(|l| l.fit_ms).collect();
-    fit_ms.sort_by(f32::total_cmp);
-    let p99 = fit_ms.get((fit_ms.len() * 99) / 100).copied();
-    let med = |v: &mut Vec<f32>| {
-        v.sort_by(f32::total_cmp);
-        v.get(v.len() / 2).copied()
-    };
-    let p90 = |v: &Vec<f32>| v.get((v.len() * 9) / 10).copied();
+    let fit_ms: Vec<f32> = lat.iter().map(|l| l.fit_ms).collect();
+    let p99 = vrprops::stats::quantile(&fit_ms, 0.99);
+    let med = |v: &[f32]| vrprops::stats::quantile(v, 0.5);
+    let p90 = |v: &[f32]| vrprops::stats::quantile(v, 0.9);
     let mean = |f: fn(&vrprops::track::Latency) -> f32| {
         lat.iter().map(f).sum::<f32>() / lat.len().max(1) as f32
     };
@@ -2016,15 +2012,15 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
             "filter": mean(|l| l.filter_ms),
             "total": mean(|l| l.total_ms),
         },
-        "fit_ms": {"median": med(&mut fit_ms), "p99": p99},
+        "fit_ms": {"median": med(&fit_ms), "p99": p99},
         "cpu_ms_per_frame": 1000.0 * cpu / frames.max(1) as f64,
         // Less the time spent getting frames: a camera's frames cost the host nothing, the
         // synthetic source renders them on this thread (an upper bound: if it ran on more
         // than one core its CPU would exceed its time).
         "cpu_ms_per_frame_without_capture": (1000.0 * cpu - capture_ms) / frames.max(1) as f64,
-        "rotation_error_deg": {"median": med(&mut rot_err), "p90": p90(&rot_err)},
-        "position_error_mm": {"median": med(&mut pos_err).map(|v| v * 1000.0), "p90": p90(&pos_err).map(|v| v * 1000.0)},
-        "weight_mae": {"median": med(&mut w_err), "p90": p90(&w_err)},
+        "rotation_error_deg": {"median": med(&rot_err), "p90": p90(&rot_err)},
+        "position_error_mm": {"median": med(&pos_err).map(|v| v * 1000.0), "p90": p90(&pos_err).map(|v| v * 1000.0)},
+        "weight_mae": {"median": med(&w_err), "p90": p90(&w_err)},
     });
     eprintln!("{summary}");
     if let Some(p) = &a.summary {

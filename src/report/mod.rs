@@ -129,25 +129,10 @@ pub struct FrameError {
     pub hand_cover: f32,
 }
 
-/// Median and 90th percentile.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, Default)]
-pub struct Spread {
-    /// Median.
-    pub median: f32,
-    /// 90th percentile.
-    pub p90: f32,
-}
+pub use crate::stats::Spread;
 
-fn spread(mut v: Vec<f32>) -> Spread {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return Spread::default();
-    }
-    v.sort_by(f32::total_cmp);
-    Spread {
-        median: v[v.len() / 2],
-        p90: v[(v.len() * 9 / 10).min(v.len() - 1)],
-    }
+fn spread(v: Vec<f32>) -> Spread {
+    Spread::of(&v)
 }
 
 /// Tracking metrics over the synthetic sequence.
@@ -980,9 +965,10 @@ mod tests {
 
     #[test]
     fn spread_of_values() {
+        // Nearest rank round((n - 1) q) (crate::stats): the 9th of 10 values.
         let s = spread((1..=10).map(|v| v as f32).collect());
         assert_eq!(s.median, 6.0);
-        assert_eq!(s.p90, 10.0);
+        assert_eq!(s.p90, 9.0);
         let e = spread(vec![f32::NAN]);
         assert_eq!(e.median, 0.0);
     }

@@ -113,14 +113,10 @@ impl Acc {
     }
 }
 
-/// Median and 90th percentile of `v` (0 for an empty one).
-fn quantiles(mut v: Vec<f32>) -> (f32, f32) {
-    if v.is_empty() {
-        return (0.0, 0.0);
-    }
-    v.sort_by(f32::total_cmp);
-    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
-    (q(0.5), q(0.9))
+/// Median and 90th percentile of `v` (0 for an empty one; [`crate::stats`]).
+fn quantiles(v: Vec<f32>) -> (f32, f32) {
+    let s = crate::stats::Spread::of(&v);
+    (s.median, s.p90)
 }
 
 /// Seed offset of the test set made after online training: the network trains on samples of

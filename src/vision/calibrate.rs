@@ -460,11 +460,7 @@ fn nearest(centres: &[[f32; 4]], f: &[f32; 4]) -> usize {
 }
 
 fn percentile(v: &mut [f32], q: f32) -> f32 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_unstable_by(f32::total_cmp);
-    v[((v.len() - 1) as f32 * q).round() as usize]
+    crate::stats::quantile(v, f64::from(q)).unwrap_or(0.0)
 }
 
 /// A plain English name of an sRGB colour (for palettes and swatches).
