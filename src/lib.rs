@@ -25,6 +25,7 @@ pub mod fsio;
 pub mod math;
 pub mod mesh;
 pub mod npy;
+pub mod progress;
 pub mod prop;
 pub mod render;
 pub mod report;

@@ -811,10 +811,15 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
                 bar.set_message(format!("{loss:.4}"));
                 if json && (step % 10 == 0 || step == steps) {
                     let frac = ((epoch - 1) as f64 + step as f64 / steps as f64) / epochs as f64;
-                    println!(
-                        "{}",
-                        serde_json::json!({"stage": "train", "fraction": frac, "epoch": epoch, "step": step, "steps": steps, "loss": loss, "elapsed_s": t0.elapsed().as_secs_f64()})
-                    );
+                    let e = vrprops::progress::Event::new(
+                        "train",
+                        frac,
+                        frac,
+                        None,
+                        format!("epoch {epoch}/{epochs}, step {step}/{steps}, loss {loss:.4}"),
+                    )
+                    .with_detail(serde_json::json!({"epoch": epoch, "step": step, "steps": steps, "loss": loss, "elapsed_s": t0.elapsed().as_secs_f64()}));
+                    println!("{}", e.json_line());
                 }
             }
             train::Progress::Epoch(m) => {
@@ -827,10 +832,16 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
                 )
             });
                 if json {
-                    println!(
-                        "{}",
-                        serde_json::json!({"stage": "train", "epoch_metrics": m})
-                    );
+                    let frac = m.epoch as f64 / epochs.max(1) as f64;
+                    let e = vrprops::progress::Event::new(
+                        "train",
+                        frac,
+                        frac,
+                        None,
+                        format!("epoch {}: val MSE/param {:.4}", m.epoch, m.mse_per_param),
+                    )
+                    .with_detail(serde_json::json!({"epoch_metrics": m}));
+                    println!("{}", e.json_line());
                 }
             }
         },
@@ -925,13 +936,8 @@ fn progress_reporter(
     let f = move |done: u64, total: u64| {
         b.set_position(done);
         if mode == Progress::Json {
-            let el = t0.elapsed().as_secs_f64();
-            let frac = done as f64 / total.max(1) as f64;
-            let eta = if done > 0 { el / frac - el } else { f64::NAN };
-            println!(
-                "{}",
-                serde_json::json!({"stage": stage, "fraction": frac, "done": done, "total": total, "eta_s": if eta.is_finite() { Some(eta) } else { None }})
-            );
+            let e = vrprops::progress::Event::count(stage, done, total, t0.elapsed().as_secs_f64());
+            println!("{}", e.json_line());
         }
     };
     (bar, f)
@@ -1094,24 +1100,19 @@ fn run(cli: Cli) -> Result<()> {
                         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
                     }
                     let t0 = std::time::Instant::now();
-                    let report = fem::batch::run_random(
-                        &m,
-                        &config,
-                        &output,
-                        resume,
-                        &|done, total| {
+                    let report =
+                        fem::batch::run_random(&m, &config, &output, resume, &|done, total| {
                             bar.set_position(done as u64);
                             if progress == Progress::Json {
-                                let el = t0.elapsed().as_secs_f64();
-                                let frac = done as f64 / total as f64;
-                                let eta = if done > 0 { el / frac - el } else { f64::NAN };
-                                println!(
-                                    "{}",
-                                    serde_json::json!({"stage": "simulate", "fraction": frac, "done": done, "total": total, "eta_s": if eta.is_finite() { Some(eta) } else { None }})
+                                let e = vrprops::progress::Event::count(
+                                    "simulate",
+                                    done as u64,
+                                    total as u64,
+                                    t0.elapsed().as_secs_f64(),
                                 );
+                                println!("{}", e.json_line());
                             }
-                        },
-                    )?;
+                        })?;
                     bar.finish_and_clear();
                     if let Some(dir) = &preview {
                         std::fs::create_dir_all(dir)

@@ -305,20 +305,8 @@ pub struct BuildRequest {
     pub config: BuildConfig,
 }
 
-/// One progress report.
-#[derive(Debug, Clone, Serialize)]
-pub struct BuildEvent {
-    /// The stage: import, simulate, align, blendshapes, train, package; "build" for the end.
-    pub stage: &'static str,
-    /// Progress within the stage, 0..1.
-    pub fraction: f64,
-    /// Progress of the whole build, 0..1 (stages weighted by their usual share of the time).
-    pub overall: f64,
-    /// Estimated seconds left in the stage, when known.
-    pub eta_s: Option<f64>,
-    /// A human message.
-    pub message: String,
-}
+/// One progress report: the event of every long command ([`crate::progress::Event`]).
+pub type BuildEvent = crate::progress::Event;
 
 /// How one stage went.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -400,13 +388,13 @@ impl Ctx<'_> {
     }
 
     fn report(&mut self, stage: &'static str, fraction: f64, eta_s: Option<f64>, message: String) {
-        let e = BuildEvent {
+        let e = BuildEvent::new(
             stage,
-            fraction: fraction.clamp(0.0, 1.0),
-            overall: self.overall(stage, fraction),
-            eta_s: eta_s.filter(|v| v.is_finite() && *v >= 0.0),
+            fraction,
+            self.overall(stage, fraction),
+            eta_s,
             message,
-        };
+        );
         (self.progress)(&e);
     }
 
@@ -730,13 +718,13 @@ pub fn build(
         work,
         stages: ctx.stages,
     };
-    (ctx.progress)(&BuildEvent {
-        stage: "build",
-        fraction: 1.0,
-        overall: 1.0,
-        eta_s: Some(0.0),
-        message: format!("wrote {}", req.output.display()),
-    });
+    (ctx.progress)(&BuildEvent::new(
+        "build",
+        1.0,
+        1.0,
+        Some(0.0),
+        format!("wrote {}", req.output.display()),
+    ));
     Ok(report)
 }
 
