@@ -417,3 +417,93 @@ fn the_depth_fit_recovers_the_shape_that_the_network_misses() {
         Err(TrackError::Invalid(_))
     ));
 }
+
+/// A source that hands out `frames` and then panics, as a broken driver might.
+struct PanicsAfter(std::vec::IntoIter<vrprops::capture::CaptureFrame>);
+
+impl FrameSource for PanicsAfter {
+    fn next_frame(&mut self, _: Duration) -> Result<vrprops::capture::CaptureFrame, CaptureError> {
+        match self.0.next() {
+            Some(f) => Ok(f),
+            None => panic!("the driver fell over"),
+        }
+    }
+    fn fps(&self) -> f32 {
+        30.0
+    }
+    fn describe(&self) -> String {
+        "panics".into()
+    }
+}
+
+fn frames_of(p: &vrprops::prop::Prop, seed: u64, n: u64) -> Vec<vrprops::capture::CaptureFrame> {
+    let mut src = synthetic(p, seed, n);
+    std::iter::from_fn(|| src.next_frame(Duration::from_secs(1)).ok()).collect()
+}
+
+/// A panic on a worker thread ends the run as FAILED with its message, the last pose stops
+/// being valid, and stop returns (the host engine keeps running).
+#[test]
+fn a_panicking_source_fails_the_run_and_the_pose_is_not_left_valid() {
+    let p = prop();
+    let frames = frames_of(&p, 5, 12);
+    let mut t = Tracker::new(
+        p.clone(),
+        Box::new(PanicsAfter(frames.into_iter())),
+        TrackerOptions::default(),
+    )
+    .unwrap();
+    t.start().unwrap();
+    let t0 = std::time::Instant::now();
+    while t.run_state() != RunState::Failed && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(t.run_state(), RunState::Failed);
+    let e = t.last_error().unwrap_or_default();
+    assert!(
+        e.contains("panicked") && e.contains("the driver fell over"),
+        "{e}"
+    );
+    if let Some(st) = t.latest() {
+        assert!(!st.valid, "a frozen pose passes for tracking");
+    }
+    t.stop().unwrap();
+}
+
+/// Frames must carry a finite time that does not go back; after a gap of over half a second
+/// the state is not extrapolated but the prop acquired afresh.
+#[test]
+fn timestamps_are_checked_and_a_long_gap_starts_afresh() {
+    let p = prop();
+    let frames = frames_of(&p, 9, 8);
+    let mut pipe = vrprops::track::Pipeline::new(p.clone(), TrackerOptions::default()).unwrap();
+    let mut nan = frames[0].clone();
+    nan.timestamp_s = f64::NAN;
+    assert!(matches!(
+        pipe.process(&nan, 0.0),
+        Err(TrackError::Capture(CaptureError::Invalid(_)))
+    ));
+    let states: Vec<TrackState> = frames[..6]
+        .iter()
+        .map(|f| pipe.process(f, 0.0).unwrap())
+        .collect();
+    assert!(
+        states[1..]
+            .iter()
+            .all(|s| s.status == TrackStatus::Tracking),
+        "{:?}",
+        states.iter().map(|s| s.status).collect::<Vec<_>>()
+    );
+    // A continuing state measures innovations; a fresh one starts from its first measurement.
+    assert!(states[5].position_innovation > 0.0);
+    let e = pipe.process(&frames[2], 0.0).unwrap_err();
+    assert!(e.to_string().contains("must not go back"), "{e}");
+    let mut late = frames[6].clone();
+    late.timestamp_s += 1.0;
+    let st = pipe.process(&late, 0.0).unwrap();
+    assert_eq!(
+        (st.position_innovation, st.rotation_innovation_deg),
+        (0.0, 0.0),
+        "a 1 s gap was extrapolated over"
+    );
+}

@@ -95,6 +95,22 @@ impl CaptureFrame {
                 self.height
             )));
         }
+        if !(self.timestamp_s.is_finite() && self.timestamp_s >= 0.0) {
+            return Err(CaptureError::Invalid(format!(
+                "frame {}: timestamp {} s is not a finite, non-negative time",
+                self.number, self.timestamp_s
+            )));
+        }
+        let scale_ok = self.depth_scale.is_finite() && self.depth_scale > 0.0;
+        if !self.depth.is_empty() && !scale_ok {
+            return Err(CaptureError::Invalid(format!(
+                "frame {}: depth scale {} m per unit must be positive and finite",
+                self.number, self.depth_scale
+            )));
+        }
+        self.intrinsics
+            .validate()
+            .map_err(|e| CaptureError::Invalid(format!("frame {}: {e}", self.number)))?;
         if self.intrinsics.width != self.width || self.intrinsics.height != self.height {
             return Err(CaptureError::Invalid(format!(
                 "frame {} is {}x{} but its intrinsics are for {}x{}",

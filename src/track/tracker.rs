@@ -262,9 +262,10 @@ struct Filters {
 }
 
 impl Filters {
-    /// Seconds from the last update to `t` (0 for earlier times).
+    /// Seconds from the last update to `t` (0 for earlier times), at most [`MAX_GAP_S`]: no
+    /// extrapolation reaches further (a longer gap drops the state, see `Pipeline::process`).
     fn dt(&self, t: f64) -> f32 {
-        (t - self.t).max(0.0) as f32
+        (t - self.t).clamp(0.0, MAX_GAP_S) as f32
     }
 
     /// The position extrapolated to time `t`, metres.
@@ -286,6 +287,8 @@ pub struct Pipeline {
     opt: TrackerOptions,
     filters: Option<Filters>,
     misses: u32,
+    /// The timestamp of the last frame processed, seconds.
+    last_t: Option<f64>,
     found: u64,
     processed: u64,
     chw: Vec<f32>,
@@ -357,6 +360,7 @@ impl Pipeline {
             opt,
             filters: None,
             misses: u32::MAX,
+            last_t: None,
             found: 0,
             processed: 0,
             chw: Vec::new(),
@@ -381,6 +385,7 @@ impl Pipeline {
     pub fn reset(&mut self) {
         self.filters = None;
         self.misses = u32::MAX;
+        self.last_t = None;
     }
 
     /// Processes one frame; `capture_ms` is the time the caller spent getting it.
@@ -391,6 +396,7 @@ impl Pipeline {
     ) -> Result<TrackState, TrackError> {
         let t_start = Instant::now();
         frame.validate()?;
+        self.check_time(frame)?;
         self.processed += 1;
         let prop = Arc::clone(&self.prop);
         let m = &prop.manifest;
@@ -612,6 +618,30 @@ impl Pipeline {
         st.latency = latency;
         self.codes = pre.codes;
         Ok(st)
+    }
+
+    /// Refuses a frame older than the last one (a source whose clock ran back: every
+    /// filter and extrapolation assumes time moves forward) and drops the state after a gap of
+    /// over [`MAX_GAP_S`] (a stall, a paused stream: the filters' prediction that far ahead is
+    /// not a pose; the prop is acquired afresh).
+    fn check_time(&mut self, frame: &CaptureFrame) -> Result<(), TrackError> {
+        let t = frame.timestamp_s;
+        if let Some(last) = self.last_t {
+            if t < last {
+                return Err(TrackError::Capture(crate::capture::CaptureError::Invalid(
+                    format!(
+                        "frame {} at {t} s comes after a frame at {last} s: the source's timestamps must not go back",
+                        frame.number
+                    ),
+                )));
+            }
+        }
+        self.last_t = Some(t);
+        if self.filters.as_ref().is_some_and(|f| t - f.t > MAX_GAP_S) {
+            self.filters = None;
+            self.misses = u32::MAX;
+        }
+        Ok(())
     }
 
     /// The colour classes of the frame narrowed to the prop by depth
@@ -883,6 +913,10 @@ const SETTLED_NOISE_FACTOR: f32 = 2.0;
 /// an occluder's, metres: the prediction's error plus three s.d. of depth noise.
 const OCCLUDER_MARGIN_M: f32 = 0.01;
 
+/// The longest gap between frames (seconds) over which the filters' state is carried and
+/// extrapolated; after a longer one the prop is acquired afresh.
+const MAX_GAP_S: f64 = 0.5;
+
 /// Largest share of the mask the occlusion test clears (hands hide 10-40% of a held prop).
 const MAX_OCCLUDED: f32 = 0.45;
 
@@ -1112,7 +1146,9 @@ impl Tracker {
         let capture = std::thread::Builder::new()
             .name("vrprops-capture".into())
             .spawn(move || {
-                capture_loop(&mut *source, &s1, timeout, lossless);
+                guarded(&s1, "capture", || {
+                    capture_loop(&mut *source, &s1, timeout, lossless)
+                });
                 source
             });
         let capture = match capture {
@@ -1128,7 +1164,10 @@ impl Tracker {
         let infer = std::thread::Builder::new()
             .name("vrprops-track".into())
             .spawn(move || {
-                inference_loop(&mut pipeline, &s2);
+                if guarded(&s2, "tracking", || inference_loop(&mut pipeline, &s2)) {
+                    // Interrupted mid-frame: its state is not to be continued.
+                    pipeline.reset();
+                }
                 pipeline
             });
         match infer {
@@ -1282,9 +1321,39 @@ impl Drop for Tracker {
     }
 }
 
+/// Ends the run as FAILED with `message`; the last published state is no longer valid (no
+/// frozen pose may pass for tracking).
 fn fail(sh: &Shared, message: String) {
     *sh.error.lock() = Some(message);
     *sh.state.lock() = RunState::Failed;
+    if let Some(st) = sh.latest.lock().as_mut() {
+        st.valid = false;
+        st.status = TrackStatus::Lost;
+    }
+}
+
+/// Runs a worker's loop so that a panic ends the run as FAILED with its message and stops the
+/// other worker, instead of leaving the run RUNNING with a frozen pose. True if it panicked.
+fn guarded(sh: &Shared, name: &str, f: impl FnOnce()) -> bool {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(()) => false,
+        Err(p) => {
+            let what = p
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| p.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            fail(
+                sh,
+                format!(
+                    "internal error: the {name} thread panicked ({what}); stop and open the tracker again, and report it"
+                ),
+            );
+            sh.stop.store(true, Ordering::SeqCst);
+            sh.cv.notify_all();
+            true
+        }
+    }
 }
 
 fn capture_loop(source: &mut dyn FrameSource, sh: &Shared, timeout: Duration, lossless: bool) {
