@@ -416,6 +416,13 @@ fn the_depth_fit_recovers_the_shape_that_the_network_misses() {
         Tracker::new(p.clone(), synthetic(&p, 5, 3), bad),
         Err(TrackError::Invalid(_))
     ));
+    // A thread count that would wrap the C int ONNX Runtime takes is refused.
+    let many = TrackerOptions {
+        threads: 1 << 31,
+        ..Default::default()
+    };
+    let e = Tracker::new(p.clone(), synthetic(&p, 5, 3), many).unwrap_err();
+    assert!(e.to_string().contains("threads"), "{e}");
 }
 
 /// A source that hands out `frames` and then panics, as a broken driver might.

@@ -165,6 +165,12 @@ impl TrackerOptions {
                 self.max_range_m, self.acquire_iou
             )));
         }
+        if self.threads > MAX_THREADS {
+            return Err(TrackError::Invalid(format!(
+                "threads = {} must be at most {MAX_THREADS} (0: ONNX Runtime's default)",
+                self.threads
+            )));
+        }
         if self.lost_after == 0 || self.lost_after > 10_000 {
             return Err(TrackError::Invalid(format!(
                 "lost_after = {} must be in 1..=10000",
@@ -912,6 +918,10 @@ const SETTLED_NOISE_FACTOR: f32 = 2.0;
 /// Prop-coloured pixels this much nearer than the prop rendered at the filters' prediction are
 /// an occluder's, metres: the prediction's error plus three s.d. of depth noise.
 const OCCLUDER_MARGIN_M: f32 = 0.01;
+
+/// Most ONNX Runtime threads a tracker may ask for (the count reaches ONNX Runtime as a C int;
+/// no machine a tracker runs on has more cores).
+pub const MAX_THREADS: usize = 1024;
 
 /// The longest gap between frames (seconds) over which the filters' state is carried and
 /// extrapolated; after a longer one the prop is acquired afresh.
