@@ -59,8 +59,8 @@
 //! iterations on 4,000 points each, then 6 + 15 iterations from the best
 //! ([`DepthFit::fit_observed_with`], 7-12 ms), as do a first measurement and `vrprops eval`'s
 //! crops: cheaper screening or a warm budget there lost Spot's flips (rotation p90 of a
-//! studio sequence 1.3 -> 17.8 deg). Doubtful frames are rare (a tracked sequence's p99 is
-//! 4-6 ms, docs/performance.md).
+//! sequence 1.3 -> 17.8 deg). Doubtful frames are rare, but where they are over 1% of a
+//! sequence its p99 exceeds 6 ms (2.7-7.5 ms measured, docs/performance.md).
 
 //! Threading: [`ShapeModel`], [`NearestField`] and [`DepthFit`] are immutable and `Sync`; the
 //! field path runs on the caller's thread; the k-d tree path ([`refine`]) spreads the per-point
