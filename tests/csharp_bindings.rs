@@ -490,3 +490,30 @@ fn csharp_status_numbers_match_the_header() {
         );
     }
 }
+
+/// The C# layer's ABI version (checked against the native library at load) is the header's:
+/// a bump of `VRP_ABI_VERSION` without the C# layer's fails here, not on a user's machine.
+#[test]
+fn csharp_abi_version_matches_the_header() {
+    let header = std::fs::read_to_string(root().join("include/vrprops.h")).unwrap();
+    let cs = std::fs::read_to_string(root().join("unity-package/Runtime/Core/NativeLibrary.cs"))
+        .unwrap();
+    let number_after = |text: &str, key: &str| -> u32 {
+        let at = text.find(key).unwrap_or_else(|| panic!("no {key}")) + key.len();
+        let digits: String = text[at..]
+            .chars()
+            .skip_while(|c| !c.is_ascii_digit())
+            .take_while(|c| c.is_ascii_digit())
+            .collect();
+        digits.parse().unwrap()
+    };
+    assert_eq!(
+        number_after(&cs, "BindingsAbiVersion ="),
+        number_after(&header, "#define VRP_ABI_VERSION"),
+        "unity-package/Runtime/Core/NativeLibrary.cs BindingsAbiVersion vs include/vrprops.h"
+    );
+    assert_eq!(
+        number_after(&header, "#define VRP_ABI_VERSION"),
+        vrprops::ffi::VRP_ABI_VERSION
+    );
+}
