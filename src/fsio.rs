@@ -40,8 +40,65 @@ pub fn write_atomic_with(
     result
 }
 
+/// Encodes `img` as PNG and writes it atomically.
+pub fn write_png(path: &Path, img: &image::DynamicImage) -> std::io::Result<()> {
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(std::io::Error::other)?;
+    write_atomic(path, &bytes)
+}
+
+/// Reads a whole file of at most `limit` bytes; a larger one is an error saying so, before any
+/// of it is read into memory (settings and JSON a person or a tool wrote are small).
+pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let f = std::fs::File::open(path)?;
+    let len = f.metadata()?.len();
+    if len > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{len} bytes, more than the {limit} this file may have"),
+        ));
+    }
+    let mut out = Vec::with_capacity(len as usize);
+    // The file may grow after the size was read: never take more than the limit.
+    f.take(limit + 1).read_to_end(&mut out)?;
+    if out.len() as u64 > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("more than the {limit} bytes this file may have"),
+        ));
+    }
+    Ok(out)
+}
+
+/// [`read_limited`] as UTF-8 text.
+pub fn read_to_string_limited(path: &Path, limit: u64) -> std::io::Result<String> {
+    String::from_utf8(read_limited(path, limit)?).map_err(|e| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("not UTF-8 text (at byte {})", e.utf8_error().valid_up_to()),
+        )
+    })
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn limited_reads_refuse_large_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.txt");
+        std::fs::write(&p, "hello").unwrap();
+        assert_eq!(super::read_to_string_limited(&p, 5).unwrap(), "hello");
+        let e = super::read_limited(&p, 4).unwrap_err().to_string();
+        assert!(e.contains("5 bytes") && e.contains('4'), "{e}");
+        std::fs::write(&p, [0xff, 0xfe]).unwrap();
+        assert!(super::read_to_string_limited(&p, 10).is_err());
+    }
+
     #[test]
     fn atomic_write_replaces_content() {
         let dir = tempfile::tempdir().unwrap();

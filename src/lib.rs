@@ -15,7 +15,6 @@
 
 pub mod align;
 pub mod blendshape;
-pub mod build;
 pub mod camera;
 pub mod capture;
 pub mod dataset;
@@ -30,6 +29,7 @@ pub mod prop;
 pub mod render;
 pub mod report;
 pub mod rng;
+pub mod stages;
 pub mod stats;
 pub mod track;
 #[cfg(feature = "train")]

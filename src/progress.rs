@@ -24,6 +24,10 @@ pub struct Event {
     /// Stage-specific numbers, when there are any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub detail: Option<serde_json::Value>,
+    /// A milestone a person wants in the log (a stage done, an epoch's metrics), not only on
+    /// the bar. Not serialised.
+    #[serde(skip)]
+    pub logged: bool,
 }
 
 impl Event {
@@ -50,6 +54,7 @@ impl Event {
             eta_s: eta_s.filter(|v| v.is_finite() && *v >= 0.0),
             message,
             detail: None,
+            logged: false,
         }
     }
 
@@ -65,6 +70,14 @@ impl Event {
     pub fn with_detail(self, detail: serde_json::Value) -> Event {
         Event {
             detail: Some(detail),
+            ..self
+        }
+    }
+
+    /// Marked as a milestone for the log.
+    pub fn logged(self) -> Event {
+        Event {
+            logged: true,
             ..self
         }
     }

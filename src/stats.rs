@@ -21,6 +21,16 @@ pub fn quantiles(v: &[f32], qs: &[f64]) -> Vec<Option<f32>> {
     qs.iter().map(|&q| at(&s, q)).collect()
 }
 
+/// The mean of the finite values of `v`, `None` when there are none (a rigid prop has no
+/// weights to average).
+pub fn mean(v: &[f32]) -> Option<f32> {
+    let (sum, n) = v
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold((0.0f64, 0usize), |(s, n), &x| (s + f64::from(x), n + 1));
+    (n > 0).then(|| (sum / n as f64) as f32)
+}
+
 fn at(sorted: &[f32], q: f64) -> Option<f32> {
     let n = sorted.len();
     if n == 0 {
@@ -58,6 +68,8 @@ mod tests {
     fn nearest_rank_quantiles() {
         let v: Vec<f32> = (1..=10).rev().map(|v| v as f32).collect();
         assert_eq!(quantile(&v, 0.5), Some(6.0));
+        assert_eq!(mean(&[1.0, f32::NAN, 3.0]), Some(2.0));
+        assert_eq!(mean(&[]), None);
         assert_eq!(quantile(&v, 0.9), Some(9.0));
         assert_eq!(quantile(&v, 0.0), Some(1.0));
         assert_eq!(quantile(&v, 1.0), Some(10.0));

@@ -642,6 +642,12 @@ fn build_refuses_bad_settings_before_the_fem() {
     assert!(e.contains("largest side must be 0.02 to 1 m"), "{e}");
     let e = run("preset", "", &["--preset", "huge"]);
     assert!(e.contains("huge") && e.contains("compact"), "{e}");
+    // The same in build.toml: the closed set of presets is an enum, its error has the line.
+    let e = run("preset-toml", "[train]\npreset = \"huge\"\n", &[]);
+    assert!(
+        e.contains("huge") && e.contains("compact") && e.contains("line 2"),
+        "{e}"
+    );
 }
 
 /// The default a stage subcommand's `--help` shows for `flag`.
@@ -685,6 +691,11 @@ fn stage_commands_and_build_share_their_defaults() {
             "max_components",
         ),
         ("import", "scale", "import", "scale"),
+        ("simulate", "count", "simulate", "count"),
+        ("simulate", "resolution", "simulate", "resolution"),
+        ("align", "max-iterations", "align", "max_iterations"),
+        ("blendshapes", "held-out", "blendshapes", "held_out"),
+        ("train", "test-samples", "train", "test_samples"),
     ] {
         assert_eq!(
             help_default(cmd, flag),

@@ -356,11 +356,12 @@ mod tests {
 }
 
 /// What each sample of a set is aligned to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Reference {
     /// The undeformed prop mesh (default): the PCA mean then lives in the prop's own frame, so the
     /// pose the tracker reports is the pose of the mesh the user imported.
+    #[default]
     Rest,
     /// The first sample, as in the paper's Algorithm 1.
     First,

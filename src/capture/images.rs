@@ -150,6 +150,27 @@ impl FrameSource for ImageFolderSource {
     }
 }
 
+/// Records `frames` frames of `source` into `dir` as `write_frame` writes them (numbered from
+/// 0); stops early at the end of the stream. Returns the frames written. Waits at most 5 s for
+/// each frame.
+pub fn record(
+    source: &mut dyn super::FrameSource,
+    frames: u64,
+    dir: &Path,
+) -> Result<u64, CaptureError> {
+    let fps = source.fps();
+    for n in 0..frames {
+        let mut f = match source.next_frame(std::time::Duration::from_secs(5)) {
+            Ok(f) => f,
+            Err(CaptureError::EndOfStream(_)) => return Ok(n),
+            Err(e) => return Err(e),
+        };
+        f.number = n;
+        write_frame(dir, &f, fps)?;
+    }
+    Ok(frames)
+}
+
 /// Writes `frame` into `dir` as frame `frame.number` (colour, depth if any; atomically), and
 /// `intrinsics.json` when it is frame 0.
 pub fn write_frame(dir: &Path, frame: &CaptureFrame, fps: f32) -> Result<(), CaptureError> {

@@ -10,6 +10,8 @@
 //! Threading: [`render`] runs on the calling thread and allocates only its output; render many
 //! frames in parallel with [`render_batch`].
 
+pub mod files;
+
 use crate::camera::Intrinsics;
 use crate::math::{Quat, Vec2, Vec3};
 use crate::mesh::{linear_to_srgb, srgb_to_linear, Mesh};

@@ -21,6 +21,9 @@
 //!
 //! Threading: runs on the caller's thread; the test set uses the global rayon pool.
 
+pub mod demo;
+mod text;
+
 use crate::capture::scene::Scene;
 use crate::capture::synthetic::{Away, SyntheticOptions, SyntheticSource};
 use crate::capture::FrameSource;

@@ -6,6 +6,7 @@
 //! Images are RGB8, row-major, row 0 at the top; pixel centres at integer coordinates.
 
 pub mod calibrate;
+pub mod files;
 pub mod palette;
 pub mod segment;
 
@@ -39,8 +40,33 @@ pub enum CropRule {
     Adaptive(f32),
 }
 
+impl std::str::FromStr for CropRule {
+    type Err = VisionError;
+
+    /// `adaptive:FACTOR` or `fixed:PIXELS`.
+    fn from_str(s: &str) -> Result<CropRule, VisionError> {
+        let bad = |what: &str| {
+            VisionError::Invalid(format!(
+                "crop '{s}': {what}; use adaptive:FACTOR (e.g. adaptive:1.3) or fixed:PIXELS \
+                 (the paper: fixed:384)"
+            ))
+        };
+        match s.split_once(':') {
+            Some(("adaptive", f)) => match f.parse::<f32>() {
+                Ok(v) if v.is_finite() && v > 0.0 && v <= 10.0 => Ok(CropRule::Adaptive(v)),
+                _ => Err(bad("the factor must be a number in (0, 10]")),
+            },
+            Some(("fixed", p)) => match p.parse::<u32>() {
+                Ok(v) if (8..=4096).contains(&v) => Ok(CropRule::Fixed(v)),
+                _ => Err(bad("the side must be 8 to 4096 pixels")),
+            },
+            _ => Err(bad("unknown rule")),
+        }
+    }
+}
+
 /// How object pixels are painted in the network input.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Paint {
     /// The class's paint colour (the paper's flattening): invariant to light and shading, so
