@@ -51,26 +51,46 @@ pub fn write_png(path: &Path, img: &image::DynamicImage) -> std::io::Result<()> 
     write_atomic(path, &bytes)
 }
 
-/// Reads a whole file of at most `limit` bytes; a larger one is an error saying so, before any
-/// of it is read into memory (settings and JSON a person or a tool wrote are small).
+/// Reads a whole regular file of at most `limit` bytes. Refused before any read: a path that is
+/// not a regular file (a FIFO would block, a device never end) and a file whose size is over
+/// the limit; and the read itself stops past the limit, whatever size the file reported.
 pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
     use std::io::Read;
-    let f = std::fs::File::open(path)?;
-    let len = f.metadata()?.len();
-    if len > limit {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("{len} bytes, more than the {limit} this file may have"),
+    let invalid = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, m);
+    // stat, not open: opening a FIFO waits for a writer.
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(invalid(
+            "not a regular file (a device, a pipe or a folder)".into(),
         ));
     }
-    let mut out = Vec::with_capacity(len as usize);
-    // The file may grow after the size was read: never take more than the limit.
+    if meta.len() > limit {
+        return Err(invalid(format!(
+            "{} bytes, more than the {limit} this file may have",
+            meta.len()
+        )));
+    }
+    let mut opts = std::fs::OpenOptions::new();
+    opts.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        // Should the path have become a FIFO since the stat, the open must not wait.
+        opts.custom_flags(libc::O_NONBLOCK);
+    }
+    let f = opts.open(path)?;
+    if !f.metadata()?.is_file() {
+        return Err(invalid("not a regular file".into()));
+    }
+    let mut out = Vec::new();
+    out.try_reserve_exact(meta.len() as usize)
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::OutOfMemory, e.to_string()))?;
+    // The file may grow after the stat: never take more than the limit.
     f.take(limit + 1).read_to_end(&mut out)?;
     if out.len() as u64 > limit {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("more than the {limit} bytes this file may have"),
-        ));
+        return Err(invalid(format!(
+            "more than the {limit} bytes this file may have"
+        )));
     }
     Ok(out)
 }
@@ -87,6 +107,8 @@ pub fn read_to_string_limited(path: &Path, limit: u64) -> std::io::Result<String
 
 #[cfg(test)]
 mod tests {
+    use std::path::Path;
+
     #[test]
     fn limited_reads_refuse_large_files() {
         let dir = tempfile::tempdir().unwrap();
@@ -97,6 +119,20 @@ mod tests {
         assert!(e.contains("5 bytes") && e.contains('4'), "{e}");
         std::fs::write(&p, [0xff, 0xfe]).unwrap();
         assert!(super::read_to_string_limited(&p, 10).is_err());
+        // Not regular files: refused at once, a FIFO without waiting for a writer.
+        let e = super::read_limited(dir.path(), 10).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        #[cfg(unix)]
+        {
+            let fifo = dir.path().join("fifo");
+            let ok = std::process::Command::new("mkfifo").arg(&fifo).status();
+            if ok.is_ok_and(|s| s.success()) {
+                let t0 = std::time::Instant::now();
+                assert!(super::read_limited(&fifo, 10).is_err());
+                assert!(t0.elapsed() < std::time::Duration::from_secs(1));
+            }
+            assert!(super::read_limited(Path::new("/dev/zero"), 1 << 20).is_err());
+        }
     }
 
     #[test]

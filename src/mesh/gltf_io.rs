@@ -16,8 +16,8 @@
 
 use super::{
     decode_texture, linear_to_srgb, resolve_relative, srgb_to_linear, write_atomic, Imported,
-    Location, Mesh, MeshError, MorphTarget, Problem, ResourceLoader, Texture, MAX_MORPH_TARGETS,
-    MAX_TRIANGLES, MAX_VERTICES,
+    Location, Mesh, MeshError, MorphTarget, Problem, ResourceLoader, Texture, MAX_MORPH_BYTES,
+    MAX_MORPH_TARGETS, MAX_TRIANGLES, MAX_VERTICES,
 };
 use crate::math::{Mat3, Mat4, Vec3};
 use base64::Engine as _;
@@ -267,7 +267,14 @@ fn load_uri(
             )
         });
     }
-    let file = resolve_relative(path, &percent_decode(uri));
+    let file = resolve_relative(path, &percent_decode(uri)).map_err(|m| {
+        MeshError::format(
+            path,
+            Location::File,
+            Problem::Unsupported,
+            format!("{what} uri {m}"),
+        )
+    })?;
     loader.load(&file).map_err(|source| MeshError::MissingFile {
         path: path.to_path_buf(),
         location: Location::File,
@@ -644,6 +651,20 @@ pub fn read_gltf_bytes(
                     format!(
                         "{} morph targets exceed the limit of {MAX_MORPH_TARGETS}",
                         targets.len()
+                    ),
+                ));
+            }
+            // Every target may point at one accessor: bound what they ask for before reading.
+            let asked = deltas.iter().map(Vec::len).sum::<usize>() + targets.len() * n;
+            if asked.saturating_mul(std::mem::size_of::<[f32; 3]>()) > MAX_MORPH_BYTES {
+                return Err(ctx.err(
+                    Problem::TooLarge,
+                    format!(
+                        "{} morph targets of {n} vertices need {} MB, more than the {} MB a \
+                         prop's morph targets may hold; keep fewer targets",
+                        targets.len(),
+                        asked * 12 / 1_000_000,
+                        MAX_MORPH_BYTES / 1_000_000
                     ),
                 ));
             }

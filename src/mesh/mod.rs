@@ -37,6 +37,9 @@ pub const MAX_TRIANGLES: usize = 1 << 25;
 pub const MAX_FILE_BYTES: u64 = 2 << 30;
 /// Largest morph-target count accepted.
 pub const MAX_MORPH_TARGETS: usize = 1024;
+/// Most bytes of morph-target deltas a mesh may hold (all targets together, 12 bytes a
+/// vertex): 256 MB, far above any prop (64 targets of 20,000 vertices are 15 MB).
+pub const MAX_MORPH_BYTES: usize = 256 << 20;
 
 /// A base-colour texture: 8-bit sRGB, row 0 at the top (the glTF and image-file convention).
 #[derive(Debug, Clone, PartialEq)]
@@ -142,22 +145,9 @@ impl ResourceLoader for NoResources {
     }
 }
 
-/// Reads a whole file, refusing one over [`MAX_FILE_BYTES`] before allocating for it.
+/// Reads a whole regular file of at most [`MAX_FILE_BYTES`] ([`crate::fsio::read_limited`]).
 pub(crate) fn read_limited(path: &Path) -> std::io::Result<Vec<u8>> {
-    use std::io::Read;
-    let file = std::fs::File::open(path)?;
-    let len = file.metadata()?.len();
-    if len > MAX_FILE_BYTES {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("file is {len} bytes, more than the {MAX_FILE_BYTES} accepted"),
-        ));
-    }
-    let mut buf = Vec::new();
-    buf.try_reserve_exact(len as usize)
-        .map_err(|e| std::io::Error::new(std::io::ErrorKind::OutOfMemory, e.to_string()))?;
-    file.take(MAX_FILE_BYTES).read_to_end(&mut buf)?;
-    Ok(buf)
+    crate::fsio::read_limited(path, MAX_FILE_BYTES)
 }
 
 /// Mesh file formats.
@@ -579,14 +569,24 @@ impl Texture {
 }
 
 /// The file a relative reference in `base_file` points to (`\` accepted as a separator).
-pub(crate) fn resolve_relative(base_file: &Path, reference: &str) -> PathBuf {
+pub(crate) fn resolve_relative(base_file: &Path, reference: &str) -> Result<PathBuf, String> {
     let cleaned = reference.replace('\\', "/");
     let r = Path::new(&cleaned);
-    if r.is_absolute() {
-        r.to_path_buf()
-    } else {
-        base_file.parent().unwrap_or(Path::new("")).join(r)
+    // A mesh (a prop's above all, which users share) may only name files in its own folder or
+    // below: no absolute paths, no way up.
+    let inside = r.components().all(|c| {
+        matches!(
+            c,
+            std::path::Component::Normal(_) | std::path::Component::CurDir
+        )
+    });
+    if !inside || cleaned.is_empty() {
+        return Err(format!(
+            "'{reference}' is not a file beside the mesh or in a folder below it (absolute paths \
+             and '..' are refused); copy the file next to the mesh and name it relatively"
+        ));
     }
+    Ok(base_file.parent().unwrap_or(Path::new("")).join(r))
 }
 
 /// Decodes a texture image (PNG or JPEG) with the image crate's allocation limits.

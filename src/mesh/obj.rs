@@ -407,7 +407,14 @@ pub fn read_obj_bytes(
     // Materials.
     let mut materials: HashMap<String, Material> = HashMap::new();
     for (lib, line) in &mtllibs {
-        let mtl_path = resolve_relative(path, lib);
+        let mtl_path = resolve_relative(path, lib).map_err(|m| {
+            MeshError::format(
+                path,
+                Location::Line(*line),
+                Problem::Unsupported,
+                format!("mtllib {m}"),
+            )
+        })?;
         let mtl_bytes = loader
             .load(&mtl_path)
             .map_err(|source| MeshError::MissingFile {
@@ -456,7 +463,14 @@ pub fn read_obj_bytes(
     }
     let texture = match textures.first() {
         Some((name, mtl_path, line)) => {
-            let tex_path = resolve_relative(mtl_path, name);
+            let tex_path = resolve_relative(mtl_path, name).map_err(|m| {
+                MeshError::format(
+                    mtl_path,
+                    Location::Line(*line),
+                    Problem::Unsupported,
+                    format!("map_Kd {m}"),
+                )
+            })?;
             let tex_bytes = loader
                 .load(&tex_path)
                 .map_err(|source| MeshError::MissingFile {

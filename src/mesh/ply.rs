@@ -925,7 +925,14 @@ fn read_ply_any(
     }
     if let Some((name, line)) = &header.texture {
         if mesh.uvs.is_some() {
-            let tex_path = resolve_relative(path, name);
+            let tex_path = resolve_relative(path, name).map_err(|m| {
+                MeshError::format(
+                    path,
+                    Location::Line(*line),
+                    Problem::Unsupported,
+                    format!("TextureFile {m}"),
+                )
+            })?;
             let tex_bytes = loader
                 .load(&tex_path)
                 .map_err(|source| MeshError::MissingFile {
@@ -1130,7 +1137,7 @@ pub fn write_ply(
     let bytes = write_ply_bytes(mesh, encoding, colour, Some(&tex_name))?;
     if let Some(t) = &mesh.texture {
         let png = super::gltf_io::encode_png(&t.image)?;
-        write_atomic(&resolve_relative(path, &tex_name), &png)?;
+        write_atomic(&path.with_file_name(&tex_name), &png)?;
     }
     write_atomic(path, &bytes)
 }

@@ -170,8 +170,11 @@ impl Prop {
     }
 }
 
+/// prop.json holds a palette, statistics and metrics: kilobytes. Anything over 16 MB is not one.
+const MAX_MANIFEST_BYTES: u64 = 16 << 20;
+
 fn read_json(path: &Path) -> Result<serde_json::Value, PropError> {
-    let bytes = std::fs::read(path).map_err(|e| PropError::Io {
+    let bytes = crate::fsio::read_limited(path, MAX_MANIFEST_BYTES).map_err(|e| PropError::Io {
         path: path.to_path_buf(),
         message: format!("cannot read: {e}"),
     })?;
@@ -238,7 +241,12 @@ pub fn load(dir: &Path) -> Result<Prop, PropError> {
         return Err(fmt("centroid_offset_m and radius_m must be finite".into()));
     }
     for f in [&manifest.model, &manifest.network] {
-        if Path::new(f).components().count() != 1 {
+        let mut parts = Path::new(f).components();
+        let plain = matches!(
+            (parts.next(), parts.next()),
+            (Some(std::path::Component::Normal(_)), None)
+        );
+        if !plain {
             return Err(fmt(format!(
                 "'{f}' must be a plain file name inside the package"
             )));

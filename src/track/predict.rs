@@ -191,6 +191,9 @@ pub struct Predictor {
     params: usize,
 }
 
+/// Largest model file read: 1 GB (ResNet-34 in f32 is 85 MB; ONNX protobufs stop at 2 GB).
+const MAX_MODEL_BYTES: u64 = 1 << 30;
+
 impl Predictor {
     /// Loads `model` (input `image` `[N, 3, S, S]`, output `params` `[N, P]`).
     pub fn load(model: &Path, opt: &PredictorOptions) -> Result<Predictor, PredictError> {
@@ -217,8 +220,12 @@ impl Predictor {
                 .with_intra_threads(opt.threads)
                 .map_err(|e| merr(e.to_string()))?;
         }
+        // From memory: a bounded read of a regular file, and no external-data files, whose
+        // names inside the graph could point anywhere.
+        let bytes = crate::fsio::read_limited(model, MAX_MODEL_BYTES)
+            .map_err(|e| merr(format!("cannot read it: {e}")))?;
         let session = b
-            .commit_from_file(model)
+            .commit_from_memory(&bytes)
             .map_err(|e| merr(format!("ONNX Runtime cannot load it: {e}")))?;
         let (Some(inp), Some(out)) = (session.inputs().first(), session.outputs().first()) else {
             return Err(merr("the graph has no input or no output".into()));
