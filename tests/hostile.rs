@@ -137,6 +137,13 @@ fn morph_targets_sharing_one_accessor_are_refused_before_allocating() {
     assert!(e.contains("1024 morph targets") && e.contains("MB"), "{e}");
 }
 
+fn err_of<T, E: std::fmt::Display>(r: Result<T, E>) -> String {
+    match r {
+        Ok(_) => panic!("loaded"),
+        Err(e) => e.to_string(),
+    }
+}
+
 /// A copy of the test prop whose prop.json names `model` and `network` as given.
 fn prop_naming(model: &str, network: &str) -> tempfile::TempDir {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/sponge.vrprop");
@@ -183,10 +190,10 @@ fn a_prop_names_only_files_inside_its_package() {
         std::os::unix::fs::symlink("/dev/zero", d.path().join("zero.onnx")).unwrap();
         let prop = vrprops::prop::load(d.path()).unwrap();
         let t0 = Instant::now();
-        let e = vrprops::track::Predictor::load(&prop.network_path(), &Default::default())
-            .err()
-            .expect("loaded /dev/zero")
-            .to_string();
+        let e = err_of(vrprops::track::Predictor::load(
+            &prop.network_path(),
+            &Default::default(),
+        ));
         assert!(t0.elapsed() < Duration::from_secs(1), "{e}");
     }
     // prop.json itself is read with a bound.
