@@ -173,10 +173,7 @@ fn a_prop_names_only_files_inside_its_package() {
     ] {
         let d = prop_naming(model, network);
         let t0 = Instant::now();
-        let e = vrprops::prop::load(d.path())
-            .err()
-            .expect("loaded")
-            .to_string();
+        let e = err_of(vrprops::prop::load(d.path()));
         assert!(t0.elapsed() < Duration::from_secs(1));
         assert!(
             e.contains("plain file name inside the package"),
@@ -201,9 +198,6 @@ fn a_prop_names_only_files_inside_its_package() {
     let big = d.path().join("prop.json");
     let f = std::fs::File::create(&big).unwrap();
     f.set_len(64 << 20).unwrap();
-    let e = vrprops::prop::load(d.path())
-        .err()
-        .expect("loaded")
-        .to_string();
+    let e = err_of(vrprops::prop::load(d.path()));
     assert!(e.contains("more than"), "{e}");
 }
