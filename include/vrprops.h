@@ -8,7 +8,7 @@
 
 // Version of the C ABI. Bumped on any incompatible change to an exported signature or struct;
 // bindings (C#) refuse a library whose version differs from the one they were generated for.
-#define VRP_ABI_VERSION 2
+#define VRP_ABI_VERSION 3
 
 // Status codes returned by every C function that can fail. The numbers are fixed: new codes get
 // new numbers, and retired numbers are never reused.
@@ -89,6 +89,9 @@ enum VrpTrackStatus
   VRP_TRACK_STATUS_COASTING = 1,
   // Not found for a while, or never: the pose is not valid.
   VRP_TRACK_STATUS_LOST = 2,
+  // No new frame for 0.5 s (a stalled or unplugged camera, a hanging model): the last pose
+  // as it was, `valid` 0.
+  VRP_TRACK_STATUS_STALE = 3,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -207,6 +210,8 @@ typedef struct VrpFrameInfo {
   uint64_t dropped;
   // Frames processed so far.
   uint64_t processed;
+  // Seconds since this state was published, as of this read (over 0.5: status stale).
+  double age_s;
 } VrpFrameInfo;
 
 #ifdef __cplusplus
@@ -296,7 +301,10 @@ VrpStatus vrp_tracker_open(const struct VrpProp *prop,
 // `tracker` NULL or live.
 VrpStatus vrp_tracker_start(struct VrpTracker *tracker);
 
-// Stops the background threads (waits for the frame in progress); a no-op when stopped.
+// Stops the background threads; a no-op when stopped. Returns within 2 s whatever the camera
+// or the model does: the frame in progress is cancelled, and a thread that still has not
+// ended (a driver call that never returns) is left to end on its own; the call then returns
+// `VRP_STATUS_INTERNAL`, the run state is `FAILED` and the tracker must be freed.
 //
 // # Safety
 // `tracker` NULL or live.
@@ -356,7 +364,8 @@ VrpStatus vrp_tracker_ground_truth(const struct VrpTracker *tracker,
                                    size_t capacity,
                                    size_t *out_count);
 
-// Stops the tracker's threads and frees it; NULL is a no-op.
+// Stops the tracker's threads and frees it; NULL is a no-op. Returns within 2 s, as
+// [`vrp_tracker_stop`].
 //
 // # Safety
 // `tracker` NULL or a live handle from [`vrp_tracker_open`]; no call may use it concurrently

@@ -514,3 +514,115 @@ fn timestamps_are_checked_and_a_long_gap_starts_afresh() {
         "a 1 s gap was extrapolated over"
     );
 }
+
+/// A state nobody refreshes turns stale: after 0.5 s without a new frame the readers report
+/// `stale`, not valid, with its age, whatever the pipeline said (a stalled or unplugged camera
+/// must not leave a frozen pose passing for tracking).
+#[test]
+fn a_state_without_news_becomes_stale_and_not_valid() {
+    let p = prop();
+    let mut t = Tracker::new(p.clone(), synthetic(&p, 3, 10), TrackerOptions::default()).unwrap();
+    let first = t.step().unwrap();
+    assert!(first.valid && first.status == TrackStatus::Tracking);
+    let now = t.latest().unwrap();
+    assert!(now.valid && now.age_s < 0.5, "{}", now.age_s);
+    std::thread::sleep(vrprops::track::tracker::STALE_AFTER + Duration::from_millis(100));
+    let later = t.latest().unwrap();
+    assert_eq!(later.status, TrackStatus::Stale);
+    assert!(!later.valid && later.age_s > 0.5, "{later:?}");
+    assert_eq!(later.position, first.position, "the last pose as it was");
+    let mut into = first.clone();
+    assert!(t.latest_into(&mut into));
+    assert!(!into.valid && into.status == TrackStatus::Stale);
+    // News again: fresh and valid.
+    let again = t.step().unwrap();
+    assert!(again.valid && t.latest().unwrap().valid);
+}
+
+/// A source whose `next_frame` never returns in time (a driver call that hangs).
+struct Hang;
+
+impl FrameSource for Hang {
+    fn next_frame(&mut self, _: Duration) -> Result<vrprops::capture::CaptureFrame, CaptureError> {
+        std::thread::sleep(Duration::from_secs(8));
+        Err(CaptureError::Timeout(Duration::from_secs(8)))
+    }
+    fn fps(&self) -> f32 {
+        30.0
+    }
+    fn describe(&self) -> String {
+        "a hanging camera".into()
+    }
+}
+
+/// Stop (and so drop and the C API's free) returns within its bound whatever the source does:
+/// the stuck thread is left to end on its own and the run reported FAILED with why.
+#[test]
+fn stop_returns_within_its_bound_when_the_source_hangs() {
+    let p = prop();
+    let mut t = Tracker::new(p, Box::new(Hang), TrackerOptions::default()).unwrap();
+    t.start().unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    let t0 = std::time::Instant::now();
+    let e = t.stop().unwrap_err().to_string();
+    let took = t0.elapsed();
+    assert!(
+        took < vrprops::track::tracker::STOP_BOUND + Duration::from_millis(500),
+        "{took:?}"
+    );
+    assert!(e.contains("capture thread did not stop"), "{e}");
+    assert_eq!(t.run_state(), RunState::Failed);
+    assert!(t.last_error().unwrap().contains("did not stop"));
+    // Dropping it is as quick: the threads are already detached.
+    let t0 = std::time::Instant::now();
+    drop(t);
+    assert!(t0.elapsed() < Duration::from_secs(1));
+}
+
+/// A synthetic camera paced at a very slow rate does not make a stop wait for its next frame:
+/// its wait is bounded by the frame timeout.
+#[test]
+fn a_slow_paced_source_stops_within_the_bound() {
+    let p = prop();
+    let src = SyntheticSource::new(
+        &p.mesh,
+        &p.dataset_config(),
+        SyntheticOptions {
+            seed: 4,
+            realtime: true,
+            fps: 0.01,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let opt = TrackerOptions {
+        timeout: Duration::from_millis(300),
+        ..Default::default()
+    };
+    let mut t = Tracker::new(p, Box::new(src), opt).unwrap();
+    t.start().unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    let t0 = std::time::Instant::now();
+    t.stop().unwrap();
+    assert!(
+        t0.elapsed() < vrprops::track::tracker::STOP_BOUND,
+        "{:?}",
+        t0.elapsed()
+    );
+}
+
+/// A cancelled predictor fails its runs at once until reset: what stop uses to end a model
+/// run that would not return.
+#[test]
+fn a_cancelled_prediction_fails_until_reset() {
+    let p = prop();
+    let mut pr = vrprops::track::Predictor::load(&p.network_path(), &Default::default()).unwrap();
+    let s = pr.input_size();
+    let x = vec![0.0f32; 3 * s * s];
+    assert!(pr.predict(&x, 1).is_ok());
+    let c = pr.canceller();
+    c.cancel();
+    assert!(pr.predict(&x, 1).is_err());
+    c.reset();
+    assert!(pr.predict(&x, 1).is_ok());
+}

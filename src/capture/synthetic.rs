@@ -367,10 +367,22 @@ impl Trajectory {
 }
 
 impl FrameSource for SyntheticSource {
-    fn next_frame(&mut self, _timeout: Duration) -> Result<CaptureFrame, CaptureError> {
+    fn next_frame(&mut self, timeout: Duration) -> Result<CaptureFrame, CaptureError> {
         let number = self.next;
         if self.opt.frames.is_some_and(|n| number >= n) {
             return Err(CaptureError::EndOfStream(number));
+        }
+        // Paced as a camera, but never waiting past `timeout` (a slow rate must not make a
+        // stop wait): a frame not due by then is a timeout, as a camera's would be.
+        if self.opt.realtime {
+            let start = *self.started.get_or_insert_with(Instant::now);
+            let due = Duration::from_secs_f64(number as f64 / f64::from(self.opt.fps));
+            if let Some(wait) = due.checked_sub(start.elapsed()) {
+                if wait > timeout {
+                    std::thread::sleep(timeout);
+                    return Err(CaptureError::Timeout(timeout));
+                }
+            }
         }
         let gt = self.state(number);
         let pose = Pose {
@@ -417,11 +429,10 @@ impl FrameSource for SyntheticSource {
             number,
         };
         self.next += 1;
-        if self.opt.realtime {
-            let start = *self.started.get_or_insert_with(Instant::now);
+        if let Some(start) = self.started.filter(|_| self.opt.realtime) {
             let due = Duration::from_secs_f64(frame.timestamp_s);
             if let Some(wait) = due.checked_sub(start.elapsed()) {
-                std::thread::sleep(wait);
+                std::thread::sleep(wait.min(timeout));
             }
         }
         Ok(frame)

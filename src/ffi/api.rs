@@ -15,8 +15,8 @@ use crate::capture::synthetic::SyntheticOptions;
 use crate::capture::{CaptureError, SourceSpec};
 use crate::prop::{Prop, PropError};
 use crate::track::predict::PredictError;
-use crate::track::tracker::TrackReader;
-use crate::track::{RunState, TrackError, TrackState, TrackStatus, Tracker, TrackerOptions};
+use crate::track::tracker::{Seen, TrackReader};
+use crate::track::{RunState, TrackError, TrackStatus, Tracker, TrackerOptions};
 use std::ffi::{c_char, CStr};
 use std::panic::AssertUnwindSafe;
 use std::path::PathBuf;
@@ -102,6 +102,9 @@ pub enum VrpTrackStatus {
     Coasting = 1,
     /// Not found for a while, or never: the pose is not valid.
     Lost = 2,
+    /// No new frame for 0.5 s (a stalled or unplugged camera, a hanging model): the last pose
+    /// as it was, `valid` 0.
+    Stale = 3,
 }
 
 /// Background-thread state in [`VrpFrameInfo::run_state`]. Fixed numbers.
@@ -160,6 +163,8 @@ pub struct VrpFrameInfo {
     pub dropped: u64,
     /// Frames processed so far.
     pub processed: u64,
+    /// Seconds since this state was published, as of this read (over 0.5: status stale).
+    pub age_s: f64,
 }
 
 fn err(status: VrpStatus, message: impl Into<String>) -> FfiError {
@@ -568,7 +573,10 @@ pub unsafe extern "C" fn vrp_tracker_start(tracker: *mut VrpTracker) -> VrpStatu
     boundary(move || with_tracker(*t, "vrp_tracker_start", |t| t.start()))
 }
 
-/// Stops the background threads (waits for the frame in progress); a no-op when stopped.
+/// Stops the background threads; a no-op when stopped. Returns within 2 s whatever the camera
+/// or the model does: the frame in progress is cancelled, and a thread that still has not
+/// ended (a driver call that never returns) is left to end on its own; the call then returns
+/// `VRP_STATUS_INTERNAL`, the run state is `FAILED` and the tracker must be freed.
 ///
 /// # Safety
 /// `tracker` NULL or live.
@@ -590,14 +598,16 @@ pub unsafe extern "C" fn vrp_tracker_step(tracker: *mut VrpTracker) -> VrpStatus
     boundary(move || with_tracker(*t, "vrp_tracker_step", |t| t.step().map(|_| ())))
 }
 
-fn info_of(s: &TrackState, run: RunState) -> VrpFrameInfo {
+fn info_of(seen: &Seen, run: RunState) -> VrpFrameInfo {
+    let s = seen.state;
     VrpFrameInfo {
         frame: s.frame,
         timestamp_s: s.timestamp_s,
-        status: match s.status {
+        status: match seen.status {
             TrackStatus::Tracking => VrpTrackStatus::Tracking,
             TrackStatus::Coasting => VrpTrackStatus::Coasting,
             TrackStatus::Lost => VrpTrackStatus::Lost,
+            TrackStatus::Stale => VrpTrackStatus::Stale,
         } as i32,
         run_state: run_state(run) as i32,
         predicted: i32::from(s.predicted),
@@ -614,6 +624,7 @@ fn info_of(s: &TrackState, run: RunState) -> VrpFrameInfo {
         total_ms: s.latency.total_ms,
         dropped: s.dropped,
         processed: s.processed,
+        age_s: seen.age_s,
     }
 }
 
@@ -694,19 +705,20 @@ pub unsafe extern "C" fn vrp_tracker_latest(
         }
         let run = t.reader.run_state();
         t.reader.with_latest(|s| {
-            let Some(s) = s else {
+            let Some(seen) = s else {
                 return Err(err(VrpStatus::NoFrame, "no frame has been tracked yet"));
             };
+            let s = seen.state;
             write_weights(&s.weights, weights, capacity, out_count)?;
             // SAFETY: checked non-null, writable by contract.
             unsafe {
                 *pose = VrpPose {
                     position: s.position,
                     rotation: s.rotation,
-                    valid: i32::from(s.valid),
+                    valid: i32::from(seen.valid),
                 };
                 if !info.is_null() {
-                    *info = info_of(s, run);
+                    *info = info_of(&seen, run);
                 }
             }
             Ok(())
@@ -818,7 +830,8 @@ pub unsafe extern "C" fn vrp_tracker_ground_truth(
     })
 }
 
-/// Stops the tracker's threads and frees it; NULL is a no-op.
+/// Stops the tracker's threads and frees it; NULL is a no-op. Returns within 2 s, as
+/// [`vrp_tracker_stop`].
 ///
 /// # Safety
 /// `tracker` NULL or a live handle from [`vrp_tracker_open`]; no call may use it concurrently

@@ -16,6 +16,7 @@
 use ort::session::Session;
 use ort::value::TensorRef;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 pub use crate::prop::{IMAGE_MEAN, IMAGE_STD};
 /// The ONNX Runtime version `scripts/setup.sh` installs.
@@ -184,11 +185,39 @@ impl Default for PredictorOptions {
 #[derive(Debug)]
 pub struct Predictor {
     session: Session,
+    run_options: Arc<RunFlag>,
     path: PathBuf,
     input: String,
     output: String,
     size: usize,
     params: usize,
+}
+
+/// Cancels the runs of one [`Predictor`] from another thread (ONNX Runtime's terminate flag): a
+/// run in progress returns an error soon after, and every later run fails at once until
+/// [`Canceller::reset`]. `Send + Sync + Clone`.
+#[derive(Clone, Debug)]
+pub struct Canceller(Arc<RunFlag>);
+
+impl Canceller {
+    /// Makes the run in progress, and every later one, fail.
+    pub fn cancel(&self) {
+        let _ = self.0 .0.terminate();
+    }
+
+    /// Lets runs run again.
+    pub fn reset(&self) {
+        let _ = self.0 .0.unterminate();
+    }
+}
+
+/// The run options every run of a predictor uses: their terminate flag cancels.
+struct RunFlag(ort::session::RunOptions);
+
+impl std::fmt::Debug for RunFlag {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("RunFlag")
+    }
 }
 
 /// Largest model file read: 1 GB (ResNet-34 in f32 is 85 MB; ONNX protobufs stop at 2 GB).
@@ -248,14 +277,22 @@ impl Predictor {
                 "output '{output}' has shape {oshape:?}; expected [N, P]"
             )));
         }
+        let run_options = ort::session::RunOptions::new()
+            .map_err(|e| merr(format!("ONNX Runtime run options: {e}")))?;
         Ok(Predictor {
             session,
+            run_options: Arc::new(RunFlag(run_options)),
             path: model.to_path_buf(),
             input,
             output,
             size: ishape[2] as usize,
             params: oshape[1] as usize,
         })
+    }
+
+    /// A handle that cancels this predictor's runs from another thread.
+    pub fn canceller(&self) -> Canceller {
+        Canceller(Arc::clone(&self.run_options))
     }
 
     /// Input side, pixels.
@@ -288,7 +325,7 @@ impl Predictor {
             .map_err(|e| PredictError::Run(e.to_string()))?;
         let outputs = self
             .session
-            .run(ort::inputs![self.input.as_str() => t])
+            .run_with_options(ort::inputs![self.input.as_str() => t], &self.run_options.0)
             .map_err(|e| PredictError::Run(e.to_string()))?;
         let v = outputs
             .get(&self.output)

@@ -197,6 +197,9 @@ pub enum TrackStatus {
     Coasting,
     /// Not found for a while, or never: the pose is not valid.
     Lost,
+    /// No new state for [`STALE_AFTER`] (a stalled or disconnected camera, a model that
+    /// hangs): the last pose as it was, not valid. Set by the readers, never by the pipeline.
+    Stale,
 }
 
 /// Time spent per stage on one frame, milliseconds.
@@ -256,6 +259,59 @@ pub struct TrackState {
     pub dropped: u64,
     /// Frames processed so far.
     pub processed: u64,
+    /// Seconds since this state was published, as of the read that returned it (0 as the
+    /// pipeline makes it).
+    pub age_s: f64,
+}
+
+/// A state older than this is reported [`TrackStatus::Stale`] and not valid: at 30 fps it is
+/// 15 frames without news.
+pub const STALE_AFTER: Duration = Duration::from_millis(500);
+
+/// A published state and when it was published.
+struct Published {
+    state: TrackState,
+    at: Instant,
+}
+
+impl Published {
+    fn now(state: TrackState) -> Published {
+        Published {
+            state,
+            at: Instant::now(),
+        }
+    }
+
+    /// The state's `valid`, `status` and `age_s` as of now.
+    fn seen(&self) -> (bool, TrackStatus, f64) {
+        let age = self.at.elapsed();
+        let s = &self.state;
+        if age > STALE_AFTER && s.status != TrackStatus::Lost {
+            (false, TrackStatus::Stale, age.as_secs_f64())
+        } else {
+            (s.valid, s.status, age.as_secs_f64())
+        }
+    }
+
+    /// Copies the state as of now into `out`, reusing its buffers.
+    fn copy_into(&self, out: &mut TrackState) {
+        out.clone_from(&self.state);
+        (out.valid, out.status, out.age_s) = self.seen();
+    }
+}
+
+/// A published state as a reader sees it now: `valid`, `status` and `age_s` take its age into
+/// account (a state older than [`STALE_AFTER`] is `Stale`, not valid); the rest is `state`.
+#[derive(Debug, Clone, Copy)]
+pub struct Seen<'a> {
+    /// The state as published (its `valid`, `status` and `age_s` are the pipeline's).
+    pub state: &'a TrackState,
+    /// Whether the pose may be shown as tracked now.
+    pub valid: bool,
+    /// The status now.
+    pub status: TrackStatus,
+    /// Seconds since it was published.
+    pub age_s: f64,
 }
 
 pub use crate::camera::{robust_depth_m, robust_depth_with};
@@ -890,6 +946,7 @@ impl Pipeline {
             latency: Latency::default(),
             dropped: 0,
             processed: self.processed,
+            age_s: 0.0,
         };
         if let (Some(f), false) = (&self.filters, status == TrackStatus::Lost) {
             // Coasting frames extrapolate to this frame's time without changing the filters.
@@ -1062,7 +1119,7 @@ pub enum RunState {
 }
 
 struct Shared {
-    latest: Mutex<Option<TrackState>>,
+    latest: Mutex<Option<Published>>,
     mailbox: Mutex<Option<(CaptureFrame, f32)>>,
     cv: Condvar,
     stop: AtomicBool,
@@ -1071,6 +1128,9 @@ struct Shared {
     state: Mutex<RunState>,
     error: Mutex<Option<String>>,
 }
+
+/// The longest [`Tracker::stop`] (and so the C API's stop and free) waits for the threads.
+pub const STOP_BOUND: Duration = Duration::from_secs(2);
 
 /// The capture and inference threads; each returns its part when it ends.
 type Threads = (JoinHandle<Box<dyn FrameSource>>, JoinHandle<Pipeline>);
@@ -1086,6 +1146,7 @@ pub struct Tracker {
     truth: Option<Trajectory>,
     opt: TrackerOptions,
     components: usize,
+    canceller: super::predict::Canceller,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -1106,6 +1167,7 @@ impl Tracker {
         let components = prop.manifest.layout.components;
         let truth = source.trajectory();
         let pipeline = Pipeline::new(prop, opt.clone())?;
+        let canceller = pipeline.predictor.canceller();
         Ok(Tracker {
             shared: Arc::new(Shared {
                 latest: Mutex::new(None),
@@ -1122,6 +1184,7 @@ impl Tracker {
             truth,
             opt,
             components,
+            canceller,
         })
     }
 
@@ -1197,15 +1260,39 @@ impl Tracker {
         }
     }
 
-    /// Stops the background threads (waits for the frame in progress). A no-op when stopped.
+    /// Stops the background threads, returning within [`STOP_BOUND`] whatever the source or
+    /// the model does: the frame in progress is cancelled (ONNX Runtime's terminate flag) and a
+    /// thread that still has not ended (a driver call that never returns) is left to end on its
+    /// own, the run then `Failed` and the tracker unusable (open a new one). A no-op when
+    /// stopped.
     pub fn stop(&mut self) -> Result<(), TrackError> {
         let Some((c, i)) = self.threads.take() else {
             return Ok(());
         };
         self.shared.stop.store(true, Ordering::SeqCst);
         self.shared.cv.notify_all();
+        self.canceller.cancel();
+        let t0 = Instant::now();
+        while !(c.is_finished() && i.is_finished()) && t0.elapsed() < STOP_BOUND {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        if !(c.is_finished() && i.is_finished()) {
+            let which = if c.is_finished() {
+                "tracking"
+            } else {
+                "capture"
+            };
+            let m = format!(
+                "the {which} thread did not stop within {} s (the camera or the model hangs); \
+                 it was left to end on its own: open the tracker again",
+                STOP_BOUND.as_secs_f32()
+            );
+            fail(&self.shared, m.clone());
+            return Err(TrackError::Internal(m));
+        }
         let source = c.join();
         let pipeline = i.join();
+        self.canceller.reset();
         {
             let mut st = self.shared.state.lock();
             if *st == RunState::Running || *st == RunState::Disconnected {
@@ -1243,7 +1330,7 @@ impl Tracker {
         let frame = source.next_frame(self.opt.timeout)?;
         let mut st = pipeline.process(&frame, ms(t0))?;
         st.dropped = self.shared.dropped.load(Ordering::Relaxed);
-        *self.shared.latest.lock() = Some(st.clone());
+        *self.shared.latest.lock() = Some(Published::now(st.clone()));
         Ok(st)
     }
 
@@ -1257,14 +1344,18 @@ impl Tracker {
 
     /// The latest published state (`None` before the first frame). Never waits for inference.
     pub fn latest(&self) -> Option<TrackState> {
-        self.shared.latest.lock().clone()
+        self.shared.latest.lock().as_ref().map(|p| {
+            let mut st = p.state.clone();
+            (st.valid, st.status, st.age_s) = p.seen();
+            st
+        })
     }
 
     /// Copies the latest state into `out` reusing its buffers; false before the first frame.
     pub fn latest_into(&self, out: &mut TrackState) -> bool {
         match &*self.shared.latest.lock() {
-            Some(s) => {
-                out.clone_from(s);
+            Some(p) => {
+                p.copy_into(out);
                 true
             }
             None => false,
@@ -1304,9 +1395,19 @@ pub struct TrackReader {
 }
 
 impl TrackReader {
-    /// Runs `f` on the latest state (`None` before the first frame) under the lock: keep it short.
-    pub fn with_latest<R>(&self, f: impl FnOnce(Option<&TrackState>) -> R) -> R {
-        f(self.shared.latest.lock().as_ref())
+    /// Runs `f` on the latest state as seen now (`None` before the first frame) under the
+    /// lock: keep it short.
+    pub fn with_latest<R>(&self, f: impl FnOnce(Option<Seen>) -> R) -> R {
+        let g = self.shared.latest.lock();
+        f(g.as_ref().map(|p| {
+            let (valid, status, age_s) = p.seen();
+            Seen {
+                state: &p.state,
+                valid,
+                status,
+                age_s,
+            }
+        }))
     }
 
     /// What the background threads are doing.
@@ -1336,7 +1437,7 @@ impl Drop for Tracker {
 fn fail(sh: &Shared, message: String) {
     *sh.error.lock() = Some(message);
     *sh.state.lock() = RunState::Failed;
-    if let Some(st) = sh.latest.lock().as_mut() {
+    if let Some(Published { state: st, .. }) = sh.latest.lock().as_mut() {
         st.valid = false;
         st.status = TrackStatus::Lost;
     }
@@ -1446,7 +1547,12 @@ fn inference_loop(pipeline: &mut Pipeline, sh: &Shared) {
         match pipeline.process(&frame, cap) {
             Ok(mut st) => {
                 st.dropped = sh.dropped.load(Ordering::Relaxed);
-                *sh.latest.lock() = Some(st);
+                *sh.latest.lock() = Some(Published::now(st));
+            }
+            // Cancelled by stop: not a failure, but the frame's state is not to be continued.
+            Err(_) if sh.stop.load(Ordering::SeqCst) => {
+                pipeline.reset();
+                return;
             }
             Err(e) => {
                 fail(sh, e.to_string());

@@ -130,7 +130,10 @@ namespace VrProps.Native
         internal static extern VrpStatus vrp_tracker_start(VrpTracker* tracker);
 
         /// <summary>
-        ///  Stops the background threads (waits for the frame in progress); a no-op when stopped.
+        ///  Stops the background threads; a no-op when stopped. Returns within 2 s whatever the camera
+        ///  or the model does: the frame in progress is cancelled, and a thread that still has not
+        ///  ended (a driver call that never returns) is left to end on its own; the call then returns
+        ///  `VRP_STATUS_INTERNAL`, the run state is `FAILED` and the tracker must be freed.
         ///
         ///  # Safety
         ///  `tracker` NULL or live.
@@ -195,7 +198,8 @@ namespace VrProps.Native
         internal static extern VrpStatus vrp_tracker_ground_truth(VrpTracker* tracker, ulong frame, VrpPose* pose, float* weights, System.UIntPtr capacity, System.UIntPtr* out_count);
 
         /// <summary>
-        ///  Stops the tracker's threads and frees it; NULL is a no-op.
+        ///  Stops the tracker's threads and frees it; NULL is a no-op. Returns within 2 s, as
+        ///  [`vrp_tracker_stop`].
         ///
         ///  # Safety
         ///  `tracker` NULL or a live handle from [`vrp_tracker_open`]; no call may use it concurrently
@@ -375,6 +379,10 @@ namespace VrProps.Native
         ///  Frames processed so far.
         /// </summary>
         public ulong processed;
+        /// <summary>
+        ///  Seconds since this state was published, as of this read (over 0.5: status stale).
+        /// </summary>
+        public double age_s;
     }
 
 
@@ -480,6 +488,11 @@ namespace VrProps.Native
         ///  Not found for a while, or never: the pose is not valid.
         /// </summary>
         Lost = 2,
+        /// <summary>
+        ///  No new frame for 0.5 s (a stalled or unplugged camera, a hanging model): the last pose
+        ///  as it was, `valid` 0.
+        /// </summary>
+        Stale = 3,
     }
 
     /// <summary>

@@ -26,6 +26,8 @@ namespace VrProps
         Coasting = 1,
         /// <summary>Not found for a while, or never: the pose is not valid.</summary>
         Lost = 2,
+        /// <summary>No new frame for 0.5 s (a stalled or unplugged camera): the last pose, not valid.</summary>
+        Stale = 3,
     }
 
     /// <summary>The tracker's background threads (the C API's <c>VrpRunState</c>).</summary>
@@ -202,6 +204,9 @@ namespace VrProps
         /// <summary>Frames processed so far.</summary>
         public ulong Processed;
 
+        /// <summary>Seconds since the state was published, as of the read.</summary>
+        public double AgeSeconds;
+
         /// <summary>A state for a prop with <paramref name="weightCount"/> blend weights.</summary>
         public TrackState(int weightCount)
         {
@@ -238,6 +243,7 @@ namespace VrProps
             TotalMs = info.total_ms;
             Dropped = info.dropped;
             Processed = info.processed;
+            AgeSeconds = info.age_s;
         }
     }
 
