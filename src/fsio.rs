@@ -40,6 +40,67 @@ pub fn write_atomic_with(
     result
 }
 
+/// Writes the folder `dir` as a whole: `files` (name, bytes) go into a temporary sibling
+/// `.NAME.tmp-PID`, which then replaces `dir` by renames; entries of an old `dir` that are not
+/// among `files` (a report folder, say) are moved into the new one. A kill at any moment leaves
+/// the old folder, the new one, or (between the two renames) none, never a mix; temporaries
+/// left by a kill are removed by the next call.
+pub fn write_dir_atomic(dir: &Path, files: &[(&str, &[u8])]) -> std::io::Result<()> {
+    let parent = match dir.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = dir
+        .file_name()
+        .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "no folder name"))?
+        .to_string_lossy()
+        .to_string();
+    std::fs::create_dir_all(parent)?;
+    remove_stale_siblings(parent, &name)?;
+    let pid = std::process::id();
+    let tmp = parent.join(format!(".{name}.tmp-{pid}"));
+    std::fs::create_dir(&tmp)?;
+    for (file, bytes) in files {
+        let mut f = std::fs::File::create(tmp.join(file))?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    if dir.exists() {
+        for e in std::fs::read_dir(dir)? {
+            let e = e?;
+            let n = e.file_name();
+            if !files.iter().any(|(f, _)| std::ffi::OsStr::new(f) == n) {
+                std::fs::rename(e.path(), tmp.join(&n))?;
+            }
+        }
+        let old = parent.join(format!(".{name}.old-{pid}"));
+        std::fs::rename(dir, &old)?;
+        std::fs::rename(&tmp, dir)?;
+        std::fs::remove_dir_all(&old)?;
+    } else {
+        std::fs::rename(&tmp, dir)?;
+    }
+    Ok(())
+}
+
+/// Removes `.NAME.tmp-*` and `.NAME.old-*` siblings a killed [`write_dir_atomic`] left.
+fn remove_stale_siblings(parent: &Path, name: &str) -> std::io::Result<()> {
+    let (tmp, old) = (format!(".{name}.tmp-"), format!(".{name}.old-"));
+    for e in std::fs::read_dir(parent)? {
+        let e = e?;
+        let n = e.file_name().to_string_lossy().to_string();
+        if n.starts_with(&tmp) || n.starts_with(&old) {
+            let p = e.path();
+            if p.is_dir() {
+                std::fs::remove_dir_all(&p)?;
+            } else {
+                std::fs::remove_file(&p)?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Encodes `img` as PNG and writes it atomically.
 pub fn write_png(path: &Path, img: &image::DynamicImage) -> std::io::Result<()> {
     let mut bytes = Vec::new();
@@ -108,6 +169,25 @@ pub fn read_to_string_limited(path: &Path, limit: u64) -> std::io::Result<String
 #[cfg(test)]
 mod tests {
     use std::path::Path;
+
+    #[test]
+    fn folders_are_replaced_as_a_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.vrprop");
+        super::write_dir_atomic(&p, &[("x", b"1"), ("y", b"1")]).unwrap();
+        std::fs::create_dir(p.join("report")).unwrap();
+        // A kill's leftovers are cleaned; entries that are not rewritten are kept.
+        std::fs::create_dir(dir.path().join(".a.vrprop.tmp-1")).unwrap();
+        super::write_dir_atomic(&p, &[("x", b"2"), ("y", b"2")]).unwrap();
+        assert_eq!(std::fs::read(p.join("x")).unwrap(), b"2");
+        assert!(p.join("report").is_dir());
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("a.vrprop")]);
+    }
 
     #[test]
     fn limited_reads_refuse_large_files() {

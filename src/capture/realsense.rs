@@ -35,6 +35,8 @@ pub struct RealSenseSource {
     inner: Inner,
     align: Option<AlignToColour>,
     serial: Option<String>,
+    /// The serial of the camera actually opened (the first one when `serial` is `None`).
+    opened_serial: Option<String>,
     path: Option<PathBuf>,
     fps: u32,
     next: u64,
@@ -50,16 +52,20 @@ impl std::fmt::Debug for RealSenseSource {
 const WIDTH: usize = 848;
 const HEIGHT: usize = 480;
 
-fn start_camera(serial: Option<&str>, fps: u32) -> Result<ActivePipeline, CaptureError> {
-    let ctx = Context::new()
-        .map_err(|e| CaptureError::Disconnected(format!("librealsense context: {e}")))?;
-    let devices = ctx.query_devices(Default::default());
-    let found = devices.iter().any(|d| {
+/// Whether a camera with `serial` (any camera for `None`) is connected.
+fn present(ctx: &Context, serial: Option<&str>) -> bool {
+    ctx.query_devices(Default::default()).iter().any(|d| {
         serial.is_none_or(|s| {
             d.info(Rs2CameraInfo::SerialNumber)
                 .is_some_and(|v| v.to_string_lossy() == s)
         })
-    });
+    })
+}
+
+fn start_camera(serial: Option<&str>, fps: u32) -> Result<ActivePipeline, CaptureError> {
+    let ctx = Context::new()
+        .map_err(|e| CaptureError::Disconnected(format!("librealsense context: {e}")))?;
+    let found = present(&ctx, serial);
     if !found {
         return Err(CaptureError::Disconnected(match serial {
             Some(s) => format!("no RealSense camera with serial {s} is connected"),
@@ -105,10 +111,16 @@ impl RealSenseSource {
             )));
         }
         let pipe = start_camera(serial, fps)?;
+        let opened_serial = pipe
+            .profile()
+            .device()
+            .info(Rs2CameraInfo::SerialNumber)
+            .map(|v| v.to_string_lossy().into_owned());
         Ok(RealSenseSource {
             inner: Inner::Camera(pipe),
             align: None,
             serial: serial.map(str::to_string),
+            opened_serial,
             path: None,
             fps,
             next: 0,
@@ -131,6 +143,7 @@ impl RealSenseSource {
             inner: Inner::Recording(p),
             align: None,
             serial: None,
+            opened_serial: None,
             path: Some(path.to_path_buf()),
             fps: 30,
             next: 0,
@@ -304,11 +317,11 @@ impl FrameSource for RealSenseSource {
         match fs {
             Ok(fs) => self.convert(fs, timeout),
             Err(CaptureError::Timeout(t)) if matches!(self.inner, Inner::Camera(_)) => {
-                // A camera that stops delivering is checked for presence: gone means unplugged.
-                let present = Context::new()
-                    .map(|c| !c.query_devices(Default::default()).is_empty())
-                    .unwrap_or(false);
-                if present {
+                // A camera that stops delivering is checked for presence, the one opened (another
+                // camera plugged in does not count): gone means unplugged.
+                let serial = self.opened_serial.as_deref().or(self.serial.as_deref());
+                let there = Context::new().is_ok_and(|c| present(&c, serial));
+                if there {
                     Err(CaptureError::Timeout(t))
                 } else {
                     self.inner = Inner::Closed;
@@ -343,7 +356,9 @@ impl FrameSource for RealSenseSource {
         if self.path.is_some() || !matches!(self.inner, Inner::Closed) {
             return Ok(true);
         }
-        match start_camera(self.serial.as_deref(), self.fps) {
+        // The camera that was opened, not whichever is plugged in now.
+        let serial = self.opened_serial.as_deref().or(self.serial.as_deref());
+        match start_camera(serial, self.fps) {
             Ok(p) => {
                 self.inner = Inner::Camera(p);
                 self.align = None;

@@ -105,6 +105,47 @@ pub struct PropManifest {
     /// before this field existed).
     #[serde(default)]
     pub track: TrackSettings,
+    /// SHA-256 of the files, checked by [`load`]: a package mixed from two writes, or edited
+    /// by hand, is refused. Absent in packages written before it existed (not checked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sha256: Option<FileHashes>,
+}
+
+/// SHA-256 (lower-case hex) of a package's files.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileHashes {
+    /// Of `model`.
+    pub model: String,
+    /// Of `network`.
+    pub network: String,
+}
+
+/// Lower-case hex SHA-256 of `bytes`.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// Checks a package file against its recorded hash.
+fn check_hash(dir: &Path, file: &str, want: &str, limit: u64) -> Result<(), PropError> {
+    let p = dir.join(file);
+    let bytes = crate::fsio::read_limited(&p, limit).map_err(|e| PropError::Io {
+        path: p.clone(),
+        message: format!("cannot read: {e}"),
+    })?;
+    if sha256_hex(&bytes) != want {
+        return Err(PropError::Format {
+            path: p,
+            message: "does not match the sha256 prop.json records: the package is half-written \
+                      or was edited; build or package the prop again"
+                .into(),
+        });
+    }
+    Ok(())
 }
 
 /// A loaded prop. Threading: immutable after loading, `Send + Sync`.
@@ -252,6 +293,10 @@ pub fn load(dir: &Path) -> Result<Prop, PropError> {
             )));
         }
     }
+    if let Some(h) = &manifest.sha256 {
+        check_hash(dir, &manifest.model, &h.model, mesh::MAX_FILE_BYTES)?;
+        check_hash(dir, &manifest.network, &h.network, 1 << 30)?;
+    }
     let mesh_path = dir.join(&manifest.model);
     let mut mesh = mesh::load(&mesh_path, &mesh::ImportOptions::default())
         .map_err(|e| PropError::Format {
@@ -365,8 +410,8 @@ pub fn package(
         .unwrap_or("custom")
         .to_string();
     let onnx = run.join("model.onnx");
-    let onnx_bytes = std::fs::read(&onnx).map_err(|e| io(&onnx, &e))?;
-    let metrics = match std::fs::read(run.join("test.json")) {
+    let onnx_bytes = crate::fsio::read_limited(&onnx, 1 << 30).map_err(|e| io(&onnx, &e))?;
+    let metrics = match crate::fsio::read_limited(&run.join("test.json"), MAX_MANIFEST_BYTES) {
         Ok(b) => serde_json::from_slice(&b).ok(),
         Err(_) => None,
     };
@@ -433,16 +478,27 @@ pub fn package(
         model: "model.glb".into(),
         network: "model.onnx".into(),
         track: *track,
+        sha256: None,
     };
-    std::fs::create_dir_all(out).map_err(|e| io(out, &e))?;
     // The mesh is written recentred: its frame is the pose's (origin at the vertex centroid).
-    let p = out.join("model.glb");
-    mesh::save(g.mesh(), &p).map_err(|e| io(&p, &e))?;
-    let p = out.join("model.onnx");
-    crate::fsio::write_atomic(&p, &onnx_bytes).map_err(|e| io(&p, &e))?;
+    let glb = mesh::write_glb_bytes(g.mesh()).map_err(|e| io(out, &e))?;
+    let manifest = PropManifest {
+        sha256: Some(FileHashes {
+            model: sha256_hex(&glb),
+            network: sha256_hex(&onnx_bytes),
+        }),
+        ..manifest
+    };
     let json =
         serde_json::to_vec_pretty(&manifest).map_err(|e| PropError::Invalid(e.to_string()))?;
-    let p = out.join("prop.json");
-    crate::fsio::write_atomic(&p, &json).map_err(|e| io(&p, &e))?;
+    crate::fsio::write_dir_atomic(
+        out,
+        &[
+            ("model.glb", &glb),
+            ("model.onnx", &onnx_bytes),
+            ("prop.json", &json),
+        ],
+    )
+    .map_err(|e| io(out, &e))?;
     Ok(manifest)
 }

@@ -503,7 +503,7 @@ fn train_stage(
 }
 
 /// Package, checked by loading it. Its record lives in the work folder but its output is the
-/// prop folder: a missing prop.json reruns it.
+/// prop folder: one that does not load (missing, half-written, edited) reruns it.
 fn package_stage(
     ctx: &mut Ctx,
     req: &BuildRequest,
@@ -522,7 +522,7 @@ fn package_stage(
         track.as_bytes(),
     ]);
     let out = req.output.clone();
-    if !out.join("prop.json").exists() {
+    if crate::prop::load(&out).is_err() {
         ctx.dirty = true;
     }
     ctx.stage("package", h, &[], |_| {

@@ -1468,9 +1468,11 @@ fn guarded(sh: &Shared, name: &str, f: impl FnOnce()) -> bool {
 }
 
 fn capture_loop(source: &mut dyn FrameSource, sh: &Shared, timeout: Duration, lossless: bool) {
+    // Short waits, so that the stop flag is seen well within STOP_BOUND; a timeout only loops.
+    let wait = timeout.min(Duration::from_millis(200));
     while !sh.stop.load(Ordering::SeqCst) {
         let t0 = Instant::now();
-        match source.next_frame(timeout) {
+        match source.next_frame(wait) {
             Ok(f) => {
                 let cap = ms(t0);
                 let mut m = sh.mailbox.lock();

@@ -12,7 +12,7 @@
     } while (0)
 
 int main(void) {
-    CHECK(vrp_abi_version() == 2 && VRP_ABI_VERSION == 2);
+    CHECK(vrp_abi_version() == 3 && VRP_ABI_VERSION == 3);
     const char *v = vrp_version();
     CHECK(v != NULL && strlen(v) > 0);
 

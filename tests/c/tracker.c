@@ -149,9 +149,34 @@ int main(int argc, char **argv) {
         CHECK(vrp_tracker_latest(tr, &pose, w, MAX_W, &count, &info) == VRP_STATUS_OK);
         CHECK(info.frame == (uint64_t)(steps - 1) && info.processed == (uint64_t)steps);
         CHECK(info.has_depth == 1);
+        CHECK(info.age_s >= 0.0 && info.age_s < 0.5);
         CHECK(vrp_tracker_ground_truth(tr, 0, &pose, w, MAX_W, &count) ==
               VRP_STATUS_NOT_AVAILABLE);
+        /* No news for over 0.5 s: the last pose as it was, reported stale and not valid. */
+        sleep_ms(600);
+        CHECK(vrp_tracker_latest(tr, &pose, w, MAX_W, &count, &info) == VRP_STATUS_OK);
+        CHECK(info.status == VRP_TRACK_STATUS_STALE && pose.valid == 0 && info.age_s > 0.5);
         vrp_tracker_free(tr);
+        tr = NULL;
+    }
+
+    /* --- a camera far slower than its timeout: stop and free return within their bound --- */
+    CHECK(vrp_source_desc_default(&desc) == VRP_STATUS_OK);
+    desc.seed = 5;
+    desc.fps = 0.01f;
+    desc.realtime = 1;
+    CHECK(vrp_tracker_open(prop, &desc, &tr) == VRP_STATUS_OK && tr != NULL);
+    if (tr != NULL) {
+        CHECK(vrp_tracker_start(tr) == VRP_STATUS_OK);
+        sleep_ms(1000);
+        struct timespec t0, t1;
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        VrpStatus s = vrp_tracker_stop(tr);
+        vrp_tracker_free(tr);
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        double took = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+        CHECK(s == VRP_STATUS_OK);
+        CHECK(took < 2.5);
         tr = NULL;
     }
 
