@@ -201,3 +201,93 @@ fn a_prop_names_only_files_inside_its_package() {
     let e = err_of(vrprops::prop::load(d.path()));
     assert!(e.contains("more than"), "{e}");
 }
+
+/// A training run to package: the test prop's network, its layout as `train.json`.
+fn run_dir(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/sponge.vrprop");
+    let run = root.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::copy(src.join("model.onnx"), run.join("model.onnx")).unwrap();
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(src.join("prop.json")).unwrap()).unwrap();
+    let train = serde_json::json!({
+        "layout": m["layout"],
+        "config": {"net": {"input_size": m["input_size"]}, "preset": m["preset"]},
+    });
+    std::fs::write(run.join("train.json"), train.to_string()).unwrap();
+    (src.join("model.glb"), run)
+}
+
+/// `vrprops package` killed at random moments, 20 times, over a package it already wrote
+/// once with another name: after every kill the folder loads whole as the old or the new
+/// package, or is absent, never mixed; the next run finishes and leaves no temporaries.
+#[test]
+fn killed_packaging_never_leaves_a_mixed_package() {
+    let dir = tempfile::tempdir().unwrap();
+    let (model, run) = run_dir(dir.path());
+    let out = dir.path().join("p.vrprop");
+    let package = |name: &str| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_vrprops"));
+        c.args(["package", model.to_str().unwrap(), "--run"])
+            .arg(&run)
+            .args(["--name", name, "-o"])
+            .arg(&out)
+            .stderr(std::process::Stdio::null());
+        c
+    };
+    assert!(package("first").status().unwrap().success());
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let mut finished = 0;
+    for k in 0..20 {
+        let mut child = package(if k % 2 == 0 { "second" } else { "first" })
+            .spawn()
+            .unwrap();
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        std::thread::sleep(Duration::from_millis(20 + rng % 900));
+        let _ = child.kill();
+        finished += usize::from(child.wait().unwrap().success());
+        if out.exists() {
+            let p = vrprops::prop::load(&out)
+                .unwrap_or_else(|e| panic!("kill {k}: a package that does not load: {e}"));
+            assert!(["first", "second"].contains(&p.manifest.name.as_str()));
+        }
+    }
+    assert!(package("final").status().unwrap().success());
+    assert_eq!(vrprops::prop::load(&out).unwrap().manifest.name, "final");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "temporaries left: {left:?}");
+    eprintln!("{finished} of 20 runs finished before their kill");
+}
+
+/// A package whose network was replaced after packaging (or a half-copied one) is refused by
+/// its recorded hash.
+#[test]
+fn a_package_whose_files_do_not_match_its_hashes_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let (model, run) = run_dir(dir.path());
+    let out = dir.path().join("p.vrprop");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_vrprops"))
+        .args(["package", model.to_str().unwrap(), "--run"])
+        .arg(&run)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let p = vrprops::prop::load(&out).unwrap();
+    assert!(p.manifest.sha256.is_some());
+    let onnx = out.join("model.onnx");
+    let mut b = std::fs::read(&onnx).unwrap();
+    let last = b.len() - 1;
+    b[last] ^= 1;
+    std::fs::write(&onnx, b).unwrap();
+    let e = err_of(vrprops::prop::load(&out));
+    assert!(e.contains("model.onnx") && e.contains("sha256"), "{e}");
+}
