@@ -21,6 +21,8 @@ pub mod dataset;
 pub mod fem;
 pub mod ffi;
 pub mod fsio;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod math;
 pub mod mesh;
 pub mod npy;

@@ -93,3 +93,89 @@ fn truncations_and_flips_of_real_files_never_panic() {
         }
     }
 }
+
+/// The committed seed corpus of every fuzz target (fuzz/corpus/TARGET/seed-*), the crashes it
+/// once found (tests/data/fuzz/TARGET/) and deterministic mutations of the seeds (byte flips,
+/// insertions, deletions, truncations, splices; 3,000 per target): each through the fuzz
+/// target's own entry point, in a bounded time. The short run CI makes of the fuzzers.
+#[test]
+fn every_fuzz_target_survives_its_corpus_and_mutations() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut total = 0usize;
+    for (name, target) in vrprops::fuzzing::TARGETS {
+        let mut seeds: Vec<Vec<u8>> = Vec::new();
+        // The committed seeds (not the fuzzer's own finds) and every saved crash.
+        for (dir, seeds_only) in [
+            (root.join("fuzz/corpus").join(name), true),
+            (root.join("tests/data/fuzz").join(name), false),
+        ] {
+            let seed = |p: &std::path::PathBuf| {
+                p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("seed-"))
+            };
+            let mut files: Vec<_> = std::fs::read_dir(&dir)
+                .into_iter()
+                .flatten()
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| !seeds_only || seed(p))
+                .collect();
+            files.sort();
+            seeds.extend(files.iter().map(|p| std::fs::read(p).unwrap()));
+        }
+        assert!(
+            !seeds.is_empty(),
+            "{name}: no seed corpus (run fuzz/seed.sh)"
+        );
+        let t0 = std::time::Instant::now();
+        let mut state = 0x9e37_79b9_7f4a_7c15u64 ^ name.len() as u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut run = |input: &[u8]| {
+            let r = std::panic::catch_unwind(|| target(input));
+            assert!(r.is_ok(), "{name} panicked on {} bytes", input.len());
+        };
+        for s in &seeds {
+            run(s);
+        }
+        for _ in 0..3000 {
+            let mut m = seeds[(next() as usize) % seeds.len()].clone();
+            for _ in 0..1 + next() % 4 {
+                let at = if m.is_empty() {
+                    0
+                } else {
+                    (next() as usize) % m.len()
+                };
+                match next() % 5 {
+                    0 if !m.is_empty() => m[at] ^= 1 << (next() % 8),
+                    1 => m.insert(at, next() as u8),
+                    2 if !m.is_empty() => {
+                        m.remove(at);
+                    }
+                    3 => m.truncate(at),
+                    _ => {
+                        let other = &seeds[(next() as usize) % seeds.len()];
+                        if !other.is_empty() {
+                            let from = (next() as usize) % other.len();
+                            let n = (next() as usize % 64).min(other.len() - from);
+                            let at = at.min(m.len());
+                            m.splice(at..at, other[from..from + n].iter().copied());
+                        }
+                    }
+                }
+            }
+            run(&m);
+        }
+        total += seeds.len() + 3000;
+        eprintln!(
+            "{name}: {} seeds + 3000 mutations in {:.1} s",
+            seeds.len(),
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    assert!(total > 9 * 3000);
+}

@@ -1,13 +1,7 @@
-//! Fuzzes the ply reader: any input must give a mesh or an error, never a panic, and a mesh it
-//! returns must satisfy the Mesh invariants.
+//! Fuzzes `vrprops::fuzzing::ply`: any input must give a result or an error, never a panic, a
+//! hang or an unbounded allocation (the entry point's doc says what it reads).
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use std::path::Path;
-use vrprops::mesh::{read_ply_bytes, NoResources};
 
-fuzz_target!(|data: &[u8]| {
-    if let Ok(imported) = read_ply_bytes(data, Path::new("fuzz.ply"), &NoResources) {
-        imported.mesh.validate().expect("a returned mesh is valid");
-    }
-});
+fuzz_target!(|data: &[u8]| vrprops::fuzzing::ply(data));

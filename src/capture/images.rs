@@ -44,34 +44,50 @@ pub fn depth_name(n: u64) -> String {
     format!("depth_{n:06}.png")
 }
 
+impl FolderInfo {
+    /// Parses and checks `intrinsics.json` (`path` names it in messages).
+    pub fn parse(bytes: &[u8], path: &Path) -> Result<FolderInfo, CaptureError> {
+        let fmt = |message: String| CaptureError::Format {
+            path: path.to_path_buf(),
+            message,
+        };
+        let info: FolderInfo = serde_json::from_slice(bytes)
+            .map_err(|e| fmt(format!("line {}, column {}: {e}", e.line(), e.column())))?;
+        info.intrinsics.validate().map_err(|e| fmt(e.to_string()))?;
+        let positive = |v: f32| v.is_finite() && v > 0.0;
+        if !(positive(info.depth_scale) && positive(info.fps)) {
+            return Err(fmt("depth_scale and fps must be positive".into()));
+        }
+        Ok(info)
+    }
+}
+
+/// A frame PNG is at most 848x480x3 bytes raw; 64 MB covers any camera's, compressed or not.
+const MAX_IMAGE_BYTES: u64 = 64 << 20;
+
+/// Reads an image file with a bound on the file and on the decoder's memory.
+fn read_image(path: &Path) -> Result<image::DynamicImage, CaptureError> {
+    let bytes = crate::fsio::read_limited(path, MAX_IMAGE_BYTES).map_err(|e| io(path, e))?;
+    let mut r = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| io(path, e))?;
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(256 << 20);
+    r.limits(limits);
+    r.decode().map_err(|e| io(path, e))
+}
+
 impl ImageFolderSource {
     /// Opens `dir` (reads `intrinsics.json`; frames are read as they are asked for).
     pub fn open(dir: &Path) -> Result<ImageFolderSource, CaptureError> {
         let p = dir.join("intrinsics.json");
-        let bytes = std::fs::read(&p).map_err(|e| {
+        let bytes = crate::fsio::read_limited(&p, 1 << 20).map_err(|e| {
             io(
                 &p,
                 format!("cannot read ({e}): an image folder needs intrinsics.json beside color_000000.png"),
             )
         })?;
-        let info: FolderInfo =
-            serde_json::from_slice(&bytes).map_err(|e| CaptureError::Format {
-                path: p.clone(),
-                message: format!("line {}, column {}: {e}", e.line(), e.column()),
-            })?;
-        info.intrinsics
-            .validate()
-            .map_err(|e| CaptureError::Format {
-                path: p.clone(),
-                message: e.to_string(),
-            })?;
-        let positive = |v: f32| v.is_finite() && v > 0.0;
-        if !(positive(info.depth_scale) && positive(info.fps)) {
-            return Err(CaptureError::Format {
-                path: p,
-                message: "depth_scale and fps must be positive".into(),
-            });
-        }
+        let info = FolderInfo::parse(&bytes, &p)?;
         Ok(ImageFolderSource {
             dir: dir.to_path_buf(),
             info,
@@ -93,7 +109,7 @@ impl FrameSource for ImageFolderSource {
             return Err(CaptureError::EndOfStream(n));
         }
         let k = &self.info.intrinsics;
-        let img = image::open(&cp).map_err(|e| io(&cp, e))?;
+        let img = read_image(&cp)?;
         if img.width() != k.width || img.height() != k.height {
             return Err(CaptureError::Format {
                 path: cp,
@@ -109,7 +125,7 @@ impl FrameSource for ImageFolderSource {
         let rgb = img.into_rgb8().into_raw();
         let dp = self.dir.join(depth_name(n));
         let depth = if dp.exists() {
-            let d = image::open(&dp).map_err(|e| io(&dp, e))?;
+            let d = read_image(&dp)?;
             if d.width() != k.width || d.height() != k.height {
                 return Err(CaptureError::Format {
                     path: dp,

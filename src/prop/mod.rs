@@ -225,11 +225,14 @@ fn read_json(path: &Path) -> Result<serde_json::Value, PropError> {
     })
 }
 
-/// Reads and checks `dir/prop.json`, the mesh and the palette. The network is loaded by the
-/// tracker ([`Prop::network_path`]).
-pub fn load(dir: &Path) -> Result<Prop, PropError> {
-    let path = dir.join("prop.json");
-    let v = read_json(&path)?;
+/// Parses and checks a `prop.json` (`path` names it in messages): format and version, layout,
+/// normalisation, tracker settings, names and sizes. The files it names are not read.
+pub fn parse_manifest(bytes: &[u8], path: &Path) -> Result<PropManifest, PropError> {
+    let path = path.to_path_buf();
+    let v: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| PropError::Format {
+        path: path.clone(),
+        message: format!("not JSON at line {}, column {}: {e}", e.line(), e.column()),
+    })?;
     let fmt = |message: String| PropError::Format {
         path: path.clone(),
         message,
@@ -293,6 +296,23 @@ pub fn load(dir: &Path) -> Result<Prop, PropError> {
             )));
         }
     }
+    Ok(manifest)
+}
+
+/// Reads and checks `dir/prop.json`, the files' hashes, the mesh and the palette. The network
+/// is loaded by the tracker ([`Prop::network_path`]).
+pub fn load(dir: &Path) -> Result<Prop, PropError> {
+    let path = dir.join("prop.json");
+    let bytes =
+        crate::fsio::read_limited(&path, MAX_MANIFEST_BYTES).map_err(|e| PropError::Io {
+            path: path.clone(),
+            message: format!("cannot read: {e}"),
+        })?;
+    let manifest = parse_manifest(&bytes, &path)?;
+    let fmt = |message: String| PropError::Format {
+        path: path.clone(),
+        message,
+    };
     if let Some(h) = &manifest.sha256 {
         check_hash(dir, &manifest.model, &h.model, mesh::MAX_FILE_BYTES)?;
         check_hash(dir, &manifest.network, &h.network, 1 << 30)?;

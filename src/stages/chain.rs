@@ -89,6 +89,11 @@ impl BuildConfig {
         super::read_toml(path)
     }
 
+    /// Parses TOML text (`path` names it in messages).
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<BuildConfig, StageError> {
+        super::parse_toml(text, path)
+    }
+
     /// The whole configuration as TOML (the defaults when nothing was set).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_default()

@@ -99,7 +99,15 @@ pub(crate) fn write_json<T: serde::Serialize>(path: &Path, value: &T) -> Result<
 pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, StageError> {
     let text =
         crate::fsio::read_to_string_limited(path, MAX_CONFIG_BYTES).map_err(|e| io(path, e))?;
-    toml::from_str(&text).map_err(|e| StageError::Config {
+    parse_toml(&text, path)
+}
+
+/// Parses TOML settings text (`path` names it in messages).
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+) -> Result<T, StageError> {
+    toml::from_str(text).map_err(|e| StageError::Config {
         path: path.to_path_buf(),
         message: e.to_string(),
     })

@@ -1,0 +1,7 @@
+//! Fuzzes `vrprops::fuzzing::prop_json`: any input must give a result or an error, never a panic, a
+//! hang or an unbounded allocation (the entry point's doc says what it reads).
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| vrprops::fuzzing::prop_json(data));
