@@ -135,7 +135,7 @@ fn every_fuzz_target_survives_its_corpus_and_mutations() {
             state ^= state << 17;
             state
         };
-        let mut run = |input: &[u8]| {
+        let run = |input: &[u8]| {
             let r = std::panic::catch_unwind(|| target(input));
             assert!(r.is_ok(), "{name} panicked on {} bytes", input.len());
         };
