@@ -21,11 +21,9 @@ pub fn write_atomic_with(
     let name = path
         .file_name()
         .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "no file name"))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let name = name.to_string_lossy();
+    remove_dead_temporaries(dir, &name);
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let result = (|| {
         let f = std::fs::File::create(&tmp)?;
         let mut b = std::io::BufWriter::with_capacity(1 << 20, f);
@@ -38,6 +36,29 @@ pub fn write_atomic_with(
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Removes `.NAME.tmp-PID` files of processes that no longer run (a killed write's); those of
+/// live processes (a concurrent writer) are left. Best effort: where the process table cannot
+/// be read (no `/proc`), nothing is removed.
+fn remove_dead_temporaries(dir: &Path, name: &str) {
+    let prefix = format!(".{name}.tmp-");
+    let proc_fs = Path::new("/proc/self").exists();
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let n = e.file_name();
+        let Some(pid) = n.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
+            continue;
+        };
+        let dead = pid.parse::<u32>().is_ok_and(|p| {
+            p != std::process::id() && proc_fs && !Path::new("/proc").join(p.to_string()).exists()
+        });
+        if dead {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 /// Writes the folder `dir` as a whole: `files` (name, bytes) go into a temporary sibling
@@ -224,5 +245,14 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"two");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
         assert!(super::write_atomic(&dir.path().join("missing/x"), b"x").is_err());
+        // A killed write's temporary (its process is gone) is removed by the next write.
+        #[cfg(target_os = "linux")]
+        {
+            let dead = dir.path().join(".a.bin.tmp-4000000000");
+            std::fs::write(&dead, b"half").unwrap();
+            super::write_atomic(&p, b"three").unwrap();
+            assert!(!dead.exists());
+            assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+        }
     }
 }

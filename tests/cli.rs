@@ -640,6 +640,20 @@ fn build_refuses_bad_settings_before_the_fem() {
     // Too small to hold: 1.2 mm.
     let e = run("tiny", "[import]\nscale = 0.01\n", &[]);
     assert!(e.contains("largest side must be 0.02 to 1 m"), "{e}");
+    // Paths as the Unity window passes them: `--output=`, `--work=` and the mesh after `--`.
+    let cfg = dir.path().join("mm2.toml");
+    std::fs::write(&cfg, "[import]\nscale = 1000.0\n").unwrap();
+    let o = vrprops(&[
+        "build",
+        &format!("--output={}", dir.path().join("mm2.vrprop").display()),
+        &format!("--work={}", dir.path().join("mm2.work").display()),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--",
+        mesh.to_str().unwrap(),
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("millimetres"), "{e}");
     let e = run("preset", "", &["--preset", "huge"]);
     assert!(e.contains("huge") && e.contains("compact"), "{e}");
     // The same in build.toml: the closed set of presets is an enum, its error has the line.

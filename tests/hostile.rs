@@ -291,3 +291,42 @@ fn a_package_whose_files_do_not_match_its_hashes_is_refused() {
     let e = err_of(vrprops::prop::load(&out));
     assert!(e.contains("model.onnx") && e.contains("sha256"), "{e}");
 }
+
+/// Elements without properties take no bytes: a header of thousands of them, each 2^24 long,
+/// must not be a loop of 10^11 iterations.
+#[test]
+fn a_ply_of_elements_without_properties_fails_at_once() {
+    let mut h = String::from("ply\nformat binary_little_endian 1.0\n");
+    for i in 0..20_000 {
+        h += &format!("element e{i} 16777216\n");
+    }
+    h += "element vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+    let mut bytes = h.into_bytes();
+    bytes.extend([0u8; 36]);
+    let t0 = Instant::now();
+    let e = err_of(vrprops::mesh::read_ply_bytes(
+        &bytes,
+        Path::new("e.ply"),
+        &vrprops::mesh::NoResources,
+    ));
+    assert!(t0.elapsed() < Duration::from_secs(1));
+    assert!(e.contains("no properties"), "{e}");
+}
+
+/// 200,000 distinct `usemtl` names: a lookup by name, not a scan of the names so far (which
+/// took 2 x 10^10 comparisons).
+#[test]
+fn an_obj_of_many_material_names_reads_in_linear_time() {
+    let mut text = String::from("v 0 0 0\nv 1 0 0\nv 0 1 0\n");
+    for i in 0..200_000 {
+        text += &format!("usemtl material_{i}\n");
+    }
+    text += "f 1 2 3\n";
+    let t0 = Instant::now();
+    let _ = vrprops::mesh::read_obj_bytes(
+        text.as_bytes(),
+        Path::new("m.obj"),
+        &vrprops::mesh::NoResources,
+    );
+    assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
+}

@@ -294,11 +294,13 @@ pub unsafe extern "C" fn vrp_prop_blendshape_count(prop: *const VrpProp) -> u32 
 }
 
 fn copy_out(s: &str, buf: *mut c_char, len: usize, out_len: *mut usize) -> Result<(), FfiError> {
+    // Never a slice longer than what is written (a `len` of SIZE_MAX is not a size).
+    let n = len.min(s.len() + 1);
     let slice: &mut [u8] = if buf.is_null() {
         &mut []
     } else {
-        // SAFETY: the caller guarantees `buf` points to `len` writable bytes.
-        unsafe { std::slice::from_raw_parts_mut(buf.cast::<u8>(), len) }
+        // SAFETY: the caller guarantees `buf` points to `len` (at least `n`) writable bytes.
+        unsafe { std::slice::from_raw_parts_mut(buf.cast::<u8>(), n) }
     };
     match copy_c_string(s, slice) {
         Ok(n) => {

@@ -161,10 +161,12 @@ pub unsafe extern "C" fn vrp_last_error_message(
         // Do not overwrite the message the caller is trying to read.
         return VrpStatus::NullArgument;
     }
+    // Never a slice longer than what may be written (a `len` of SIZE_MAX is not a size).
+    let len = len.min(LAST_ERROR.with(|e| e.borrow().len()) + 1);
     let slice = if buf.is_null() {
         None
     } else {
-        // SAFETY: the caller guarantees `buf` points to `len` writable bytes.
+        // SAFETY: the caller guarantees `buf` points to `len` (or more) writable bytes.
         Some(unsafe { std::slice::from_raw_parts_mut(buf.cast::<u8>(), len) })
     };
     // A panic would leave the caller buffer half-written at worst, which is never read on failure.

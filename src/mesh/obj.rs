@@ -169,6 +169,8 @@ pub fn read_obj_bytes(
     let mut faces: Vec<Face> = Vec::new();
     let mut mtllibs: Vec<(String, usize)> = Vec::new();
     let mut material_names: Vec<String> = Vec::new();
+    // Name to index: a file of a million distinct `usemtl` lines must not cost 10^12 compares.
+    let mut material_index: HashMap<String, u32> = HashMap::new();
     let mut current_material = NONE;
     let mut ignored_elements = 0usize;
 
@@ -320,13 +322,11 @@ pub fn read_obj_bytes(
             }
             "usemtl" => {
                 let name = toks.join(" ");
-                current_material = match material_names.iter().position(|n| *n == name) {
-                    Some(i) => i as u32,
-                    None => {
-                        material_names.push(name);
-                        (material_names.len() - 1) as u32
-                    }
-                };
+                let next = material_names.len() as u32;
+                current_material = *material_index.entry(name.clone()).or_insert_with(|| {
+                    material_names.push(name);
+                    next
+                });
             }
             "l" | "p" => ignored_elements += 1,
             _ => {}

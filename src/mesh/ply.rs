@@ -624,6 +624,15 @@ fn read_ply_any(
     let mut poly_uv: Vec<f64> = Vec::new();
 
     for el in &header.elements {
+        if el.props.is_empty() && el.count > 0 {
+            // Zero bytes an instance: nothing to read, but a loop of up to 2^24 per element.
+            return Err(MeshError::format(
+                path,
+                Location::Line(el.line),
+                Problem::Unsupported,
+                format!("element '{}' has no properties", el.name),
+            ));
+        }
         body.check_count(el)?;
         let is_vertex = el.name == "vertex";
         let is_face = el.name == "face";

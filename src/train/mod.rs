@@ -660,12 +660,18 @@ pub fn train(
         report =
             serde_json::from_value(state["report"].clone()).map_err(|e| io(&state_path, &e))?;
         report.config = cfg.clone();
-        let mp = ckpt.join("model.bpk");
+        // The files the state names (older checkpoints: the fixed names).
+        let named = |key: &str, old: &str| {
+            let n = state[key].as_str().unwrap_or(old);
+            let plain = std::path::Path::new(n).components().count() == 1 && !n.contains("..");
+            ckpt.join(if plain { n } else { old })
+        };
+        let mp = named("model", "model.bpk");
         model = guarded("loading the checkpoint", || {
             ResNet::new(&net, &dev).try_load_file(&mp)
         })?
         .map_err(|e| io(&mp, &e))?;
-        let op = ckpt.join("optim.bpk");
+        let op = named("optim", "optim.bpk");
         optim =
             guarded("loading the optimiser state", || optim.load(&op))?.map_err(|e| io(&op, &e))?;
         start_epoch = report.history.len() + 1;
@@ -891,23 +897,38 @@ fn finish_epoch(
     if let Some(n) = next_sample {
         report.next_sample = n;
     }
-    // Checkpoint: model and optimiser first, then the state that points at them.
-    let mp = ckpt.join("model.bpk");
+    // Checkpoint as a whole: this epoch's model and optimiser under their own names, then the
+    // state that names them (the commit), then the older pair. A kill at any moment leaves a
+    // state whose files are its own epoch's.
+    let epoch = report.history.len();
+    let (model_name, optim_name) = (format!("model-{epoch}.bpk"), format!("optim-{epoch}.bpk"));
+    let mp = ckpt.join(&model_name);
     let tmp = ckpt.join("model.tmp.bpk");
     guarded("saving the checkpoint", || model.clone().save_file(&tmp))?
         .map_err(|e| io(&tmp, &e))?;
     std::fs::rename(&tmp, &mp).map_err(|e| io(&mp, &e))?;
-    let op = ckpt.join("optim.bpk");
+    let op = ckpt.join(&optim_name);
     let tmp = ckpt.join("optim.tmp.bpk");
     guarded("saving the optimiser state", || optim.save(&tmp))?.map_err(|e| io(&tmp, &e))?;
     std::fs::rename(&tmp, &op).map_err(|e| io(&op, &e))?;
-    let state = serde_json::json!({"settings": settings, "report": report});
+    let state = serde_json::json!({
+        "settings": settings, "report": report, "model": model_name, "optim": optim_name,
+    });
     let sp = ckpt.join("state.json");
     crate::fsio::write_atomic(
         &sp,
         &serde_json::to_vec_pretty(&state).map_err(|e| io(&sp, &e))?,
     )
     .map_err(|e| io(&sp, &e))?;
+    for e in std::fs::read_dir(ckpt).map_err(|e| io(ckpt, &e))?.flatten() {
+        let n = e.file_name().to_string_lossy().to_string();
+        let older = (n.starts_with("model") || n.starts_with("optim"))
+            && n != model_name
+            && n != optim_name;
+        if older {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
     let _ = out;
     Ok(())
 }

@@ -1,5 +1,6 @@
 /* C consumer of include/vrprops.h: links the cdylib and checks the version and error calls. */
 #include "vrprops.h"
+#include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -25,6 +26,8 @@ int main(void) {
     CHECK(vrp_last_error_message(buf, sizeof buf, &n) == VRP_STATUS_OK);
     CHECK(n == 0 && buf[0] == '\0');
     CHECK(vrp_last_error_message(buf, sizeof buf, NULL) == VRP_STATUS_NULL_ARGUMENT);
+    /* A length that is no size (SIZE_MAX): only what the message needs is touched. */
+    CHECK(vrp_last_error_message(buf, SIZE_MAX, &n) == VRP_STATUS_OK && n == 0);
 
     /* Status numbers are part of the ABI. */
     CHECK(VRP_STATUS_OK == 0 && VRP_STATUS_NULL_ARGUMENT == 1 && VRP_STATUS_BUFFER_TOO_SMALL == 2);

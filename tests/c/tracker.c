@@ -103,6 +103,7 @@ int main(int argc, char **argv) {
     CHECK(vrp_prop_blendshape_name(NULL, 0, name, sizeof name, &len) == VRP_STATUS_NULL_ARGUMENT);
     CHECK(vrp_prop_blendshape_name(prop, 0, name, sizeof name, NULL) == VRP_STATUS_NULL_ARGUMENT);
     CHECK(vrp_prop_name(prop, name, sizeof name, &len) == VRP_STATUS_OK && len > 0);
+    CHECK(vrp_prop_name(prop, name, SIZE_MAX, &len) == VRP_STATUS_OK && len > 0);
     CHECK(vrp_prop_name(NULL, name, sizeof name, &len) == VRP_STATUS_NULL_ARGUMENT);
 
     /* --- tracker opening: bad arguments --- */

@@ -232,8 +232,18 @@ namespace VrProps.Tests
                     TestKit.True(run.WaitForExit(20000) && run.ExitCode == 0, "the script ran");
                 }
                 string[] got = File.ReadAllLines(Path.Combine(dir, "got.txt"));
-                string[] want = { "build", mesh, "-o", Path.Combine(req.OutputFolder, "my \"soft\" sponge.vrprop"), "--kind", "soft", "--preset", "compact", "--seed", "3", "--progress", "json", "--young", "25000" };
+                string[] want = { "build", "--output=" + Path.Combine(req.OutputFolder, "my \"soft\" sponge.vrprop"), "--kind", "soft", "--preset", "compact", "--seed", "3", "--progress", "json", "--young", "25000", "--", mesh };
                 TestKit.True(string.Join("|", got) == string.Join("|", want), "arguments: " + string.Join("|", got));
+                // The work folder outside Assets (Library/ is neither imported nor shipped).
+                req.WorkFolder = req.DefaultWorkFolder(dir);
+                TestKit.True(req.WorkFolder == Path.Combine(dir, "Library", "VrProps", "my \"soft\" sponge.build"), "work folder: " + req.WorkFolder);
+                TestKit.True(req.Arguments().Contains(PropBuildRequest.Quote("--work=" + req.WorkFolder)), "the work folder is passed: " + req.Arguments());
+                // What a cancelled build left beside the prop is removed.
+                string left = Path.Combine(req.OutputFolder, ".my \"soft\" sponge.vrprop.tmp-42");
+                Directory.CreateDirectory(left);
+                File.WriteAllText(Path.Combine(left, "prop.json"), "{}");
+                req.RemoveTemporaries();
+                TestKit.True(!Directory.Exists(left), "temporaries removed");
                 TestKit.True(new PropBuildRequest { MeshPath = mesh }.Validate().Contains("output folder"), "an output folder is required");
                 TestKit.True(new PropBuildRequest { MeshPath = "/nope.obj", OutputFolder = dir }.Validate().Contains("does not exist"), "a missing mesh is named");
                 TestKit.True(new PropBuildRequest { MeshPath = mesh, OutputFolder = dir, YoungModulusPa = -1f }.Validate().Contains("stiffness"), "a bad stiffness");
@@ -247,7 +257,7 @@ namespace VrProps.Tests
                 File.WriteAllText(mesh, "v 0 0 0\n");
                 var req = new PropBuildRequest { MeshPath = mesh, OutputFolder = dir, Units = MeshUnits.Millimetres, Kind = PropKind.Rigid };
                 TestKit.True(req.Validate() == null && req.Scale == 0.001f, "millimetres: " + req.Scale);
-                TestKit.True(req.Arguments().EndsWith(" --scale 0.001"), "the scale is passed: " + req.Arguments());
+                TestKit.True(req.Arguments().Contains(" --scale 0.001 "), "the scale is passed: " + req.Arguments());
                 TestKit.True(!new PropBuildRequest { MeshPath = mesh, OutputFolder = dir }.Arguments().Contains("--scale"), "metres pass no scale");
                 TestKit.True(new PropBuildRequest { MeshPath = mesh, OutputFolder = dir, Units = MeshUnits.Custom, CustomScale = 0f }.Validate().Contains("scale"), "a zero scale is refused");
                 // What vrprops info --json prints, and a child that prints it.

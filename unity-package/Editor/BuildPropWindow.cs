@@ -175,6 +175,7 @@ namespace VrProps.EditorTools
             try
             {
                 Directory.CreateDirectory(request.OutputFolder);
+                request.WorkFolder = request.DefaultWorkFolder(Path.GetDirectoryName(Application.dataPath));
                 running = PropBuildProcess.Start(exe, request.Arguments(), request.OutputFolder);
                 status = "building " + request.OutputPath;
                 statusType = MessageType.Info;
@@ -205,7 +206,8 @@ namespace VrProps.EditorTools
             int code = running.ExitCode ?? -1;
             if (running.Cancelled)
             {
-                status = "cancelled: finished stages are kept, Build again resumes";
+                request.RemoveTemporaries();
+                status = "cancelled: finished stages are kept (" + request.WorkFolder + "), Build again resumes";
                 statusType = MessageType.Warning;
             }
             else if (code == 0)

@@ -63,6 +63,41 @@ namespace VrProps.EditorTools
         public MeshUnits Units = MeshUnits.Metres;
         /// <summary>With <see cref="MeshUnits.Custom"/>: metres per mesh unit.</summary>
         public float CustomScale = 1f;
+        /// <summary>
+        /// The stages' work folder (empty: <c>NAME.build</c> beside the output, which under
+        /// StreamingAssets would ship in player builds). The window uses
+        /// <see cref="DefaultWorkFolder"/>, under the project's Library folder, which Unity
+        /// neither imports nor ships.
+        /// </summary>
+        public string WorkFolder = "";
+
+        /// <summary>The work folder for this prop in a project: <c>Library/VrProps/NAME.build</c>.</summary>
+        public string DefaultWorkFolder(string projectRoot)
+        {
+            return Path.Combine(projectRoot, "Library", "VrProps", Path.GetFileNameWithoutExtension(OutputPath) + ".build");
+        }
+
+        /// <summary>
+        /// Removes what a killed build left beside the prop folder (<c>.NAME.vrprop.tmp-PID</c>,
+        /// <c>.NAME.vrprop.old-PID</c>: the package being written). The next build removes them
+        /// too; this keeps a cancelled build from leaving them in the project.
+        /// </summary>
+        public void RemoveTemporaries()
+        {
+            string parent = Path.GetDirectoryName(OutputPath);
+            string name = Path.GetFileName(OutputPath);
+            if (string.IsNullOrEmpty(parent) || !Directory.Exists(parent))
+            {
+                return;
+            }
+            foreach (string pattern in new[] { "." + name + ".tmp-*", "." + name + ".old-*" })
+            {
+                foreach (string d in Directory.GetDirectories(parent, pattern))
+                {
+                    try { Directory.Delete(d, true); } catch (IOException) { } catch (UnauthorizedAccessException) { }
+                }
+            }
+        }
 
         /// <summary>Metres per mesh unit (<c>vrprops build --scale</c>, build.toml <c>[import] scale</c>).</summary>
         public float Scale
@@ -120,12 +155,18 @@ namespace VrProps.EditorTools
         /// <summary>The command-line arguments of <c>vrprops build</c> (one string, quoted for Process.Start).</summary>
         public string Arguments()
         {
+            // Paths as `--flag=VALUE` and the mesh after `--`: a path that starts with '-' stays a path.
             var a = new List<string>
             {
                 "build",
-                MeshPath,
-                "-o",
-                OutputPath,
+                "--output=" + OutputPath,
+            };
+            if (!string.IsNullOrEmpty(WorkFolder))
+            {
+                a.Add("--work=" + WorkFolder);
+            }
+            a.AddRange(new[]
+            {
                 "--kind",
                 Kind == PropKind.Rigid ? "rigid" : "soft",
                 "--preset",
@@ -134,7 +175,7 @@ namespace VrProps.EditorTools
                 Seed.ToString(CultureInfo.InvariantCulture),
                 "--progress",
                 "json",
-            };
+            });
             if (Scale != 1f)
             {
                 a.Add("--scale");
@@ -145,6 +186,8 @@ namespace VrProps.EditorTools
                 a.Add("--young");
                 a.Add(YoungModulusPa.ToString("R", CultureInfo.InvariantCulture));
             }
+            a.Add("--");
+            a.Add(MeshPath);
             var b = new StringBuilder();
             foreach (string s in a)
             {
