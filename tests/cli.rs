@@ -845,3 +845,72 @@ fn the_stages_one_by_one_make_what_build_makes() {
     assert_eq!(mine["data"], built["data"], "training samples");
     assert_eq!(mine["layout"], built["layout"], "output layout");
 }
+
+/// `vrprops build` killed 20 times at random moments of training and packaging (the FEM of
+/// 12 samples is done first): every rerun resumes or finishes, never fails on what a kill
+/// left, and no prop folder that does not load is ever left; the last run finishes.
+#[test]
+fn a_build_killed_twenty_times_resumes_and_never_leaves_a_mixed_prop() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let mesh = dir.join("sponge.glb");
+    assert!(
+        vrprops(&["demo-object", "sponge", "-o", mesh.to_str().unwrap()])
+            .status
+            .success()
+    );
+    let cfg = dir.join("build.toml");
+    std::fs::write(
+        &cfg,
+        "[simulate]\ncount = 12\nresolution = 6\n[train]\npreset = \"tiny\"\nepochs = 3\ntest_samples = 8\n",
+    )
+    .unwrap();
+    let prop = dir.join("k.vrprop");
+    let build = || {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_vrprops"));
+        c.args([
+            "build",
+            mesh.to_str().unwrap(),
+            "-o",
+            prop.to_str().unwrap(),
+        ])
+        .args(["--config", cfg.to_str().unwrap(), "--progress", "none"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped());
+        c
+    };
+    // The FEM, alignment and PCA once; the kills then land in training and packaging.
+    let mut first = build().spawn().unwrap();
+    let work = dir.join("k.build");
+    let t0 = std::time::Instant::now();
+    while !work.join("blendshapes.stage.json").exists() && t0.elapsed().as_secs() < 300 {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let _ = first.kill();
+    let _ = first.wait();
+    let mut rng = 0x853c_49e6_748f_ea9bu64;
+    let mut finished = 0;
+    for k in 0..20 {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        let mut child = build().spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(200 + rng % 2500));
+        let _ = child.kill();
+        let o = child.wait_with_output().unwrap();
+        if o.status.success() {
+            finished += 1;
+        } else if o.status.code().is_some() {
+            // Exited by itself, not by the kill: only with a message, never from a leftover.
+            panic!("run {k} failed: {}", String::from_utf8_lossy(&o.stderr));
+        }
+        if prop.exists() {
+            vrprops::prop::load(&prop)
+                .unwrap_or_else(|e| panic!("after kill {k}: a prop that does not load: {e}"));
+        }
+    }
+    let o = build().output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    vrprops::prop::load(&prop).unwrap();
+    eprintln!("{finished} of 20 runs finished before their kill");
+}

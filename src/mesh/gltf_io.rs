@@ -189,10 +189,32 @@ fn map_gltf_error(e: gltf::Error, path: &Path) -> MeshError {
     }
 }
 
+/// A GLB header whose total length is under its own 12 bytes makes gltf 1.4.1 subtract with
+/// overflow (a panic where overflow checks are on): refused here first.
+fn check_glb_header(bytes: &[u8], path: &Path) -> Result<(), MeshError> {
+    let Some(head) = bytes.get(..12).filter(|h| h.starts_with(b"glTF")) else {
+        return Ok(());
+    };
+    let length = u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize;
+    if length < 12 || length > bytes.len() {
+        return Err(MeshError::format(
+            path,
+            Location::Offset(8),
+            Problem::Truncated,
+            format!(
+                "the GLB header gives a total length of {length} bytes; the file has {}",
+                bytes.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// `gltf::Gltf::from_slice`, minus a panic: gltf-json 1.4.1's primitive validation hook indexes
 /// `accessors[POSITION]` before checking the index, so out-of-range attribute indices are
 /// rejected here first, then the crate's full validation runs.
 fn parse_validated(bytes: &[u8], path: &Path) -> Result<gltf::Gltf, MeshError> {
+    check_glb_header(bytes, path)?;
     let raw =
         gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| map_gltf_error(e, path))?;
     let root = raw.document.into_json();
