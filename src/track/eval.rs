@@ -13,6 +13,31 @@ use crate::rng::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// Errors of measuring a model.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// The model could not be loaded or run.
+    #[error(transparent)]
+    Predict(#[from] super::predict::PredictError),
+    /// The test samples could not be made.
+    #[error(transparent)]
+    Dataset(#[from] crate::dataset::DatasetError),
+    /// The depth fit could not be set up or observe a frame.
+    #[error(transparent)]
+    Fit(#[from] super::refine::RefineError),
+    /// The model, the layout and the test set do not fit together.
+    #[error("{0}")]
+    Invalid(String),
+    /// `test.json` could not be written.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
 /// Test-set metrics.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TestMetrics {
@@ -145,23 +170,28 @@ pub fn measure_run(
     g: &Generator,
     n: usize,
     fit: Option<&super::refine::RefineOptions>,
-) -> Result<TestMetrics, String> {
+) -> Result<TestMetrics, EvalError> {
     let mut p = Predictor::load(
         &run.join("model.onnx"),
         &super::predict::PredictorOptions { threads: 2 },
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     let fit = match fit {
-        Some(o) => Some(
-            DepthFit::new(g.mesh(), g.classifier(), layout.components, *o)
-                .map_err(|e| e.to_string())?,
-        ),
+        Some(o) => Some(DepthFit::new(
+            g.mesh(),
+            g.classifier(),
+            layout.components,
+            *o,
+        )?),
         None => None,
     };
     let m = evaluate(&mut p, layout, g, n, fit.as_ref())?;
     let path = run.join("test.json");
-    let bytes = serde_json::to_vec_pretty(&m).map_err(|e| e.to_string())?;
-    crate::fsio::write_atomic(&path, &bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    let io = |e: &dyn std::fmt::Display| EvalError::Io {
+        path: path.clone(),
+        message: e.to_string(),
+    };
+    let bytes = serde_json::to_vec_pretty(&m).map_err(|e| io(&e))?;
+    crate::fsio::write_atomic(&path, &bytes).map_err(|e| io(&e))?;
     Ok(m)
 }
 
@@ -189,28 +219,28 @@ pub fn evaluate(
     g: &Generator,
     n: usize,
     fit: Option<&DepthFit>,
-) -> Result<TestMetrics, String> {
-    layout.validate()?;
+) -> Result<TestMetrics, EvalError> {
+    layout.validate().map_err(EvalError::Invalid)?;
     let size = predictor.input_size();
     if predictor.output_count() != layout.len() {
-        return Err(format!(
+        return Err(EvalError::Invalid(format!(
             "the model has {} outputs, the layout {}",
             predictor.output_count(),
             layout.len()
-        ));
+        )));
     }
     if g.config().input_size as usize != size || n == 0 {
-        return Err(format!(
+        return Err(EvalError::Invalid(format!(
             "the test set must have {size}x{size} crops and at least one sample"
-        ));
+        )));
     }
     if let Some(f) = fit {
         if f.model.components() != layout.components {
-            return Err(format!(
+            return Err(EvalError::Invalid(format!(
                 "the depth fit has {} components, the layout {}",
                 f.model.components(),
                 layout.components
-            ));
+            )));
         }
     }
     let noise = DepthNoise::new(&mut Rng::new(g.seed(), u64::MAX - 1));
@@ -218,11 +248,13 @@ pub fn evaluate(
     let samples: Vec<(crate::dataset::Sample, Option<Observed>)> = (0..n as u64)
         .into_par_iter()
         .map_init(Scratch::default, |s, i| {
-            let smp = g.sample(i, s).map_err(|e| e.to_string())?;
+            let smp = g.sample(i, s)?;
             let Some(fit) = fit else {
                 return Ok((smp, None));
             };
-            let f = s.frame().ok_or("no frame rendered")?;
+            let f = s
+                .frame()
+                .ok_or_else(|| EvalError::Invalid("no frame rendered".into()))?;
             let mut depth = f.depth.clone();
             noise.apply(
                 &mut depth,
@@ -235,12 +267,10 @@ pub fn evaluate(
                 .chunks_exact(3)
                 .map(|p| cls.code([p[0], p[1], p[2]]))
                 .collect();
-            let obs = fit
-                .observe(&depth, 0.001, &codes, f.width, f.height, g.camera())
-                .map_err(|e| e.to_string())?;
+            let obs = fit.observe(&depth, 0.001, &codes, f.width, f.height, g.camera())?;
             Ok((smp, Some(obs)))
         })
-        .collect::<Result<_, String>>()?;
+        .collect::<Result<_, EvalError>>()?;
     let names = g.parameter_names();
     let p = layout.len();
     let c = layout.components;
@@ -251,30 +281,34 @@ pub fn evaluate(
     let mut t_pred = 0f64;
     for (s, obs) in &samples {
         x.clear();
-        image_to_chw(&s.image, size, &mut x).map_err(|e| e.to_string())?;
+        image_to_chw(&s.image, size, &mut x)?;
         let t0 = std::time::Instant::now();
-        let out = predictor.predict(&x, 1).map_err(|e| e.to_string())?;
+        let out = predictor.predict(&x, 1)?;
         t_pred += t0.elapsed().as_secs_f64();
-        let raw = layout.raw_targets(names, &s.labels, g.camera())?;
+        let raw = layout
+            .raw_targets(names, &s.labels, g.camera())
+            .map_err(EvalError::Invalid)?;
         let mut t = raw.clone();
         layout.standardise(&mut t);
-        let ray = ray_rotation(g.camera(), crop_centre_of(names, &s.labels)?);
-        let d = layout.decode(&out, &ray)?;
-        let truth = rotation_of(names, &s.labels)?;
+        let centre = crop_centre_of(names, &s.labels).map_err(EvalError::Invalid)?;
+        let ray = ray_rotation(g.camera(), centre);
+        let d = layout.decode(&out, &ray).map_err(EvalError::Invalid)?;
+        let truth = rotation_of(names, &s.labels).map_err(EvalError::Invalid)?;
         net.add(&out, &t, &raw, &d.weights, &d.rotation, &truth);
         let (Some(f), Some(obs)) = (fit, obs) else {
             continue;
         };
         let t1 = std::time::Instant::now();
         let refined = f
-            .fit_observed(obs, &d.rotation, &f.start_shape(&d.coefficients), true)
-            .map_err(|e| e.to_string())?
+            .fit_observed(obs, &d.rotation, &f.start_shape(&d.coefficients), true)?
             .map(|(e, _)| e);
         t_fit += t1.elapsed().as_secs_f64();
         let true_t = Vec3::new(s.pose[0], s.pose[1], s.pose[2]);
         match refined {
             Some(e) => {
-                let mut o = layout.encode(&e.coefficients, &e.rotation, &ray)?;
+                let mut o = layout
+                    .encode(&e.coefficients, &e.rotation, &ray)
+                    .map_err(EvalError::Invalid)?;
                 layout.standardise(&mut o);
                 let w = crate::blendshape::weights_of(&e.coefficients);
                 fitted.add(&o, &t, &raw, &w, &e.rotation, &truth);
