@@ -129,6 +129,11 @@ typedef int32_t VrpRunState;
 // A loaded prop (opaque).
 typedef struct VrpProp VrpProp;
 
+// Point pairs for registering the camera to the world (opaque). Threading: any thread, one
+// call at a time per handle (`add_pair` and `solve` take an internal lock, so concurrent calls
+// are safe but serialised).
+typedef struct VrpRegistration VrpRegistration;
+
 // A tracker of one prop on one source (opaque).
 typedef struct VrpTracker VrpTracker;
 
@@ -371,6 +376,40 @@ VrpStatus vrp_tracker_ground_truth(const struct VrpTracker *tracker,
 // `tracker` NULL or a live handle from [`vrp_tracker_open`]; no call may use it concurrently
 // or afterwards.
 void vrp_tracker_free(struct VrpTracker *tracker);
+
+// A new, empty registration into `*out`; free it with [`vrp_registration_free`].
+//
+// # Safety
+// `out` NULL or writable.
+VrpStatus vrp_registration_new(struct VrpRegistration **out);
+
+// Adds a pair: the prop's tracked position (`camera_point`, metres, the camera frame in the
+// engine's handedness) and the same point in the world (`world_point`, metres). Errors:
+// `VRP_STATUS_INVALID_ARGUMENT` for a non-finite point or over 100,000 pairs.
+//
+// # Safety
+// `r` NULL or live; the points NULL or 3 readable floats each.
+VrpStatus vrp_registration_add_pair(struct VrpRegistration *r,
+                                    const float *camera_point,
+                                    const float *world_point);
+
+// Solves for the camera's pose in the world, `world = R * camera + t` (`camera_to_world`:
+// `position` = t, `rotation` = R as a quaternion, `valid` = 1) and the RMS distance of the
+// pairs that agree (`*rms_m`, metres; wrong pairs, over 1 cm off, are left out). Errors:
+// `VRP_STATUS_INVALID_ARGUMENT` with fewer than 3 pairs, pairs on one line, or no 3 that agree.
+// Outputs are written only on success.
+//
+// # Safety
+// `r` NULL or live; `camera_to_world` and `rms_m` NULL or writable.
+VrpStatus vrp_registration_solve(const struct VrpRegistration *r,
+                                 struct VrpPose *camera_to_world,
+                                 float *rms_m);
+
+// Frees a registration; NULL is a no-op.
+//
+// # Safety
+// `r` NULL or a live handle from [`vrp_registration_new`]; not used afterwards.
+void vrp_registration_free(struct VrpRegistration *r);
 
 #ifdef __cplusplus
 }  // extern "C"

@@ -77,6 +77,7 @@ fn c_program_links_and_runs() {
         .arg("-L")
         .arg(&lib)
         .arg("-lvrprops")
+        .arg("-lm")
         .arg("-o")
         .arg(&exe)
         .status()
@@ -92,7 +93,9 @@ fn c_program_links_and_runs() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("C smoke test passed"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprint!("{stdout}");
+    assert!(stdout.contains("C smoke test passed"));
 }
 
 #[test]

@@ -35,6 +35,7 @@ fn generate() -> String {
     csbindgen::Builder::default()
         .input_extern_file(root().join("src/ffi/mod.rs"))
         .input_extern_file(root().join("src/ffi/api.rs"))
+        .input_extern_file(root().join("src/ffi/registration.rs"))
         .csharp_dll_name("vrprops")
         .csharp_namespace("VrProps.Native")
         .csharp_class_name("NativeMethods")
@@ -94,7 +95,11 @@ fn functions(text: &str) -> BTreeSet<String> {
 #[test]
 fn every_exported_function_is_in_the_header_and_the_bindings() {
     let mut exported = BTreeSet::new();
-    for f in ["src/ffi/mod.rs", "src/ffi/api.rs"] {
+    for f in [
+        "src/ffi/mod.rs",
+        "src/ffi/api.rs",
+        "src/ffi/registration.rs",
+    ] {
         let src = std::fs::read_to_string(root().join(f)).unwrap();
         let mut rest = src.as_str();
         while let Some(p) = rest.find("extern \"C\" fn ") {

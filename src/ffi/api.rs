@@ -167,7 +167,7 @@ pub struct VrpFrameInfo {
     pub age_s: f64,
 }
 
-fn err(status: VrpStatus, message: impl Into<String>) -> FfiError {
+pub(crate) fn err(status: VrpStatus, message: impl Into<String>) -> FfiError {
     FfiError::new(status, message)
 }
 
@@ -270,7 +270,7 @@ pub unsafe extern "C" fn vrp_prop_free(prop: *mut VrpProp) {
 ///
 /// # Safety
 /// `p` must be NULL or come from `Box::into_raw` and not be used afterwards.
-unsafe fn free_boxed<T>(p: *mut T) {
+pub(crate) unsafe fn free_boxed<T>(p: *mut T) {
     if p.is_null() {
         return;
     }

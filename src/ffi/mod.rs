@@ -13,7 +13,9 @@
 #![allow(unsafe_code)]
 
 mod api;
+mod registration;
 pub use api::*;
+pub use registration::*;
 
 use std::cell::RefCell;
 use std::ffi::c_char;

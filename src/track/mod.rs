@@ -8,6 +8,7 @@ pub mod filter;
 pub use crate::prop::params;
 pub mod predict;
 pub mod refine;
+pub mod registration;
 pub mod session;
 pub mod tracker;
 

@@ -48,6 +48,47 @@ namespace VrProps.Tests
                 TestKit.True(VrPropsLibrary.Version.Length > 0 && VrPropsLibrary.Version.Contains("."), "a version like 0.1.0: " + VrPropsLibrary.Version);
             });
 
+            t.Case("camera registration: 100 pairs, 1 mm noise, 20% wrong: within 2 mm and 0.2 deg", () =>
+            {
+                var rng = new Random(7);
+                Func<double> normal = () =>
+                {
+                    double s = 0;
+                    for (int i = 0; i < 12; i++) s += rng.NextDouble();
+                    return s - 6.0;
+                };
+                // The camera's pose in the world (Unity's handedness): a rotation and an offset.
+                double qx = -0.1, qy = 0.3, qz = 0.2, qw = Math.Sqrt(1 - 0.01 - 0.09 - 0.04);
+                double tx = -0.4, ty = 1.1, tz = 0.6;
+                Func<double[], double[]> rotate = p =>
+                {
+                    double cx = 2 * (qy * p[2] - qz * p[1]), cy = 2 * (qz * p[0] - qx * p[2]), cz = 2 * (qx * p[1] - qy * p[0]);
+                    return new[] { p[0] + qw * cx + (qy * cz - qz * cy), p[1] + qw * cy + (qz * cx - qx * cz), p[2] + qw * cz + (qx * cy - qy * cx) };
+                };
+                using (var reg = new CameraRegistration())
+                {
+                    TestKit.Throws<VrPropsException>(() => { Quat r0; Float3 p0; reg.Solve(out r0, out p0); }, "no pairs yet");
+                    for (int i = 0; i < 100; i++)
+                    {
+                        double[] cam = { 0.5 * (rng.NextDouble() - 0.5), 0.5 * (rng.NextDouble() - 0.5), 0.35 + 0.5 * rng.NextDouble() };
+                        double[] w = rotate(cam);
+                        bool wrong = i % 5 == 0;
+                        Func<int, double> off = k => wrong ? 0.05 + 0.15 * rng.NextDouble() : 0.001 * normal();
+                        reg.AddPair(new Float3((float)cam[0], (float)cam[1], (float)cam[2]),
+                            new Float3((float)(w[0] + tx + off(0)), (float)(w[1] + ty + off(1)), (float)(w[2] + tz + off(2))));
+                    }
+                    TestKit.True(reg.Count == 100, "100 pairs");
+                    Quat r;
+                    Float3 t0;
+                    float rms = reg.Solve(out r, out t0);
+                    double dp = Math.Sqrt((t0.X - tx) * (t0.X - tx) + (t0.Y - ty) * (t0.Y - ty) + (t0.Z - tz) * (t0.Z - tz));
+                    double dot = Math.Abs(r.X * qx + r.Y * qy + r.Z * qz + r.W * qw);
+                    double deg = 2 * Math.Acos(Math.Min(1, dot)) * 180 / Math.PI;
+                    TestKit.True(dp < 0.002 && deg < 0.2 && rms < 0.003, "registration: " + (1000 * dp) + " mm, " + deg + " deg, rms " + (1000 * rms) + " mm");
+                    TestKit.Throws<VrPropsException>(() => reg.AddPair(new Float3(float.NaN, 0, 0), new Float3(0, 0, 0)), "a NaN point");
+                }
+            });
+
             t.Case("camera frame to Unity: pinned values", () =>
             {
                 Float3 p = CameraFrame.ToUnityPosition(new Float3(0.1f, 0.2f, 0.7f));

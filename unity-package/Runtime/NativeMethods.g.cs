@@ -208,6 +208,48 @@ namespace VrProps.Native
         [DllImport(__DllName, EntryPoint = "vrp_tracker_free", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         internal static extern void vrp_tracker_free(VrpTracker* tracker);
 
+        /// <summary>
+        ///  A new, empty registration into `*out`; free it with [`vrp_registration_free`].
+        ///
+        ///  # Safety
+        ///  `out` NULL or writable.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_registration_new", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_registration_new(VrpRegistration** @out);
+
+        /// <summary>
+        ///  Adds a pair: the prop's tracked position (`camera_point`, metres, the camera frame in the
+        ///  engine's handedness) and the same point in the world (`world_point`, metres). Errors:
+        ///  `VRP_STATUS_INVALID_ARGUMENT` for a non-finite point or over 100,000 pairs.
+        ///
+        ///  # Safety
+        ///  `r` NULL or live; the points NULL or 3 readable floats each.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_registration_add_pair", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_registration_add_pair(VrpRegistration* r, float* camera_point, float* world_point);
+
+        /// <summary>
+        ///  Solves for the camera's pose in the world, `world = R * camera + t` (`camera_to_world`:
+        ///  `position` = t, `rotation` = R as a quaternion, `valid` = 1) and the RMS distance of the
+        ///  pairs that agree (`*rms_m`, metres; wrong pairs, over 1 cm off, are left out). Errors:
+        ///  `VRP_STATUS_INVALID_ARGUMENT` with fewer than 3 pairs, pairs on one line, or no 3 that agree.
+        ///  Outputs are written only on success.
+        ///
+        ///  # Safety
+        ///  `r` NULL or live; `camera_to_world` and `rms_m` NULL or writable.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_registration_solve", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_registration_solve(VrpRegistration* r, VrpPose* camera_to_world, float* rms_m);
+
+        /// <summary>
+        ///  Frees a registration; NULL is a no-op.
+        ///
+        ///  # Safety
+        ///  `r` NULL or a live handle from [`vrp_registration_new`]; not used afterwards.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_registration_free", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern void vrp_registration_free(VrpRegistration* r);
+
 
     }
 
@@ -383,6 +425,16 @@ namespace VrProps.Native
         ///  Seconds since this state was published, as of this read (over 0.5: status stale).
         /// </summary>
         public double age_s;
+    }
+
+    /// <summary>
+    ///  Point pairs for registering the camera to the world (opaque). Threading: any thread, one
+    ///  call at a time per handle (`add_pair` and `solve` take an internal lock, so concurrent calls
+    ///  are safe but serialised).
+    /// </summary>
+    [StructLayout(LayoutKind.Sequential)]
+    internal unsafe partial struct VrpRegistration
+    {
     }
 
 
