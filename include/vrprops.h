@@ -219,6 +219,25 @@ typedef struct VrpFrameInfo {
   double age_s;
 } VrpFrameInfo;
 
+// Sizes of a prop's render mesh, for [`vrp_prop_mesh_copy`] and friends.
+typedef struct VrpMeshCounts {
+  // Render vertices.
+  size_t vertices;
+  // Triangles (3 indices each, counter-clockwise seen from outside).
+  size_t triangles;
+  // Morph targets (the blendshapes `pc1+`, `pc1-`, ... in [`vrp_prop_blendshape_name`]
+  // order).
+  size_t morph_targets;
+  // 1 when the mesh has normals.
+  int32_t has_normals;
+  // 1 when it has texture coordinates.
+  int32_t has_uvs;
+  // Base-colour texture size, pixels (0 x 0 without one).
+  uint32_t texture_width;
+  // See `texture_width`.
+  uint32_t texture_height;
+} VrpMeshCounts;
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -376,6 +395,46 @@ VrpStatus vrp_tracker_ground_truth(const struct VrpTracker *tracker,
 // `tracker` NULL or a live handle from [`vrp_tracker_open`]; no call may use it concurrently
 // or afterwards.
 void vrp_tracker_free(struct VrpTracker *tracker);
+
+// The sizes of the prop's render mesh into `*out`. Thread-safe.
+//
+// # Safety
+// `prop` NULL or live; `out` NULL or writable.
+VrpStatus vrp_prop_mesh_counts(const struct VrpProp *prop, struct VrpMeshCounts *out);
+
+// Copies the render mesh: `positions` (3 floats a vertex, metres), `normals` (3 a vertex;
+// NULL skips them, and must be NULL-able when the mesh has none), `uvs` (2 a vertex, glTF's
+// convention: v down; NULL skips them) and `indices` (3 a triangle). Capacities are in
+// vertices and triangles. Errors: `VRP_STATUS_BUFFER_TOO_SMALL` when a capacity is under the
+// counts of [`vrp_prop_mesh_counts`] (nothing written). Thread-safe.
+//
+// # Safety
+// `prop` NULL or live; each array NULL or as large as its capacity says.
+VrpStatus vrp_prop_mesh_copy(const struct VrpProp *prop,
+                             float *positions,
+                             float *normals,
+                             float *uvs,
+                             uint32_t *indices,
+                             size_t vertex_capacity,
+                             size_t triangle_capacity);
+
+// Copies morph target `index`'s deltas, 3 floats a render vertex (metres): the deformed mesh
+// at blend weights `w` is `positions + sum_k w_k deltas_k`. Thread-safe.
+//
+// # Safety
+// `prop` NULL or live; `deltas` NULL or `3 * vertex_capacity` writable floats.
+VrpStatus vrp_prop_morph_target_copy(const struct VrpProp *prop,
+                                     uint32_t index,
+                                     float *deltas,
+                                     size_t vertex_capacity);
+
+// Copies the base-colour texture as RGBA8 rows, top row first (`4 * width * height` bytes;
+// `len` is the buffer's size in bytes). Errors: `VRP_STATUS_NOT_AVAILABLE` without a texture,
+// `VRP_STATUS_BUFFER_TOO_SMALL` for a short buffer. Thread-safe.
+//
+// # Safety
+// `prop` NULL or live; `rgba` NULL or `len` writable bytes.
+VrpStatus vrp_prop_texture_copy(const struct VrpProp *prop, uint8_t *rgba, size_t len);
 
 // A new, empty registration into `*out`; free it with [`vrp_registration_free`].
 //

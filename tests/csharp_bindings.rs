@@ -36,6 +36,7 @@ fn generate() -> String {
         .input_extern_file(root().join("src/ffi/mod.rs"))
         .input_extern_file(root().join("src/ffi/api.rs"))
         .input_extern_file(root().join("src/ffi/registration.rs"))
+        .input_extern_file(root().join("src/ffi/mesh.rs"))
         .csharp_dll_name("vrprops")
         .csharp_namespace("VrProps.Native")
         .csharp_class_name("NativeMethods")
@@ -297,7 +298,8 @@ fn csharp_layer_tracks_through_the_real_library() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let a = compile_all(tmp.path());
-    let args = common::tracker_program_args(tmp.path());
+    let mut args = common::tracker_program_args(tmp.path());
+    args.push(expected_mesh(tmp.path()).display().to_string());
     run_mono(&a["core_tests"], &args);
     let work = tmp.path().join("unity");
     std::fs::create_dir_all(&work).unwrap();
@@ -305,6 +307,54 @@ fn csharp_layer_tracks_through_the_real_library() {
         &a["unity_tests"],
         &[args[0].clone(), work.display().to_string()],
     );
+}
+
+/// The test prop's render mesh as `mesh::load` reads model.glb (not the C API), and a mesh
+/// deformed at some weights, as text for the C# test: `V T K`, the positions, the indices, K
+/// lines of deltas, the weights, the deformed positions.
+fn expected_mesh(dir: &Path) -> PathBuf {
+    let glb = root().join("tests/data/sponge.vrprop/model.glb");
+    let m = vrprops::mesh::load(&glb, &Default::default()).unwrap().mesh;
+    let line = |v: &mut dyn Iterator<Item = String>| v.collect::<Vec<_>>().join(" ");
+    let per_vertex = |f: &dyn Fn(usize) -> [f32; 3]| {
+        m.vertex_position
+            .iter()
+            .flat_map(|&i| f(i as usize))
+            .collect::<Vec<f32>>()
+    };
+    let pos = per_vertex(&|i| m.positions[i].into());
+    let mut out = vec![
+        format!(
+            "{} {} {}",
+            m.vertex_position.len(),
+            m.triangles.len(),
+            m.morph_targets.len()
+        ),
+        line(&mut pos.iter().map(|v| v.to_string())),
+        line(&mut m.triangles.iter().flatten().map(|v| v.to_string())),
+    ];
+    let deltas: Vec<Vec<f32>> = m
+        .morph_targets
+        .iter()
+        .map(|t| per_vertex(&|i| t.deltas[i].into()))
+        .collect();
+    for d in &deltas {
+        out.push(line(&mut d.iter().map(|v| v.to_string())));
+    }
+    let weights: Vec<f32> = (0..deltas.len())
+        .map(|k| ((k as f32 + 1.0) * 0.37) % 1.0)
+        .collect();
+    let mut deformed = pos.clone();
+    for (w, d) in weights.iter().zip(&deltas) {
+        for (o, x) in deformed.iter_mut().zip(d) {
+            *o += w * x;
+        }
+    }
+    out.push(line(&mut weights.iter().map(|v| v.to_string())));
+    out.push(line(&mut deformed.iter().map(|v| v.to_string())));
+    let p = dir.join("expected_mesh.txt");
+    std::fs::write(&p, out.join("\n") + "\n").unwrap();
+    p
 }
 
 /// Importable entries of the package as Unity sees them: no hidden names, nothing under `X~`.

@@ -24,7 +24,7 @@ use std::sync::Arc;
 
 /// A loaded prop (opaque).
 pub struct VrpProp {
-    inner: Arc<Prop>,
+    pub(crate) inner: Arc<Prop>,
 }
 
 /// A tracker of one prop on one source (opaque).

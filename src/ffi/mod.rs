@@ -13,8 +13,10 @@
 #![allow(unsafe_code)]
 
 mod api;
+mod mesh;
 mod registration;
 pub use api::*;
+pub use mesh::*;
 pub use registration::*;
 
 use std::cell::RefCell;

@@ -32,9 +32,9 @@ namespace VrProps.Tests
 
         static int Main(string[] args)
         {
-            if (args.Length != 5)
+            if (args.Length != 5 && args.Length != 6)
             {
-                Console.WriteLine("usage: core_tests.exe PROP BAD_PROP IMAGES MAX_ROT_DEG MAX_WEIGHT_MAE");
+                Console.WriteLine("usage: core_tests.exe PROP BAD_PROP IMAGES MAX_ROT_DEG MAX_WEIGHT_MAE [EXPECTED_MESH]");
                 return 2;
             }
             string propPath = args[0], badProp = args[1], images = args[2];
@@ -47,6 +47,44 @@ namespace VrProps.Tests
                 VrPropsLibrary.EnsureLoaded();
                 TestKit.True(VrPropsLibrary.Version.Length > 0 && VrPropsLibrary.Version.Contains("."), "a version like 0.1.0: " + VrPropsLibrary.Version);
             });
+
+            if (args.Length > 5)
+            {
+                t.Case("the prop's mesh through the C API equals model.glb's render mesh", () =>
+                {
+                    var ci = System.Globalization.CultureInfo.InvariantCulture;
+                    string[] lines = System.IO.File.ReadAllLines(args[5]);
+                    Func<string, float[]> floats = l => Array.ConvertAll(l.Split(new[] { ' ' }, StringSplitOptions.RemoveEmptyEntries), x => float.Parse(x, ci));
+                    string[] n = lines[0].Split(' ');
+                    int v = int.Parse(n[0], ci), tri = int.Parse(n[1], ci), k = int.Parse(n[2], ci);
+                    using (VrProp prop = VrProp.Load(propPath))
+                    {
+                        PropMesh m = PropMesh.Read(prop);
+                        TestKit.True(m.VertexCount == v && m.Indices.Length == 3 * tri && m.MorphDeltas.Length == k && k == prop.BlendshapeCount,
+                            "counts: " + m.VertexCount + " " + m.Indices.Length / 3 + " " + m.MorphDeltas.Length);
+                        float[] pos = floats(lines[1]);
+                        double worst = 0;
+                        for (int i = 0; i < pos.Length; i++) worst = Math.Max(worst, Math.Abs(pos[i] - m.Positions[i]));
+                        TestKit.True(worst < 1e-5, "positions within 0.01 mm of model.glb's: " + worst);
+                        string[] idx = lines[2].Split(' ');
+                        for (int i = 0; i < idx.Length; i++) TestKit.True(int.Parse(idx[i], ci) == m.Indices[i], "index " + i);
+                        for (int j = 0; j < k; j++)
+                        {
+                            float[] d = floats(lines[3 + j]);
+                            for (int i = 0; i < d.Length; i++) TestKit.True(d[i] == m.MorphDeltas[j][i], "blendshape " + j + " delta " + i);
+                        }
+                        float[] w = floats(lines[3 + k]);
+                        float[] want = floats(lines[4 + k]);
+                        var got = new float[m.Positions.Length];
+                        m.Deform(w, got);
+                        worst = 0;
+                        for (int i = 0; i < got.Length; i++) worst = Math.Max(worst, Math.Abs(got[i] - want[i]));
+                        TestKit.True(worst < 1e-5, "the deformed mesh is the mean plus the weighted targets: " + worst);
+                        TestKit.True(m.Uvs == null || m.Uvs.Length == 2 * v, "uvs per vertex");
+                        TestKit.True(m.Texture == null || m.Texture.Length == 4 * m.TextureWidth * m.TextureHeight, "RGBA8 texture");
+                    }
+                });
+            }
 
             t.Case("camera registration: 100 pairs, 1 mm noise, 20% wrong: within 2 mm and 0.2 deg", () =>
             {

@@ -250,6 +250,49 @@ namespace VrProps.Native
         [DllImport(__DllName, EntryPoint = "vrp_registration_free", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         internal static extern void vrp_registration_free(VrpRegistration* r);
 
+        /// <summary>
+        ///  The sizes of the prop's render mesh into `*out`. Thread-safe.
+        ///
+        ///  # Safety
+        ///  `prop` NULL or live; `out` NULL or writable.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_prop_mesh_counts", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_prop_mesh_counts(VrpProp* prop, VrpMeshCounts* @out);
+
+        /// <summary>
+        ///  Copies the render mesh: `positions` (3 floats a vertex, metres), `normals` (3 a vertex;
+        ///  NULL skips them, and must be NULL-able when the mesh has none), `uvs` (2 a vertex, glTF's
+        ///  convention: v down; NULL skips them) and `indices` (3 a triangle). Capacities are in
+        ///  vertices and triangles. Errors: `VRP_STATUS_BUFFER_TOO_SMALL` when a capacity is under the
+        ///  counts of [`vrp_prop_mesh_counts`] (nothing written). Thread-safe.
+        ///
+        ///  # Safety
+        ///  `prop` NULL or live; each array NULL or as large as its capacity says.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_prop_mesh_copy", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_prop_mesh_copy(VrpProp* prop, float* positions, float* normals, float* uvs, uint* indices, System.UIntPtr vertex_capacity, System.UIntPtr triangle_capacity);
+
+        /// <summary>
+        ///  Copies morph target `index`'s deltas, 3 floats a render vertex (metres): the deformed mesh
+        ///  at blend weights `w` is `positions + sum_k w_k deltas_k`. Thread-safe.
+        ///
+        ///  # Safety
+        ///  `prop` NULL or live; `deltas` NULL or `3 * vertex_capacity` writable floats.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_prop_morph_target_copy", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_prop_morph_target_copy(VrpProp* prop, uint index, float* deltas, System.UIntPtr vertex_capacity);
+
+        /// <summary>
+        ///  Copies the base-colour texture as RGBA8 rows, top row first (`4 * width * height` bytes;
+        ///  `len` is the buffer's size in bytes). Errors: `VRP_STATUS_NOT_AVAILABLE` without a texture,
+        ///  `VRP_STATUS_BUFFER_TOO_SMALL` for a short buffer. Thread-safe.
+        ///
+        ///  # Safety
+        ///  `prop` NULL or live; `rgba` NULL or `len` writable bytes.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_prop_texture_copy", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_prop_texture_copy(VrpProp* prop, byte* rgba, System.UIntPtr len);
+
 
     }
 
@@ -435,6 +478,43 @@ namespace VrProps.Native
     [StructLayout(LayoutKind.Sequential)]
     internal unsafe partial struct VrpRegistration
     {
+    }
+
+    /// <summary>
+    ///  Sizes of a prop's render mesh, for [`vrp_prop_mesh_copy`] and friends.
+    /// </summary>
+    [StructLayout(LayoutKind.Sequential)]
+    internal unsafe partial struct VrpMeshCounts
+    {
+        /// <summary>
+        ///  Render vertices.
+        /// </summary>
+        public System.UIntPtr vertices;
+        /// <summary>
+        ///  Triangles (3 indices each, counter-clockwise seen from outside).
+        /// </summary>
+        public System.UIntPtr triangles;
+        /// <summary>
+        ///  Morph targets (the blendshapes `pc1+`, `pc1-`, ... in [`vrp_prop_blendshape_name`]
+        ///  order).
+        /// </summary>
+        public System.UIntPtr morph_targets;
+        /// <summary>
+        ///  1 when the mesh has normals.
+        /// </summary>
+        public int has_normals;
+        /// <summary>
+        ///  1 when it has texture coordinates.
+        /// </summary>
+        public int has_uvs;
+        /// <summary>
+        ///  Base-colour texture size, pixels (0 x 0 without one).
+        /// </summary>
+        public uint texture_width;
+        /// <summary>
+        ///  See `texture_width`.
+        /// </summary>
+        public uint texture_height;
     }
 
 
