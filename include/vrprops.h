@@ -359,6 +359,26 @@ VrpStatus vrp_tracker_latest(const struct VrpTracker *tracker,
                              size_t *out_count,
                              struct VrpFrameInfo *info);
 
+// As [`vrp_tracker_latest`], with the pose extrapolated by the filters to `time_ns` on the
+// library's clock ([`vrp_clock_now_ns`]; an engine passes its predicted display time): from
+// the frame's arrival, at most 0.1 s either side, beyond which the pose is the frame's, `valid`
+// is 0 and the status `VRP_TRACK_STATUS_STALE`. The weights are the frame's. Thread-safe as
+// `vrp_tracker_latest`.
+//
+// # Safety
+// As [`vrp_tracker_latest`].
+VrpStatus vrp_tracker_latest_at(const struct VrpTracker *tracker,
+                                uint64_t time_ns,
+                                struct VrpPose *pose,
+                                float *weights,
+                                size_t capacity,
+                                size_t *out_count,
+                                struct VrpFrameInfo *info);
+
+// Now on the library's monotonic clock, nanoseconds (since its first use in this process): the
+// clock of [`vrp_tracker_latest_at`]. Thread-safe.
+uint64_t vrp_clock_now_ns(void);
+
 // The background threads' state as a [`VrpRunState`] value (`VRP_RUN_STATE_STOPPED` for a
 // NULL handle). Thread-safe.
 //

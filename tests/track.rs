@@ -626,3 +626,45 @@ fn a_cancelled_prediction_fails_until_reset() {
     c.reset();
     assert!(pr.predict(&x, 1).is_ok());
 }
+
+/// Poses at display time: each tracked state extrapolated one frame (33 ms) ahead by the
+/// filters' velocities, against the truth of the next frame; the frame's own pose held as the
+/// baseline. And through the reader: a time beyond 0.1 s of the frame is not valid.
+#[test]
+fn states_extrapolated_a_frame_ahead_match_the_truth_then() {
+    let p = prop();
+    let n = 150;
+    let mut t = Tracker::new(p.clone(), synthetic(&p, 11, n), TrackerOptions::default()).unwrap();
+    let states: Vec<TrackState> = (0..n).map(|_| t.step().unwrap()).collect();
+    let (mut ahead, mut held) = ((Vec::new(), Vec::new()), (Vec::new(), Vec::new()));
+    let dt = 1.0 / 30.0;
+    // The first frames settle the filters' velocities.
+    for s in states.iter().skip(10).filter(|s| s.valid) {
+        let Some(gt) = t.ground_truth(s.frame + 1) else {
+            continue;
+        };
+        let mut e = s.clone();
+        (e.position, e.rotation) = s.extrapolated(dt);
+        let a = vrprops::track::tracker::truth_errors(&e, &gt);
+        let h = vrprops::track::tracker::truth_errors(s, &gt);
+        ahead.0.push(1000.0 * a.position_m);
+        ahead.1.push(a.rotation_deg);
+        held.0.push(1000.0 * h.position_m);
+        held.1.push(h.rotation_deg);
+    }
+    assert!(ahead.0.len() > 100, "{} tracked frames", ahead.0.len());
+    let (pa, ra) = (median(ahead.0), median(ahead.1));
+    let (ph, rh) = (median(held.0), median(held.1));
+    eprintln!("33 ms ahead: position {pa:.2} mm, rotation {ra:.2} deg (the frame's pose held: {ph:.2} mm, {rh:.2} deg)");
+    assert!(pa <= 3.0 && ra <= 1.0, "{pa} mm, {ra} deg");
+    // Through the reader, on the library's clock: near the frame valid, far from it not.
+    let reader = t.reader();
+    let now = vrprops::track::clock::now_ns();
+    reader.with_latest(|s| {
+        let s = s.unwrap();
+        let (_, _, valid, _) = s.at(now);
+        assert_eq!(valid, s.valid);
+        let (_, _, valid, status) = s.at(now + 1_000_000_000);
+        assert!(!valid && status == TrackStatus::Stale);
+    });
+}

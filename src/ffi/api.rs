@@ -600,17 +600,21 @@ pub unsafe extern "C" fn vrp_tracker_step(tracker: *mut VrpTracker) -> VrpStatus
     boundary(move || with_tracker(*t, "vrp_tracker_step", |t| t.step().map(|_| ())))
 }
 
+fn status_of(s: TrackStatus) -> VrpTrackStatus {
+    match s {
+        TrackStatus::Tracking => VrpTrackStatus::Tracking,
+        TrackStatus::Coasting => VrpTrackStatus::Coasting,
+        TrackStatus::Lost => VrpTrackStatus::Lost,
+        TrackStatus::Stale => VrpTrackStatus::Stale,
+    }
+}
+
 fn info_of(seen: &Seen, run: RunState) -> VrpFrameInfo {
     let s = seen.state;
     VrpFrameInfo {
         frame: s.frame,
         timestamp_s: s.timestamp_s,
-        status: match seen.status {
-            TrackStatus::Tracking => VrpTrackStatus::Tracking,
-            TrackStatus::Coasting => VrpTrackStatus::Coasting,
-            TrackStatus::Lost => VrpTrackStatus::Lost,
-            TrackStatus::Stale => VrpTrackStatus::Stale,
-        } as i32,
+        status: status_of(seen.status) as i32,
         run_state: run_state(run) as i32,
         predicted: i32::from(s.predicted),
         in_view: i32::from(s.in_view),
@@ -689,6 +693,62 @@ pub unsafe extern "C" fn vrp_tracker_latest(
     out_count: *mut usize,
     info: *mut VrpFrameInfo,
 ) -> VrpStatus {
+    // SAFETY: the caller's contract, passed on.
+    unsafe { latest(tracker, None, pose, weights, capacity, out_count, info) }
+}
+
+/// As [`vrp_tracker_latest`], with the pose extrapolated by the filters to `time_ns` on the
+/// library's clock ([`vrp_clock_now_ns`]; an engine passes its predicted display time): from
+/// the frame's arrival, at most 0.1 s either side, beyond which the pose is the frame's, `valid`
+/// is 0 and the status `VRP_TRACK_STATUS_STALE`. The weights are the frame's. Thread-safe as
+/// `vrp_tracker_latest`.
+///
+/// # Safety
+/// As [`vrp_tracker_latest`].
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_latest_at(
+    tracker: *const VrpTracker,
+    time_ns: u64,
+    pose: *mut VrpPose,
+    weights: *mut f32,
+    capacity: usize,
+    out_count: *mut usize,
+    info: *mut VrpFrameInfo,
+) -> VrpStatus {
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        latest(
+            tracker,
+            Some(time_ns),
+            pose,
+            weights,
+            capacity,
+            out_count,
+            info,
+        )
+    }
+}
+
+/// Now on the library's monotonic clock, nanoseconds (since its first use in this process): the
+/// clock of [`vrp_tracker_latest_at`]. Thread-safe.
+#[no_mangle]
+pub extern "C" fn vrp_clock_now_ns() -> u64 {
+    std::panic::catch_unwind(crate::track::clock::now_ns).unwrap_or(0)
+}
+
+/// The body of [`vrp_tracker_latest`] and [`vrp_tracker_latest_at`].
+///
+/// # Safety
+/// As [`vrp_tracker_latest`].
+unsafe fn latest(
+    tracker: *const VrpTracker,
+    at: Option<u64>,
+    pose: *mut VrpPose,
+    weights: *mut f32,
+    capacity: usize,
+    out_count: *mut usize,
+    info: *mut VrpFrameInfo,
+) -> VrpStatus {
     let a = AssertUnwindSafe((tracker, pose, weights, out_count, info));
     boundary(move || {
         let (tracker, pose, weights, out_count, info) = *a;
@@ -712,15 +772,21 @@ pub unsafe extern "C" fn vrp_tracker_latest(
             };
             let s = seen.state;
             write_weights(&s.weights, weights, capacity, out_count)?;
+            let (position, rotation, valid, status) = match at {
+                Some(t_ns) => seen.at(t_ns),
+                None => (s.position, s.rotation, seen.valid, seen.status),
+            };
             // SAFETY: checked non-null, writable by contract.
             unsafe {
                 *pose = VrpPose {
-                    position: s.position,
-                    rotation: s.rotation,
-                    valid: i32::from(seen.valid),
+                    position,
+                    rotation,
+                    valid: i32::from(valid),
                 };
                 if !info.is_null() {
-                    *info = info_of(&seen, run);
+                    let mut i = info_of(&seen, run);
+                    i.status = status_of(status) as i32;
+                    *info = i;
                 }
             }
             Ok(())

@@ -103,6 +103,21 @@ pub fn run(source: &Path, output: &Path, settings: &Settings) -> Result<Report, 
     Ok(imported.report)
 }
 
+/// `v` with at most 4 significant digits, no trailing zeros (a scale a person types: 0.3, not
+/// 0.29999998).
+fn short(v: f64) -> String {
+    if !v.is_finite() || v == 0.0 {
+        return format!("{v}");
+    }
+    let digits = (3 - v.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    let s = format!("{v:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
 /// Props are held in a hand: the imported mesh's largest side must be 2 cm to 1 m.
 pub const HAND_SIZE_M: std::ops::RangeInclusive<f32> = 0.02..=1.0;
 
@@ -149,17 +164,17 @@ pub fn check_size(m: &Mesh, scale: f32) -> Result<(), StageError> {
     .map(|(u, f)| {
         format!(
             "in {u}, set [import] scale = {} ({:.3} m)",
-            scale * f,
+            short(f64::from(scale) * f64::from(*f)),
             side * f
         )
     })
     .collect();
-    let to_10cm = scale * 0.1 / side;
+    let to_10cm = short(f64::from(scale) * 0.1 / f64::from(side));
     let advice = if fits.is_empty() {
-        format!("set [import] scale = {to_10cm:.4} for a 10 cm prop")
+        format!("set [import] scale = {to_10cm} for a 10 cm prop")
     } else {
         format!(
-            "if the scan is {}; or set [import] scale = {to_10cm:.4} for a 10 cm prop",
+            "if the scan is {}; or set [import] scale = {to_10cm} for a 10 cm prop",
             fits.join("; if ")
         )
     };
@@ -169,4 +184,16 @@ pub fn check_size(m: &Mesh, scale: f32) -> Result<(), StageError> {
         HAND_SIZE_M.start(),
         HAND_SIZE_M.end()
     )))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn suggested_scales_read_as_a_person_types_them() {
+        assert_eq!(super::short(f64::from(30.0f32) * f64::from(0.01f32)), "0.3");
+        assert_eq!(super::short(0.833_333_3), "0.8333");
+        assert_eq!(super::short(1.0), "1");
+        assert_eq!(super::short(25.4), "25.4");
+        assert_eq!(super::short(0.000_254), "0.000254");
+    }
 }

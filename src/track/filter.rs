@@ -87,6 +87,12 @@ impl RotationFilter {
         }
     }
 
+    /// The angular velocity, radians per second about a camera-frame axis (the rotation vector
+    /// of one second's rotation).
+    pub fn angular_velocity(&self) -> crate::math::Vec3 {
+        self.omega.scaled_axis()
+    }
+
     /// The extrapolated rotation at time `t`.
     pub fn at(&self, t: f64) -> Quat {
         let dt = (t - self.at).clamp(0.0, 0.5) as f32;

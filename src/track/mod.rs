@@ -2,6 +2,7 @@
 //! ([`params`]), temporal filters ([`filter`]) and the tracker with its background threads
 //! ([`tracker`]); [`eval`] measures a model on a synthetic test set.
 
+pub mod clock;
 pub mod eval;
 pub mod filter;
 /// The network's output layout belongs to the prop's contract ([`crate::prop::params`]).

@@ -262,7 +262,35 @@ pub struct TrackState {
     /// Seconds since this state was published, as of the read that returned it (0 as the
     /// pipeline makes it).
     pub age_s: f64,
+    /// The filters' velocity of `position`, metres per second, camera frame (0 when lost).
+    pub velocity: [f32; 3],
+    /// The filters' angular velocity, radians per second about a camera-frame axis (0 when
+    /// lost).
+    pub angular_velocity: [f32; 3],
 }
+
+impl TrackState {
+    /// Position and rotation `dt_s` seconds after this state's frame, extrapolated at the
+    /// filters' velocities (as a display time a frame or two ahead needs). The caller bounds
+    /// `dt_s`: [`MAX_AHEAD_S`] in the readers.
+    pub fn extrapolated(&self, dt_s: f32) -> ([f32; 3], [f32; 4]) {
+        let p = Vec3::from(self.position) + Vec3::from(self.velocity) * dt_s;
+        let [x, y, z, w] = self.rotation;
+        let q = Quat::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        let spin = Quat::from_scaled_axis(Vec3::from(self.angular_velocity) * dt_s);
+        let r = spin * q;
+        let r = if r.w < 0.0 {
+            -r.into_inner()
+        } else {
+            r.into_inner()
+        };
+        (p.into(), [r.i, r.j, r.k, r.w])
+    }
+}
+
+/// The furthest a reader extrapolates a state from its frame's arrival, seconds: a display
+/// time up to three frames of 30 fps ahead; further, the pose is not valid.
+pub const MAX_AHEAD_S: f64 = 0.1;
 
 /// A state older than this is reported [`TrackStatus::Stale`] and not valid: at 30 fps it is
 /// 15 frames without news.
@@ -272,12 +300,15 @@ pub const STALE_AFTER: Duration = Duration::from_millis(500);
 struct Published {
     state: TrackState,
     at: Instant,
+    /// `at` on the library's clock.
+    at_ns: u64,
 }
 
 impl Published {
     fn now(state: TrackState) -> Published {
         Published {
             state,
+            at_ns: super::clock::now_ns(),
             at: Instant::now(),
         }
     }
@@ -312,6 +343,28 @@ pub struct Seen<'a> {
     pub status: TrackStatus,
     /// Seconds since it was published.
     pub age_s: f64,
+    /// When its frame arrived, on the library's clock ([`super::clock::now_ns`]): publication
+    /// less the frame's `latency.total_ms`.
+    pub arrival_ns: u64,
+}
+
+impl Seen<'_> {
+    /// The pose at `time_ns` on the library's clock, extrapolated from the frame's arrival; not
+    /// valid (and `Stale`) beyond [`MAX_AHEAD_S`] either side, or when `valid` is not.
+    pub fn at(&self, time_ns: u64) -> ([f32; 3], [f32; 4], bool, TrackStatus) {
+        let dt = (time_ns as f64 - self.arrival_ns as f64) * 1e-9;
+        if dt.abs() > MAX_AHEAD_S {
+            let s = self.state;
+            let status = if s.status == TrackStatus::Lost {
+                TrackStatus::Lost
+            } else {
+                TrackStatus::Stale
+            };
+            return (s.position, s.rotation, false, status);
+        }
+        let (p, q) = self.state.extrapolated(dt as f32);
+        (p, q, self.valid, self.status)
+    }
 }
 
 pub use crate::camera::{robust_depth_m, robust_depth_with};
@@ -947,12 +1000,16 @@ impl Pipeline {
             dropped: 0,
             processed: self.processed,
             age_s: 0.0,
+            velocity: [0.0; 3],
+            angular_velocity: [0.0; 3],
         };
         if let (Some(f), false) = (&self.filters, status == TrackStatus::Lost) {
             // Coasting frames extrapolate to this frame's time without changing the filters.
             let dt = f.dt(t);
             st.valid = status == TrackStatus::Tracking;
             st.position = f.position_at(t).into();
+            st.velocity = f.velocity().into();
+            st.angular_velocity = f.rot.angular_velocity().into();
             let q = f.rot.at(t);
             st.rotation = to_quaternion(&q.to_rotation_matrix().into_inner());
             for (k, s) in f.shape.iter().enumerate() {
@@ -1401,11 +1458,13 @@ impl TrackReader {
         let g = self.shared.latest.lock();
         f(g.as_ref().map(|p| {
             let (valid, status, age_s) = p.seen();
+            let total_ns = (f64::from(p.state.latency.total_ms.max(0.0)) * 1e6) as u64;
             Seen {
                 state: &p.state,
                 valid,
                 status,
                 age_s,
+                arrival_ns: p.at_ns.saturating_sub(total_ns),
             }
         }))
     }

@@ -151,6 +151,22 @@ int main(int argc, char **argv) {
         CHECK(info.frame == (uint64_t)(steps - 1) && info.processed == (uint64_t)steps);
         CHECK(info.has_depth == 1);
         CHECK(info.age_s >= 0.0 && info.age_s < 0.5);
+        /* Poses at display time on the library's clock: a frame ahead as measured, far ahead
+         * not valid. */
+        {
+            VrpPose now_pose, ahead;
+            VrpFrameInfo ai;
+            uint64_t t = vrp_clock_now_ns();
+            CHECK(vrp_tracker_latest(tr, &now_pose, w, MAX_W, &count, NULL) == VRP_STATUS_OK);
+            CHECK(vrp_tracker_latest_at(tr, t + 33000000u, &ahead, w, MAX_W, &count, &ai) ==
+                  VRP_STATUS_OK);
+            CHECK(ahead.valid == now_pose.valid);
+            CHECK(vrp_tracker_latest_at(tr, t + 2000000000u, &ahead, w, MAX_W, &count, &ai) ==
+                  VRP_STATUS_OK);
+            CHECK(ahead.valid == 0 && ai.status == VRP_TRACK_STATUS_STALE);
+            CHECK(vrp_tracker_latest_at(NULL, t, &ahead, w, MAX_W, &count, &ai) ==
+                  VRP_STATUS_NULL_ARGUMENT);
+        }
         CHECK(vrp_tracker_ground_truth(tr, 0, &pose, w, MAX_W, &count) ==
               VRP_STATUS_NOT_AVAILABLE);
         /* No news for over 0.5 s: the last pose as it was, reported stale and not valid. */

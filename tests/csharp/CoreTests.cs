@@ -208,6 +208,9 @@ namespace VrProps.Tests
                     TestKit.True(tr.TryGetLatest(s), "a state after the frames");
                     TestKit.True(s.Processed == (ulong)steps && s.Frame == (ulong)(steps - 1), "processed " + s.Processed + " of " + steps);
                     TestKit.True(s.HasDepth, "depth gave the position");
+                    bool valid = s.Valid;
+                    TestKit.True(tr.TryGetAt(VrPropTracker.ClockNowNs() + 33000000UL, s) && s.Valid == valid, "a frame ahead: as measured");
+                    TestKit.True(tr.TryGetAt(VrPropTracker.ClockNowNs() + 2000000000UL, s) && !s.Valid && s.Status == TrackStatus.Stale, "2 s ahead: not valid");
                     TestKit.True(!tr.TryGetGroundTruth(0, s), "no ground truth for a folder");
                     TestKit.Throws<ArgumentException>(() => tr.TryGetLatest(new TrackState(1)), "a state too small");
                     TestKit.Throws<ArgumentNullException>(() => tr.TryGetLatest(null), "null state");

@@ -168,6 +168,26 @@ namespace VrProps.Native
         internal static extern VrpStatus vrp_tracker_latest(VrpTracker* tracker, VrpPose* pose, float* weights, System.UIntPtr capacity, System.UIntPtr* out_count, VrpFrameInfo* info);
 
         /// <summary>
+        ///  As [`vrp_tracker_latest`], with the pose extrapolated by the filters to `time_ns` on the
+        ///  library's clock ([`vrp_clock_now_ns`]; an engine passes its predicted display time): from
+        ///  the frame's arrival, at most 0.1 s either side, beyond which the pose is the frame's, `valid`
+        ///  is 0 and the status `VRP_TRACK_STATUS_STALE`. The weights are the frame's. Thread-safe as
+        ///  `vrp_tracker_latest`.
+        ///
+        ///  # Safety
+        ///  As [`vrp_tracker_latest`].
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_tracker_latest_at", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_tracker_latest_at(VrpTracker* tracker, ulong time_ns, VrpPose* pose, float* weights, System.UIntPtr capacity, System.UIntPtr* out_count, VrpFrameInfo* info);
+
+        /// <summary>
+        ///  Now on the library's monotonic clock, nanoseconds (since its first use in this process): the
+        ///  clock of [`vrp_tracker_latest_at`]. Thread-safe.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_clock_now_ns", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern ulong vrp_clock_now_ns();
+
+        /// <summary>
         ///  The background threads' state as a [`VrpRunState`] value (`VRP_RUN_STATE_STOPPED` for a
         ///  NULL handle). Thread-safe.
         ///

@@ -431,7 +431,30 @@ namespace VrProps
         /// </summary>
         /// <exception cref="ArgumentNullException">state is null.</exception>
         /// <exception cref="ArgumentException">state's weight array is shorter than the prop's weights.</exception>
-        public unsafe bool TryGetLatest(TrackState state)
+        public bool TryGetLatest(TrackState state)
+        {
+            return TryGetLatest(state, null);
+        }
+
+        /// <summary>
+        /// As <see cref="TryGetLatest(TrackState)"/>, with the pose extrapolated by the filters to
+        /// <paramref name="timeNs"/> on the library's clock (<see cref="ClockNowNs"/>; pass the
+        /// predicted display time): at most 0.1 s from the frame, beyond which the pose is the
+        /// frame's, not valid, status <see cref="TrackStatus.Stale"/>.
+        /// </summary>
+        public bool TryGetAt(ulong timeNs, TrackState state)
+        {
+            return TryGetLatest(state, timeNs);
+        }
+
+        /// <summary>Now on the library's monotonic clock, nanoseconds.</summary>
+        public static ulong ClockNowNs()
+        {
+            VrPropsLibrary.EnsureLoaded();
+            return NativeMethods.vrp_clock_now_ns();
+        }
+
+        unsafe bool TryGetLatest(TrackState state, ulong? timeNs)
         {
             CheckState(state);
             VrpPose pose;
@@ -444,7 +467,9 @@ namespace VrProps
             {
                 fixed (float* w = state.Weights)
                 {
-                    s = NativeMethods.vrp_tracker_latest(t, &pose, w, (UIntPtr)(ulong)state.Weights.Length, &count, &info);
+                    s = timeNs.HasValue
+                        ? NativeMethods.vrp_tracker_latest_at(t, timeNs.Value, &pose, w, (UIntPtr)(ulong)state.Weights.Length, &count, &info)
+                        : NativeMethods.vrp_tracker_latest(t, &pose, w, (UIntPtr)(ulong)state.Weights.Length, &count, &info);
                 }
                 if (s == VrpStatus.NoFrame)
                 {
