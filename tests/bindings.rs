@@ -159,3 +159,69 @@ fn c_tracker_program_tracks_the_synthetic_source() {
     assert!(out.status.success(), "tests/c/tracker.c failed");
     assert!(stdout.contains("C tracker test passed"));
 }
+
+/// examples/c/track_to_obj.cpp, a C++ program on the C API: it tracks the synthetic source and
+/// writes the deformed, posed mesh of the last frame as OBJ, which must read back with the
+/// prop's triangles, in front of the camera, near the true pose.
+#[test]
+fn cpp_example_writes_the_tracked_mesh_as_obj() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exe = tmp.path().join("track_to_obj");
+    let status = Command::new("c++")
+        .args(["-std=c++11", "-Wall", "-Wextra", "-Werror", "-pedantic"])
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg(root().join("examples/c/track_to_obj.cpp"))
+        .arg("-L")
+        .arg(library_dir())
+        .arg("-lvrprops")
+        .arg("-o")
+        .arg(&exe)
+        .status()
+        .expect("run c++");
+    assert!(
+        status.success(),
+        "compiling examples/c/track_to_obj.cpp failed"
+    );
+    let prop = root().join("tests/data/sponge.vrprop");
+    let obj = tmp.path().join("frame.obj");
+    let out = Command::new(&exe)
+        .arg(&prop)
+        .arg(&obj)
+        .arg("20")
+        .env("LD_LIBRARY_PATH", library_dir())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprint!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success() && stdout.contains("valid 1"),
+        "the example failed"
+    );
+    let m = vrprops::mesh::load(&obj, &Default::default()).unwrap().mesh;
+    let p = vrprops::prop::load(&prop).unwrap();
+    assert_eq!(m.triangles.len(), p.mesh.triangles.len());
+    // The mesh's centroid is where the truth puts the prop in frame 19.
+    let centroid = m
+        .positions
+        .iter()
+        .fold(vrprops::math::Vec3::zeros(), |a, b| a + b)
+        / m.positions.len() as f32;
+    let src = vrprops::capture::synthetic::SyntheticSource::new(
+        &p.mesh,
+        &p.dataset_config(),
+        vrprops::capture::synthetic::SyntheticOptions {
+            seed: 7,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    use vrprops::capture::FrameSource;
+    let gt = src.ground_truth(19).unwrap();
+    let d = (centroid - gt.translation).norm();
+    assert!(
+        centroid.z > 0.2 && d < 0.02,
+        "centroid {centroid:?}, truth {:?}",
+        gt.translation
+    );
+}
