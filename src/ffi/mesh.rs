@@ -139,12 +139,9 @@ pub unsafe extern "C" fn vrp_prop_mesh_copy(
             ));
         }
         let flat_pos: Vec<f32> = m
-            .vertex_position
+            .render_positions()
             .iter()
-            .flat_map(|&i| {
-                let p = m.positions[i as usize];
-                [p.x, p.y, p.z]
-            })
+            .flat_map(|p| [p.x, p.y, p.z])
             .collect();
         let flat_idx: Vec<u32> = m.triangles.iter().flatten().copied().collect();
         // SAFETY (all puts): the capacities were checked above; the arrays' sizes by contract.

@@ -183,16 +183,31 @@ impl Format {
 
 /// Reads a mesh file (format from the extension), applies `options` and validates the result.
 pub fn load(path: &Path, options: &ImportOptions) -> Result<Imported, MeshError> {
-    let format = Format::from_path(path)?;
-    let bytes = read_limited(path).map_err(|source| MeshError::Io {
+    Format::from_path(path)?;
+    load_bytes(&read_file(path)?, path, options)
+}
+
+/// Reads a mesh file's bytes ([`read_limited`]), for [`load_bytes`].
+pub fn read_file(path: &Path) -> Result<Vec<u8>, MeshError> {
+    read_limited(path).map_err(|source| MeshError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
+    })
+}
+
+/// [`load`] of bytes already read from `path` (which names the format by its extension and
+/// anchors the files the mesh names).
+pub fn load_bytes(
+    bytes: &[u8],
+    path: &Path,
+    options: &ImportOptions,
+) -> Result<Imported, MeshError> {
+    let format = Format::from_path(path)?;
     let loader = FsLoader;
     let mut imported = match format {
-        Format::Obj => read_obj_bytes(&bytes, path, &loader)?,
-        Format::Ply => read_ply_bytes(&bytes, path, &loader)?,
-        Format::Gltf => read_gltf_bytes(&bytes, path, &loader)?,
+        Format::Obj => read_obj_bytes(bytes, path, &loader)?,
+        Format::Ply => read_ply_bytes(bytes, path, &loader)?,
+        Format::Gltf => read_gltf_bytes(bytes, path, &loader)?,
     };
     apply_options(&mut imported, path, options)?;
     Ok(imported)

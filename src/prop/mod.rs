@@ -130,16 +130,11 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
-/// Checks a package file against its recorded hash.
-fn check_hash(dir: &Path, file: &str, want: &str, limit: u64) -> Result<(), PropError> {
-    let p = dir.join(file);
-    let bytes = crate::fsio::read_limited(&p, limit).map_err(|e| PropError::Io {
-        path: p.clone(),
-        message: format!("cannot read: {e}"),
-    })?;
-    if sha256_hex(&bytes) != want {
+/// Checks the bytes of the package file `p` against its recorded hash.
+fn check_hash(p: &Path, bytes: &[u8], want: &str) -> Result<(), PropError> {
+    if sha256_hex(bytes) != want {
         return Err(PropError::Format {
-            path: p,
+            path: p.to_path_buf(),
             message: "does not match the sha256 prop.json records: the package is half-written \
                       or was edited; build or package the prop again"
                 .into(),
@@ -313,16 +308,24 @@ pub fn load(dir: &Path) -> Result<Prop, PropError> {
         path: path.clone(),
         message,
     };
-    if let Some(h) = &manifest.sha256 {
-        check_hash(dir, &manifest.model, &h.model, mesh::MAX_FILE_BYTES)?;
-        check_hash(dir, &manifest.network, &h.network, 1 << 30)?;
-    }
     let mesh_path = dir.join(&manifest.model);
-    let mut mesh = mesh::load(&mesh_path, &mesh::ImportOptions::default())
-        .map_err(|e| PropError::Format {
-            path: mesh_path.clone(),
-            message: e.to_string(),
-        })?
+    let mesh_err = |e: mesh::MeshError| PropError::Format {
+        path: mesh_path.clone(),
+        message: e.to_string(),
+    };
+    // Read once: the bytes hashed are the bytes parsed.
+    let glb = mesh::read_file(&mesh_path).map_err(mesh_err)?;
+    if let Some(h) = &manifest.sha256 {
+        check_hash(&mesh_path, &glb, &h.model)?;
+        let onnx = dir.join(&manifest.network);
+        let bytes = crate::fsio::read_limited(&onnx, 1 << 30).map_err(|e| PropError::Io {
+            path: onnx.clone(),
+            message: format!("cannot read: {e}"),
+        })?;
+        check_hash(&onnx, &bytes, &h.network)?;
+    }
+    let mut mesh = mesh::load_bytes(&glb, &mesh_path, &mesh::ImportOptions::default())
+        .map_err(mesh_err)?
         .mesh;
     let names: Vec<&str> = mesh.morph_targets.iter().map(|t| t.name.as_str()).collect();
     if names

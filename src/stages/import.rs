@@ -76,12 +76,14 @@ pub fn read(source: &Path, settings: &Settings) -> Result<Imported, StageError> 
     let imported = mesh::load(source, &settings.into()).map_err(|e| err(&e))?;
     check_size(&imported.mesh, settings.scale)?;
     let glb = mesh::write_glb_bytes(&imported.mesh).map_err(|e| err(&e))?;
-    let (lo, hi) = bounds(&imported.mesh);
     let report = Report {
         source: source.to_path_buf(),
         vertices: imported.mesh.positions.len(),
         triangles: imported.mesh.triangles.len(),
-        size_m: (hi - lo).into(),
+        size_m: imported
+            .mesh
+            .bounding_box()
+            .map_or([0.0; 3], |b| (b.max - b.min).into()),
         warnings: imported.warnings,
     };
     Ok(Imported {
@@ -121,23 +123,17 @@ fn short(v: f64) -> String {
 /// Props are held in a hand: the imported mesh's largest side must be 2 cm to 1 m.
 pub const HAND_SIZE_M: std::ops::RangeInclusive<f32> = 0.02..=1.0;
 
-fn bounds(m: &Mesh) -> (crate::math::Vec3, crate::math::Vec3) {
-    let (mut lo, mut hi) = (
-        crate::math::Vec3::repeat(f32::INFINITY),
-        crate::math::Vec3::repeat(f32::NEG_INFINITY),
-    );
-    for p in &m.positions {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    (lo, hi)
-}
-
 /// Refuses a mesh far outside hand size (a scan in millimetres or centimetres, read as metres)
 /// before the FEM runs, with its measured size and the `[import] scale` that would fix it.
 /// `scale` is the one the import applied.
 pub fn check_size(m: &Mesh, scale: f32) -> Result<(), StageError> {
-    let (lo, hi) = bounds(m);
+    let Some(b) = m.bounding_box() else {
+        return Err(StageError::Invalid(format!(
+            "the mesh has no positions (after [import] scale = {scale}): it has no extent; \
+             check the file"
+        )));
+    };
+    let (lo, hi) = (b.min, b.max);
     let side = (hi - lo).max();
     if HAND_SIZE_M.contains(&side) {
         return Ok(());
