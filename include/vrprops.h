@@ -8,7 +8,7 @@
 
 // Version of the C ABI. Bumped on any incompatible change to an exported signature or struct;
 // bindings (C#) refuse a library whose version differs from the one they were generated for.
-#define VRP_ABI_VERSION 3
+#define VRP_ABI_VERSION 4
 
 // Status codes returned by every C function that can fail. The numbers are fixed: new codes get
 // new numbers, and retired numbers are never reused.
@@ -126,6 +126,12 @@ typedef int32_t VrpRunState;
 #endif // __STDC_VERSION__ >= 202311L
 #endif // __cplusplus
 
+// A camera that several trackers share (opaque): one capture thread feeds every tracker
+// started on it. Threading: every call on it may come from any thread at once; trackers
+// keep the camera open, so [`vrp_camera_free`] may come before theirs (the capture stops
+// when the last of them stops).
+typedef struct VrpCamera VrpCamera;
+
 // A loaded prop (opaque).
 typedef struct VrpProp VrpProp;
 
@@ -209,8 +215,13 @@ typedef struct VrpFrameInfo {
   float fit_ms;
   // Decoding and filtering, ms.
   float filter_ms;
-  // From the frame's arrival to the published state, ms.
+  // Waiting for the inference thread after the frame arrived, ms (0 when stepped).
+  float queue_ms;
+  // From the frame's arrival (the capture call's return) to the published state, ms: the
+  // queue, the stages and the publication.
   float total_ms;
+  // When the frame arrived, nanoseconds on the library's clock ([`vrp_clock_now_ns`]).
+  uint64_t arrival_ns;
   // Frames dropped by capture so far (newest wins).
   uint64_t dropped;
   // Frames processed so far.
@@ -415,6 +426,41 @@ VrpStatus vrp_tracker_ground_truth(const struct VrpTracker *tracker,
 // `tracker` NULL or a live handle from [`vrp_tracker_open`]; no call may use it concurrently
 // or afterwards.
 void vrp_tracker_free(struct VrpTracker *tracker);
+
+// Opens the camera `*source` into `*out_camera` for trackers to share
+// ([`vrp_tracker_open_on_camera`]); the descriptor's tracking fields (`every`, `threads`,
+// `depth_fit`, `fit_points`) apply to every tracker opened on it. A RealSense camera, a
+// recording or an image folder is opened now (errors as [`super::vrp_tracker_open`]'s). A
+// synthetic camera renders one scene of the props of the trackers opened on it, in that order,
+// made when the first of them starts: open them all before starting any. Free it with
+// [`vrp_camera_free`]. Thread-safe.
+//
+// # Safety
+// `source` NULL or a valid descriptor whose `path` is NULL or NUL-terminated; `out_camera`
+// NULL or writable.
+VrpStatus vrp_camera_open(const struct VrpSourceDesc *source, struct VrpCamera **out_camera);
+
+// Opens a tracker of `prop` on the shared `camera` into `*out_tracker` (stopped: call
+// [`super::vrp_tracker_start`]; [`super::vrp_tracker_step`] answers `VRP_STATUS_WRONG_STATE`,
+// the camera's thread reads the frames). Each tracker has its own inference thread; the props
+// are told apart by palette and depth. `VRP_STATUS_WRONG_STATE` on a synthetic camera whose
+// scene already started; at most 8 trackers a camera. Free it with
+// [`super::vrp_tracker_free`]. Thread-safe.
+//
+// # Safety
+// `prop` and `camera` NULL or live; `out_tracker` NULL or writable.
+VrpStatus vrp_tracker_open_on_camera(const struct VrpProp *prop,
+                                     const struct VrpCamera *camera,
+                                     struct VrpTracker **out_tracker);
+
+// Releases the caller's handle of the camera; NULL is a no-op. Returns at once: the trackers
+// opened on it keep it open until they are freed. The camera is closed when the last of them
+// is.
+//
+// # Safety
+// `camera` NULL or a live handle from [`vrp_camera_open`]; no call may use it concurrently or
+// afterwards.
+void vrp_camera_free(struct VrpCamera *camera);
 
 // The sizes of the prop's render mesh into `*out`. Thread-safe.
 //

@@ -401,10 +401,15 @@ fn demo_cmd(a: DemoArgs) -> Result<()> {
 }
 
 fn track_cmd(a: TrackArgs) -> Result<()> {
-    use vrprops::track::refine::RefineOptions;
-    let prop = std::sync::Arc::new(
-        vrprops::prop::load(&a.prop).with_context(|| format!("loading {}", a.prop.display()))?,
-    );
+    let props = a
+        .props
+        .iter()
+        .map(|p| {
+            vrprops::prop::load(p)
+                .map(std::sync::Arc::new)
+                .with_context(|| format!("loading {}", p.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut spec = a.source.spec()?;
     match &mut spec {
         SourceSpec::Synthetic(o) => {
@@ -413,10 +418,40 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
         SourceSpec::RealSense { fps, .. } => *fps = a.fps,
         _ => {}
     }
-    let source = spec.open(&prop.mesh, &prop.dataset_config())?;
-    let desc = source.describe();
+    let session = vrprops::track::session::SessionOptions {
+        frames: a.frames,
+        background: a.background,
+    };
+    let summaries = match props.as_slice() {
+        [prop] => vec![track_one(&a, prop, &spec, &session)?],
+        _ => track_shared(&a, &props, &spec, &session)?,
+    };
+    for s in &summaries {
+        if let Some(e) = &s.error {
+            eprintln!("tracker: {e}");
+        }
+        eprintln!("{}", serde_json::to_string(s)?);
+    }
+    if let Some(p) = &a.summary {
+        let json = match summaries.as_slice() {
+            [one] => serde_json::to_vec_pretty(one)?,
+            all => serde_json::to_vec_pretty(all)?,
+        };
+        vrprops::fsio::write_atomic(p, &json)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// The tracker settings of `vrprops track` for `prop`.
+fn track_options(
+    a: &TrackArgs,
+    prop: &vrprops::prop::Prop,
+    spec: &SourceSpec,
+) -> vrprops::track::TrackerOptions {
+    use vrprops::track::refine::RefineOptions;
     let settings = prop.manifest.track;
-    let opt = vrprops::track::TrackerOptions {
+    vrprops::track::TrackerOptions {
         every: a.every,
         threads: a.threads,
         lossless: !spec.is_live(),
@@ -426,28 +461,75 @@ fn track_cmd(a: TrackArgs) -> Result<()> {
             Some(OnOff::Off) => None,
         },
         ..Default::default()
-    };
+    }
+}
+
+/// One prop on its own source.
+fn track_one(
+    a: &TrackArgs,
+    prop: &std::sync::Arc<vrprops::prop::Prop>,
+    spec: &SourceSpec,
+    session: &vrprops::track::session::SessionOptions,
+) -> Result<vrprops::track::session::Summary> {
+    let source = spec.open(&prop.mesh, &prop.dataset_config())?;
+    let desc = source.describe();
+    let opt = track_options(a, prop, spec);
     let names = prop.manifest.blendshapes.clone();
-    let mut tracker = vrprops::track::Tracker::new(prop, source, opt)?;
-    let session = vrprops::track::session::SessionOptions {
-        frames: a.frames,
-        background: a.background,
-    };
-    let summary =
-        vrprops::track::session::run(&mut tracker, desc, &names, &session, &mut |line| {
+    let mut tracker = vrprops::track::Tracker::new(std::sync::Arc::clone(prop), source, opt)?;
+    Ok(vrprops::track::session::run(
+        &mut tracker,
+        desc,
+        &names,
+        session,
+        &mut |line| {
             if !a.quiet {
                 println!("{}", serde_json::to_string(line).unwrap_or_default());
             }
-        })?;
-    if let Some(e) = &summary.error {
-        eprintln!("tracker: {e}");
-    }
-    eprintln!("{}", serde_json::to_string(&summary)?);
-    if let Some(p) = &a.summary {
-        vrprops::fsio::write_atomic(p, &serde_json::to_vec_pretty(&summary)?)
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
-    Ok(())
+        },
+    )?)
+}
+
+/// Several props from one shared camera; each line gets its prop's name.
+fn track_shared(
+    a: &TrackArgs,
+    props: &[std::sync::Arc<vrprops::prop::Prop>],
+    spec: &SourceSpec,
+    session: &vrprops::track::session::SessionOptions,
+) -> Result<Vec<vrprops::track::session::Summary>> {
+    let camera = vrprops::track::Camera::open(spec, std::time::Duration::from_secs(2))?;
+    let mut trackers = props
+        .iter()
+        .map(|p| {
+            vrprops::track::Tracker::on_camera(
+                std::sync::Arc::clone(p),
+                &camera,
+                track_options(a, p, spec),
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let sources: Vec<String> = props
+        .iter()
+        .map(|p| format!("{} ({})", camera.describe(), p.manifest.name))
+        .collect();
+    let names: Vec<Vec<String>> = props
+        .iter()
+        .map(|p| p.manifest.blendshapes.clone())
+        .collect();
+    Ok(vrprops::track::session::run_shared(
+        &mut trackers,
+        &sources,
+        &names,
+        session,
+        &mut |k, line| {
+            if a.quiet {
+                return;
+            }
+            if let Ok(serde_json::Value::Object(mut m)) = serde_json::to_value(line) {
+                m.insert("prop".into(), props[k].manifest.name.clone().into());
+                println!("{}", serde_json::Value::Object(m));
+            }
+        },
+    )?)
 }
 
 fn main() {

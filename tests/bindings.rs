@@ -160,6 +160,25 @@ fn c_tracker_program_tracks_the_synthetic_source() {
     assert!(stdout.contains("C tracker test passed"));
 }
 
+/// tests/c/camera.c: two props (the sponge and Spot) tracked from one synthetic camera through
+/// the C API, each near its own path's truth; the camera's rules.
+#[test]
+fn c_camera_program_tracks_two_props_from_one_camera() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exe = compile_c("camera", tmp.path(), &[]);
+    let out = Command::new(&exe)
+        .arg(root().join("tests/data/sponge.vrprop"))
+        .arg(root().join("tests/data/spot.vrprop"))
+        .args(["90", "10", "10"])
+        .env("LD_LIBRARY_PATH", library_dir())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "tests/c/camera.c failed");
+    assert!(stdout.contains("C camera test passed"));
+}
+
 /// examples/c/track_to_obj.cpp, a C++ program on the C API: it tracks the synthetic source and
 /// writes the deformed, posed mesh of the last frame as OBJ, which must read back with the
 /// prop's triangles, in front of the camera, near the true pose.

@@ -37,6 +37,7 @@ fn generate() -> String {
         .input_extern_file(root().join("src/ffi/api.rs"))
         .input_extern_file(root().join("src/ffi/registration.rs"))
         .input_extern_file(root().join("src/ffi/mesh.rs"))
+        .input_extern_file(root().join("src/ffi/camera.rs"))
         .csharp_dll_name("vrprops")
         .csharp_namespace("VrProps.Native")
         .csharp_class_name("NativeMethods")
@@ -100,6 +101,8 @@ fn every_exported_function_is_in_the_header_and_the_bindings() {
         "src/ffi/mod.rs",
         "src/ffi/api.rs",
         "src/ffi/registration.rs",
+        "src/ffi/mesh.rs",
+        "src/ffi/camera.rs",
     ] {
         let src = std::fs::read_to_string(root().join(f)).unwrap();
         let mut rest = src.as_str();

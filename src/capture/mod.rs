@@ -154,6 +154,15 @@ pub trait FrameSource: Send {
     fn trajectory(&self) -> Option<synthetic::Trajectory> {
         None
     }
+    /// The trajectory of the scene's prop `index` (0: [`FrameSource::trajectory`]), for
+    /// synthetic scenes of several props.
+    fn trajectory_of(&self, index: usize) -> Option<synthetic::Trajectory> {
+        if index == 0 {
+            self.trajectory()
+        } else {
+            None
+        }
+    }
     /// Tries to reopen after [`CaptureError::Disconnected`]; `Ok(false)` while the device is
     /// still absent. Sources that cannot disconnect return `Ok(true)`.
     fn reopen(&mut self) -> Result<bool, CaptureError> {
@@ -243,10 +252,19 @@ impl SourceSpec {
         model: &crate::mesh::Mesh,
         config: &crate::dataset::DatasetConfig,
     ) -> Result<Box<dyn FrameSource>, CaptureError> {
+        self.open_scene(&[(model, config)])
+    }
+
+    /// Opens the source; the synthetic source renders every prop of `props` (a mesh and its
+    /// dataset config each) in one scene ([`synthetic::SyntheticSource::scene`]); the others
+    /// ignore `props`.
+    pub fn open_scene(
+        &self,
+        props: &[(&crate::mesh::Mesh, &crate::dataset::DatasetConfig)],
+    ) -> Result<Box<dyn FrameSource>, CaptureError> {
         match self {
-            SourceSpec::Synthetic(o) => Ok(Box::new(synthetic::SyntheticSource::new(
-                model,
-                config,
+            SourceSpec::Synthetic(o) => Ok(Box::new(synthetic::SyntheticSource::scene(
+                props,
                 o.clone(),
             )?)),
             SourceSpec::Images(dir) => Ok(Box::new(images::ImageFolderSource::open(dir)?)),

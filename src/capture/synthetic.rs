@@ -15,6 +15,12 @@
 //! plain wall of another colour. [`SyntheticOptions::away`] takes the
 //! prop out of view for a while (it slides 0.8 m sideways in 0.2 s, stays away, and comes back
 //! in 0.2 s).
+//!
+//! Several props ([`SyntheticSource::scene`], the studio only): prop `k` of `n` follows its own
+//! trajectory (phases from the seed and `k`) in a lane `LANE_M` apart from its neighbours
+//! across the view, swept at most `SCENE_SWEEP_M` either side, so that two props of a hand's
+//! size stay apart; the frame composites them by depth (the nearer surface wins) before the
+//! depth noise. One prop is exactly the single-prop source.
 
 use super::scene::{Room, RoomFrameStats, Scene};
 use super::{CaptureError, CaptureFrame, FrameSource, GroundTruth};
@@ -127,14 +133,33 @@ pub struct Trajectory {
     /// The room's wide sweep.
     wide: bool,
     away: Option<Away>,
+    /// Sideways offset of the lane's centre, metres (0 for a single prop).
+    lane_m: f32,
+    /// Largest sideways sweep either side of the lane's centre, metres.
+    sweep_m: f32,
 }
 
-/// Renders the prop along the trajectory. Threading: `Send`, one user at a time.
-pub struct SyntheticSource {
+/// Most props one synthetic scene renders.
+pub const MAX_SCENE_PROPS: usize = 4;
+/// Distance between the lanes of a scene's props, metres.
+const LANE_M: f32 = 0.24;
+/// Sideways sweep either side of a lane in a scene of several props, metres.
+const SCENE_SWEEP_M: f32 = 0.04;
+/// Sideways sweep of a single prop, metres.
+const SWEEP_M: f32 = 0.06;
+
+/// One prop of the scene: its renderer, its path and its buffers.
+struct Actor {
     generator: Generator,
-    opt: SyntheticOptions,
     trajectory: Trajectory,
     scratch: Scratch,
+}
+
+/// Renders the props along their trajectories. Threading: `Send`, one user at a time.
+pub struct SyntheticSource {
+    /// At least one; the first is the source's own prop ([`FrameSource::trajectory`]).
+    actors: Vec<Actor>,
+    opt: SyntheticOptions,
     noise: DepthNoise,
     room: Option<Room>,
     room_stats: Option<RoomFrameStats>,
@@ -209,73 +234,121 @@ impl SyntheticSource {
         config: &DatasetConfig,
         opt: SyntheticOptions,
     ) -> Result<SyntheticSource, CaptureError> {
-        if !(opt.fps.is_finite() && opt.fps > 0.0 && opt.fps <= 1000.0) {
+        Self::scene(&[(model, config)], opt)
+    }
+
+    /// A source rendering every prop of `props` (each a mesh and its dataset config, as in
+    /// [`SyntheticSource::new`]) in one studio scene, each along its own trajectory (module
+    /// doc); the first prop's config gives the camera and the background. 1 to
+    /// [`MAX_SCENE_PROPS`] props, all with the same camera; the room films one.
+    pub fn scene(
+        props: &[(&Mesh, &DatasetConfig)],
+        opt: SyntheticOptions,
+    ) -> Result<SyntheticSource, CaptureError> {
+        check_options(&opt)?;
+        let n = props.len();
+        if n == 0 || n > MAX_SCENE_PROPS {
             return Err(CaptureError::Invalid(format!(
-                "fps {} must be in (0, 1000]",
-                opt.fps
+                "a synthetic scene renders 1 to {MAX_SCENE_PROPS} props, not {n}"
             )));
         }
-        if !(opt.noise.is_finite() && (0.0..=64.0).contains(&opt.noise)) {
+        if n > 1 && opt.scene == Scene::Room {
             return Err(CaptureError::Invalid(format!(
-                "noise {} must be in [0, 64]",
-                opt.noise
+                "the room scene films one prop, not {n}: use the studio (or a plain wall) for \
+                 several props on one camera"
             )));
         }
-        let cfg = DatasetConfig {
-            randomise: Randomisation {
-                noise_sigma: Effect {
-                    probability: if opt.noise > 0.0 { 1.0 } else { 0.0 },
-                    min: opt.noise,
-                    max: opt.noise,
-                },
-                background: match opt.scene {
-                    Scene::Wall(c) => c,
-                    _ => config.randomise.background,
-                },
-                ..Randomisation::none()
-            },
-            ..config.clone()
-        };
         let away = opt.away.map(Away::validated).transpose()?;
-        let generator = Generator::new(model, &cfg, opt.seed)
-            .map_err(|e| CaptureError::Invalid(e.to_string()))?;
-        let mut rng = Rng::new(opt.seed, u64::MAX);
-        let phases = std::array::from_fn(|_| rng.range(0.0, std::f32::consts::TAU));
-        let trajectory = Trajectory {
-            camera: *generator.camera(),
-            radius: generator.radius(),
-            components: generator.components(),
-            fps: opt.fps,
-            phases,
-            wide: opt.scene == Scene::Room,
-            away,
+        let mut actors = Vec::with_capacity(n);
+        let mut noise = None;
+        for (k, &(model, config)) in props.iter().enumerate() {
+            let generator = Generator::new(model, &studio_config(config, &opt), opt.seed)
+                .map_err(|e| CaptureError::Invalid(e.to_string()))?;
+            if let Some(first) = actors.first().map(|a: &Actor| a.generator.camera()) {
+                if generator.camera() != first {
+                    return Err(CaptureError::Invalid(format!(
+                        "the props of one synthetic scene share its camera: prop {k}'s {:?} \
+                         differs from {first:?}",
+                        generator.camera()
+                    )));
+                }
+            }
+            // Prop 0 draws exactly what a single-prop source draws.
+            let mut rng = Rng::new(opt.seed, u64::MAX - k as u64);
+            let phases = std::array::from_fn(|_| rng.range(0.0, std::f32::consts::TAU));
+            let (lane_m, sweep_m) = if n == 1 {
+                (0.0, SWEEP_M)
+            } else {
+                (LANE_M * (k as f32 - (n - 1) as f32 / 2.0), SCENE_SWEEP_M)
+            };
+            let trajectory = Trajectory {
+                camera: *generator.camera(),
+                radius: generator.radius(),
+                components: generator.components(),
+                fps: opt.fps,
+                phases,
+                wide: opt.scene == Scene::Room,
+                away,
+                lane_m,
+                sweep_m,
+            };
+            if k == 0 {
+                noise = Some(DepthNoise::new(&mut rng));
+            }
+            actors.push(Actor {
+                generator,
+                trajectory,
+                scratch: Scratch::default(),
+            });
+        }
+        let (Some(noise), Some(main)) = (noise, actors.first()) else {
+            return Err(CaptureError::Invalid(
+                "a synthetic scene without a prop".into(),
+            ));
         };
-        let noise = DepthNoise::new(&mut rng);
         let room = (opt.scene == Scene::Room).then(|| {
-            let colours: Vec<[u8; 3]> = generator
+            let colours: Vec<[u8; 3]> = main
+                .generator
                 .palette()
                 .classes
                 .iter()
                 .map(|c| c.albedo)
                 .collect();
-            Room::new(generator.camera(), &colours, opt.seed)
+            Room::new(main.generator.camera(), &colours, opt.seed)
         });
         Ok(SyntheticSource {
-            generator,
+            actors,
             opt,
-            trajectory,
             noise,
             room,
             room_stats: None,
-            scratch: Scratch::default(),
             next: 0,
             started: None,
         })
     }
 
-    /// The state at frame `number`.
+    /// The state of the first prop at frame `number`.
     pub fn state(&self, number: u64) -> GroundTruth {
-        self.trajectory.state(number)
+        self.actors[0].trajectory.state(number)
+    }
+
+    /// How many props the scene renders.
+    pub fn props(&self) -> usize {
+        self.actors.len()
+    }
+
+    /// The scene with prop `index` alone, on the path it has in the scene: the baseline of a
+    /// prop tracked among others. Its ground truth is [`FrameSource::trajectory`].
+    pub fn keep_only(mut self, index: usize) -> Result<SyntheticSource, CaptureError> {
+        if index >= self.actors.len() {
+            return Err(CaptureError::Invalid(format!(
+                "prop {index} of a scene of {}",
+                self.actors.len()
+            )));
+        }
+        self.actors.swap(0, index);
+        self.actors.truncate(1);
+        Ok(self)
     }
 
     /// What the room did to the last frame (`None` in the studio).
@@ -283,24 +356,135 @@ impl SyntheticSource {
         self.room_stats
     }
 
-    /// The studio frame of `gt`: the dataset's render with sensor noise, the depth with the
-    /// wall and [`DepthNoise`].
+    /// The studio frame of `number`: every prop rendered with sensor noise at its state,
+    /// composited by depth (the nearer surface wins), then the wall and [`DepthNoise`].
     fn studio_frame(
         &mut self,
-        gt: &GroundTruth,
-        pose: &Pose,
+        number: u64,
         rng: &mut Rng,
     ) -> Result<(Vec<u8>, Vec<u16>), CaptureError> {
-        self.generator
-            .render_frame(&gt.coefficients, pose, rng, &mut self.scratch)
+        let mut out: Option<(Vec<u8>, Vec<u16>, Vec<u8>)> = None;
+        for actor in &mut self.actors {
+            let gt = actor.trajectory.state(number);
+            let pose = Pose {
+                rotation: gt.rotation,
+                translation: gt.translation,
+            };
+            actor
+                .generator
+                .render_frame(&gt.coefficients, &pose, rng, &mut actor.scratch)
+                .map_err(|e| CaptureError::Invalid(e.to_string()))?;
+            let f = actor
+                .scratch
+                .frame()
+                .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
+            match &mut out {
+                None => out = Some((f.rgb.clone(), f.depth.clone(), f.mask.clone())),
+                Some((rgb, depth, mask)) => composite(f, rgb, depth, mask),
+            }
+        }
+        let (rgb, mut depth, mask) =
+            out.ok_or_else(|| CaptureError::Invalid("a synthetic scene without a prop".into()))?;
+        self.noise.apply(&mut depth, &mask, rng);
+        Ok((rgb, depth))
+    }
+
+    /// The room frame of `number` (one prop): lit, then the room's clutter, hands, light and
+    /// camera ([`Room::compose`]).
+    fn room_frame(
+        &mut self,
+        number: u64,
+        rng: &mut Rng,
+    ) -> Result<(Vec<u8>, Vec<u16>), CaptureError> {
+        let (Some(room), Some(actor)) = (&self.room, self.actors.first_mut()) else {
+            return Err(CaptureError::Invalid("the room scene has no room".into()));
+        };
+        let gt = actor.trajectory.state(number);
+        let pose = Pose {
+            rotation: gt.rotation,
+            translation: gt.translation,
+        };
+        let t = number as f32 / self.opt.fps;
+        let cam = *actor.generator.camera();
+        actor
+            .generator
+            .render_lit(
+                &gt.coefficients,
+                &pose,
+                &room.render_options(t),
+                &mut actor.scratch,
+            )
             .map_err(|e| CaptureError::Invalid(e.to_string()))?;
-        let f = self
+        let before = actor.trajectory.state(number.saturating_sub(1)).translation;
+        let motion = match (cam.project(&gt.translation), cam.project(&before)) {
+            (Some(a), Some(b)) => a - b,
+            _ => crate::math::Vec2::zeros(),
+        };
+        let f = actor
             .scratch
-            .frame()
+            .frame_mut()
             .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
-        let mut depth = f.depth.clone();
-        self.noise.apply(&mut depth, &f.mask, rng);
-        Ok((f.rgb.clone(), depth))
+        let (rgb, depth, stats) = room.compose(f, t, motion, rng)?;
+        self.room_stats = Some(stats);
+        Ok((rgb, depth))
+    }
+}
+
+/// Checks the rate and the noise.
+fn check_options(opt: &SyntheticOptions) -> Result<(), CaptureError> {
+    if !(opt.fps.is_finite() && opt.fps > 0.0 && opt.fps <= 1000.0) {
+        return Err(CaptureError::Invalid(format!(
+            "fps {} must be in (0, 1000]",
+            opt.fps
+        )));
+    }
+    if !(opt.noise.is_finite() && (0.0..=64.0).contains(&opt.noise)) {
+        return Err(CaptureError::Invalid(format!(
+            "noise {} must be in [0, 64]",
+            opt.noise
+        )));
+    }
+    Ok(())
+}
+
+/// `config` with its randomisation replaced by the source's sensor noise (and a plain wall's
+/// colour).
+fn studio_config(config: &DatasetConfig, opt: &SyntheticOptions) -> DatasetConfig {
+    DatasetConfig {
+        randomise: Randomisation {
+            noise_sigma: Effect {
+                probability: if opt.noise > 0.0 { 1.0 } else { 0.0 },
+                min: opt.noise,
+                max: opt.noise,
+            },
+            background: match opt.scene {
+                Scene::Wall(c) => c,
+                _ => config.randomise.background,
+            },
+            ..Randomisation::none()
+        },
+        ..config.clone()
+    }
+}
+
+/// Puts the object pixels of `f` that are nearer than what `rgb`/`depth`/`mask` hold (or where
+/// they hold no object) over them.
+fn composite(f: &crate::render::Frame, rgb: &mut [u8], depth: &mut [u16], mask: &mut [u8]) {
+    for (i, (&m, &d)) in f.mask.iter().zip(&f.depth).enumerate() {
+        let Some(here) = depth.get(i).copied() else {
+            break;
+        };
+        if m != 0 && (mask.get(i) == Some(&0) || d < here) {
+            depth[i] = d;
+            if let Some(x) = mask.get_mut(i) {
+                *x = m;
+            }
+            if let (Some(dst), Some(src)) =
+                (rgb.get_mut(3 * i..3 * i + 3), f.rgb.get(3 * i..3 * i + 3))
+            {
+                dst.copy_from_slice(src);
+            }
+        }
     }
 }
 
@@ -321,7 +505,8 @@ impl Trajectory {
         let x = if self.wide {
             cx + (half_w + 0.8 * r) * (tau * 0.05 * t + ph[0]).sin()
         } else {
-            cx + (0.06f32).min(half_w) * (tau * 0.11 * t + ph[0]).sin()
+            let sweep = self.sweep_m.min((half_w - self.lane_m.abs()).max(0.0));
+            cx + self.lane_m + sweep * (tau * 0.11 * t + ph[0]).sin()
         } + self.away.map_or(0.0, |a| a.offset_m(t));
         let y = cy + (0.04f32).min(half_h) * (tau * 0.07 * t + ph[1]).sin();
         let q0 = Quat::from_euler_angles(ph[3], ph[4] / 2.0, ph[5]);
@@ -384,40 +569,13 @@ impl FrameSource for SyntheticSource {
                 }
             }
         }
-        let gt = self.state(number);
-        let pose = Pose {
-            rotation: gt.rotation,
-            translation: gt.translation,
-        };
         let mut rng = Rng::new(self.opt.seed, number);
-        let (rgb, depth) = match &self.room {
-            None => self.studio_frame(&gt, &pose, &mut rng)?,
-            Some(room) => {
-                let t = number as f32 / self.opt.fps;
-                let cam = self.generator.camera();
-                self.generator
-                    .render_lit(
-                        &gt.coefficients,
-                        &pose,
-                        &room.render_options(t),
-                        &mut self.scratch,
-                    )
-                    .map_err(|e| CaptureError::Invalid(e.to_string()))?;
-                let before = self.trajectory.state(number.saturating_sub(1)).translation;
-                let motion = match (cam.project(&gt.translation), cam.project(&before)) {
-                    (Some(a), Some(b)) => a - b,
-                    _ => crate::math::Vec2::zeros(),
-                };
-                let f = self
-                    .scratch
-                    .frame_mut()
-                    .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
-                let (rgb, depth, stats) = room.compose(f, t, motion, &mut rng)?;
-                self.room_stats = Some(stats);
-                (rgb, depth)
-            }
+        let (rgb, depth) = if self.room.is_some() {
+            self.room_frame(number, &mut rng)?
+        } else {
+            self.studio_frame(number, &mut rng)?
         };
-        let cam = *self.generator.camera();
+        let cam = *self.actors[0].generator.camera();
         let frame = CaptureFrame {
             width: cam.width,
             height: cam.height,
@@ -443,8 +601,12 @@ impl FrameSource for SyntheticSource {
     }
 
     fn describe(&self) -> String {
+        let props = match self.actors.len() {
+            1 => String::new(),
+            n => format!(", {n} props"),
+        };
         format!(
-            "synthetic (seed {}, {} scene, {} fps, {})",
+            "synthetic (seed {}, {} scene{props}, {} fps, {})",
             self.opt.seed,
             self.opt.scene,
             self.opt.fps,
@@ -459,7 +621,11 @@ impl FrameSource for SyntheticSource {
     }
 
     fn trajectory(&self) -> Option<Trajectory> {
-        Some(self.trajectory.clone())
+        self.trajectory_of(0)
+    }
+
+    fn trajectory_of(&self, index: usize) -> Option<Trajectory> {
+        self.actors.get(index).map(|a| a.trajectory.clone())
     }
 }
 

@@ -333,8 +333,11 @@ impl SourceArgs {
 
 #[derive(clap::Args)]
 pub struct TrackArgs {
-    /// The prop directory (NAME.vrprop).
-    pub prop: PathBuf,
+    /// The prop directory (NAME.vrprop); several: tracked together from one shared camera (the
+    /// synthetic source renders them in one scene), on the background threads, each line with
+    /// its prop's name.
+    #[arg(required = true, num_args = 1..)]
+    pub props: Vec<PathBuf>,
     #[command(flatten)]
     pub source: SourceArgs,
     /// Run the network on every K-th frame, the filter extrapolating between (the paper: 2).

@@ -157,8 +157,13 @@ pub struct VrpFrameInfo {
     pub fit_ms: f32,
     /// Decoding and filtering, ms.
     pub filter_ms: f32,
-    /// From the frame's arrival to the published state, ms.
+    /// Waiting for the inference thread after the frame arrived, ms (0 when stepped).
+    pub queue_ms: f32,
+    /// From the frame's arrival (the capture call's return) to the published state, ms: the
+    /// queue, the stages and the publication.
     pub total_ms: f32,
+    /// When the frame arrived, nanoseconds on the library's clock ([`vrp_clock_now_ns`]).
+    pub arrival_ns: u64,
     /// Frames dropped by capture so far (newest wins).
     pub dropped: u64,
     /// Frames processed so far.
@@ -180,7 +185,7 @@ fn prop_error(e: PropError) -> FfiError {
     err(status, e.to_string())
 }
 
-fn capture_status(e: &CaptureError) -> VrpStatus {
+pub(crate) fn capture_status(e: &CaptureError) -> VrpStatus {
     match e {
         CaptureError::EndOfStream(_) => VrpStatus::EndOfStream,
         CaptureError::Io { .. } => VrpStatus::Io,
@@ -191,7 +196,7 @@ fn capture_status(e: &CaptureError) -> VrpStatus {
     }
 }
 
-fn track_error(e: TrackError) -> FfiError {
+pub(crate) fn track_error(e: TrackError) -> FfiError {
     let status = match &e {
         TrackError::Predict(PredictError::Runtime(_) | PredictError::Run(_)) => VrpStatus::Runtime,
         TrackError::Predict(PredictError::Model { .. }) => VrpStatus::Format,
@@ -425,7 +430,7 @@ pub unsafe extern "C" fn vrp_source_desc_default(out: *mut VrpSourceDesc) -> Vrp
     VrpStatus::Ok
 }
 
-fn spec_of(d: &VrpSourceDesc) -> Result<SourceSpec, FfiError> {
+pub(crate) fn spec_of(d: &VrpSourceDesc) -> Result<SourceSpec, FfiError> {
     // SAFETY: the caller's contract on `path`.
     let path = |what: &str| -> Result<PathBuf, FfiError> {
         let s = unsafe { c_str(d.path, what) }?;
@@ -469,48 +474,82 @@ fn spec_of(d: &VrpSourceDesc) -> Result<SourceSpec, FfiError> {
     }
 }
 
+/// The tracking fields of a [`VrpSourceDesc`] (what a shared camera keeps for the trackers
+/// opened on it).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct TrackingDesc {
+    every: u32,
+    threads: u32,
+    depth_fit: i32,
+    fit_points: u32,
+}
+
+impl TrackingDesc {
+    pub(crate) fn of(d: &VrpSourceDesc) -> TrackingDesc {
+        TrackingDesc {
+            every: d.every,
+            threads: d.threads,
+            depth_fit: d.depth_fit,
+            fit_points: d.fit_points,
+        }
+    }
+
+    /// The tracker options for `prop`: its `track` settings with these overrides; `lossless`
+    /// for sources whose frames must all be processed.
+    pub(crate) fn options(&self, prop: &Prop, lossless: bool) -> Result<TrackerOptions, FfiError> {
+        let mut settings = prop.manifest.track;
+        match self.depth_fit {
+            -1 => {}
+            0 => settings.depth_fit = false,
+            1 => settings.depth_fit = true,
+            v => {
+                return Err(err(
+                    VrpStatus::InvalidArgument,
+                    format!("source.depth_fit {v} must be -1 (the prop's), 0 (off) or 1 (on)"),
+                ))
+            }
+        }
+        if self.fit_points != 0 {
+            settings.points = self.fit_points as usize;
+        }
+        settings.validate().map_err(|e| {
+            err(
+                VrpStatus::InvalidArgument,
+                format!("source.fit_points: {e}"),
+            )
+        })?;
+        Ok(TrackerOptions {
+            every: self.every.max(1),
+            threads: self.threads as usize,
+            lossless,
+            depth_fit: crate::track::refine::RefineOptions::from_settings(&settings),
+            ..Default::default()
+        })
+    }
+}
+
+impl VrpTracker {
+    /// The handle of `t`.
+    pub(crate) fn of(t: Tracker) -> Box<VrpTracker> {
+        let reader = t.reader();
+        let components = t.components();
+        Box::new(VrpTracker {
+            control: parking_lot::Mutex::new(t),
+            reader,
+            components,
+        })
+    }
+}
+
 fn open_impl(prop: &VrpProp, d: &VrpSourceDesc) -> Result<Box<VrpTracker>, FfiError> {
     let spec = spec_of(d)?;
     let prop = Arc::clone(&prop.inner);
+    let opt = TrackingDesc::of(d).options(&prop, !spec.is_live())?;
     let source = spec
         .open(&prop.mesh, &prop.dataset_config())
         .map_err(|e| err(capture_status(&e), e.to_string()))?;
-    let mut settings = prop.manifest.track;
-    match d.depth_fit {
-        -1 => {}
-        0 => settings.depth_fit = false,
-        1 => settings.depth_fit = true,
-        v => {
-            return Err(err(
-                VrpStatus::InvalidArgument,
-                format!("source.depth_fit {v} must be -1 (the prop's), 0 (off) or 1 (on)"),
-            ))
-        }
-    }
-    if d.fit_points != 0 {
-        settings.points = d.fit_points as usize;
-    }
-    settings.validate().map_err(|e| {
-        err(
-            VrpStatus::InvalidArgument,
-            format!("source.fit_points: {e}"),
-        )
-    })?;
-    let opt = TrackerOptions {
-        every: d.every.max(1),
-        threads: d.threads as usize,
-        lossless: !spec.is_live(),
-        depth_fit: crate::track::refine::RefineOptions::from_settings(&settings),
-        ..Default::default()
-    };
-    let components = prop.manifest.layout.components;
     let t = Tracker::new(prop, source, opt).map_err(track_error)?;
-    let reader = t.reader();
-    Ok(Box::new(VrpTracker {
-        control: parking_lot::Mutex::new(t),
-        reader,
-        components,
-    }))
+    Ok(VrpTracker::of(t))
 }
 
 /// Opens a tracker of `prop` on the source `*source` into `*out_tracker` (stopped: call
@@ -627,7 +666,9 @@ fn info_of(seen: &Seen, run: RunState) -> VrpFrameInfo {
         inference_ms: s.latency.inference_ms,
         fit_ms: s.latency.fit_ms,
         filter_ms: s.latency.filter_ms,
+        queue_ms: s.latency.queue_ms,
         total_ms: s.latency.total_ms,
+        arrival_ns: seen.arrival_ns,
         dropped: s.dropped,
         processed: s.processed,
         age_s: seen.age_s,

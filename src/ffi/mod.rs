@@ -9,13 +9,16 @@
 //! for [`vrp_last_error_message`] on the calling thread.
 //!
 //! Threading: the functions here touch no shared state; the last-error message is per thread.
-//! The handle types (`VrpProp`, `VrpTracker`) and their thread rules are in [`api`].
+//! The handle types and their thread rules: `VrpProp` and `VrpTracker` in [`api`], `VrpCamera`
+//! in [`camera`], `VrpRegistration` in [`registration`].
 #![allow(unsafe_code)]
 
 mod api;
+mod camera;
 mod mesh;
 mod registration;
 pub use api::*;
+pub use camera::*;
 pub use mesh::*;
 pub use registration::*;
 
@@ -25,7 +28,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe, UnwindSafe};
 
 /// Version of the C ABI. Bumped on any incompatible change to an exported signature or struct;
 /// bindings (C#) refuse a library whose version differs from the one they were generated for.
-pub const VRP_ABI_VERSION: u32 = 3;
+pub const VRP_ABI_VERSION: u32 = 4;
 
 /// Status codes returned by every C function that can fail. The numbers are fixed: new codes get
 /// new numbers, and retired numbers are never reused.

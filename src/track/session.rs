@@ -123,13 +123,23 @@ pub struct MeanLatency {
     pub total: f32,
 }
 
-/// Median and 99th percentile of the depth fit's time, milliseconds.
+/// Median and 99th percentile of a time, milliseconds.
 #[derive(Debug, Clone, Copy, Serialize)]
-pub struct FitTime {
+pub struct Quantiles {
     /// Median.
     pub median: Option<f32>,
     /// 99th percentile.
     pub p99: Option<f32>,
+}
+
+impl Quantiles {
+    /// Of `v` (`None` each when empty).
+    fn of(v: &[f32]) -> Quantiles {
+        Quantiles {
+            median: quantile(v, 0.5),
+            p99: quantile(v, 0.99),
+        }
+    }
 }
 
 /// The session's summary (`vrprops track` prints it on stderr, `--summary` writes it).
@@ -146,7 +156,12 @@ pub struct Summary {
     /// Mean stage times.
     pub mean_latency_ms: MeanLatency,
     /// The depth fit's time.
-    pub fit_ms: FitTime,
+    pub fit_ms: Quantiles,
+    /// From each frame's arrival (the capture call's return) to its published state: what an
+    /// engine reading the latest state waits on top of the camera's own latency.
+    pub arrival_to_publish_ms: Quantiles,
+    /// Of which waiting for the inference thread (0 when stepped).
+    pub queue_ms: Quantiles,
     /// CPU time of the whole process per frame (all threads), milliseconds.
     pub cpu_ms_per_frame: f64,
     /// Less the time spent getting frames: a camera's frames cost the host nothing, the
@@ -247,34 +262,110 @@ pub fn run(
             }
         }
     }
-    let wall = t0.elapsed().as_secs_f64();
-    let cpu = process_cpu_s() - cpu0;
-    let n = frames.max(1) as f64;
-    let capture_ms: f64 = tally.latency.iter().map(|l| f64::from(l.capture_ms)).sum();
-    let fit: Vec<f32> = tally.latency.iter().map(|l| l.fit_ms).collect();
-    let spread = |v: &[f32]| (!v.is_empty()).then(|| Spread::of(v));
-    Ok(Summary {
-        source,
-        frames,
-        predicted: tally.predicted,
-        fps: frames as f64 / wall.max(1e-9),
-        mean_latency_ms: MeanLatency {
-            capture: tally.mean(|l| l.capture_ms),
-            preprocess: tally.mean(|l| l.preprocess_ms),
-            inference: tally.mean(|l| l.inference_ms),
-            fit: tally.mean(|l| l.fit_ms),
-            filter: tally.mean(|l| l.filter_ms),
-            total: tally.mean(|l| l.total_ms),
-        },
-        fit_ms: FitTime {
-            median: quantile(&fit, 0.5),
-            p99: quantile(&fit, 0.99),
-        },
-        cpu_ms_per_frame: 1000.0 * cpu / n,
-        cpu_ms_per_frame_without_capture: (1000.0 * cpu - capture_ms) / n,
-        rotation_error_deg: spread(&tally.rotation),
-        position_error_mm: spread(&tally.position_mm),
-        weight_mae: spread(&tally.weights),
-        error,
-    })
+    Ok(tally.summary(source, frames, t0, cpu0, error))
+}
+
+/// Several trackers on one shared camera ([`super::Camera`]), as `vrprops track A B`: each
+/// started on the background threads, their latest states sampled every 2 ms (a lossless
+/// camera waits for the slowest, so few are missed); `on_frame` gets the prop's index and
+/// every new state's line. Ends when every run has ended, failed, or emitted `opt.frames`
+/// lines. One summary per tracker (`sources[k]` its source's description).
+pub fn run_shared(
+    trackers: &mut [Tracker],
+    sources: &[String],
+    names: &[Vec<String>],
+    opt: &SessionOptions,
+    on_frame: &mut dyn FnMut(usize, &FrameLine),
+) -> Result<Vec<Summary>, TrackError> {
+    if sources.len() != trackers.len() || names.len() != trackers.len() {
+        return Err(TrackError::Invalid(format!(
+            "{} trackers, {} sources and {} name lists",
+            trackers.len(),
+            sources.len(),
+            names.len()
+        )));
+    }
+    let t0 = Instant::now();
+    let cpu0 = process_cpu_s();
+    let n = trackers.len();
+    let mut tallies: Vec<Tally> = (0..n).map(|_| Tally::default()).collect();
+    let mut frames = vec![0u64; n];
+    let mut last: Vec<Option<u64>> = vec![None; n];
+    for t in trackers.iter_mut() {
+        t.start()?;
+    }
+    loop {
+        let mut done = true;
+        for (k, t) in trackers.iter().enumerate() {
+            if let Some(st) = t.latest().filter(|s| Some(s.frame) != last[k]) {
+                last[k] = Some(st.frame);
+                if opt.frames.is_none_or(|m| frames[k] < m) {
+                    frames[k] += 1;
+                    let err = tallies[k].add(&st, t);
+                    on_frame(k, &FrameLine::of(&st, &names[k], err));
+                }
+            }
+            let finished = opt.frames.is_some_and(|m| frames[k] >= m)
+                || matches!(
+                    t.run_state(),
+                    super::RunState::Ended | super::RunState::Failed | super::RunState::Stopped
+                );
+            done &= finished;
+        }
+        if done {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let mut summaries = Vec::with_capacity(n);
+    for (k, (t, tally)) in trackers.iter_mut().zip(tallies).enumerate() {
+        t.stop()?;
+        summaries.push(tally.summary(sources[k].clone(), frames[k], t0, cpu0, t.last_error()));
+    }
+    Ok(summaries)
+}
+
+impl Tally {
+    /// The summary of a session of `frames` lines that started at `t0` with the process CPU
+    /// time `cpu0` (a shared camera's sessions each count the whole process).
+    fn summary(
+        self,
+        source: String,
+        frames: u64,
+        t0: Instant,
+        cpu0: f64,
+        error: Option<String>,
+    ) -> Summary {
+        let wall = t0.elapsed().as_secs_f64();
+        let cpu = process_cpu_s() - cpu0;
+        let n = frames.max(1) as f64;
+        let capture_ms: f64 = self.latency.iter().map(|l| f64::from(l.capture_ms)).sum();
+        let fit: Vec<f32> = self.latency.iter().map(|l| l.fit_ms).collect();
+        let total: Vec<f32> = self.latency.iter().map(|l| l.total_ms).collect();
+        let queue: Vec<f32> = self.latency.iter().map(|l| l.queue_ms).collect();
+        let spread = |v: &[f32]| (!v.is_empty()).then(|| Spread::of(v));
+        Summary {
+            source,
+            frames,
+            predicted: self.predicted,
+            fps: frames as f64 / wall.max(1e-9),
+            mean_latency_ms: MeanLatency {
+                capture: self.mean(|l| l.capture_ms),
+                preprocess: self.mean(|l| l.preprocess_ms),
+                inference: self.mean(|l| l.inference_ms),
+                fit: self.mean(|l| l.fit_ms),
+                filter: self.mean(|l| l.filter_ms),
+                total: self.mean(|l| l.total_ms),
+            },
+            fit_ms: Quantiles::of(&fit),
+            arrival_to_publish_ms: Quantiles::of(&total),
+            queue_ms: Quantiles::of(&queue),
+            cpu_ms_per_frame: 1000.0 * cpu / n,
+            cpu_ms_per_frame_without_capture: (1000.0 * cpu - capture_ms) / n,
+            rotation_error_deg: spread(&self.rotation),
+            position_error_mm: spread(&self.position_mm),
+            weight_mae: spread(&self.weights),
+            error,
+        }
+    }
 }

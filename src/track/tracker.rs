@@ -35,6 +35,8 @@
 //! inference. `stop` joins both and takes the parts back; `step` runs one frame on the caller's
 //! thread while stopped.
 
+use super::camera::{Camera, CameraCore};
+use super::feed::{capture_loop, guarded, inference_loop, Shared};
 use super::filter::{Kalman1, RotationFilter};
 use super::params::{ray_rotation, to_quaternion, ParamLayout};
 use super::predict::{image_to_chw_with, PredictError, Predictor, PredictorOptions};
@@ -43,11 +45,9 @@ use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
 use crate::prop::Prop;
-use crate::vision::segment::{segment, Prior, PropExtent, SegmentScratch};
+use crate::vision::segment::{segment_ranked, Prior, PropExtent, SegmentScratch};
 use crate::vision::{self, VisionError};
-use parking_lot::{Condvar, Mutex};
 use serde::Serialize;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -215,7 +215,10 @@ pub struct Latency {
     pub fit_ms: f32,
     /// Decoding and filtering.
     pub filter_ms: f32,
-    /// From the frame's arrival to the published state.
+    /// Waiting for the inference thread after the frame arrived (0 when stepped).
+    pub queue_ms: f32,
+    /// From the frame's arrival (the capture call's return) to the published state: the
+    /// queue, the stages and the publication.
     pub total_ms: f32,
 }
 
@@ -296,41 +299,6 @@ pub const MAX_AHEAD_S: f64 = 0.1;
 /// 15 frames without news.
 pub const STALE_AFTER: Duration = Duration::from_millis(500);
 
-/// A published state and when it was published.
-struct Published {
-    state: TrackState,
-    at: Instant,
-    /// `at` on the library's clock.
-    at_ns: u64,
-}
-
-impl Published {
-    fn now(state: TrackState) -> Published {
-        Published {
-            state,
-            at_ns: super::clock::now_ns(),
-            at: Instant::now(),
-        }
-    }
-
-    /// The state's `valid`, `status` and `age_s` as of now.
-    fn seen(&self) -> (bool, TrackStatus, f64) {
-        let age = self.at.elapsed();
-        let s = &self.state;
-        if age > STALE_AFTER && s.status != TrackStatus::Lost {
-            (false, TrackStatus::Stale, age.as_secs_f64())
-        } else {
-            (s.valid, s.status, age.as_secs_f64())
-        }
-    }
-
-    /// Copies the state as of now into `out`, reusing its buffers.
-    fn copy_into(&self, out: &mut TrackState) {
-        out.clone_from(&self.state);
-        (out.valid, out.status, out.age_s) = self.seen();
-    }
-}
-
 /// A published state as a reader sees it now: `valid`, `status` and `age_s` take its age into
 /// account (a state older than [`STALE_AFTER`] is `Stale`, not valid); the rest is `state`.
 #[derive(Debug, Clone, Copy)]
@@ -343,8 +311,8 @@ pub struct Seen<'a> {
     pub status: TrackStatus,
     /// Seconds since it was published.
     pub age_s: f64,
-    /// When its frame arrived, on the library's clock ([`super::clock::now_ns`]): publication
-    /// less the frame's `latency.total_ms`.
+    /// When its frame arrived (the capture call returned it), on the library's clock
+    /// ([`super::clock::now_ns`]).
     pub arrival_ns: u64,
 }
 
@@ -416,7 +384,12 @@ pub struct Pipeline {
     /// The fit's buffers, reused frame to frame.
     fit_scratch: FitScratch,
     observed: Observed,
+    /// Which plausible depth component the next acquisition tries (0: the largest).
+    acquire_rank: usize,
 }
+
+/// Candidate components an acquisition cycles through, one a frame.
+const MAX_ACQUIRE_CANDIDATES: usize = 4;
 
 impl std::fmt::Debug for Pipeline {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -469,6 +442,7 @@ impl Pipeline {
             extent,
             codes: Vec::new(),
             seg_scratch: SegmentScratch::default(),
+            acquire_rank: 0,
             check: Check::default(),
             prop,
             predictor,
@@ -503,8 +477,29 @@ impl Pipeline {
         self.last_t = None;
     }
 
-    /// Processes one frame; `capture_ms` is the time the caller spent getting it.
+    /// Processes one frame; `capture_ms` is the time the caller spent getting it. The state's
+    /// `latency.total_ms` is the time this call took; the tracker's threads and `step` make it
+    /// the time from the frame's arrival to its publication. While acquiring (no filter
+    /// state), each frame that does not become `tracking` moves the segmentation on to the next
+    /// candidate component ([`segment_ranked`]): another prop of similar colours and size in
+    /// view (a second tracked prop) is not taken for this one again and again.
     pub fn process(
+        &mut self,
+        frame: &CaptureFrame,
+        capture_ms: f32,
+    ) -> Result<TrackState, TrackError> {
+        let acquiring = self.filters.is_none();
+        let st = self.process_frame(frame, capture_ms)?;
+        self.acquire_rank = if acquiring && st.status != TrackStatus::Tracking {
+            self.acquire_rank.wrapping_add(1) % MAX_ACQUIRE_CANDIDATES
+        } else {
+            0
+        };
+        Ok(st)
+    }
+
+    /// [`Pipeline::process`] at the current candidate rank.
+    fn process_frame(
         &mut self,
         frame: &CaptureFrame,
         capture_ms: f32,
@@ -524,7 +519,7 @@ impl Pipeline {
         let (pre, clutter) = self.segment_frame(frame)?;
         let Some(pre) = pre else {
             latency.preprocess_ms = ms(t_start);
-            return Ok(self.missed(frame, t, latency, t_start, capture_ms));
+            return Ok(self.missed(frame, t, latency, t_start));
         };
         let (w, h) = (frame.width as usize, frame.height as usize);
         let border = (0..w).any(|x| pre.codes[x] != 0 || pre.codes[(h - 1) * w + x] != 0)
@@ -674,7 +669,7 @@ impl Pipeline {
             if let (Some(d), Some(p)) = (&measured, &pos_meas) {
                 if !self.confirms(frame, &pre.codes, d, p)? {
                     self.codes = pre.codes;
-                    return Ok(self.missed(frame, t, latency, t_start, capture_ms));
+                    return Ok(self.missed(frame, t, latency, t_start));
                 }
             }
         }
@@ -729,7 +724,7 @@ impl Pipeline {
         st.position_innovation = pos_innov;
         st.rotation_innovation_deg = rot_innov;
         latency.filter_ms = ms(t1);
-        latency.total_ms = ms(t_start) + capture_ms;
+        latency.total_ms = ms(t_start);
         st.latency = latency;
         self.codes = pre.codes;
         Ok(st)
@@ -784,13 +779,14 @@ impl Pipeline {
                 gate_m: 1.2 * self.extent.radius_m + 0.05 + motion.min(MAX_GATE_MOTION_M),
             }
         });
-        let seg = segment(
+        let seg = segment_ranked(
             &mut codes,
             &frame.depth,
             frame.depth_scale,
             &frame.intrinsics,
             &self.extent,
             prior.as_ref(),
+            self.acquire_rank,
             &mut self.seg_scratch,
         );
         let hidden = self.drop_occluders(frame, &mut codes)?;
@@ -926,7 +922,6 @@ impl Pipeline {
         t: f64,
         latency: Latency,
         t_start: Instant,
-        capture_ms: f32,
     ) -> TrackState {
         self.misses = self.misses.saturating_add(1);
         let lost = self.misses >= self.opt.lost_after || self.filters.is_none();
@@ -940,7 +935,7 @@ impl Pipeline {
         };
         let mut st = self.publish(frame, status, t);
         st.latency = Latency {
-            total_ms: ms(t_start) + capture_ms,
+            total_ms: ms(t_start),
             ..latency
         };
         st
@@ -1175,32 +1170,41 @@ pub enum RunState {
     Failed,
 }
 
-struct Shared {
-    latest: Mutex<Option<Published>>,
-    mailbox: Mutex<Option<(CaptureFrame, f32)>>,
-    cv: Condvar,
-    stop: AtomicBool,
-    capture_done: AtomicBool,
-    dropped: AtomicU64,
-    state: Mutex<RunState>,
-    error: Mutex<Option<String>>,
-}
-
 /// The longest [`Tracker::stop`] (and so the C API's stop and free) waits for the threads.
 pub const STOP_BOUND: Duration = Duration::from_secs(2);
 
-/// The capture and inference threads; each returns its part when it ends.
-type Threads = (JoinHandle<Box<dyn FrameSource>>, JoinHandle<Pipeline>);
+/// Where a tracker's frames come from.
+enum Input {
+    /// Its own source, read by its own capture thread (`None` while that thread has it).
+    Own(Option<Box<dyn FrameSource>>),
+    /// A camera shared with other trackers ([`Camera`]), read by the camera's thread.
+    Camera(Arc<CameraCore>),
+}
 
-/// A prop tracker on one source. Threading: `Send`; its methods take `&mut self` except the
+/// The background threads; each returns its part when it ends.
+struct Threads {
+    /// The tracker's own capture thread (none on a shared camera).
+    capture: Option<JoinHandle<Box<dyn FrameSource>>>,
+    infer: JoinHandle<Pipeline>,
+}
+
+impl Threads {
+    fn finished(&self) -> bool {
+        self.infer.is_finished() && self.capture.as_ref().is_none_or(|c| c.is_finished())
+    }
+}
+
+/// A prop tracker on one source, or on a camera shared with other trackers
+/// ([`Tracker::on_camera`]). Threading: `Send`; its methods take `&mut self` except the
 /// readers ([`Tracker::latest`], [`Tracker::latest_into`], [`Tracker::run_state`],
 /// [`Tracker::last_error`]), which only copy under a short lock and may run on any thread while
 /// the background threads work.
 pub struct Tracker {
     shared: Arc<Shared>,
-    parts: Option<(Box<dyn FrameSource>, Pipeline)>,
+    input: Input,
+    /// `None` while the inference thread has it.
+    pipeline: Option<Pipeline>,
     threads: Option<Threads>,
-    truth: Option<Trajectory>,
     opt: TrackerOptions,
     components: usize,
     canceller: super::predict::Canceller,
@@ -1210,6 +1214,7 @@ impl std::fmt::Debug for Tracker {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Tracker")
             .field("running", &self.threads.is_some())
+            .field("shared_camera", &matches!(self.input, Input::Camera(_)))
             .finish()
     }
 }
@@ -1221,24 +1226,44 @@ impl Tracker {
         source: Box<dyn FrameSource>,
         opt: TrackerOptions,
     ) -> Result<Tracker, TrackError> {
-        let components = prop.manifest.layout.components;
         let truth = source.trajectory();
+        Tracker::with_input(prop, Input::Own(Some(source)), opt, truth)
+    }
+
+    /// A stopped tracker of `prop` on the shared `camera` (its capture thread feeds every
+    /// tracker started on it; [`super::camera`]). On a synthetic camera the tracker's prop
+    /// joins the scene: open every tracker on it before starting any. `opt.lossless` is the
+    /// camera's; [`Tracker::step`] is for trackers with their own source.
+    pub fn on_camera(
+        prop: Arc<Prop>,
+        camera: &Camera,
+        opt: TrackerOptions,
+    ) -> Result<Tracker, TrackError> {
+        let core = Arc::clone(&camera.core);
+        let t = Tracker::with_input(
+            Arc::clone(&prop),
+            Input::Camera(Arc::clone(&core)),
+            opt,
+            None,
+        )?;
+        core.join(&prop, &t.shared)?;
+        Ok(t)
+    }
+
+    fn with_input(
+        prop: Arc<Prop>,
+        input: Input,
+        opt: TrackerOptions,
+        truth: Option<Trajectory>,
+    ) -> Result<Tracker, TrackError> {
+        let components = prop.manifest.layout.components;
         let pipeline = Pipeline::new(prop, opt.clone())?;
         let canceller = pipeline.predictor.canceller();
         Ok(Tracker {
-            shared: Arc::new(Shared {
-                latest: Mutex::new(None),
-                mailbox: Mutex::new(None),
-                cv: Condvar::new(),
-                stop: AtomicBool::new(false),
-                capture_done: AtomicBool::new(false),
-                dropped: AtomicU64::new(0),
-                state: Mutex::new(RunState::Stopped),
-                error: Mutex::new(None),
-            }),
-            parts: Some((source, pipeline)),
+            shared: Arc::new(Shared::new(truth)),
+            input,
+            pipeline: Some(pipeline),
             threads: None,
-            truth,
             opt,
             components,
             canceller,
@@ -1252,63 +1277,46 @@ impl Tracker {
 
     /// The true state of frame `number` when the source is synthetic.
     pub fn ground_truth(&self, number: u64) -> Option<crate::capture::GroundTruth> {
-        self.truth.as_ref().map(|t| t.state(number))
+        self.shared.truth.lock().as_ref().map(|t| t.state(number))
     }
 
-    /// Starts capture and inference on background threads. Error if already running.
+    /// Starts capture and inference on background threads (on a shared camera: inference,
+    /// and the camera's capture thread if it is not running). Error if already running.
     pub fn start(&mut self) -> Result<(), TrackError> {
         if self.threads.is_some() {
             return Err(TrackError::State("already running: call stop first".into()));
         }
-        let (mut source, mut pipeline) = self
-            .parts
+        let mut pipeline = self
+            .pipeline
             .take()
-            .ok_or_else(|| TrackError::Internal("the tracker lost its parts".into()))?;
-        let sh = &self.shared;
-        sh.stop.store(false, Ordering::SeqCst);
-        sh.capture_done.store(false, Ordering::SeqCst);
-        *sh.mailbox.lock() = None;
-        *sh.error.lock() = None;
-        *sh.state.lock() = RunState::Running;
-        let timeout = self.opt.timeout;
-        let lossless = self.opt.lossless;
-        let s1 = Arc::clone(&self.shared);
-        let capture = std::thread::Builder::new()
-            .name("vrprops-capture".into())
-            .spawn(move || {
-                guarded(&s1, "capture", || {
-                    capture_loop(&mut *source, &s1, timeout, lossless)
-                });
-                source
-            });
-        let capture = match capture {
-            Ok(h) => h,
+            .ok_or_else(|| TrackError::Internal("the tracker lost its pipeline".into()))?;
+        self.shared.begin();
+        let capture = match self.start_capture() {
+            Ok(c) => c,
             Err(e) => {
                 *self.shared.state.lock() = RunState::Stopped;
-                return Err(TrackError::Internal(format!(
-                    "cannot start the capture thread: {e}"
-                )));
+                self.pipeline = Some(pipeline);
+                return Err(e);
             }
         };
-        let s2 = Arc::clone(&self.shared);
+        let sh = Arc::clone(&self.shared);
         let infer = std::thread::Builder::new()
             .name("vrprops-track".into())
             .spawn(move || {
-                if guarded(&s2, "tracking", || inference_loop(&mut pipeline, &s2)) {
+                if guarded(&sh, "tracking", || inference_loop(&mut pipeline, &sh)) {
                     // Interrupted mid-frame: its state is not to be continued.
                     pipeline.reset();
                 }
                 pipeline
             });
         match infer {
-            Ok(h) => {
-                self.threads = Some((capture, h));
+            Ok(infer) => {
+                self.threads = Some(Threads { capture, infer });
                 Ok(())
             }
             Err(e) => {
-                self.shared.stop.store(true, Ordering::SeqCst);
-                // The capture thread ends at its next frame; its source is lost with it.
-                let _ = capture.join();
+                self.shared.request_stop();
+                self.stop_capture(capture);
                 *self.shared.state.lock() = RunState::Failed;
                 Err(TrackError::Internal(format!(
                     "cannot start the tracking thread: {e}"
@@ -1317,38 +1325,77 @@ impl Tracker {
         }
     }
 
+    /// Starts the tracker's own capture thread, or joins its camera's.
+    fn start_capture(&mut self) -> Result<Option<JoinHandle<Box<dyn FrameSource>>>, TrackError> {
+        match &mut self.input {
+            Input::Camera(core) => core.attach(&self.shared).map(|()| None),
+            Input::Own(slot) => {
+                let mut source = slot
+                    .take()
+                    .ok_or_else(|| TrackError::Internal("the tracker lost its source".into()))?;
+                let sh = Arc::clone(&self.shared);
+                let (timeout, lossless) = (self.opt.timeout, self.opt.lossless);
+                // The source comes back through the handle, or is lost with a failed spawn.
+                std::thread::Builder::new()
+                    .name("vrprops-capture".into())
+                    .spawn(move || {
+                        guarded(&sh, "capture", || {
+                            capture_loop(&mut *source, &*sh, timeout, lossless);
+                        });
+                        source
+                    })
+                    .map(Some)
+                    .map_err(|e| {
+                        TrackError::Internal(format!("cannot start the capture thread: {e}"))
+                    })
+            }
+        }
+    }
+
+    /// Ends capture after a failed start: the own thread joined (it sees the stop within a
+    /// frame wait), or the camera left.
+    fn stop_capture(&mut self, capture: Option<JoinHandle<Box<dyn FrameSource>>>) {
+        match (&mut self.input, capture) {
+            (Input::Camera(core), _) => core.detach(&self.shared),
+            (Input::Own(slot), Some(c)) => *slot = c.join().ok(),
+            (Input::Own(_), None) => {}
+        }
+    }
+
     /// Stops the background threads, returning within [`STOP_BOUND`] whatever the source or
     /// the model does: the frame in progress is cancelled (ONNX Runtime's terminate flag) and a
     /// thread that still has not ended (a driver call that never returns) is left to end on its
-    /// own, the run then `Failed` and the tracker unusable (open a new one). A no-op when
-    /// stopped.
+    /// own, the run then `Failed` and the tracker unusable (open a new one). On a shared camera
+    /// only this tracker stops; the camera goes on feeding the others. A no-op when stopped.
     pub fn stop(&mut self) -> Result<(), TrackError> {
-        let Some((c, i)) = self.threads.take() else {
+        let Some(threads) = self.threads.take() else {
             return Ok(());
         };
-        self.shared.stop.store(true, Ordering::SeqCst);
-        self.shared.cv.notify_all();
+        self.shared.request_stop();
+        if let Input::Camera(core) = &self.input {
+            core.detach(&self.shared);
+        }
         self.canceller.cancel();
         let t0 = Instant::now();
-        while !(c.is_finished() && i.is_finished()) && t0.elapsed() < STOP_BOUND {
+        while !threads.finished() && t0.elapsed() < STOP_BOUND {
             std::thread::sleep(Duration::from_millis(2));
         }
-        if !(c.is_finished() && i.is_finished()) {
-            let which = if c.is_finished() {
-                "tracking"
-            } else {
+        if !threads.finished() {
+            let which = if threads.infer.is_finished() {
                 "capture"
+            } else {
+                "tracking"
             };
             let m = format!(
                 "the {which} thread did not stop within {} s (the camera or the model hangs); \
                  it was left to end on its own: open the tracker again",
                 STOP_BOUND.as_secs_f32()
             );
-            fail(&self.shared, m.clone());
+            self.shared.fail(m.clone());
             return Err(TrackError::Internal(m));
         }
-        let source = c.join();
-        let pipeline = i.join();
+        let source = threads.capture.map(JoinHandle::join);
+        let pipeline = threads.infer.join();
         self.canceller.reset();
         {
             let mut st = self.shared.state.lock();
@@ -1356,9 +1403,17 @@ impl Tracker {
                 *st = RunState::Stopped;
             }
         }
-        match (source, pipeline) {
-            (Ok(s), Ok(p)) => {
-                self.parts = Some((s, p));
+        let source_ok = match (&mut self.input, source) {
+            (Input::Own(slot), Some(Ok(s))) => {
+                *slot = Some(s);
+                true
+            }
+            (Input::Own(_), _) => false,
+            (Input::Camera(_), _) => true,
+        };
+        match pipeline {
+            Ok(p) if source_ok => {
+                self.pipeline = Some(p);
                 Ok(())
             }
             _ => Err(TrackError::Internal(
@@ -1372,30 +1427,44 @@ impl Tracker {
         self.threads.is_some()
     }
 
-    /// One frame on the caller's thread (the tracker must be stopped). Returns the new state.
+    /// One frame on the caller's thread (the tracker must be stopped, on its own source).
+    /// Returns the new state.
     pub fn step(&mut self) -> Result<TrackState, TrackError> {
         if self.threads.is_some() {
             return Err(TrackError::State(
                 "step is for a stopped tracker: call stop first or read latest".into(),
             ));
         }
-        let (source, pipeline) = self
-            .parts
+        let source = match &mut self.input {
+            Input::Own(Some(s)) => s,
+            Input::Own(None) => {
+                return Err(TrackError::Internal("the tracker lost its source".into()))
+            }
+            Input::Camera(_) => {
+                return Err(TrackError::State(
+                    "a tracker on a shared camera runs on the camera's thread: call start and \
+                     read latest (step reads a source of its own)"
+                        .into(),
+                ))
+            }
+        };
+        let pipeline = self
+            .pipeline
             .as_mut()
-            .ok_or_else(|| TrackError::Internal("the tracker lost its parts".into()))?;
+            .ok_or_else(|| TrackError::Internal("the tracker lost its pipeline".into()))?;
         let t0 = Instant::now();
         let frame = source.next_frame(self.opt.timeout)?;
-        let mut st = pipeline.process(&frame, ms(t0))?;
-        st.dropped = self.shared.dropped.load(Ordering::Relaxed);
-        *self.shared.latest.lock() = Some(Published::now(st.clone()));
-        Ok(st)
+        let arrival_ns = super::clock::now_ns();
+        let st = pipeline.process(&frame, ms(t0))?;
+        self.shared.publish(st, arrival_ns);
+        self.latest()
+            .ok_or_else(|| TrackError::Internal("the state just published is missing".into()))
     }
 
     /// A reader of the published state that does not borrow the tracker (for other threads).
     pub fn reader(&self) -> TrackReader {
         TrackReader {
             shared: Arc::clone(&self.shared),
-            truth: self.truth.clone(),
         }
     }
 
@@ -1448,7 +1517,6 @@ impl Tracker {
 #[derive(Clone)]
 pub struct TrackReader {
     shared: Arc<Shared>,
-    truth: Option<Trajectory>,
 }
 
 impl TrackReader {
@@ -1458,13 +1526,12 @@ impl TrackReader {
         let g = self.shared.latest.lock();
         f(g.as_ref().map(|p| {
             let (valid, status, age_s) = p.seen();
-            let total_ns = (f64::from(p.state.latency.total_ms.max(0.0)) * 1e6) as u64;
             Seen {
                 state: &p.state,
                 valid,
                 status,
                 age_s,
-                arrival_ns: p.at_ns.saturating_sub(total_ns),
+                arrival_ns: p.arrival_ns,
             }
         }))
     }
@@ -1481,147 +1548,13 @@ impl TrackReader {
 
     /// The true state of frame `number` when the source is synthetic.
     pub fn ground_truth(&self, number: u64) -> Option<crate::capture::GroundTruth> {
-        self.truth.as_ref().map(|t| t.state(number))
+        self.shared.truth.lock().as_ref().map(|t| t.state(number))
     }
 }
 
 impl Drop for Tracker {
     fn drop(&mut self) {
         let _ = self.stop();
-    }
-}
-
-/// Ends the run as FAILED with `message`; the last published state is no longer valid (no
-/// frozen pose may pass for tracking).
-fn fail(sh: &Shared, message: String) {
-    *sh.error.lock() = Some(message);
-    *sh.state.lock() = RunState::Failed;
-    if let Some(Published { state: st, .. }) = sh.latest.lock().as_mut() {
-        st.valid = false;
-        st.status = TrackStatus::Lost;
-    }
-}
-
-/// Runs a worker's loop so that a panic ends the run as FAILED with its message and stops the
-/// other worker, instead of leaving the run RUNNING with a frozen pose. True if it panicked.
-fn guarded(sh: &Shared, name: &str, f: impl FnOnce()) -> bool {
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
-        Ok(()) => false,
-        Err(p) => {
-            let what = p
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| p.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "unknown panic".into());
-            fail(
-                sh,
-                format!(
-                    "internal error: the {name} thread panicked ({what}); stop and open the tracker again, and report it"
-                ),
-            );
-            sh.stop.store(true, Ordering::SeqCst);
-            sh.cv.notify_all();
-            true
-        }
-    }
-}
-
-fn capture_loop(source: &mut dyn FrameSource, sh: &Shared, timeout: Duration, lossless: bool) {
-    // Short waits, so that the stop flag is seen well within STOP_BOUND; a timeout only loops.
-    let wait = timeout.min(Duration::from_millis(200));
-    while !sh.stop.load(Ordering::SeqCst) {
-        let t0 = Instant::now();
-        match source.next_frame(wait) {
-            Ok(f) => {
-                let cap = ms(t0);
-                let mut m = sh.mailbox.lock();
-                if lossless {
-                    while m.is_some() && !sh.stop.load(Ordering::SeqCst) {
-                        sh.cv.wait_for(&mut m, Duration::from_millis(50));
-                    }
-                }
-                if m.replace((f, cap)).is_some() {
-                    sh.dropped.fetch_add(1, Ordering::Relaxed);
-                }
-                drop(m);
-                sh.cv.notify_all();
-            }
-            Err(CaptureError::Timeout(_)) => continue,
-            Err(CaptureError::Disconnected(why)) => {
-                *sh.state.lock() = RunState::Disconnected;
-                *sh.error.lock() = Some(format!("camera disconnected: {why}"));
-                while !sh.stop.load(Ordering::SeqCst) {
-                    match source.reopen() {
-                        Ok(true) => {
-                            *sh.state.lock() = RunState::Running;
-                            break;
-                        }
-                        Ok(false) => std::thread::sleep(Duration::from_millis(250)),
-                        Err(e) => {
-                            fail(sh, format!("{}: {e}", source.describe()));
-                            sh.capture_done.store(true, Ordering::SeqCst);
-                            sh.cv.notify_all();
-                            return;
-                        }
-                    }
-                }
-            }
-            Err(CaptureError::EndOfStream(_)) => {
-                sh.capture_done.store(true, Ordering::SeqCst);
-                sh.cv.notify_all();
-                return;
-            }
-            Err(e) => {
-                fail(sh, format!("{}: {e}", source.describe()));
-                sh.capture_done.store(true, Ordering::SeqCst);
-                sh.cv.notify_all();
-                return;
-            }
-        }
-    }
-}
-
-fn inference_loop(pipeline: &mut Pipeline, sh: &Shared) {
-    loop {
-        let item = {
-            let mut m = sh.mailbox.lock();
-            loop {
-                if let Some(x) = m.take() {
-                    break Some(x);
-                }
-                if sh.stop.load(Ordering::SeqCst) || sh.capture_done.load(Ordering::SeqCst) {
-                    break None;
-                }
-                sh.cv.wait_for(&mut m, Duration::from_millis(100));
-            }
-        };
-        sh.cv.notify_all();
-        let Some((frame, cap)) = item else {
-            if sh.capture_done.load(Ordering::SeqCst) {
-                let mut st = sh.state.lock();
-                if *st == RunState::Running {
-                    *st = RunState::Ended;
-                }
-            }
-            return;
-        };
-        match pipeline.process(&frame, cap) {
-            Ok(mut st) => {
-                st.dropped = sh.dropped.load(Ordering::Relaxed);
-                *sh.latest.lock() = Some(Published::now(st));
-            }
-            // Cancelled by stop: not a failure, but the frame's state is not to be continued.
-            Err(_) if sh.stop.load(Ordering::SeqCst) => {
-                pipeline.reset();
-                return;
-            }
-            Err(e) => {
-                fail(sh, e.to_string());
-                sh.stop.store(true, Ordering::SeqCst);
-                sh.cv.notify_all();
-                return;
-            }
-        }
     }
 }
 

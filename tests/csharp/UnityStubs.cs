@@ -63,6 +63,18 @@ namespace UnityEngine
         {
         }
 
+        bool active = true;
+
+        public bool activeSelf
+        {
+            get { return active; }
+        }
+
+        public void SetActive(bool value)
+        {
+            active = value;
+        }
+
         public T AddComponent<T>() where T : Component, new()
         {
             var c = new T();
@@ -180,6 +192,11 @@ namespace UnityEngine
             return a + (b - a) * t;
         }
 
+        public float magnitude
+        {
+            get { return (float)Math.Sqrt(x * x + y * y + z * z); }
+        }
+
         public override string ToString()
         {
             return "(" + x + ", " + y + ", " + z + ")";
@@ -292,6 +309,44 @@ namespace UnityEngine
     public sealed class Mesh : Object
     {
         public readonly List<string> blendShapeNames = new List<string>();
+        public readonly List<Vector3[]> blendShapeDeltas = new List<Vector3[]>();
+        public UnityEngine.Rendering.IndexFormat indexFormat = UnityEngine.Rendering.IndexFormat.UInt16;
+        public Vector3[] vertices = new Vector3[0];
+        public Vector3[] normals = new Vector3[0];
+        public Vector2[] uv = new Vector2[0];
+        public int[] triangles = new int[0];
+        public int boundsRecalculated;
+        public int normalsRecalculated;
+
+        public int vertexCount
+        {
+            get { return vertices.Length; }
+        }
+
+        public void AddBlendShapeFrame(string shapeName, float frameWeight, Vector3[] deltaVertices, Vector3[] deltaNormals, Vector3[] deltaTangents)
+        {
+            if (deltaVertices == null || deltaVertices.Length != vertices.Length)
+            {
+                throw new ArgumentException("one delta per vertex");
+            }
+            blendShapeNames.Add(shapeName);
+            blendShapeDeltas.Add(deltaVertices);
+        }
+
+        public void GetBlendShapeFrameVertices(int shapeIndex, int frameIndex, Vector3[] deltaVertices, Vector3[] deltaNormals, Vector3[] deltaTangents)
+        {
+            Array.Copy(blendShapeDeltas[shapeIndex], deltaVertices, deltaVertices.Length);
+        }
+
+        public void RecalculateBounds()
+        {
+            boundsRecalculated++;
+        }
+
+        public void RecalculateNormals()
+        {
+            normalsRecalculated++;
+        }
 
         public int blendShapeCount
         {
@@ -309,9 +364,72 @@ namespace UnityEngine
         }
     }
 
+    public enum TextureFormat
+    {
+        RGBA32 = 4,
+    }
+
+    public class Texture : Object
+    {
+    }
+
+    public sealed class Texture2D : Texture
+    {
+        public readonly int width, height;
+        public readonly TextureFormat format;
+        byte[] raw = new byte[0];
+        public int applied;
+
+        public Texture2D(int width, int height, TextureFormat textureFormat, bool mipChain)
+        {
+            this.width = width;
+            this.height = height;
+            format = textureFormat;
+        }
+
+        public void LoadRawTextureData(byte[] data)
+        {
+            if (data == null || data.Length != 4 * width * height)
+            {
+                throw new ArgumentException("RGBA32 needs 4 bytes a pixel");
+            }
+            raw = (byte[])data.Clone();
+        }
+
+        public byte[] GetRawTextureData()
+        {
+            return (byte[])raw.Clone();
+        }
+
+        public void Apply()
+        {
+            applied++;
+        }
+    }
+
+    public sealed class Shader : Object
+    {
+        public static Shader Find(string name)
+        {
+            return name == "Standard" ? new Shader { name = name } : null;
+        }
+    }
+
+    public sealed class Material : Object
+    {
+        public readonly Shader shader;
+        public Texture mainTexture;
+
+        public Material(Shader shader)
+        {
+            this.shader = shader;
+        }
+    }
+
     public sealed class SkinnedMeshRenderer : Renderer
     {
         public Mesh sharedMesh;
+        public Material sharedMaterial;
         public readonly Dictionary<int, float> weights = new Dictionary<int, float>();
 
         public void SetBlendShapeWeight(int index, float value)
@@ -360,6 +478,13 @@ namespace UnityEngine
     }
 
     [AttributeUsage(AttributeTargets.Class)]
+    public sealed class CreateAssetMenuAttribute : Attribute
+    {
+        public string fileName = "";
+        public string menuName = "";
+    }
+
+    [AttributeUsage(AttributeTargets.Class)]
     public sealed class AddComponentMenu : Attribute
     {
         public AddComponentMenu(string menuName)
@@ -369,6 +494,11 @@ namespace UnityEngine
 
     public class ScriptableObject : Object
     {
+        public static T CreateInstance<T>() where T : ScriptableObject, new()
+        {
+            return new T();
+        }
+
     }
 
     public struct Vector2
@@ -427,6 +557,116 @@ namespace UnityEngine
     }
 }
 
+namespace UnityEngine.Rendering
+{
+    public enum IndexFormat
+    {
+        UInt16 = 0,
+        UInt32 = 1,
+    }
+}
+
+namespace UnityEngine
+{
+    public interface ISubsystem
+    {
+        bool running { get; }
+    }
+
+    public static class SubsystemManager
+    {
+        // What the tests pretend is running.
+        public static readonly List<ISubsystem> Registered = new List<ISubsystem>();
+
+        public static void GetSubsystems<T>(List<T> subsystems) where T : ISubsystem
+        {
+            subsystems.Clear();
+            foreach (ISubsystem s in Registered)
+            {
+                if (s is T)
+                {
+                    subsystems.Add((T)s);
+                }
+            }
+        }
+    }
+}
+
+namespace UnityEngine.XR
+{
+    public enum XRNode
+    {
+        LeftEye = 0,
+        RightEye = 1,
+        CenterEye = 2,
+        Head = 3,
+        LeftHand = 4,
+        RightHand = 5,
+    }
+
+    public struct InputFeatureUsage<T>
+    {
+        public string name;
+
+        public InputFeatureUsage(string usageName)
+        {
+            name = usageName;
+        }
+    }
+
+    public static class CommonUsages
+    {
+        public static InputFeatureUsage<bool> triggerButton = new InputFeatureUsage<bool>("TriggerButton");
+    }
+
+    public struct InputDevice
+    {
+        internal bool present;
+        internal bool trigger;
+
+        public bool isValid
+        {
+            get { return present; }
+        }
+
+        public bool TryGetFeatureValue(InputFeatureUsage<bool> usage, out bool value)
+        {
+            value = trigger;
+            return present;
+        }
+    }
+
+    public static class InputDevices
+    {
+        // What the tests pretend the controllers do.
+        public static readonly Dictionary<XRNode, bool> Triggers = new Dictionary<XRNode, bool>();
+
+        public static InputDevice GetDeviceAtXRNode(XRNode node)
+        {
+            bool t;
+            bool present = Triggers.TryGetValue(node, out t);
+            return new InputDevice { present = present, trigger = t };
+        }
+    }
+
+    public class XRDisplaySubsystem : ISubsystem
+    {
+        public bool Running;
+        public float RefreshRate;
+
+        public bool running
+        {
+            get { return Running; }
+        }
+
+        public bool TryGetDisplayRefreshRate(out float refreshRate)
+        {
+            refreshRate = RefreshRate;
+            return RefreshRate > 0f;
+        }
+    }
+}
+
 namespace UnityEngine.Events
 {
     public class UnityEvent
@@ -456,6 +696,10 @@ namespace UnityEditor
     public sealed class MenuItem : Attribute
     {
         public MenuItem(string itemName)
+        {
+        }
+
+        public MenuItem(string itemName, bool isValidateFunction, int priority)
         {
         }
     }
@@ -550,6 +794,26 @@ namespace UnityEditor
         public static void RevealInFinder(string path)
         {
         }
+
+        public static readonly List<string> Dialogs = new List<string>();
+
+        public static bool DisplayDialog(string title, string message, string ok)
+        {
+            Dialogs.Add(message);
+            return true;
+        }
+    }
+
+    public static class Undo
+    {
+        public static void RegisterCreatedObjectUndo(Object objectToUndo, string name)
+        {
+        }
+    }
+
+    public static class Selection
+    {
+        public static GameObject activeGameObject;
     }
 
     public static class EditorPrefs
@@ -571,10 +835,26 @@ namespace UnityEditor
     public static class AssetDatabase
     {
         public static int Refreshes;
+        public static readonly Dictionary<string, Object> Created = new Dictionary<string, Object>();
+        public static int Saves;
 
         public static void Refresh()
         {
             Refreshes++;
+        }
+
+        public static void CreateAsset(Object asset, string path)
+        {
+            if (!path.StartsWith("Assets/"))
+            {
+                throw new ArgumentException("asset paths start with Assets/: " + path);
+            }
+            Created[path] = asset;
+        }
+
+        public static void SaveAssets()
+        {
+            Saves++;
         }
     }
 

@@ -343,6 +343,161 @@ namespace VrProps.Tests
                 TestKit.True(VrPropsSettings.MissingExecutableHelp.Contains("cargo build"), "the help says how to build it");
             });
 
+            string spotPath = Path.Combine(Path.GetDirectoryName(Path.GetFullPath(propPath)), "spot.vrprop");
+
+            t.Case("PropObject: the prop's mesh, blendshapes and texture in Unity's axes", () =>
+            {
+                foreach (string path in new[] { propPath, spotPath })
+                {
+                    using (VrProp prop = VrProp.Load(path))
+                    {
+                        PropMesh m = PropMesh.Read(prop);
+                        GameObject go = VrProps.Unity.PropObject.Create(prop, "x.vrprop", null);
+                        TestKit.True(!go.activeSelf, "created inactive");
+                        var smr = go.GetComponent<SkinnedMeshRenderer>();
+                        var tp = go.GetComponent<TrackerComponent>();
+                        TestKit.True(tp != null && tp.propPath == "x.vrprop" && !tp.meshImportedFromGltf && tp.skinnedMeshRenderer == smr, "the component points at the prop and its own mesh");
+                        Mesh mesh = smr.sharedMesh;
+                        TestKit.True(mesh.vertexCount == m.VertexCount && mesh.triangles.Length == m.Indices.Length, "sizes");
+                        for (int i = 0; i < m.VertexCount; i += 97)
+                        {
+                            SamePoint(mesh.vertices[i], new Vector3(m.Positions[3 * i], -m.Positions[3 * i + 1], m.Positions[3 * i + 2]), "vertex " + i);
+                        }
+                        for (int tri = 0; tri < m.Indices.Length; tri += 3 * 31)
+                        {
+                            TestKit.True(mesh.triangles[tri] == m.Indices[tri] && mesh.triangles[tri + 1] == m.Indices[tri + 2] && mesh.triangles[tri + 2] == m.Indices[tri + 1], "winding reversed at " + tri);
+                        }
+                        TestKit.True(mesh.blendShapeCount == prop.BlendshapeCount, "one blendshape per weight");
+                        var d = new Vector3[m.VertexCount];
+                        for (int k = 0; k < prop.BlendshapeCount; k++)
+                        {
+                            TestKit.True(mesh.GetBlendShapeName(k) == prop.BlendshapeNames[k], "name " + k);
+                            mesh.GetBlendShapeFrameVertices(k, 0, d, null, null);
+                            for (int i = 0; i < m.VertexCount; i += 211)
+                            {
+                                SamePoint(d[i], new Vector3(m.MorphDeltas[k][3 * i], -m.MorphDeltas[k][3 * i + 1], m.MorphDeltas[k][3 * i + 2]), "delta " + k + "/" + i);
+                            }
+                        }
+                        if (m.Uvs != null)
+                        {
+                            TestKit.Near(mesh.uv[5].y, 1.0 - m.Uvs[11], 1e-6, "v flipped");
+                        }
+                        var tex = smr.sharedMaterial.mainTexture as Texture2D;
+                        TestKit.True((tex != null) == (m.Texture != null), "a texture exactly when the prop has one");
+                        if (tex != null)
+                        {
+                            byte[] raw = tex.GetRawTextureData();
+                            int row = 4 * m.TextureWidth;
+                            TestKit.True(tex.width == m.TextureWidth && raw[0] == m.Texture[(m.TextureHeight - 1) * row] && raw[row + 1] == m.Texture[(m.TextureHeight - 2) * row + 1], "rows bottom first");
+                        }
+                    }
+                }
+            });
+
+            t.Case("editor: Create Prop Object saves the mesh, texture and material as assets", () =>
+            {
+                GameObject go = CreatePropObject.Create(spotPath, "Assets/VrProps-test");
+                TestKit.True(go.activeSelf, "active once built");
+                var created = UnityEditor.AssetDatabase.Created;
+                TestKit.True(created.ContainsKey("Assets/VrProps-test/spot/spot-mesh.asset") && created.ContainsKey("Assets/VrProps-test/spot/spot.mat") && created.ContainsKey("Assets/VrProps-test/spot/spot-texture.asset"), "assets: " + string.Join(", ", created.Keys));
+                TestKit.True(CreatePropObject.PropPath(Path.Combine(Application.streamingAssetsPath, "spot.vrprop")) == "spot.vrprop", "relative to StreamingAssets");
+                Directory.Delete("Assets/VrProps-test", true);
+            });
+
+            t.Case("two Tracked Props share one synthetic camera and both track", () =>
+            {
+                var a = new Scene();
+                var b = new Scene();
+                a.Prop.transform.SetParent(null);
+                string[] paths = { Path.GetFullPath(propPath), spotPath };
+                TrackerComponent[] cs = { a.Tracker, b.Tracker };
+                for (int k = 0; k < 2; k++)
+                {
+                    cs[k].propPath = paths[k];
+                    cs[k].source = TrackerComponent.Source.Synthetic;
+                    cs[k].syntheticSeed = 6;
+                    cs[k].skinnedMeshRenderer = null;
+                    cs[k].Begin();
+                    TestKit.True(string.IsNullOrEmpty(cs[k].LastError), "no error: " + cs[k].LastError);
+                }
+                string key = TrackerSource.Synthetic(6, 0, true).DeviceKey();
+                TestKit.True(VrProps.Unity.SharedCameras.Users(key) == 2, "one camera, two users");
+                DateTime deadline = DateTime.UtcNow.AddSeconds(180);
+                while (DateTime.UtcNow < deadline && !(cs[0].IsTracking && cs[1].IsTracking && cs[0].State.Processed >= 10 && cs[1].State.Processed >= 10))
+                {
+                    cs[0].Poll(1f / 60f);
+                    cs[1].Poll(1f / 60f);
+                    Thread.Sleep(5);
+                }
+                TestKit.True(cs[0].IsTracking && cs[1].IsTracking, "both track: " + cs[0].LastError + cs[1].LastError);
+                TestKit.True(cs[0].State.ArrivalNs > 0 && cs[0].State.TotalMs >= cs[0].State.QueueMs, "arrival and latency");
+                cs[0].End();
+                TestKit.True(VrProps.Unity.SharedCameras.Users(key) == 1, "one user left");
+                cs[1].End();
+                TestKit.True(VrProps.Unity.SharedCameras.Users(key) == 0, "closed with the last");
+            });
+
+            t.Case("display time: the XR display's frames ahead, else now; a provider wins", () =>
+            {
+                ulong before = VrPropTracker.ClockNowNs();
+                ulong flat = VrProps.Unity.DisplayTime.PredictedNs();
+                TestKit.True(flat >= before && flat - before < 50000000UL, "no XR: now");
+                var hmd = new UnityEngine.XR.XRDisplaySubsystem { Running = true, RefreshRate = 90f };
+                SubsystemManager.Registered.Add(hmd);
+                ulong t0 = VrPropTracker.ClockNowNs();
+                ulong xr = VrProps.Unity.DisplayTime.PredictedNs();
+                double ahead = (xr - t0) * 1e-9;
+                TestKit.True(ahead >= 2.0 / 90 - 1e-3 && ahead < 2.0 / 90 + 0.05, "two 90 Hz periods ahead: " + ahead);
+                VrProps.Unity.DisplayTime.Provider = () => 42UL;
+                TestKit.True(VrProps.Unity.DisplayTime.PredictedNs() == 42UL, "the provider");
+                VrProps.Unity.DisplayTime.Provider = null;
+                SubsystemManager.Registered.Clear();
+            });
+
+            t.Case("camera calibration: pairs from the tracked prop and a pointer give the camera's pose", () =>
+            {
+                var rig = new GameObject("rig");
+                var cam = new GameObject("camera");
+                var pointer = new GameObject("pointer");
+                var cal = rig.AddComponent<VrProps.Unity.CameraCalibration>();
+                cal.cameraTransform = cam.transform;
+                cal.pointer = pointer.transform;
+                cal.markOnProp = new Vector3(0f, 0.02f, -0.03f);
+                cal.pairsWanted = 10;
+                cal.useControllerTrigger = true;
+                cal.saveTo = ScriptableObject.CreateInstance<VrProps.Unity.CameraCalibrationAsset>();
+                // The true camera: 1.2 m up, turned 30 degrees about y and 20 about x.
+                Quaternion rot = new Quaternion(0f, (float)Math.Sin(Math.PI / 12), 0f, (float)Math.Cos(Math.PI / 12)) * new Quaternion((float)Math.Sin(Math.PI / 18), 0f, 0f, (float)Math.Cos(Math.PI / 18));
+                Vector3 pos = new Vector3(0.3f, 1.2f, -0.5f);
+                var rng = new System.Random(5);
+                TestKit.True(!cal.CapturePair(null) && cal.Instructions.Contains("not tracked"), "no state, no pair");
+                for (int i = 0; i < 10; i++)
+                {
+                    TrackState s = State(new float[0], true);
+                    s.Position = new Float3((float)(rng.NextDouble() - 0.5) * 0.4f, (float)(rng.NextDouble() - 0.5) * 0.3f, 0.4f + (float)rng.NextDouble() * 0.4f);
+                    Vector3 camPoint = VrProps.Unity.CameraCalibration.CameraPoint(s, cal.markOnProp);
+                    pointer.transform.position = rot * camPoint + pos;
+                    TestKit.True(cal.CapturePair(s), "pair " + i + ": " + cal.Instructions);
+                    if (i == 4)
+                    {
+                        TestKit.True(!cal.CapturePair(s) && cal.Instructions.Contains("cm from the last"), "the same point twice is refused");
+                    }
+                }
+                TestKit.True(cal.Pairs == 10 && cal.Solved, "solved from 10 pairs");
+                SamePoint(cam.transform.position, pos, "applied camera position");
+                SameRotation(cam.transform.rotation, rot, "applied camera rotation");
+                TestKit.True(cal.ResidualMm < 0.1f, "exact pairs: residual " + cal.ResidualMm + " mm");
+                TestKit.True(cal.Save() && cal.saveTo.valid && cal.saveTo.pairs == 10, "saved");
+                var cam2 = new GameObject("camera 2");
+                var again = rig.AddComponent<VrProps.Unity.CameraCalibration>();
+                again.cameraTransform = cam2.transform;
+                again.saveTo = cal.saveTo;
+                TestKit.True(again.LoadSaved(), "loaded");
+                SamePoint(cam2.transform.position, pos, "loaded camera position");
+                cal.ResetPairs();
+                TestKit.True(cal.Pairs == 0 && !cal.Solved, "reset");
+            });
+
             return t.Finish();
         }
     }

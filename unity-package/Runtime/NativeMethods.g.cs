@@ -313,6 +313,48 @@ namespace VrProps.Native
         [DllImport(__DllName, EntryPoint = "vrp_prop_texture_copy", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
         internal static extern VrpStatus vrp_prop_texture_copy(VrpProp* prop, byte* rgba, System.UIntPtr len);
 
+        /// <summary>
+        ///  Opens the camera `*source` into `*out_camera` for trackers to share
+        ///  ([`vrp_tracker_open_on_camera`]); the descriptor's tracking fields (`every`, `threads`,
+        ///  `depth_fit`, `fit_points`) apply to every tracker opened on it. A RealSense camera, a
+        ///  recording or an image folder is opened now (errors as [`super::vrp_tracker_open`]'s). A
+        ///  synthetic camera renders one scene of the props of the trackers opened on it, in that order,
+        ///  made when the first of them starts: open them all before starting any. Free it with
+        ///  [`vrp_camera_free`]. Thread-safe.
+        ///
+        ///  # Safety
+        ///  `source` NULL or a valid descriptor whose `path` is NULL or NUL-terminated; `out_camera`
+        ///  NULL or writable.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_camera_open", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_camera_open(VrpSourceDesc* source, VrpCamera** out_camera);
+
+        /// <summary>
+        ///  Opens a tracker of `prop` on the shared `camera` into `*out_tracker` (stopped: call
+        ///  [`super::vrp_tracker_start`]; [`super::vrp_tracker_step`] answers `VRP_STATUS_WRONG_STATE`,
+        ///  the camera's thread reads the frames). Each tracker has its own inference thread; the props
+        ///  are told apart by palette and depth. `VRP_STATUS_WRONG_STATE` on a synthetic camera whose
+        ///  scene already started; at most 8 trackers a camera. Free it with
+        ///  [`super::vrp_tracker_free`]. Thread-safe.
+        ///
+        ///  # Safety
+        ///  `prop` and `camera` NULL or live; `out_tracker` NULL or writable.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_tracker_open_on_camera", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_tracker_open_on_camera(VrpProp* prop, VrpCamera* camera, VrpTracker** out_tracker);
+
+        /// <summary>
+        ///  Releases the caller's handle of the camera; NULL is a no-op. Returns at once: the trackers
+        ///  opened on it keep it open until they are freed. The camera is closed when the last of them
+        ///  is.
+        ///
+        ///  # Safety
+        ///  `camera` NULL or a live handle from [`vrp_camera_open`]; no call may use it concurrently or
+        ///  afterwards.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_camera_free", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern void vrp_camera_free(VrpCamera* camera);
+
 
     }
 
@@ -473,9 +515,18 @@ namespace VrProps.Native
         /// </summary>
         public float filter_ms;
         /// <summary>
-        ///  From the frame's arrival to the published state, ms.
+        ///  Waiting for the inference thread after the frame arrived, ms (0 when stepped).
+        /// </summary>
+        public float queue_ms;
+        /// <summary>
+        ///  From the frame's arrival (the capture call's return) to the published state, ms: the
+        ///  queue, the stages and the publication.
         /// </summary>
         public float total_ms;
+        /// <summary>
+        ///  When the frame arrived, nanoseconds on the library's clock ([`vrp_clock_now_ns`]).
+        /// </summary>
+        public ulong arrival_ns;
         /// <summary>
         ///  Frames dropped by capture so far (newest wins).
         /// </summary>
@@ -535,6 +586,17 @@ namespace VrProps.Native
         ///  See `texture_width`.
         /// </summary>
         public uint texture_height;
+    }
+
+    /// <summary>
+    ///  A camera that several trackers share (opaque): one capture thread feeds every tracker
+    ///  started on it. Threading: every call on it may come from any thread at once; trackers
+    ///  keep the camera open, so [`vrp_camera_free`] may come before theirs (the capture stops
+    ///  when the last of them stops).
+    /// </summary>
+    [StructLayout(LayoutKind.Sequential)]
+    internal unsafe partial struct VrpCamera
+    {
     }
 
 

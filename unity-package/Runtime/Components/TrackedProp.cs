@@ -10,11 +10,17 @@ namespace VrProps.Unity
     /// Tracks a real object and applies its pose and shape to a GameObject each frame.
     /// <para>
     /// On enable it loads the prop (a <c>NAME.vrprop</c> folder, relative to StreamingAssets or
-    /// absolute), opens the source and starts the native capture and inference threads. Each
-    /// <c>Update</c> reads the latest state without blocking, converts it from the camera frame
-    /// (OpenCV axes) to Unity's (<see cref="CameraFrame"/>), places <see cref="target"/> relative
-    /// to <see cref="cameraTransform"/>, and sets every blendshape whose name matches one of the
-    /// prop's (<c>pc1+</c>, <c>pc1-</c>, ...) to <c>100 * w</c>. On disable it stops the threads.
+    /// absolute) and opens its tracker: on the camera it shares with every other Tracked Prop of
+    /// the same source (<see cref="shareCamera"/>: one capture thread, one RealSense for a prop in
+    /// each hand), or on a source of its own. The first <c>Update</c> starts it, so that every
+    /// component enabled in one frame has joined the camera first. Each <c>Update</c> then reads
+    /// the state at the predicted display time (<see cref="DisplayTime"/>) without blocking,
+    /// converts it from the camera frame (OpenCV axes) to Unity's (<see cref="CameraFrame"/>),
+    /// places <see cref="target"/> relative to <see cref="cameraTransform"/>, and sets every
+    /// blendshape whose name matches one of the prop's (<c>pc1+</c>, <c>pc1-</c>, ...) to
+    /// <c>100 * w</c>. With no renderer below <see cref="target"/> it builds one from the prop
+    /// (<see cref="PropObject"/>; <see cref="createRendererIfMissing"/>). On disable it stops the
+    /// threads.
     /// </para>
     /// Main-thread only, as every MonoBehaviour; the native threads never call back into Unity.
     /// Named apart from <see cref="VrProps.VrPropTracker"/>, the native tracker it drives, so that
@@ -59,7 +65,16 @@ namespace VrProps.Unity
         [Range(0, 50000)]
         public int fitPoints = 0;
 
-        [Tooltip("The RealSense camera's place in the scene; poses are relative to it. Empty: world origin.")]
+        [Tooltip("Share one camera (one capture thread) with every other Tracked Prop of the same source: the same serial, file or synthetic seed. The first one's tracking settings apply to all.")]
+        public bool shareCamera = true;
+
+        [Tooltip("Show the pose at the predicted display time (XR display active: the display's next frames; else this frame's time), extrapolated by the tracker's filters, instead of the latest camera frame's.")]
+        public bool poseAtDisplayTime = true;
+
+        [Tooltip("With no SkinnedMeshRenderer below the target, build the prop's mesh, blendshapes and texture from its folder (no glTF importer needed).")]
+        public bool createRendererIfMissing = true;
+
+        [Tooltip("The RealSense camera's place in the scene; poses are relative to it. Empty: world origin. A Camera Calibration sets it.")]
         public Transform cameraTransform;
 
         [Tooltip("The object to move. Empty: this GameObject.")]
@@ -94,6 +109,8 @@ namespace VrProps.Unity
 
         global::VrProps.VrProp prop;
         global::VrProps.VrPropTracker tracker;
+        string cameraKey;
+        bool startPending;
         TrackState state;
         int[] blendshapeIndex = new int[0];
         float[] appliedWeights = new float[0];
@@ -186,10 +203,22 @@ namespace VrProps.Unity
                         src.Realtime = true;
                         break;
                 }
-                tracker = global::VrProps.VrPropTracker.Open(prop, src);
+                if (shareCamera)
+                {
+                    cameraKey = src.DeviceKey();
+                    tracker = global::VrProps.VrPropTracker.OpenOnCamera(prop, SharedCameras.Acquire(src));
+                }
+                else
+                {
+                    tracker = global::VrProps.VrPropTracker.Open(prop, src);
+                }
                 state = tracker.CreateState();
+                if (createRendererIfMissing && Renderer() == null)
+                {
+                    CreateRenderer();
+                }
                 BindBlendshapes();
-                tracker.Start();
+                startPending = true;
             }
             catch (Exception e)
             {
@@ -197,6 +226,21 @@ namespace VrProps.Unity
                 Debug.LogError("VR Props: " + e.Message, this);
                 End();
             }
+        }
+
+        /// <summary>A child with the prop's own mesh, texture and material (<see cref="PropObject"/>).</summary>
+        void CreateRenderer()
+        {
+            string[] names = new string[prop.BlendshapeCount];
+            prop.BlendshapeNames.CopyTo(names, 0);
+            PropMesh m = PropMesh.Read(prop);
+            var child = new GameObject(prop.Name + " mesh");
+            child.transform.parent = target != null ? target : transform;
+            var smr = child.AddComponent<SkinnedMeshRenderer>();
+            smr.sharedMesh = PropObject.BuildMesh(m, names, prop.Name);
+            smr.sharedMaterial = PropObject.BuildMaterial(PropObject.BuildTexture(m, prop.Name), null, prop.Name);
+            skinnedMeshRenderer = smr;
+            meshImportedFromGltf = false;
         }
 
         /// <summary>Maps the prop's weight names to the renderer's blendshape indices.</summary>
@@ -251,6 +295,12 @@ namespace VrProps.Unity
                 tracker.Dispose();
                 tracker = null;
             }
+            if (cameraKey != null)
+            {
+                SharedCameras.Release(cameraKey);
+                cameraKey = null;
+            }
+            startPending = false;
             if (prop != null)
             {
                 prop.Dispose();
@@ -267,7 +317,25 @@ namespace VrProps.Unity
             {
                 return;
             }
-            if (!tracker.TryGetLatest(state))
+            if (startPending)
+            {
+                startPending = false;
+                try
+                {
+                    tracker.Start();
+                }
+                catch (Exception e)
+                {
+                    LastError = e.Message;
+                    Debug.LogError("VR Props: " + e.Message, this);
+                    End();
+                    return;
+                }
+            }
+            bool read = poseAtDisplayTime
+                ? tracker.TryGetAt(DisplayTime.PredictedNs(), state)
+                : tracker.TryGetLatest(state);
+            if (!read)
             {
                 return;
             }

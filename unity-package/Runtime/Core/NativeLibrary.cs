@@ -14,7 +14,7 @@ namespace VrProps
     public static class VrPropsLibrary
     {
         /// <summary>The C ABI version these bindings were generated for (<c>VRP_ABI_VERSION</c>).</summary>
-        public const uint BindingsAbiVersion = 3;
+        public const uint BindingsAbiVersion = 4;
 
         static readonly object Gate = new object();
         static volatile bool checkedOk;
@@ -186,6 +186,30 @@ namespace VrProps
         protected override unsafe bool ReleaseHandle()
         {
             NativeMethods.vrp_prop_free((VrpProp*)handle);
+            return true;
+        }
+    }
+
+    /// <summary>Owns a <c>VrpCamera*</c>; freed exactly once, by Dispose or the finalizer.</summary>
+    internal sealed class CameraHandle : SafeHandle
+    {
+        internal CameraHandle() : base(IntPtr.Zero, true)
+        {
+        }
+
+        public override bool IsInvalid
+        {
+            get { return handle == IntPtr.Zero; }
+        }
+
+        internal void Adopt(IntPtr raw)
+        {
+            SetHandle(raw);
+        }
+
+        protected override unsafe bool ReleaseHandle()
+        {
+            NativeMethods.vrp_camera_free((VrpCamera*)handle);
             return true;
         }
     }

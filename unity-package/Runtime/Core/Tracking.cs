@@ -138,6 +138,58 @@ namespace VrProps
         /// <summary>Most depth points the fit uses a frame (its point budget); 0: the prop's setting (16 to 1000000 otherwise).</summary>
         public uint FitPoints;
 
+        /// <summary>Throws for settings no source accepts.</summary>
+        /// <exception cref="ArgumentException">a recording or image source without a path; a path with a NUL.</exception>
+        /// <exception cref="ArgumentOutOfRangeException">an unknown kind.</exception>
+        internal void Check()
+        {
+            if ((Kind == SourceKind.Recording || Kind == SourceKind.Images) && string.IsNullOrEmpty(Path))
+            {
+                throw new ArgumentException("a " + Kind + " source needs a path", "source");
+            }
+            if (!Enum.IsDefined(typeof(SourceKind), Kind))
+            {
+                throw new ArgumentOutOfRangeException("source", "unknown source kind " + (int)Kind);
+            }
+            if (Path != null && Path.IndexOf('\0') >= 0)
+            {
+                throw new ArgumentException("the source path contains a NUL character", "source");
+            }
+        }
+
+        /// <summary>The native descriptor of these settings, its <c>path</c> left NULL (the caller pins it).</summary>
+        internal unsafe VrpSourceDesc Describe()
+        {
+            VrPropsLibrary.EnsureLoaded();
+            VrpSourceDesc desc;
+            Interop.Check(NativeMethods.vrp_source_desc_default(&desc), "vrp_source_desc_default");
+            desc.kind = (int)Kind;
+            desc.seed = Seed;
+            desc.frames = Frames;
+            desc.fps = Fps;
+            desc.realtime = Realtime ? 1 : 0;
+            desc.every = Every;
+            desc.threads = Threads;
+            desc.depth_fit = DepthFit.HasValue ? (DepthFit.Value ? 1 : 0) : -1;
+            desc.fit_points = FitPoints;
+            return desc;
+        }
+
+        /// <summary>A copy of these settings.</summary>
+        public TrackerSource Copy()
+        {
+            return (TrackerSource)MemberwiseClone();
+        }
+
+        /// <summary>
+        /// A key naming the device these settings open (kind, path or serial, seed, rate), so
+        /// that trackers asking for the same camera share it.
+        /// </summary>
+        public string DeviceKey()
+        {
+            return (int)Kind + "|" + (Path ?? "") + "|" + Seed + "|" + Frames + "|" + Fps.ToString("R") + "|" + (Realtime ? 1 : 0);
+        }
+
         /// <summary>A RealSense camera (serial null: the first one).</summary>
         public static TrackerSource Camera(string serial = null)
         {
@@ -197,8 +249,12 @@ namespace VrProps
         public float InferenceMs;
         /// <summary>The depth fit's time on this frame, ms (0 with the fit off).</summary>
         public float FitMs;
-        /// <summary>From the frame's arrival to the published state, ms.</summary>
+        /// <summary>From the frame's arrival (the capture call's return) to the published state, ms.</summary>
         public float TotalMs;
+        /// <summary>Of which waiting for the inference thread, ms.</summary>
+        public float QueueMs;
+        /// <summary>When the frame arrived, nanoseconds on the library's clock (<see cref="VrPropTracker.ClockNowNs"/>).</summary>
+        public ulong ArrivalNs;
         /// <summary>Frames dropped by capture so far.</summary>
         public ulong Dropped;
         /// <summary>Frames processed so far.</summary>
@@ -241,6 +297,8 @@ namespace VrProps
             InferenceMs = info.inference_ms;
             FitMs = info.fit_ms;
             TotalMs = info.total_ms;
+            QueueMs = info.queue_ms;
+            ArrivalNs = info.arrival_ns;
             Dropped = info.dropped;
             Processed = info.processed;
             AgeSeconds = info.age_s;
@@ -285,34 +343,12 @@ namespace VrProps
             {
                 throw new ArgumentNullException("source");
             }
-            if ((source.Kind == SourceKind.Recording || source.Kind == SourceKind.Images) && string.IsNullOrEmpty(source.Path))
-            {
-                throw new ArgumentException("a " + source.Kind + " source needs a path", "source");
-            }
-            if (!Enum.IsDefined(typeof(SourceKind), source.Kind))
-            {
-                throw new ArgumentOutOfRangeException("source", "unknown source kind " + (int)source.Kind);
-            }
-            if (source.Path != null && source.Path.IndexOf('\0') >= 0)
-            {
-                throw new ArgumentException("the source path contains a NUL character", "source");
-            }
+            source.Check();
             if (prop.IsDisposed)
             {
                 throw new ObjectDisposedException("VrProp");
             }
-            VrPropsLibrary.EnsureLoaded();
-            VrpSourceDesc desc;
-            Interop.Check(NativeMethods.vrp_source_desc_default(&desc), "vrp_source_desc_default");
-            desc.kind = (int)source.Kind;
-            desc.seed = source.Seed;
-            desc.frames = source.Frames;
-            desc.fps = source.Fps;
-            desc.realtime = source.Realtime ? 1 : 0;
-            desc.every = source.Every;
-            desc.threads = source.Threads;
-            desc.depth_fit = source.DepthFit.HasValue ? (source.DepthFit.Value ? 1 : 0) : -1;
-            desc.fit_points = source.FitPoints;
+            VrpSourceDesc desc = source.Describe();
             byte[] path = string.IsNullOrEmpty(source.Path) ? null : Interop.Utf8Z(source.Path);
             TrackerHandle handle = new TrackerHandle();
             bool added = false;
@@ -340,6 +376,66 @@ namespace VrProps
             finally
             {
                 if (added)
+                {
+                    prop.Handle.DangerousRelease();
+                }
+            }
+            return new VrPropTracker(handle, prop);
+        }
+
+        /// <summary>
+        /// Opens a tracker (stopped) of <paramref name="prop"/> on the shared
+        /// <paramref name="camera"/>; start it with <see cref="Start"/> (<see cref="Step"/> is for
+        /// trackers with a source of their own). On a synthetic camera the prop joins its scene:
+        /// open every tracker before starting any.
+        /// </summary>
+        /// <exception cref="ArgumentNullException">prop or camera is null.</exception>
+        /// <exception cref="ObjectDisposedException">prop or camera is disposed.</exception>
+        /// <exception cref="VrPropsException"><see cref="VrPropsStatus.WrongState"/> when a synthetic scene already started; ONNX Runtime errors.</exception>
+        public static unsafe VrPropTracker OpenOnCamera(VrProp prop, VrPropCamera camera)
+        {
+            if (prop == null)
+            {
+                throw new ArgumentNullException("prop");
+            }
+            if (camera == null)
+            {
+                throw new ArgumentNullException("camera");
+            }
+            if (prop.IsDisposed)
+            {
+                throw new ObjectDisposedException("VrProp");
+            }
+            TrackerHandle handle = new TrackerHandle();
+            bool propAdded = false;
+            bool cameraAdded = false;
+            try
+            {
+                prop.Handle.DangerousAddRef(ref propAdded);
+                camera.Handle.DangerousAddRef(ref cameraAdded);
+                VrpTracker* raw = null;
+                VrpStatus status = NativeMethods.vrp_tracker_open_on_camera(
+                    (VrpProp*)prop.Handle.DangerousGetHandle(),
+                    (VrpCamera*)camera.Handle.DangerousGetHandle(),
+                    &raw);
+                if (status != VrpStatus.Ok)
+                {
+                    throw Interop.Failure(status, "opening a tracker of " + prop.Name + " on a shared camera");
+                }
+                handle.Adopt((IntPtr)raw, prop.Handle);
+            }
+            catch
+            {
+                handle.Dispose();
+                throw;
+            }
+            finally
+            {
+                if (cameraAdded)
+                {
+                    camera.Handle.DangerousRelease();
+                }
+                if (propAdded)
                 {
                     prop.Handle.DangerousRelease();
                 }

@@ -1,0 +1,274 @@
+//! One camera shared by several trackers: one capture thread reads the source and hands each
+//! frame (shared, not copied) to the mailbox of every tracker running on it, each tracker with
+//! its own inference thread, so two props (one in each hand) need one D435. The props are told
+//! apart by their palettes and by depth: each tracker's segmentation keeps the depth component
+//! of its own colours near its own last position ([`crate::vision::segment`]).
+//!
+//! Lifecycle: [`Camera::open`] opens the device (a recording, an image folder) at once. A
+//! synthetic camera is a scene: it renders the props of the trackers opened on it, in the
+//! order they were opened (tracker `k` tracks the scene's prop `k`, whose trajectory is its
+//! ground truth), and is made when the first of them starts; open every tracker before
+//! starting any. The capture thread runs while at least one tracker on the camera runs; it
+//! ends (returning the source to the camera) within one frame wait of the last one stopping.
+//! A recording or a finite synthetic run delivers every frame to every running tracker
+//! (lossless: capture waits for the slowest); a live camera's newest frame wins for each.
+//!
+//! Threading: [`Camera`] is `Send + Sync + Clone` (a handle); trackers keep the camera alive,
+//! so it may be dropped while they run.
+
+use super::feed::{capture_loop, panic_message, panicked, Feed, LoopEnd, Shared};
+use super::tracker::TrackError;
+use crate::capture::{CaptureError, FrameSource, SourceSpec};
+use crate::prop::Prop;
+use parking_lot::Mutex;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// A camera that several trackers share ([`super::Tracker::on_camera`]).
+#[derive(Clone)]
+pub struct Camera {
+    pub(crate) core: Arc<CameraCore>,
+}
+
+impl std::fmt::Debug for Camera {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Camera")
+            .field("source", &self.core.describe)
+            .finish()
+    }
+}
+
+/// Where the camera's source is.
+enum Slot {
+    /// A synthetic scene waiting for its props (made at the first start).
+    Scene {
+        spec: SourceSpec,
+        members: Vec<(Arc<Prop>, Arc<Shared>)>,
+    },
+    /// Open, not capturing.
+    Idle(Box<dyn FrameSource>),
+    /// On the capture thread.
+    Capturing,
+    /// Lost with a capture thread that panicked or could not start.
+    Broken(String),
+}
+
+struct Inner {
+    slot: Slot,
+    /// The trackers running on the camera now.
+    running: Vec<Arc<Shared>>,
+    /// Trackers opened on the camera so far (the next one's prop index in a scene).
+    opened: usize,
+}
+
+pub(crate) struct CameraCore {
+    inner: Mutex<Inner>,
+    describe: String,
+    /// Capture waits for every tracker (recordings, finite synthetic runs).
+    lossless: bool,
+    /// How long capture waits for a frame.
+    timeout: Duration,
+    /// The camera is a synthetic scene: trackers join only before its first start.
+    scene: bool,
+}
+
+/// Most trackers one camera feeds.
+pub const MAX_TRACKERS_PER_CAMERA: usize = 8;
+
+impl Camera {
+    /// Opens the camera of `spec` (a synthetic one waits for its props: module doc); frames
+    /// wait at most `timeout` each.
+    pub fn open(spec: &SourceSpec, timeout: Duration) -> Result<Camera, TrackError> {
+        let lossless = !spec.is_live();
+        if let SourceSpec::Synthetic(o) = spec {
+            let describe = format!("synthetic scene (seed {}, {} scene)", o.seed, o.scene);
+            return Ok(Camera::with_slot(
+                Slot::Scene {
+                    spec: spec.clone(),
+                    members: Vec::new(),
+                },
+                describe,
+                lossless,
+                timeout,
+                true,
+            ));
+        }
+        let source = spec.open_scene(&[])?;
+        Ok(Camera::from_source(source, lossless, timeout))
+    }
+
+    /// A camera on an open `source`; `lossless`: capture waits for every tracker instead of
+    /// dropping frames. A synthetic source's prop `k` is the `k`-th tracker's truth.
+    pub fn from_source(source: Box<dyn FrameSource>, lossless: bool, timeout: Duration) -> Camera {
+        let describe = source.describe();
+        Camera::with_slot(Slot::Idle(source), describe, lossless, timeout, false)
+    }
+
+    fn with_slot(
+        slot: Slot,
+        describe: String,
+        lossless: bool,
+        timeout: Duration,
+        scene: bool,
+    ) -> Camera {
+        Camera {
+            core: Arc::new(CameraCore {
+                inner: Mutex::new(Inner {
+                    slot,
+                    running: Vec::new(),
+                    opened: 0,
+                }),
+                describe,
+                lossless,
+                timeout,
+                scene,
+            }),
+        }
+    }
+
+    /// A one-line description.
+    pub fn describe(&self) -> &str {
+        &self.core.describe
+    }
+
+    /// How many trackers run on the camera now.
+    pub fn running(&self) -> usize {
+        self.core.inner.lock().running.len()
+    }
+}
+
+impl CameraCore {
+    /// Registers a new tracker of `prop` (its state `sh`): a scene's next prop, or a further
+    /// reader of an open camera (its truth, for a synthetic source, that source's prop of the
+    /// same index).
+    pub(crate) fn join(&self, prop: &Arc<Prop>, sh: &Arc<Shared>) -> Result<(), TrackError> {
+        let mut g = self.inner.lock();
+        if g.opened >= MAX_TRACKERS_PER_CAMERA {
+            return Err(TrackError::Invalid(format!(
+                "a camera feeds at most {MAX_TRACKERS_PER_CAMERA} trackers"
+            )));
+        }
+        let index = g.opened;
+        match &mut g.slot {
+            Slot::Scene { members, .. } => members.push((Arc::clone(prop), Arc::clone(sh))),
+            _ if self.scene => {
+                return Err(TrackError::State(
+                    "this synthetic scene started with the props it had: open every tracker on \
+                     a synthetic camera before starting any"
+                        .into(),
+                ))
+            }
+            Slot::Idle(source) => *sh.truth.lock() = source.trajectory_of(index),
+            Slot::Capturing => {}
+            Slot::Broken(why) => return Err(TrackError::Internal(why.clone())),
+        }
+        g.opened += 1;
+        Ok(())
+    }
+
+    /// Starts feeding `sh` (its run begun): the scene is made and the capture thread started
+    /// when they are not yet.
+    pub(crate) fn attach(self: &Arc<Self>, sh: &Arc<Shared>) -> Result<(), TrackError> {
+        let mut g = self.inner.lock();
+        if g.running.len() >= MAX_TRACKERS_PER_CAMERA {
+            return Err(TrackError::Invalid(format!(
+                "a camera feeds at most {MAX_TRACKERS_PER_CAMERA} trackers"
+            )));
+        }
+        let slot = std::mem::replace(&mut g.slot, Slot::Capturing);
+        let source = match slot {
+            Slot::Capturing => None,
+            Slot::Idle(s) => Some(s),
+            Slot::Broken(why) => {
+                g.slot = Slot::Broken(why.clone());
+                return Err(TrackError::Internal(why));
+            }
+            Slot::Scene { spec, members } => match make_scene(&spec, &members) {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    g.slot = Slot::Scene { spec, members };
+                    return Err(e.into());
+                }
+            },
+        };
+        g.running.push(Arc::clone(sh));
+        if let Some(source) = source {
+            let core = Arc::clone(self);
+            let spawned = std::thread::Builder::new()
+                .name("vrprops-camera".into())
+                .spawn(move || core.run(source));
+            if let Err(e) = spawned {
+                let m = format!("cannot start the camera's capture thread: {e}");
+                g.running.clear();
+                g.slot = Slot::Broken(m.clone());
+                return Err(TrackError::Internal(m));
+            }
+        }
+        Ok(())
+    }
+
+    /// Stops feeding `sh`; the capture thread ends when no tracker is left.
+    pub(crate) fn detach(&self, sh: &Arc<Shared>) {
+        self.inner.lock().running.retain(|x| !Arc::ptr_eq(x, sh));
+    }
+
+    /// The capture thread: the loop until no tracker is left or the source ends, then the
+    /// source back in the slot (under the lock that `attach` takes, so a tracker that starts
+    /// meanwhile is fed, never forgotten).
+    fn run(self: Arc<Self>, mut source: Box<dyn FrameSource>) {
+        loop {
+            let end = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                capture_loop(&mut *source, &*self, self.timeout, self.lossless)
+            }));
+            let mut g = self.inner.lock();
+            match end {
+                Ok(LoopEnd::Stopped) if g.running.iter().any(|sh| !sh.stopping()) => continue,
+                Ok(_) => {
+                    g.slot = Slot::Idle(source);
+                    return;
+                }
+                Err(p) => {
+                    let m = panicked("camera", &panic_message(&*p));
+                    for sh in g.running.drain(..) {
+                        sh.fail(m.clone());
+                        sh.end_capture();
+                    }
+                    g.slot = Slot::Broken(m);
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// The synthetic source of a scene of `members`' props; tells each member its truth.
+fn make_scene(
+    spec: &SourceSpec,
+    members: &[(Arc<Prop>, Arc<Shared>)],
+) -> Result<Box<dyn FrameSource>, CaptureError> {
+    let configs: Vec<_> = members.iter().map(|(p, _)| p.dataset_config()).collect();
+    let props: Vec<_> = members
+        .iter()
+        .zip(&configs)
+        .map(|((p, _), c)| (&p.mesh, c))
+        .collect();
+    let source = spec.open_scene(&props)?;
+    for (k, (_, sh)) in members.iter().enumerate() {
+        *sh.truth.lock() = source.trajectory_of(k);
+    }
+    Ok(source)
+}
+
+impl Feed for CameraCore {
+    fn stopping(&self) -> bool {
+        self.inner.lock().running.iter().all(|sh| sh.stopping())
+    }
+
+    fn each(&self, f: &mut dyn FnMut(&Shared)) {
+        // A copy, so that a lossless wait on one tracker never holds the camera's lock.
+        let running: Vec<Arc<Shared>> = self.inner.lock().running.clone();
+        for sh in running.iter().filter(|sh| !sh.stopping()) {
+            f(sh);
+        }
+    }
+}
