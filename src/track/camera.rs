@@ -17,11 +17,12 @@
 //! so it may be dropped while they run.
 
 use super::feed::{capture_loop, panic_message, panicked, Feed, LoopEnd, Shared};
-use super::tracker::TrackError;
+use super::tracker::{TrackError, TrackStatus};
 use crate::capture::{CaptureError, FrameSource, SourceSpec};
 use crate::prop::Prop;
+use crate::vision::segment::Prior;
 use parking_lot::Mutex;
-use std::sync::Arc;
+use std::sync::{Arc, Weak};
 use std::time::Duration;
 
 /// A camera that several trackers share ([`super::Tracker::on_camera`]).
@@ -70,6 +71,44 @@ pub(crate) struct CameraCore {
     timeout: Duration,
     /// The camera is a synthetic scene: trackers join only before its first start.
     scene: bool,
+    /// Every tracker joined, with its prop's radius (metres), for [`Peers`].
+    joined: Joined,
+}
+
+/// Every tracker joined to a camera (weakly: a tracker that goes away drops out) with its
+/// prop's radius, metres.
+type Joined = Arc<Mutex<Vec<(Weak<Shared>, f32)>>>;
+
+/// The trackers on one camera as each one's acquisition sees the others: where their props
+/// are tracked now, so that a tracker acquiring its prop does not take another tracked prop
+/// of similar colours and size for it. `Send + Sync`.
+#[derive(Clone)]
+pub(crate) struct Peers {
+    all: Joined,
+    me: Weak<Shared>,
+}
+
+/// The exclusion gate around another tracked prop, in its radii.
+const PEER_GATE_RADII: f32 = 1.2;
+
+impl Peers {
+    /// Gates around the props the other trackers measure or coast on now (states not stale).
+    pub(crate) fn tracked_elsewhere(&self) -> Vec<Prior> {
+        let all = self.all.lock().clone();
+        all.iter()
+            .filter(|(w, _)| !Weak::ptr_eq(w, &self.me))
+            .filter_map(|(w, radius)| {
+                let sh = w.upgrade()?;
+                let g = sh.latest.lock();
+                let p = g.as_ref()?;
+                let (valid, status, _) = p.seen();
+                (valid || status == TrackStatus::Coasting).then(|| Prior {
+                    position: p.state.position.into(),
+                    gate_m: PEER_GATE_RADII * radius,
+                })
+            })
+            .collect()
+    }
 }
 
 /// Most trackers one camera feeds.
@@ -122,6 +161,7 @@ impl Camera {
                 lossless,
                 timeout,
                 scene,
+                joined: Arc::new(Mutex::new(Vec::new())),
             }),
         }
     }
@@ -140,8 +180,8 @@ impl Camera {
 impl CameraCore {
     /// Registers a new tracker of `prop` (its state `sh`): a scene's next prop, or a further
     /// reader of an open camera (its truth, for a synthetic source, that source's prop of the
-    /// same index).
-    pub(crate) fn join(&self, prop: &Arc<Prop>, sh: &Arc<Shared>) -> Result<(), TrackError> {
+    /// same index). Returns its view of the camera's other trackers.
+    pub(crate) fn join(&self, prop: &Arc<Prop>, sh: &Arc<Shared>) -> Result<Peers, TrackError> {
         let mut g = self.inner.lock();
         if g.opened >= MAX_TRACKERS_PER_CAMERA {
             return Err(TrackError::Invalid(format!(
@@ -163,7 +203,22 @@ impl CameraCore {
             Slot::Broken(why) => return Err(TrackError::Internal(why.clone())),
         }
         g.opened += 1;
-        Ok(())
+        let mut joined = self.joined.lock();
+        joined.retain(|(w, _)| w.strong_count() > 0);
+        joined.push((Arc::downgrade(sh), prop.manifest.radius_m));
+        Ok(Peers {
+            all: Arc::clone(&self.joined),
+            me: Arc::downgrade(sh),
+        })
+    }
+
+    /// Forgets a tracker that goes away: a scene not made yet no longer renders its prop.
+    pub(crate) fn leave(&self, sh: &Arc<Shared>) {
+        let mut g = self.inner.lock();
+        g.running.retain(|x| !Arc::ptr_eq(x, sh));
+        if let Slot::Scene { members, .. } = &mut g.slot {
+            members.retain(|(_, m)| !Arc::ptr_eq(m, sh));
+        }
     }
 
     /// Starts feeding `sh` (its run begun): the scene is made and the capture thread started

@@ -45,7 +45,7 @@ use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
 use crate::prop::Prop;
-use crate::vision::segment::{segment_ranked, Prior, PropExtent, SegmentScratch};
+use crate::vision::segment::{segment_excluding, Prior, PropExtent, SegmentScratch};
 use crate::vision::{self, VisionError};
 use serde::Serialize;
 use std::sync::Arc;
@@ -384,12 +384,9 @@ pub struct Pipeline {
     /// The fit's buffers, reused frame to frame.
     fit_scratch: FitScratch,
     observed: Observed,
-    /// Which plausible depth component the next acquisition tries (0: the largest).
-    acquire_rank: usize,
+    /// The other trackers on a shared camera, whose props this one's acquisition avoids.
+    peers: Option<super::camera::Peers>,
 }
-
-/// Candidate components an acquisition cycles through, one a frame.
-const MAX_ACQUIRE_CANDIDATES: usize = 4;
 
 impl std::fmt::Debug for Pipeline {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -442,7 +439,7 @@ impl Pipeline {
             extent,
             codes: Vec::new(),
             seg_scratch: SegmentScratch::default(),
-            acquire_rank: 0,
+            peers: None,
             check: Check::default(),
             prop,
             predictor,
@@ -479,27 +476,8 @@ impl Pipeline {
 
     /// Processes one frame; `capture_ms` is the time the caller spent getting it. The state's
     /// `latency.total_ms` is the time this call took; the tracker's threads and `step` make it
-    /// the time from the frame's arrival to its publication. While acquiring (no filter
-    /// state), each frame that does not become `tracking` moves the segmentation on to the next
-    /// candidate component ([`segment_ranked`]): another prop of similar colours and size in
-    /// view (a second tracked prop) is not taken for this one again and again.
+    /// the time from the frame's arrival to its publication.
     pub fn process(
-        &mut self,
-        frame: &CaptureFrame,
-        capture_ms: f32,
-    ) -> Result<TrackState, TrackError> {
-        let acquiring = self.filters.is_none();
-        let st = self.process_frame(frame, capture_ms)?;
-        self.acquire_rank = if acquiring && st.status != TrackStatus::Tracking {
-            self.acquire_rank.wrapping_add(1) % MAX_ACQUIRE_CANDIDATES
-        } else {
-            0
-        };
-        Ok(st)
-    }
-
-    /// [`Pipeline::process`] at the current candidate rank.
-    fn process_frame(
         &mut self,
         frame: &CaptureFrame,
         capture_ms: f32,
@@ -779,14 +757,19 @@ impl Pipeline {
                 gate_m: 1.2 * self.extent.radius_m + 0.05 + motion.min(MAX_GATE_MOTION_M),
             }
         });
-        let seg = segment_ranked(
+        // Acquiring on a shared camera: not where the camera's other props are tracked.
+        let exclude = match (&prior, &self.peers) {
+            (None, Some(p)) => p.tracked_elsewhere(),
+            _ => Vec::new(),
+        };
+        let seg = segment_excluding(
             &mut codes,
             &frame.depth,
             frame.depth_scale,
             &frame.intrinsics,
             &self.extent,
             prior.as_ref(),
-            self.acquire_rank,
+            &exclude,
             &mut self.seg_scratch,
         );
         let hidden = self.drop_occluders(frame, &mut codes)?;
@@ -1240,13 +1223,16 @@ impl Tracker {
         opt: TrackerOptions,
     ) -> Result<Tracker, TrackError> {
         let core = Arc::clone(&camera.core);
-        let t = Tracker::with_input(
+        let mut t = Tracker::with_input(
             Arc::clone(&prop),
             Input::Camera(Arc::clone(&core)),
             opt,
             None,
         )?;
-        core.join(&prop, &t.shared)?;
+        let peers = core.join(&prop, &t.shared)?;
+        if let Some(p) = t.pipeline.as_mut() {
+            p.peers = Some(peers);
+        }
         Ok(t)
     }
 
@@ -1457,7 +1443,12 @@ impl Tracker {
         let arrival_ns = super::clock::now_ns();
         let st = pipeline.process(&frame, ms(t0))?;
         self.shared.publish(st, arrival_ns);
-        self.latest()
+        // As published (age 0), with its arrival-to-publication time.
+        self.shared
+            .latest
+            .lock()
+            .as_ref()
+            .map(|p| p.state.clone())
             .ok_or_else(|| TrackError::Internal("the state just published is missing".into()))
     }
 
@@ -1555,6 +1546,9 @@ impl TrackReader {
 impl Drop for Tracker {
     fn drop(&mut self) {
         let _ = self.stop();
+        if let Input::Camera(core) = &self.input {
+            core.leave(&self.shared);
+        }
     }
 }
 

@@ -14,9 +14,9 @@
 //!    frame, or after a loss), the largest component of plausible size (its metric area between
 //!    an eighth and three times the prop's mean projected area, the mesh's surface over 4 for a
 //!    convex body) within `max_range_m`, plus the components within the prop's radius of it;
-//!    [`segment_ranked`] takes the next-largest ones instead, so that a tracker whose first
-//!    choice failed its acquisition check (another prop of similar colours and size) tries the
-//!    others on the next frames.
+//!    [`segment_excluding`] leaves out the components within given gates first (the other
+//!    props tracked from the same camera: a prop of similar colours and size is not taken for
+//!    this one).
 //! 4. **Mask**: the chosen blocks' accepted pixels whose depth is missing or within the chosen
 //!    components' depth range (2 cm before, 4 cm behind), and the accepted pixels of depthless
 //!    blocks that touch a chosen block (one ring, so holes on the prop stay in the mask but a
@@ -121,21 +121,20 @@ pub fn segment(
     prior: Option<&Prior>,
     scratch: &mut SegmentScratch,
 ) -> Segmented {
-    segment_ranked(codes, depth, scale, intrinsics, prop, prior, 0, scratch)
+    segment_excluding(codes, depth, scale, intrinsics, prop, prior, &[], scratch)
 }
 
-/// [`segment`], choosing without a prior the `rank`-th largest plausible component (modulo
-/// their number; 0: the largest) and its neighbours: the candidates a tracker tries in turn
-/// until one passes its acquisition check. `rank` is ignored with a prior.
+/// [`segment`], with the components whose 3-D centroid lies within any gate of `exclude` not
+/// chosen without a prior (where other tracked props are).
 #[allow(clippy::too_many_arguments)]
-pub fn segment_ranked(
+pub fn segment_excluding(
     codes: &mut [u8],
     depth: &[u16],
     scale: f32,
     intrinsics: &Intrinsics,
     prop: &PropExtent,
     prior: Option<&Prior>,
-    rank: usize,
+    exclude: &[Prior],
     scratch: &mut SegmentScratch,
 ) -> Segmented {
     let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
@@ -152,7 +151,7 @@ pub fn segment_ranked(
     block_stats(codes, depth, w, bw, bh, scratch);
     let n = label_components(bw, bh, scale, scratch);
     measure_components(bw, n, scale, intrinsics, scratch);
-    let chosen = choose(prop, prior, rank, scratch);
+    let chosen = choose(prop, prior, exclude, scratch);
     let keep = mask_of_chosen(codes, depth, w, bw, bh, &chosen, scratch);
     let mut seg = Segmented {
         pixels: keep,
@@ -301,26 +300,36 @@ fn measure_components(bw: usize, n: usize, scale: f32, k: &Intrinsics, s: &mut S
 }
 
 /// The components that are the prop (module doc, step 3).
-fn choose(prop: &PropExtent, prior: Option<&Prior>, rank: usize, s: &SegmentScratch) -> Vec<u32> {
+fn choose(
+    prop: &PropExtent,
+    prior: Option<&Prior>,
+    exclude: &[Prior],
+    s: &SegmentScratch,
+) -> Vec<u32> {
     let comps = &s.comps;
     if let Some(p) = prior {
         return (0..comps.len() as u32)
             .filter(|&i| (comps[i as usize].centroid - p.position).norm() <= p.gate_m)
             .collect();
     }
+    let elsewhere = |c: &Component| {
+        exclude
+            .iter()
+            .all(|e| (c.centroid - e.position).norm() > e.gate_m)
+    };
     let plausible = |c: &Component| {
         let a = c.area_m2 as f32;
         a >= prop.mean_area_m2 / 8.0
             && a <= 3.0 * prop.mean_area_m2
             && c.centroid.z <= prop.max_range_m
+            && elsewhere(c)
     };
-    let mut candidates: Vec<usize> = (0..comps.len()).filter(|&i| plausible(&comps[i])).collect();
-    if candidates.is_empty() {
+    let Some(best) = (0..comps.len())
+        .filter(|&i| plausible(&comps[i]))
+        .max_by_key(|&i| comps[i].pixels)
+    else {
         return Vec::new();
-    }
-    // Largest first; ties by index, so that a rank means the same component frame to frame.
-    candidates.sort_by_key(|&i| (std::cmp::Reverse(comps[i].pixels), i));
-    let best = candidates[rank % candidates.len()];
+    };
     let at = comps[best].centroid;
     (0..comps.len() as u32)
         .filter(|&i| {

@@ -669,6 +669,24 @@ namespace UnityEngine.XR
 
 namespace UnityEngine.Events
 {
+    public class UnityEvent<T0>
+    {
+        readonly List<Action<T0>> listeners = new List<Action<T0>>();
+
+        public void AddListener(Action<T0> call)
+        {
+            listeners.Add(call);
+        }
+
+        public void Invoke(T0 arg0)
+        {
+            foreach (Action<T0> a in listeners)
+            {
+                a(arg0);
+            }
+        }
+    }
+
     public class UnityEvent
     {
         readonly List<Action> listeners = new List<Action>();
@@ -717,6 +735,32 @@ namespace UnityEditor
         }
 
         public void Show()
+        {
+        }
+
+        public void Repaint()
+        {
+        }
+    }
+
+    [AttributeUsage(AttributeTargets.Class)]
+    public sealed class CustomEditor : Attribute
+    {
+        public CustomEditor(Type inspectedType)
+        {
+        }
+    }
+
+    public class Editor : ScriptableObject
+    {
+        public Object target;
+
+        public bool DrawDefaultInspector()
+        {
+            return false;
+        }
+
+        public virtual void OnInspectorGUI()
         {
         }
 
@@ -863,5 +907,7 @@ namespace UnityEditor
         public delegate void CallbackFunction();
 
         public static CallbackFunction update;
+
+        public static bool isPlaying;
     }
 }

@@ -61,6 +61,28 @@ namespace VrProps.Tests
             return s;
         }
 
+        /// <summary>Polls the component until its worker's open is adopted (or 60 s pass).</summary>
+        static void WaitOpened(TrackerComponent c)
+        {
+            DateTime deadline = DateTime.UtcNow.AddSeconds(60);
+            while (c.Phase == TrackerComponent.OpenPhase.Opening && DateTime.UtcNow < deadline)
+            {
+                c.Poll(1f / 60f);
+                Thread.Sleep(2);
+            }
+        }
+
+        /// <summary>Waits up to 30 s for a condition that background work makes true.</summary>
+        static bool WaitFor(Func<bool> done)
+        {
+            DateTime deadline = DateTime.UtcNow.AddSeconds(30);
+            while (!done() && DateTime.UtcNow < deadline)
+            {
+                Thread.Sleep(5);
+            }
+            return done();
+        }
+
         static string WriteScript(string dir, string name, string body)
         {
             string path = Path.Combine(dir, name);
@@ -166,6 +188,8 @@ namespace VrProps.Tests
                 c.source = TrackerComponent.Source.Synthetic;
                 c.syntheticSeed = 4;
                 c.Begin();
+                TestKit.True(c.Phase == TrackerComponent.OpenPhase.Opening && c.Prop == null, "opening on the worker");
+                WaitOpened(c);
                 TestKit.True(string.IsNullOrEmpty(c.LastError), "no error: " + c.LastError);
                 TestKit.True(c.Prop != null && c.Prop.BlendshapeCount >= 4, "the prop loaded");
                 DateTime deadline = DateTime.UtcNow.AddSeconds(120);
@@ -198,8 +222,15 @@ namespace VrProps.Tests
                 var scene = new Scene("pc1+");
                 scene.Tracker.propPath = "no-such-prop.vrprop";
                 int logged = UnityEngine.Debug.Logged.Count;
+                string raised = null;
+                scene.Tracker.onError.AddListener(m => raised = m);
                 scene.Tracker.Begin();
-                TestKit.True(scene.Tracker.LastError.Contains("no-such-prop"), "LastError names the prop: " + scene.Tracker.LastError);
+                WaitOpened(scene.Tracker);
+                TestKit.True(scene.Tracker.Phase == TrackerComponent.OpenPhase.Failed, "failed: " + scene.Tracker.Phase);
+                TestKit.True(scene.Tracker.LastError.Contains("no-such-prop") && raised == scene.Tracker.LastError, "LastError names the prop and onError raised it: " + scene.Tracker.LastError);
+                UnityEditor.MessageType shown;
+                string status = TrackedPropEditor.Status(scene.Tracker, out shown);
+                TestKit.True(shown == UnityEditor.MessageType.Error && status.Contains("no-such-prop"), "the inspector shows the error: " + status);
                 TestKit.True(UnityEngine.Debug.Logged.Count == logged + 1 && UnityEngine.Debug.Logged[logged].StartsWith("error:"), "one error logged");
                 TestKit.True(TrackerComponent.ResolvePath("a.vrprop") == Path.Combine(Application.streamingAssetsPath, "a.vrprop"), "relative to StreamingAssets");
                 TestKit.True(TrackerComponent.ResolvePath("/abs/a.vrprop") == "/abs/a.vrprop", "absolute kept");
@@ -418,7 +449,6 @@ namespace VrProps.Tests
                     cs[k].syntheticSeed = 6;
                     cs[k].skinnedMeshRenderer = null;
                     cs[k].Begin();
-                    TestKit.True(string.IsNullOrEmpty(cs[k].LastError), "no error: " + cs[k].LastError);
                 }
                 string key = TrackerSource.Synthetic(6, 0, true).DeviceKey();
                 TestKit.True(VrProps.Unity.SharedCameras.Users(key) == 2, "one camera, two users");
@@ -432,9 +462,52 @@ namespace VrProps.Tests
                 TestKit.True(cs[0].IsTracking && cs[1].IsTracking, "both track: " + cs[0].LastError + cs[1].LastError);
                 TestKit.True(cs[0].State.ArrivalNs > 0 && cs[0].State.TotalMs >= cs[0].State.QueueMs, "arrival and latency");
                 cs[0].End();
-                TestKit.True(VrProps.Unity.SharedCameras.Users(key) == 1, "one user left");
+                TestKit.True(WaitFor(() => VrProps.Unity.SharedCameras.Users(key) == 1), "one user left");
                 cs[1].End();
-                TestKit.True(VrProps.Unity.SharedCameras.Users(key) == 0, "closed with the last");
+                TestKit.True(WaitFor(() => VrProps.Unity.SharedCameras.Users(key) == 0), "closed with the last");
+            });
+
+            // The times are printed, not asserted (no timing asserts in tests): the 5 ms figure of
+            // the notes comes from this line. What is asserted is that nothing waits: Begin
+            // returns before the open is done, End before the native objects are freed.
+            t.Case("enable and disable 20 times: nothing waits on the main thread, the native side keeps up", () =>
+            {
+                var scene = new Scene();
+                TrackerComponent c = scene.Tracker;
+                c.propPath = Path.GetFullPath(propPath);
+                c.source = TrackerComponent.Source.Synthetic;
+                c.syntheticSeed = 9;
+                string key = TrackerSource.Synthetic(9, 0, true).DeviceKey();
+                double worstOn = 0, worstOff = 0, first = 0;
+                int ran = 0;
+                for (int i = 0; i < 20; i++)
+                {
+                    var sw = System.Diagnostics.Stopwatch.StartNew();
+                    c.Begin();
+                    TestKit.True(c.Phase == TrackerComponent.OpenPhase.Opening && c.Prop == null, "Begin returned before the open finished");
+                    if (i == 0)
+                    {
+                        first = sw.Elapsed.TotalMilliseconds;
+                    }
+                    worstOn = Math.Max(worstOn, sw.Elapsed.TotalMilliseconds);
+                    if (i % 2 == 1)
+                    {
+                        // Every other cycle runs to its first state; the others close while opening.
+                        DateTime deadline = DateTime.UtcNow.AddSeconds(60);
+                        while (c.State == null && DateTime.UtcNow < deadline && c.Phase != TrackerComponent.OpenPhase.Failed)
+                        {
+                            c.Poll(1f / 60f);
+                            Thread.Sleep(2);
+                        }
+                        ran += c.State != null ? 1 : 0;
+                    }
+                    sw = System.Diagnostics.Stopwatch.StartNew();
+                    c.End();
+                    worstOff = Math.Max(worstOff, sw.Elapsed.TotalMilliseconds);
+                }
+                Console.WriteLine("enable/disable x20: worst enable " + worstOn.ToString("F2") + " ms (the first " + first.ToString("F2") + " ms), worst disable " + worstOff.ToString("F2") + " ms, " + ran + " of 10 ran: " + c.LastError);
+                TestKit.True(ran == 10 && string.IsNullOrEmpty(c.LastError), "the runs tracked: " + c.LastError);
+                TestKit.True(WaitFor(() => VrProps.Unity.SharedCameras.Users(key) == 0), "every camera freed in the background");
             });
 
             t.Case("display time: the XR display's frames ahead, else now; a provider wins", () =>

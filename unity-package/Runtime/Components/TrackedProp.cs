@@ -10,7 +10,8 @@ namespace VrProps.Unity
     /// Tracks a real object and applies its pose and shape to a GameObject each frame.
     /// <para>
     /// On enable it loads the prop (a <c>NAME.vrprop</c> folder, relative to StreamingAssets or
-    /// absolute) and opens its tracker: on the camera it shares with every other Tracked Prop of
+    /// absolute) and opens its tracker on a worker task (the main thread never waits: a VR
+    /// compositor would drop frames), on the camera it shares with every other Tracked Prop of
     /// the same source (<see cref="shareCamera"/>: one capture thread, one RealSense for a prop in
     /// each hand), or on a source of its own. The first <c>Update</c> starts it, so that every
     /// component enabled in one frame has joined the camera first. Each <c>Update</c> then reads
@@ -19,8 +20,11 @@ namespace VrProps.Unity
     /// places <see cref="target"/> relative to <see cref="cameraTransform"/>, and sets every
     /// blendshape whose name matches one of the prop's (<c>pc1+</c>, <c>pc1-</c>, ...) to
     /// <c>100 * w</c>. With no renderer below <see cref="target"/> it builds one from the prop
-    /// (<see cref="PropObject"/>; <see cref="createRendererIfMissing"/>). On disable it stops the
-    /// threads.
+    /// (<see cref="PropObject"/>; <see cref="createRendererIfMissing"/>). On disable it hands the
+    /// tracker to a background task that stops and frees it, and returns at once. Errors
+    /// (loading, opening, a run that fails, before or after its first frame) are kept in
+    /// <see cref="LastError"/>, logged and raised as <see cref="onError"/>; <see cref="Phase"/>
+    /// says where it is.
     /// </para>
     /// Main-thread only, as every MonoBehaviour; the native threads never call back into Unity.
     /// Named apart from <see cref="VrProps.VrPropTracker"/>, the native tracker it drives, so that
@@ -107,10 +111,38 @@ namespace VrProps.Unity
         [Tooltip("Raised when the object is found (again).")]
         public UnityEvent onTrackingFound = new UnityEvent();
 
+        /// <summary>An error message event (serialisable in the inspector).</summary>
+        [Serializable]
+        public sealed class ErrorEvent : UnityEvent<string>
+        {
+        }
+
+        [Tooltip("Raised with the message when loading, opening or tracking fails.")]
+        public ErrorEvent onError = new ErrorEvent();
+
         global::VrProps.VrProp prop;
         global::VrProps.VrPropTracker tracker;
         string cameraKey;
         bool startPending;
+        System.Threading.Tasks.Task<Opened> opening;
+
+        /// <summary>Where the component is in its life.</summary>
+        public enum OpenPhase
+        {
+            /// <summary>Disabled, or not started.</summary>
+            Idle,
+            /// <summary>The prop, network and camera are loading on a worker.</summary>
+            Opening,
+            /// <summary>Opened; the tracker starts once every prop on its camera has opened.</summary>
+            Starting,
+            /// <summary>Tracking on the native threads.</summary>
+            Running,
+            /// <summary>Opening or tracking failed: <see cref="LastError"/>; enable again to retry.</summary>
+            Failed,
+        }
+
+        /// <summary>Where the component is now (shown in the inspector's status).</summary>
+        public OpenPhase Phase { get; private set; }
         TrackState state;
         int[] blendshapeIndex = new int[0];
         float[] appliedWeights = new float[0];
@@ -169,71 +201,178 @@ namespace VrProps.Unity
             return Path.Combine(Application.streamingAssetsPath, path);
         }
 
-        /// <summary>Loads the prop, opens the source and starts tracking (OnEnable calls it).</summary>
+        /// <summary>
+        /// Starts opening (OnEnable calls it): the prop, its network (ONNX Runtime) and the camera
+        /// load on a worker task, so the main thread never waits for them (<see cref="Phase"/>
+        /// is <see cref="OpenPhase.Opening"/> meanwhile); <see cref="Poll"/> adopts the result and
+        /// starts the tracker once every open pending on its shared camera is done. Returns at
+        /// once.
+        /// </summary>
         public void Begin()
         {
             End();
             LastError = string.Empty;
-            try
+            TrackerSource src = SourceSettings();
+            string key = shareCamera ? src.DeviceKey() : null;
+            if (key != null)
             {
-                prop = global::VrProps.VrProp.Load(ResolvePath(propPath));
-                var src = new TrackerSource
-                {
-                    Every = (uint)Math.Max(1, predictEvery),
-                    DepthFit = depthFit,
-                    FitPoints = fitPoints > 0 ? (uint)Math.Max(16, fitPoints) : 0u,
-                };
-                switch (source)
-                {
-                    case Source.Camera:
-                        src.Kind = SourceKind.RealSense;
-                        src.Path = sourcePath;
-                        break;
-                    case Source.Recording:
-                        src.Kind = SourceKind.Recording;
-                        src.Path = ResolvePath(sourcePath);
-                        break;
-                    case Source.Images:
-                        src.Kind = SourceKind.Images;
-                        src.Path = ResolvePath(sourcePath);
-                        break;
-                    default:
-                        src.Kind = SourceKind.Synthetic;
-                        src.Seed = (ulong)Math.Max(0, syntheticSeed);
-                        src.Realtime = true;
-                        break;
-                }
-                if (shareCamera)
-                {
-                    cameraKey = src.DeviceKey();
-                    tracker = global::VrProps.VrPropTracker.OpenOnCamera(prop, SharedCameras.Acquire(src));
-                }
-                else
-                {
-                    tracker = global::VrProps.VrPropTracker.Open(prop, src);
-                }
-                state = tracker.CreateState();
-                if (createRendererIfMissing && Renderer() == null)
-                {
-                    CreateRenderer();
-                }
-                BindBlendshapes();
-                startPending = true;
+                SharedCameras.Reserve(key);
             }
-            catch (Exception e)
+            string path = ResolvePath(propPath);
+            bool wantMesh = createRendererIfMissing && Renderer() == null;
+            Phase = OpenPhase.Opening;
+            opening = System.Threading.Tasks.Task.Run(() => Open(path, src, key, wantMesh));
+        }
+
+        /// <summary>The source settings of the fields.</summary>
+        TrackerSource SourceSettings()
+        {
+            var src = new TrackerSource
             {
-                LastError = e.Message;
-                Debug.LogError("VR Props: " + e.Message, this);
-                End();
+                Every = (uint)Math.Max(1, predictEvery),
+                DepthFit = depthFit,
+                FitPoints = fitPoints > 0 ? (uint)Math.Max(16, fitPoints) : 0u,
+            };
+            switch (source)
+            {
+                case Source.Camera:
+                    src.Kind = SourceKind.RealSense;
+                    src.Path = sourcePath;
+                    break;
+                case Source.Recording:
+                    src.Kind = SourceKind.Recording;
+                    src.Path = ResolvePath(sourcePath);
+                    break;
+                case Source.Images:
+                    src.Kind = SourceKind.Images;
+                    src.Path = ResolvePath(sourcePath);
+                    break;
+                default:
+                    src.Kind = SourceKind.Synthetic;
+                    src.Seed = (ulong)Math.Max(0, syntheticSeed);
+                    src.Realtime = true;
+                    break;
+            }
+            return src;
+        }
+
+        /// <summary>What a worker opened, or why it could not.</summary>
+        sealed class Opened
+        {
+            internal global::VrProps.VrProp Prop;
+            internal global::VrProps.VrPropTracker Tracker;
+            internal PropMesh Mesh;
+            internal string CameraKey;
+            internal string Error;
+
+            /// <summary>Frees what was opened, off the main thread.</summary>
+            internal void DisposeInBackground()
+            {
+                global::VrProps.VrPropTracker t = Tracker;
+                global::VrProps.VrProp p = Prop;
+                string key = CameraKey;
+                Tracker = null;
+                Prop = null;
+                CameraKey = null;
+                System.Threading.Tasks.Task.Run(() =>
+                {
+                    if (t != null)
+                    {
+                        t.Dispose();
+                    }
+                    if (p != null)
+                    {
+                        p.Dispose();
+                    }
+                    SharedCameras.Release(key);
+                });
             }
         }
 
+        /// <summary>The worker's part of <see cref="Begin"/>: never throws (the error is kept).</summary>
+        static Opened Open(string path, TrackerSource src, string key, bool wantMesh)
+        {
+            var o = new Opened { CameraKey = key };
+            try
+            {
+                o.Prop = global::VrProps.VrProp.Load(path);
+                o.Tracker = key != null
+                    ? OpenShared(o.Prop, src)
+                    : global::VrProps.VrPropTracker.Open(o.Prop, src);
+                if (wantMesh)
+                {
+                    o.Mesh = PropMesh.Read(o.Prop);
+                }
+            }
+            catch (Exception e)
+            {
+                o.Error = e.Message;
+            }
+            finally
+            {
+                SharedCameras.OpenDone(key);
+            }
+            return o;
+        }
+
+        /// <summary>
+        /// A tracker on the shared camera of <paramref name="src"/>. A synthetic camera whose scene
+        /// already started (this component enabled again while others run on it) takes no new
+        /// prop: this one gets a fresh scene of its own.
+        /// </summary>
+        static global::VrProps.VrPropTracker OpenShared(global::VrProps.VrProp prop, TrackerSource src)
+        {
+            VrPropCamera camera = SharedCameras.Acquire(src);
+            try
+            {
+                return global::VrProps.VrPropTracker.OpenOnCamera(prop, camera);
+            }
+            catch (VrPropsException e)
+            {
+                if (src.Kind != SourceKind.Synthetic || e.Status != VrPropsStatus.WrongState)
+                {
+                    throw;
+                }
+                return global::VrProps.VrPropTracker.OpenOnCamera(prop, SharedCameras.Renew(src, camera));
+            }
+        }
+
+        /// <summary>Takes what the worker opened: the tracker, the renderer (built on this thread), the names.</summary>
+        void Adopt(Opened o)
+        {
+            if (o.Error != null)
+            {
+                o.DisposeInBackground();
+                Fail(o.Error);
+                return;
+            }
+            prop = o.Prop;
+            tracker = o.Tracker;
+            cameraKey = o.CameraKey;
+            state = tracker.CreateState();
+            if (o.Mesh != null && Renderer() == null)
+            {
+                CreateRenderer(o.Mesh);
+            }
+            BindBlendshapes();
+            startPending = true;
+            Phase = OpenPhase.Starting;
+        }
+
+        /// <summary>Keeps, logs and raises an error; the component stays failed until enabled again.</summary>
+        void Fail(string message)
+        {
+            LastError = message;
+            Phase = OpenPhase.Failed;
+            Debug.LogError("VR Props: " + message, this);
+            onError.Invoke(message);
+        }
+
         /// <summary>A child with the prop's own mesh, texture and material (<see cref="PropObject"/>).</summary>
-        void CreateRenderer()
+        void CreateRenderer(PropMesh m)
         {
             string[] names = new string[prop.BlendshapeCount];
             prop.BlendshapeNames.CopyTo(names, 0);
-            PropMesh m = PropMesh.Read(prop);
             var child = new GameObject(prop.Name + " mesh");
             child.transform.parent = target != null ? target : transform;
             var smr = child.AddComponent<SkinnedMeshRenderer>();
@@ -287,50 +426,85 @@ namespace VrProps.Unity
             return skinnedMeshRenderer;
         }
 
-        /// <summary>Stops tracking and frees the native objects (OnDisable calls it).</summary>
+        /// <summary>
+        /// Stops tracking (OnDisable calls it) and returns at once: the tracker, the prop and the
+        /// camera are freed by a background task (stopping joins native threads: up to 2 s when a
+        /// camera hangs), and an open still running is freed when it completes. A renderer hidden
+        /// while lost is shown again.
+        /// </summary>
         public void End()
         {
-            if (tracker != null)
+            if (opening != null)
             {
-                tracker.Dispose();
-                tracker = null;
+                System.Threading.Tasks.Task<Opened> pending = opening;
+                opening = null;
+                pending.ContinueWith(done => done.Result.DisposeInBackground());
             }
-            if (cameraKey != null)
+            if (tracker != null || prop != null || cameraKey != null)
             {
-                SharedCameras.Release(cameraKey);
-                cameraKey = null;
+                new Opened { Tracker = tracker, Prop = prop, CameraKey = cameraKey }.DisposeInBackground();
             }
+            tracker = null;
+            prop = null;
+            cameraKey = null;
             startPending = false;
-            if (prop != null)
-            {
-                prop.Dispose();
-                prop = null;
-            }
             hasPose = false;
             hasApplied = false;
+            if (hideWhenLost && skinnedMeshRenderer != null)
+            {
+                skinnedMeshRenderer.enabled = true;
+            }
+            tracking = false;
+            if (Phase != OpenPhase.Failed)
+            {
+                Phase = OpenPhase.Idle;
+            }
         }
 
         /// <summary>Reads the latest state (never blocks) and applies it; Update calls it.</summary>
         public void Poll(float deltaTime)
         {
+            if (opening != null)
+            {
+                if (!opening.IsCompleted)
+                {
+                    return;
+                }
+                Opened o = opening.Result;
+                opening = null;
+                Adopt(o);
+            }
             if (tracker == null)
             {
                 return;
             }
             if (startPending)
             {
+                // Every component enabled with this one has joined the shared camera first.
+                if (cameraKey != null && SharedCameras.PendingOpens(cameraKey) > 0)
+                {
+                    return;
+                }
                 startPending = false;
                 try
                 {
                     tracker.Start();
+                    Phase = OpenPhase.Running;
                 }
                 catch (Exception e)
                 {
-                    LastError = e.Message;
-                    Debug.LogError("VR Props: " + e.Message, this);
                     End();
+                    Fail(e.Message);
                     return;
                 }
+            }
+            // A run that failed before its first frame (a camera that cannot stream) is shown.
+            if (tracker.RunState == RunState.Failed && Phase != OpenPhase.Failed)
+            {
+                string why = tracker.ErrorMessage;
+                End();
+                Fail("tracking stopped: " + why);
+                return;
             }
             bool read = poseAtDisplayTime
                 ? tracker.TryGetAt(DisplayTime.PredictedNs(), state)
@@ -338,11 +512,6 @@ namespace VrProps.Unity
             if (!read)
             {
                 return;
-            }
-            if (state.RunState == RunState.Failed && string.IsNullOrEmpty(LastError))
-            {
-                LastError = tracker.ErrorMessage;
-                Debug.LogError("VR Props: tracking stopped: " + LastError, this);
             }
             hasPose = true;
             Apply(state, deltaTime);
