@@ -38,6 +38,16 @@ if ! command -v cc >/dev/null 2>&1; then
     fi
 fi
 
+# patchelf (Debian), used by scripts/unity-package.sh to give the packaged plugins a $ORIGIN run path.
+if ! command -v patchelf >/dev/null 2>&1; then
+    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+        (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq patchelf >/dev/null) \
+            || echo "setup: could not install patchelf; tests/unity_package.rs will skip" >&2
+    else
+        echo "setup: patchelf not found; install it (apt) for the Unity package tarball" >&2
+    fi
+fi
+
 # Mono's C# compiler and runtime (Debian's mono-devel), used by tests/csharp_bindings.rs to compile
 # the Unity package's scripts (C# 7.2, mcs -sdk:4.7.1) and run its C# tests against the cdylib.
 if ! command -v mcs >/dev/null 2>&1 || ! command -v mono >/dev/null 2>&1; then
