@@ -50,6 +50,8 @@ mkdir -p "$pkg"
 git ls-files -z unity-package | tar --null -T - -cf - | tar -C "$stage" -xf -
 cp -a "$stage/unity-package/." "$pkg/"
 rm -rf "$stage/unity-package"
+# Git's own files are not assets (Unity skips dot files anyway).
+find "$pkg" -name '.git*' -type f -delete
 plug="$pkg/Plugins/Linux/x86_64"
 mkdir -p "$plug"
 cp "$lib" "$plug/libvrprops.so"

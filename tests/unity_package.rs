@@ -98,9 +98,9 @@ fn the_package_tarball_installs_into_a_project_with_its_linux_plugins() {
             .unwrap();
     assert_eq!(manifest["name"], "com.vrprops.tracking");
     assert!(
-        manifest.get("dependencies").is_none_or(|d| d
-            .as_object()
-            .is_some_and(|m| m.is_empty())),
+        manifest
+            .get("dependencies")
+            .is_none_or(|d| d.as_object().is_some_and(|m| m.is_empty())),
         "the package needs no other package"
     );
     for f in [
@@ -125,9 +125,11 @@ fn the_package_tarball_installs_into_a_project_with_its_linux_plugins() {
     let mut guids: BTreeMap<String, PathBuf> = BTreeMap::new();
     for p in &all {
         let rel = p.strip_prefix(&cache).unwrap();
-        let hidden = rel
-            .components()
-            .any(|c| c.as_os_str().to_string_lossy().ends_with('~'));
+        // Unity imports neither `~` folders nor dot files.
+        let hidden = rel.components().any(|c| {
+            let c = c.as_os_str().to_string_lossy();
+            c.ends_with('~') || c.starts_with('.')
+        });
         let name = rel.to_string_lossy();
         if hidden {
             continue;
