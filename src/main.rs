@@ -198,7 +198,7 @@ fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         eprintln!("wrote {} ({} elements, {} Newton / {} CG iterations, max displacement {:.2} mm, {:.2} s)", a.output.display(), r.grid.elements, s.stats.newton_iterations, s.stats.cg_iterations, 1000.0 * s.max_displacement_m, s.seconds);
         return Ok(());
     }
-    let (bar, mut sink) = a.run.sink();
+    let (bar, mut sink) = a.run.sink()?;
     let r = stages::simulate::run(&m, &a.settings, a.seed, &a.output, a.resume, &mut sink)?;
     bar.finish_and_clear();
     if let Some(dir) = &a.preview {
@@ -235,7 +235,7 @@ fn dataset_cmd(action: Option<DatasetAction>, a: DatasetArgs) -> Result<()> {
         resume: a.resume,
         preview: a.preview,
     };
-    let (bar, mut sink) = a.run.sink();
+    let (bar, mut sink) = a.run.sink()?;
     let cfg = dataset_config(a.config.as_deref())?;
     let (r, names) = stages::dataset::run(&a.read.load(model)?, output, &cfg, &job, &mut sink)?;
     bar.finish_and_clear();
@@ -269,7 +269,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         resume: a.resume,
         init: a.init.as_deref(),
     };
-    let (bar, mut sink) = a.run.sink();
+    let (bar, mut sink) = a.run.sink()?;
     let r = stages::train::run(&input, &a.output, &job, &mut sink)?;
     bar.finish_and_clear();
     eprintln!(
@@ -314,7 +314,7 @@ fn build_cmd(a: BuildArgs) -> Result<()> {
         work: a.work,
         config: cfg,
     };
-    let (bar, mut sink) = a.run.sink();
+    let (bar, mut sink) = a.run.sink()?;
     let r = stages::build(&req, &mut sink);
     bar.finish_and_clear();
     let r = r?;
@@ -378,8 +378,9 @@ fn demo_cmd(a: DemoArgs) -> Result<()> {
     let run = RunArgs {
         threads: None,
         progress: a.progress,
+        progress_file: None,
     };
-    let (bar, mut sink) = run.sink();
+    let (bar, mut sink) = run.sink()?;
     let (built, report) = vrprops::report::demo::run(&opt, &mut sink, &mut |stage, f| {
         bar.set_prefix("eval");
         bar.set_message(stage.to_string());

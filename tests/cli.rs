@@ -171,12 +171,18 @@ fn simulate_scenario_and_random_mode_write_npy_and_report() {
         "json",
         "--resolution",
         "8",
+        "--progress-file",
+        dir.path().join("progress.jsonl").to_str().unwrap(),
     ]);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // The progress file holds the same lines as stdout (the Unity editor reads it after a
+    // domain reload).
+    let logged = std::fs::read_to_string(dir.path().join("progress.jsonl")).unwrap();
+    assert_eq!(logged, String::from_utf8_lossy(&out.stdout));
     let last: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap()).unwrap();
     assert_eq!(

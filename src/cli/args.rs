@@ -59,7 +59,7 @@ pub enum ProgressMode {
 }
 
 /// What every long command shares: threads and progress.
-#[derive(clap::Args, Clone, Copy)]
+#[derive(clap::Args, Clone)]
 pub struct RunArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
@@ -68,6 +68,10 @@ pub struct RunArgs {
     /// overall, eta_s, message; the Unity editor reads them), or none.
     #[arg(long, value_enum, default_value_t = ProgressMode::Bar)]
     pub progress: ProgressMode,
+    /// Also append every progress event as a JSON line to this file, flushed per line: a
+    /// reader that was away (the Unity editor after a domain reload) picks up where it was.
+    #[arg(long)]
+    pub progress_file: Option<PathBuf>,
 }
 
 impl RunArgs {
@@ -81,8 +85,19 @@ impl RunArgs {
         Ok(())
     }
 
-    /// A bar and the callback that shows every event on it (or prints it as JSON).
-    pub fn sink(&self) -> (indicatif::ProgressBar, impl FnMut(&Event)) {
+    /// A bar and the callback that shows every event on it (or prints it as JSON, and appends
+    /// it to `--progress-file`).
+    pub fn sink(&self) -> Result<(indicatif::ProgressBar, impl FnMut(&Event))> {
+        let mut file = match &self.progress_file {
+            Some(p) => Some(
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(p)
+                    .with_context(|| format!("opening --progress-file {}", p.display()))?,
+            ),
+            None => None,
+        };
         let bar = indicatif::ProgressBar::new(1000);
         bar.set_style(
             indicatif::ProgressStyle::with_template(
@@ -95,6 +110,11 @@ impl RunArgs {
         }
         let (b, mode) = (bar.clone(), self.progress);
         let f = move |e: &Event| {
+            if let Some(f) = &mut file {
+                use std::io::Write;
+                // A full disk or a removed file must not stop the build: the display goes on.
+                let _ = writeln!(f, "{}", e.json_line()).and_then(|()| f.flush());
+            }
             b.set_position((e.overall * 1000.0) as u64);
             b.set_prefix(e.stage);
             b.set_message(e.message.clone());
@@ -106,7 +126,7 @@ impl RunArgs {
                 _ => {}
             }
         };
-        (bar, f)
+        Ok((bar, f))
     }
 }
 

@@ -848,6 +848,55 @@ namespace UnityEditor
         }
     }
 
+    public static class SessionState
+    {
+        // One editor session: what a domain reload keeps (the tests' "reload" keeps it too).
+        static readonly Dictionary<string, object> Values = new Dictionary<string, object>();
+
+        public static string GetString(string key, string defaultValue)
+        {
+            object v;
+            return Values.TryGetValue(key, out v) && v is string ? (string)v : defaultValue;
+        }
+
+        public static void SetString(string key, string value)
+        {
+            Values[key] = value;
+        }
+
+        public static void EraseString(string key)
+        {
+            Values.Remove(key);
+        }
+
+        public static int GetInt(string key, int defaultValue)
+        {
+            object v;
+            return Values.TryGetValue(key, out v) && v is int ? (int)v : defaultValue;
+        }
+
+        public static void SetInt(string key, int value)
+        {
+            Values[key] = value;
+        }
+
+        public static void EraseInt(string key)
+        {
+            Values.Remove(key);
+        }
+
+        public static float GetFloat(string key, float defaultValue)
+        {
+            object v;
+            return Values.TryGetValue(key, out v) && v is float ? (float)v : defaultValue;
+        }
+
+        public static void SetFloat(string key, float value)
+        {
+            Values[key] = value;
+        }
+    }
+
     public static class Undo
     {
         public static void RegisterCreatedObjectUndo(Object objectToUndo, string name)

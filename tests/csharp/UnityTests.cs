@@ -340,6 +340,55 @@ namespace VrProps.Tests
                 TestKit.Throws<FileNotFoundException>(() => PropBuildProcess.Start(Path.Combine(dir, "missing"), "", dir), "a missing executable");
             });
 
+            t.Case("editor: a build outlives a domain reload and the window; its progress reattaches", () =>
+            {
+                string dir = Path.Combine(tmp, "reattach");
+                Directory.CreateDirectory(dir);
+                string file = Path.Combine(dir, "sponge.build.progress.jsonl");
+                string build = WriteScript(dir, "slow-build",
+                    "for a in \"$@\"; do case \"$a\" in --progress-file=*) f=\"${a#--progress-file=}\";; esac; done\n"
+                    + "for i in 1 2 3 4 5 6; do printf '{\"stage\":\"train\",\"fraction\":0.%s,\"overall\":0.%s}\\n' $i $i >> \"$f\"; sleep 0.3; done\n"
+                    + "printf '{\"stage\":\"done\",\"fraction\":1,\"overall\":1}\\n' >> \"$f\"");
+                var req = new PropBuildRequest { ProgressFile = file };
+                TestKit.True(req.ProgressFile == file, "the request carries the file");
+                var seen = new List<BuildProgress>();
+                PropBuildProcess run = PropBuildProcess.Start(build, PropBuildRequest.Quote("--progress-file=" + file), dir, file);
+                DateTime deadline = DateTime.UtcNow.AddSeconds(20);
+                while (seen.Count == 0 && DateTime.UtcNow < deadline)
+                {
+                    seen.AddRange(run.Poll());
+                    Thread.Sleep(20);
+                }
+                TestKit.True(seen.Count > 0 && run.Running, "running with progress");
+                // The domain reloads (or the window closes): the reader goes, the build does not.
+                BuildSession.Save(run);
+                run.Detach();
+                run = null;
+                Thread.Sleep(700);
+                PropBuildProcess again = BuildSession.Reattach();
+                TestKit.True(again != null, "reattached from the session");
+                deadline = DateTime.UtcNow.AddSeconds(20);
+                while ((again.Running || seen.Count == 0 || seen[seen.Count - 1].Stage != "done") && DateTime.UtcNow < deadline)
+                {
+                    seen.AddRange(again.Poll());
+                    Thread.Sleep(20);
+                }
+                seen.AddRange(again.Poll());
+                BuildSession.Clear();
+                TestKit.True(!again.Running, "the build ended by itself");
+                TestKit.True(seen.Count == 7 && seen[6].Stage == "done", "every line once, in order: " + seen.Count);
+                for (int i = 1; i < seen.Count; i++)
+                {
+                    TestKit.True(seen[i].Overall > seen[i - 1].Overall, "overall rises: " + seen[i - 1].Overall + " then " + seen[i].Overall);
+                }
+                TestKit.True(BuildSession.Reattach() == null, "nothing left to reattach");
+                var form = new PropBuildRequest { MeshPath = "/a/b.obj", Seed = 7, Kind = PropKind.Rigid, YoungModulusPa = 5e4f };
+                BuildSession.SaveForm(form);
+                var back = new PropBuildRequest();
+                BuildSession.RestoreForm(back);
+                TestKit.True(back.MeshPath == "/a/b.obj" && back.Seed == 7 && back.Kind == PropKind.Rigid && back.YoungModulusPa == 5e4f, "the form survives");
+            });
+
             t.Case("editor: cancel stops the child at once", () =>
             {
                 string dir = Path.Combine(tmp, "cancel");

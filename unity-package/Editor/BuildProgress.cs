@@ -20,6 +20,8 @@ namespace VrProps.EditorTools
         public double Fraction = double.NaN;
         /// <summary>Estimated seconds left, or NaN.</summary>
         public double EtaSeconds = double.NaN;
+        /// <summary>Fraction of the whole build done, in [0, 1] (NaN when the line has none).</summary>
+        public double Overall = double.NaN;
         /// <summary>A human message, or empty.</summary>
         public string Message = "";
         /// <summary>Every top-level key: strings, doubles, bools, null, or nested dictionaries and lists.</summary>
@@ -53,6 +55,10 @@ namespace VrProps.EditorTools
             if (obj.TryGetValue("fraction", out v) && v is double)
             {
                 r.Fraction = Math.Max(0.0, Math.Min(1.0, (double)v));
+            }
+            if (obj.TryGetValue("overall", out v) && v is double)
+            {
+                r.Overall = Math.Max(0.0, Math.Min(1.0, (double)v));
             }
             if (obj.TryGetValue("eta_s", out v) && v is double)
             {

@@ -35,19 +35,30 @@ namespace VrProps.EditorTools
         void OnEnable()
         {
             executable = EditorPrefs.GetString(VrPropsSettings.ExecutableKey, "");
+            BuildSession.RestoreForm(request);
             if (string.IsNullOrEmpty(request.OutputFolder))
             {
                 request.OutputFolder = Path.Combine(Application.dataPath, "StreamingAssets");
             }
+            running = BuildSession.Reattach();
+            if (running != null)
+            {
+                status = "building " + request.OutputPath + " (reattached)";
+                statusType = MessageType.Info;
+            }
             EditorApplication.update += OnEditorUpdate;
         }
 
+        // A domain reload (Play, a recompile) or closing the window: the build goes on, the session
+        // keeps where it is, and the next OnEnable reads on.
         void OnDisable()
         {
             EditorApplication.update -= OnEditorUpdate;
+            BuildSession.SaveForm(request);
             if (running != null)
             {
-                running.Dispose();
+                BuildSession.Save(running);
+                running.Detach();
                 running = null;
             }
         }
@@ -99,7 +110,9 @@ namespace VrProps.EditorTools
             if (running != null)
             {
                 BuildProgress p = running.Latest;
-                float f = p != null && !double.IsNaN(p.Fraction) ? (float)p.Fraction : 0f;
+                // The whole build's fraction, so the bar does not restart at every stage.
+                double whole = p == null ? double.NaN : (!double.IsNaN(p.Overall) ? p.Overall : p.Fraction);
+                float f = double.IsNaN(whole) ? 0f : (float)whole;
                 string label = p == null ? "starting" : p.Stage + (string.IsNullOrEmpty(p.Message) ? "" : ": " + p.Message)
                     + (double.IsNaN(p.EtaSeconds) ? "" : " (" + Math.Ceiling(p.EtaSeconds) + " s left)");
                 EditorGUI.ProgressBar(EditorGUILayout.GetControlRect(), f, label);
@@ -175,8 +188,14 @@ namespace VrProps.EditorTools
             try
             {
                 Directory.CreateDirectory(request.OutputFolder);
-                request.WorkFolder = request.DefaultWorkFolder(Path.GetDirectoryName(Application.dataPath));
-                running = PropBuildProcess.Start(exe, request.Arguments(), request.OutputFolder);
+                string projectRoot = Path.GetDirectoryName(Application.dataPath);
+                request.WorkFolder = request.DefaultWorkFolder(projectRoot);
+                request.ProgressFile = request.WorkFolder + ".progress.jsonl";
+                Directory.CreateDirectory(Path.GetDirectoryName(request.ProgressFile));
+                File.Delete(request.ProgressFile);
+                running = PropBuildProcess.Start(exe, request.Arguments(), request.OutputFolder, request.ProgressFile);
+                BuildSession.Save(running);
+                BuildSession.SaveForm(request);
                 status = "building " + request.OutputPath;
                 statusType = MessageType.Info;
             }
@@ -195,6 +214,7 @@ namespace VrProps.EditorTools
             }
             if (running.Poll().Count > 0)
             {
+                BuildSession.Save(running);
                 Repaint();
             }
             if (running.Running)
@@ -203,7 +223,10 @@ namespace VrProps.EditorTools
             }
             running.WaitForExit(1000);
             running.Poll();
-            int code = running.ExitCode ?? -1;
+            BuildSession.Clear();
+            // A reattached build is not this editor's child: its last progress line says how it ended.
+            bool done = running.Latest != null && running.Latest.Stage == "done";
+            int code = running.ExitCode ?? (done ? 0 : -1);
             if (running.Cancelled)
             {
                 request.RemoveTemporaries();
@@ -218,7 +241,9 @@ namespace VrProps.EditorTools
             }
             else
             {
-                status = "vrprops build failed (exit code " + code + "):\n" + running.ErrorText;
+                status = running.ExitCode.HasValue
+                    ? "vrprops build failed (exit code " + code + "):\n" + running.ErrorText
+                    : "vrprops build ended before it finished (last stage: " + (running.Latest != null ? running.Latest.Stage : "none") + "); the Editor log has its messages; Build again resumes";
                 statusType = MessageType.Error;
             }
             running.Dispose();

@@ -70,6 +70,12 @@ namespace VrProps.EditorTools
         /// neither imports nor ships.
         /// </summary>
         public string WorkFolder = "";
+        /// <summary>
+        /// Where <c>vrprops build</c> also appends its progress lines (<c>--progress-file</c>; empty:
+        /// none). The window puts it in the work folder, so a build outlives the window and a
+        /// domain reload: the reopened window reads on from where it was.
+        /// </summary>
+        public string ProgressFile = "";
 
         /// <summary>The work folder for this prop in a project: <c>Library/VrProps/NAME.build</c>.</summary>
         public string DefaultWorkFolder(string projectRoot)
@@ -176,6 +182,10 @@ namespace VrProps.EditorTools
                 "--progress",
                 "json",
             });
+            if (!string.IsNullOrEmpty(ProgressFile))
+            {
+                a.Add("--progress-file=" + ProgressFile);
+            }
             if (Scale != 1f)
             {
                 a.Add("--scale");
@@ -355,6 +365,11 @@ namespace VrProps.EditorTools
     {
         readonly Process process;
         readonly object gate = new object();
+        // With a progress file: the lines come from the file, read on from `offset`.
+        readonly string progressFile;
+        long offset;
+        string partial = "";
+        bool detached;
         readonly Queue<BuildProgress> progress = new Queue<BuildProgress>();
         readonly List<string> errorTail = new List<string>();
         readonly List<string> otherLines = new List<string>();
@@ -363,37 +378,152 @@ namespace VrProps.EditorTools
         /// <summary>The latest progress line seen.</summary>
         public BuildProgress Latest { get; private set; }
 
-        PropBuildProcess(Process p)
+        PropBuildProcess(Process p, string progressFile, long offset)
         {
             process = p;
+            this.progressFile = progressFile;
+            this.offset = offset;
         }
 
-        /// <summary>Starts <paramref name="executable"/> with <paramref name="arguments"/>.</summary>
+        /// <summary>The child's process id (kept by the window to reattach).</summary>
+        public int ProcessId { get; private set; }
+
+        /// <summary>The progress file read, or null (progress from stdout).</summary>
+        public string ProgressFile
+        {
+            get { return progressFile; }
+        }
+
+        /// <summary>Bytes of the progress file consumed so far.</summary>
+        public long Offset
+        {
+            get { return offset; }
+        }
+
+        /// <summary>Starts <paramref name="executable"/> with <paramref name="arguments"/>, its progress lines read from its stdout.</summary>
         /// <exception cref="FileNotFoundException">the executable does not exist.</exception>
         public static PropBuildProcess Start(string executable, string arguments, string workingDirectory)
+        {
+            return Start(executable, arguments, workingDirectory, null);
+        }
+
+        /// <summary>
+        /// Starts <paramref name="executable"/> with <paramref name="arguments"/>; with a
+        /// <paramref name="progressFile"/> (the one the arguments pass as <c>--progress-file</c>)
+        /// the progress is read from that file and stdout is not redirected, so the child never
+        /// blocks on a pipe nobody reads after a domain reload.
+        /// </summary>
+        /// <exception cref="FileNotFoundException">the executable does not exist.</exception>
+        public static PropBuildProcess Start(string executable, string arguments, string workingDirectory, string progressFile)
         {
             if (string.IsNullOrEmpty(executable) || !File.Exists(executable))
             {
                 throw new FileNotFoundException("the vrprops executable '" + executable + "' does not exist: " + VrPropsSettings.MissingExecutableHelp, executable);
             }
+            bool fromFile = !string.IsNullOrEmpty(progressFile);
             var info = new ProcessStartInfo(executable, arguments)
             {
                 UseShellExecute = false,
-                RedirectStandardOutput = true,
+                RedirectStandardOutput = !fromFile,
                 RedirectStandardError = true,
                 CreateNoWindow = true,
                 WorkingDirectory = string.IsNullOrEmpty(workingDirectory) ? Environment.CurrentDirectory : workingDirectory,
-                StandardOutputEncoding = Encoding.UTF8,
                 StandardErrorEncoding = Encoding.UTF8,
             };
+            if (!fromFile)
+            {
+                info.StandardOutputEncoding = Encoding.UTF8;
+            }
+            long start = fromFile && File.Exists(progressFile) ? new FileInfo(progressFile).Length : 0;
             var p = new Process { StartInfo = info, EnableRaisingEvents = true };
-            var run = new PropBuildProcess(p);
-            p.OutputDataReceived += (s, e) => run.OnOutput(e.Data);
+            var run = new PropBuildProcess(p, fromFile ? progressFile : null, start);
+            if (!fromFile)
+            {
+                p.OutputDataReceived += (s, e) => run.OnOutput(e.Data);
+            }
             p.ErrorDataReceived += (s, e) => run.OnError(e.Data);
             p.Start();
-            p.BeginOutputReadLine();
+            run.ProcessId = p.Id;
+            if (!fromFile)
+            {
+                p.BeginOutputReadLine();
+            }
             p.BeginErrorReadLine();
             return run;
+        }
+
+        /// <summary>
+        /// Reattaches to a build started earlier (before a domain reload, or by a window since
+        /// closed): process <paramref name="processId"/>, its progress read on from byte
+        /// <paramref name="fromOffset"/> of <paramref name="progressFile"/>. A process that has
+        /// gone is reported as exited, the rest of its file still read. Its stderr is lost (it
+        /// went to the old reader); the exit code is unknown (<see cref="ExitCode"/> null), the
+        /// last progress line says how it ended.
+        /// </summary>
+        public static PropBuildProcess Attach(int processId, string progressFile, long fromOffset)
+        {
+            if (string.IsNullOrEmpty(progressFile))
+            {
+                throw new ArgumentException("a progress file is needed to reattach", "progressFile");
+            }
+            Process p = null;
+            try
+            {
+                p = Process.GetProcessById(processId);
+            }
+            catch (ArgumentException)
+            {
+                // Not running any more.
+            }
+            catch (InvalidOperationException)
+            {
+            }
+            var run = new PropBuildProcess(p, progressFile, Math.Max(0, fromOffset));
+            run.ProcessId = processId;
+            return run;
+        }
+
+        /// <summary>
+        /// Stops reading without stopping the child (a domain reload, the window closing): the
+        /// build goes on; <see cref="Attach"/> reads on. Only for a run with a progress file.
+        /// </summary>
+        public void Detach()
+        {
+            detached = true;
+            if (process != null)
+            {
+                process.Dispose();
+            }
+        }
+
+        /// <summary>Reads the progress file's new complete lines.</summary>
+        void ReadFile()
+        {
+            if (progressFile == null || !File.Exists(progressFile))
+            {
+                return;
+            }
+            using (var f = new FileStream(progressFile, FileMode.Open, FileAccess.Read, FileShare.ReadWrite | FileShare.Delete))
+            {
+                if (f.Length <= offset)
+                {
+                    return;
+                }
+                f.Seek(offset, SeekOrigin.Begin);
+                var buf = new byte[Math.Min(f.Length - offset, 1 << 20)];
+                int n = f.Read(buf, 0, buf.Length);
+                offset += n;
+                string text = partial + Encoding.UTF8.GetString(buf, 0, n);
+                int end = text.LastIndexOf('\n');
+                partial = end < 0 ? text : text.Substring(end + 1);
+                if (end >= 0)
+                {
+                    foreach (string line in text.Substring(0, end).Split('\n'))
+                    {
+                        OnOutput(line.TrimEnd('\r'));
+                    }
+                }
+            }
         }
 
         void OnOutput(string line)
@@ -435,6 +565,10 @@ namespace VrProps.EditorTools
         /// <summary>The progress lines that arrived since the last call (never blocks).</summary>
         public List<BuildProgress> Poll()
         {
+            if (!detached)
+            {
+                ReadFile();
+            }
             var r = new List<BuildProgress>();
             lock (gate)
             {
@@ -453,7 +587,17 @@ namespace VrProps.EditorTools
         /// <summary>True until the child has exited.</summary>
         public bool Running
         {
-            get { return !process.HasExited; }
+            get
+            {
+                try
+                {
+                    return process != null && !detached && !process.HasExited;
+                }
+                catch (InvalidOperationException)
+                {
+                    return false;
+                }
+            }
         }
 
         /// <summary>True after <see cref="Cancel"/>.</summary>
@@ -465,7 +609,18 @@ namespace VrProps.EditorTools
         /// <summary>The exit code once exited (otherwise null).</summary>
         public int? ExitCode
         {
-            get { return process.HasExited ? process.ExitCode : (int?)null; }
+            get
+            {
+                try
+                {
+                    return process != null && !detached && process.HasExited ? process.ExitCode : (int?)null;
+                }
+                catch (InvalidOperationException)
+                {
+                    // A reattached process that is not this editor's child: no exit code.
+                    return null;
+                }
+            }
         }
 
         /// <summary>The last lines of the child's stderr (its error messages).</summary>
@@ -498,7 +653,7 @@ namespace VrProps.EditorTools
             cancelled = true;
             try
             {
-                if (!process.HasExited)
+                if (process != null && !process.HasExited)
                 {
                     process.Kill();
                 }
@@ -507,27 +662,48 @@ namespace VrProps.EditorTools
             {
                 // It exited in between.
             }
+            catch (System.ComponentModel.Win32Exception)
+            {
+                // Gone, or not ours to kill.
+            }
         }
 
         /// <summary>Waits up to <paramref name="milliseconds"/> for the child and its output (tests, shutdown).</summary>
         public bool WaitForExit(int milliseconds)
         {
+            if (process == null)
+            {
+                return true;
+            }
             if (!process.WaitForExit(milliseconds))
             {
                 return false;
             }
-            process.WaitForExit(); // flushes the asynchronous readers
+            try
+            {
+                process.WaitForExit(); // flushes the asynchronous readers
+            }
+            catch (InvalidOperationException)
+            {
+            }
             return true;
         }
 
-        /// <summary>Kills a running child and frees the process object.</summary>
+        /// <summary>Kills a running child and frees the process object (<see cref="Detach"/> leaves it running).</summary>
         public void Dispose()
         {
+            if (detached)
+            {
+                return;
+            }
             if (Running)
             {
                 Cancel();
             }
-            process.Dispose();
+            if (process != null)
+            {
+                process.Dispose();
+            }
         }
     }
 
