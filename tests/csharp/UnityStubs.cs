@@ -11,6 +11,12 @@ namespace UnityEngine
     public class Object
     {
         public string name = "";
+        public static readonly List<Object> Destroyed = new List<Object>();
+
+        public static void DestroyImmediate(Object obj)
+        {
+            Destroyed.Add(obj);
+        }
     }
 
     public class Component : Object
@@ -894,6 +900,21 @@ namespace UnityEditor
         public static void SetFloat(string key, float value)
         {
             Values[key] = value;
+        }
+    }
+
+    public static class PrefabUtility
+    {
+        public static readonly Dictionary<string, GameObject> Saved = new Dictionary<string, GameObject>();
+
+        public static GameObject SaveAsPrefabAsset(GameObject instanceRoot, string assetPath)
+        {
+            if (!assetPath.StartsWith("Assets/") || !assetPath.EndsWith(".prefab"))
+            {
+                throw new ArgumentException("a prefab path is Assets/....prefab: " + assetPath);
+            }
+            Saved[assetPath] = instanceRoot;
+            return instanceRoot;
         }
     }
 

@@ -481,6 +481,11 @@ namespace VrProps.Tests
                 var created = UnityEditor.AssetDatabase.Created;
                 TestKit.True(created.ContainsKey("Assets/VrProps-test/spot/spot-mesh.asset") && created.ContainsKey("Assets/VrProps-test/spot/spot.mat") && created.ContainsKey("Assets/VrProps-test/spot/spot-texture.asset"), "assets: " + string.Join(", ", created.Keys));
                 TestKit.True(CreatePropObject.PropPath(Path.Combine(Application.streamingAssetsPath, "spot.vrprop")) == "spot.vrprop", "relative to StreamingAssets");
+                string prefab = CreatePropObject.CreatePrefab(spotPath, "Assets/VrProps-test");
+                GameObject saved;
+                TestKit.True(prefab == "Assets/VrProps-test/spot/spot.prefab" && UnityEditor.PrefabUtility.Saved.TryGetValue(prefab, out saved), "the prefab: " + prefab);
+                TestKit.True(UnityEditor.PrefabUtility.Saved[prefab].GetComponent<TrackerComponent>() != null && UnityEditor.PrefabUtility.Saved[prefab].GetComponent<SkinnedMeshRenderer>().sharedMesh.vertexCount > 0, "with its tracker and mesh");
+                TestKit.True(UnityEngine.Object.Destroyed.Contains(UnityEditor.PrefabUtility.Saved[prefab]), "the scene object removed again");
                 Directory.Delete("Assets/VrProps-test", true);
             });
 

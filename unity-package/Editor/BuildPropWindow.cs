@@ -235,9 +235,18 @@ namespace VrProps.EditorTools
             }
             else if (code == 0)
             {
-                status = "built " + request.OutputPath + ": set a Tracked Prop's prop path to it";
+                status = "built " + request.OutputPath;
                 statusType = MessageType.Info;
                 AssetDatabase.Refresh();
+                try
+                {
+                    status += "; prefab " + CreatePropObject.CreatePrefab(request.OutputPath, CreatePropObject.AssetRoot) + " (drag it into the scene)";
+                }
+                catch (Exception e)
+                {
+                    status += "; no prefab (" + e.Message + "): use GameObject > VR Props > Create Prop Object";
+                    statusType = MessageType.Warning;
+                }
             }
             else
             {

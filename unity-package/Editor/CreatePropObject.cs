@@ -64,6 +64,27 @@ namespace VrProps.EditorTools
             }
         }
 
+        /// <summary>
+        /// A prefab of the prop of <paramref name="propDir"/> at
+        /// <paramref name="assetRoot"/>/NAME/NAME.prefab (the object of <see cref="Create"/>, its
+        /// assets beside it; the scene object is removed again). The Build Prop window makes one
+        /// after every build. Returns the prefab's asset path.
+        /// </summary>
+        public static string CreatePrefab(string propDir, string assetRoot)
+        {
+            GameObject go = Create(propDir, assetRoot);
+            try
+            {
+                string path = assetRoot + "/" + go.name + "/" + go.name + ".prefab";
+                PrefabUtility.SaveAsPrefabAsset(go, path);
+                return path;
+            }
+            finally
+            {
+                UnityEngine.Object.DestroyImmediate(go);
+            }
+        }
+
         /// <summary>The folder as the component takes it: relative to StreamingAssets when inside it.</summary>
         public static string PropPath(string propDir)
         {
