@@ -7,18 +7,24 @@
 # from tarball..., or "com.vrprops.tracking": "file:PATH.tgz" in Packages/manifest.json.
 #   scripts/unity-package.sh                      # release plugin (scripts/unity-plugin.sh), then the tarball
 #   scripts/unity-package.sh --lib FILE -o OUT    # package FILE as the plugin (tests use the debug build)
-# Windows and macOS plugins cannot be built on this machine: docs/unity.md says how to add them.
+#   scripts/unity-package.sh --extra DIR          # also the plugins built elsewhere, laid out as
+#                                                 # Plugins/: DIR/Windows/x86_64/*.dll, DIR/macOS/*.dylib
+# Windows and macOS plugins cannot be built on this machine: .github/workflows/unity-release.yml
+# (untested here) builds them and passes them with --extra; each gets the importer settings of
+# scripts/unity-meta/ (Editor + Standalone of its OS and CPU).
 # Prints the tarball's path and its files with their sizes.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 lib=""
 out=""
+extra=""
 while [ $# -gt 0 ]; do
     case "$1" in
         --lib) lib="$2"; shift 2 ;;
         -o|--output) out="$2"; shift 2 ;;
-        *) echo "unity-package: unknown argument '$1' (use --lib FILE, -o OUT)" >&2; exit 2 ;;
+        --extra) extra="$2"; shift 2 ;;
+        *) echo "unity-package: unknown argument '$1' (use --lib FILE, -o OUT, --extra DIR)" >&2; exit 2 ;;
     esac
 done
 for tool in patchelf readelf tar python3; do
@@ -93,6 +99,34 @@ for dep in $(needed "$lib"); do
     patchelf --set-rpath '$ORIGIN' "$plug/$dep"
 done
 patchelf --set-rpath '$ORIGIN' "$plug/libvrprops.so"
+
+# Plugins built on other machines, with the importer settings of their platform folder.
+guid_of() { python3 -c 'import hashlib,sys; print(hashlib.md5(sys.argv[1].encode()).hexdigest())' "com.vrprops.tracking/$1"; }
+if [ -n "$extra" ]; then
+    if [ ! -d "$extra" ]; then
+        echo "unity-package: --extra $extra is not a folder" >&2
+        exit 1
+    fi
+    (cd "$extra" && find . -type f ! -name '*.meta' | sed 's|^\./||' | sort) | while IFS= read -r rel; do
+        case "$rel" in
+            Windows/x86_64/*) template=scripts/unity-meta/windows-x86_64.meta ;;
+            macOS/*) template=scripts/unity-meta/macos.meta ;;
+            *) echo "unity-package: $extra/$rel: put Windows plugins in Windows/x86_64/, macOS ones in macOS/" >&2; exit 1 ;;
+        esac
+        dst="$pkg/Plugins/$rel"
+        mkdir -p "$(dirname "$dst")"
+        cp "$extra/$rel" "$dst"
+        sed "s/^guid: .*/guid: $(guid_of "Plugins/$rel")/" "$template" > "$dst.meta"
+        # Folder .meta files for the new folders.
+        d="$(dirname "Plugins/$rel")"
+        while [ "$d" != "Plugins" ] && [ "$d" != "." ]; do
+            if [ ! -f "$pkg/$d.meta" ]; then
+                sed "s/^guid: .*/guid: $(guid_of "$d")/" scripts/unity-meta/folder.meta > "$pkg/$d.meta"
+            fi
+            d="$(dirname "$d")"
+        done
+    done
+fi
 
 mkdir -p "$(dirname "$out")"
 tar -C "$stage" --owner=0 --group=0 --numeric-owner -czf "$out.part" package

@@ -61,8 +61,20 @@ fn the_package_tarball_installs_into_a_project_with_its_linux_plugins() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let tgz = tmp.path().join("vrprops.tgz");
+    // Stand-ins for the plugins the release workflow builds on Windows and macOS.
+    let extra = tmp.path().join("extra");
+    for f in [
+        "Windows/x86_64/vrprops.dll",
+        "Windows/x86_64/onnxruntime.dll",
+        "macOS/libvrprops.dylib",
+    ] {
+        std::fs::create_dir_all(extra.join(f).parent().unwrap()).unwrap();
+        std::fs::write(extra.join(f), b"built elsewhere").unwrap();
+    }
     let out = Command::new("bash")
         .arg(root().join("scripts/unity-package.sh"))
+        .arg("--extra")
+        .arg(&extra)
         .arg("--lib")
         .arg(library())
         .arg("-o")
@@ -211,4 +223,40 @@ fn the_package_tarball_installs_into_a_project_with_its_linux_plugins() {
         );
     }
     eprintln!("plugins: {linked:?}");
+
+    // The other platforms' plugins: their own OS and CPU, nothing else.
+    for (f, wants) in [
+        (
+            "Plugins/Windows/x86_64/vrprops.dll",
+            [
+                "OS: Windows",
+                "Exclude Win64: 0",
+                "Exclude Linux64: 1",
+                "CPU: x86_64",
+            ],
+        ),
+        (
+            "Plugins/Windows/x86_64/onnxruntime.dll",
+            [
+                "OS: Windows",
+                "Exclude Win64: 0",
+                "Exclude Linux64: 1",
+                "CPU: x86_64",
+            ],
+        ),
+        (
+            "Plugins/macOS/libvrprops.dylib",
+            [
+                "OS: OSX",
+                "Exclude OSXUniversal: 0",
+                "Exclude Linux64: 1",
+                "Exclude Win64: 1",
+            ],
+        ),
+    ] {
+        let meta = std::fs::read_to_string(cache.join(format!("{f}.meta"))).unwrap();
+        for w in wants {
+            assert!(meta.contains(w), "{f}.meta lacks '{w}'");
+        }
+    }
 }
