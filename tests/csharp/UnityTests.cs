@@ -389,6 +389,72 @@ namespace VrProps.Tests
                 TestKit.True(back.MeshPath == "/a/b.obj" && back.Seed == 7 && back.Kind == PropKind.Rigid && back.YoungModulusPa == 5e4f, "the form survives");
             });
 
+            t.Case("editor: a build started from the window survives the window closing and a domain reload", () =>
+            {
+                string dir = Path.Combine(tmp, "window");
+                string project = Path.Combine(dir, "Project");
+                Directory.CreateDirectory(Path.Combine(project, "Assets"));
+                string oldData = Application.dataPath;
+                Application.dataPath = Path.Combine(project, "Assets");
+                try
+                {
+                    string mesh = Path.Combine(dir, "sponge.obj");
+                    File.WriteAllText(mesh, "v 0 0 0\n");
+                    string exe = WriteScript(dir, "vrprops",
+                        "for a in \"$@\"; do case \"$a\" in --progress-file=*) f=\"${a#--progress-file=}\";; --output=*) o=\"${a#--output=}\";; esac; done\n"
+                        + "for i in 1 2 3 4 5 6; do printf '{\"stage\":\"train\",\"fraction\":0.%s,\"overall\":0.%s}\\n' $i $i >> \"$f\"; sleep 0.3; done\n"
+                        + "mkdir -p \"$o\" && echo '{}' > \"$o/prop.json\"\n"
+                        + "printf '{\"stage\":\"done\",\"fraction\":1,\"overall\":1}\\n' >> \"$f\"");
+                    UnityEditor.EditorPrefs.SetString(VrPropsSettings.ExecutableKey, exe);
+                    var flags = System.Reflection.BindingFlags.NonPublic | System.Reflection.BindingFlags.Instance;
+                    Func<object, string, object> get = (o, name) => o.GetType().GetField(name, flags).GetValue(o);
+                    Action<object, string> call = (o, name) => o.GetType().GetMethod(name, flags).Invoke(o, null);
+                    var w = ScriptableObject.CreateInstance<BuildPropWindow>();
+                    call(w, "OnEnable");
+                    var req = (PropBuildRequest)get(w, "request");
+                    req.MeshPath = mesh;
+                    req.Kind = PropKind.Rigid;
+                    req.OutputFolder = Path.Combine(project, "Assets", "StreamingAssets");
+                    call(w, "StartBuild");
+                    var run = (PropBuildProcess)get(w, "running");
+                    TestKit.True(run != null, "started: " + get(w, "status"));
+                    DateTime deadline = DateTime.UtcNow.AddSeconds(20);
+                    while (run.Latest == null && DateTime.UtcNow < deadline)
+                    {
+                        call(w, "OnEditorUpdate");
+                        Thread.Sleep(20);
+                    }
+                    TestKit.True(run.Latest != null && run.Running, "progress in the first window");
+                    // Play pressed (a domain reload) or the window closed: OnDisable; then a new window.
+                    call(w, "OnDisable");
+                    Thread.Sleep(700);
+                    var w2 = ScriptableObject.CreateInstance<BuildPropWindow>();
+                    call(w2, "OnEnable");
+                    TestKit.True(((string)get(w2, "status")).Contains("reattached") && get(w2, "running") != null, "reattached: " + get(w2, "status"));
+                    TestKit.True(((PropBuildRequest)get(w2, "request")).MeshPath == mesh, "the form came back");
+                    deadline = DateTime.UtcNow.AddSeconds(20);
+                    while (get(w2, "running") != null && DateTime.UtcNow < deadline)
+                    {
+                        call(w2, "OnEditorUpdate");
+                        Thread.Sleep(20);
+                    }
+                    string status = (string)get(w2, "status");
+                    TestKit.True(get(w2, "running") == null && status.StartsWith("built "), "the reattached build finished: " + status);
+                    // The stages' work folder and the progress file are under Library, not Assets.
+                    TestKit.True(File.Exists(Path.Combine(project, "Library", "VrProps", "sponge.build.progress.jsonl")), "progress file in Library/VrProps");
+                    foreach (string f in Directory.GetFiles(Path.Combine(project, "Assets"), "*", SearchOption.AllDirectories))
+                    {
+                        TestKit.True(!f.Contains(".build") && !f.EndsWith(".jsonl"), "work files under Assets: " + f);
+                    }
+                    call(w2, "OnDisable");
+                }
+                finally
+                {
+                    Application.dataPath = oldData;
+                    BuildSession.Clear();
+                }
+            });
+
             t.Case("editor: cancel stops the child at once", () =>
             {
                 string dir = Path.Combine(tmp, "cancel");

@@ -72,7 +72,7 @@ namespace VrProps.EditorTools
         public string WorkFolder = "";
         /// <summary>
         /// Where <c>vrprops build</c> also appends its progress lines (<c>--progress-file</c>; empty:
-        /// none). The window puts it in the work folder, so a build outlives the window and a
+        /// none). The window puts it beside the work folder (NAME.build.progress.jsonl), so a build outlives the window and a
         /// domain reload: the reopened window reads on from where it was.
         /// </summary>
         public string ProgressFile = "";
