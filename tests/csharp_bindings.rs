@@ -237,6 +237,35 @@ fn compile_all(dir: &Path) -> BTreeMap<&'static str, PathBuf> {
         &[kit, root().join("tests/csharp/UnityTests.cs")],
     );
     a.insert("unity_tests", t("unity_tests.exe"));
+    // The package's Unity Test Framework tests, against the NUnit stubs, and their runner.
+    mcs(
+        &t("nunit.framework.dll"),
+        "library",
+        &[],
+        &[root().join("tests/csharp/NUnitStubs.cs")],
+    );
+    let nunit = t("nunit.framework.dll");
+    mcs(
+        &t("VrProps.Tests.Runtime.dll"),
+        "library",
+        &[&stubs, &rt, &nunit],
+        &cs_files("unity-package/Tests/Runtime"),
+    );
+    mcs(
+        &t("VrProps.Tests.Editor.dll"),
+        "library",
+        &[&stubs, &rt, &ed, &nunit],
+        &cs_files("unity-package/Tests/Editor"),
+    );
+    mcs(
+        &t("package_tests.exe"),
+        "exe",
+        &[&nunit],
+        &[root().join("tests/csharp/PackageTestRunner.cs")],
+    );
+    a.insert("package_tests", t("package_tests.exe"));
+    a.insert("tests_runtime", t("VrProps.Tests.Runtime.dll"));
+    a.insert("tests_editor", t("VrProps.Tests.Editor.dll"));
     a
 }
 
@@ -254,10 +283,16 @@ fn library_dir() -> PathBuf {
 
 /// Runs a test program under mono with the cdylib on the library path; checks "N passed, 0 failed".
 fn run_mono(exe: &Path, args: &[String]) {
+    run_mono_env(exe, args, &[]);
+}
+
+/// [`run_mono`] with extra environment variables.
+fn run_mono_env(exe: &Path, args: &[String], env: &[(&str, &str)]) {
     let o = Command::new("mono")
         .arg("--debug")
         .arg(exe)
         .args(args)
+        .envs(env.iter().copied())
         .env("LD_LIBRARY_PATH", library_dir())
         .output()
         .expect("run mono");
@@ -286,6 +321,7 @@ fn every_package_script_compiles_with_mcs() {
         .chain(cs_files("unity-package/Runtime"))
         .chain(cs_files("unity-package/Editor"))
         .chain(cs_files("unity-package/Samples~"))
+        .chain(cs_files("unity-package/Tests"))
         .collect();
     let all: BTreeSet<PathBuf> = cs_files(PKG).into_iter().collect();
     assert_eq!(
@@ -309,6 +345,16 @@ fn csharp_layer_tracks_through_the_real_library() {
     run_mono(
         &a["unity_tests"],
         &[args[0].clone(), work.display().to_string()],
+    );
+    // The Unity Test Framework cases, as Unity's runner would run them (the prop they need from
+    // the environment, as a Unity user sets it).
+    run_mono_env(
+        &a["package_tests"],
+        &[
+            a["tests_runtime"].display().to_string(),
+            a["tests_editor"].display().to_string(),
+        ],
+        &[("VRPROPS_TEST_PROP", args[0].as_str())],
     );
 }
 
