@@ -39,6 +39,8 @@ fn generate() -> String {
         .input_extern_file(root().join("src/ffi/mesh.rs"))
         .input_extern_file(root().join("src/ffi/camera.rs"))
         .csharp_dll_name("vrprops")
+        // iOS links native code statically: its DllImports name the process itself.
+        .csharp_dll_name_if("UNITY_IOS && !UNITY_EDITOR", "__Internal")
         .csharp_namespace("VrProps.Native")
         .csharp_class_name("NativeMethods")
         .csharp_class_accessibility("internal")
@@ -464,6 +466,32 @@ fn unity_package_layout_and_meta_files() {
     };
     let rt = asmdef("Runtime/VrProps.Runtime.asmdef");
     assert_eq!(rt["allowUnsafeCode"], true, "the runtime needs unsafe code");
+    // The runtime compiles for the platforms that have a plugin (Plugins/), no others.
+    assert_eq!(
+        rt["includePlatforms"],
+        serde_json::json!([
+            "Editor",
+            "LinuxStandalone64",
+            "WindowsStandalone64",
+            "macOSStandalone"
+        ])
+    );
+    for t in [
+        "Tests/Runtime/VrProps.Tests.Runtime.asmdef",
+        "Tests/Editor/VrProps.Tests.Editor.asmdef",
+    ] {
+        let a = asmdef(t);
+        assert_eq!(
+            a["defineConstraints"],
+            serde_json::json!(["UNITY_INCLUDE_TESTS"]),
+            "{t}"
+        );
+        assert_eq!(
+            a["precompiledReferences"],
+            serde_json::json!(["nunit.framework.dll"]),
+            "{t}"
+        );
+    }
     let ed = asmdef("Editor/VrProps.Editor.asmdef");
     assert_eq!(ed["includePlatforms"], serde_json::json!(["Editor"]));
     assert_eq!(ed["references"], serde_json::json!([rt["name"].clone()]));

@@ -13,7 +13,12 @@ namespace VrProps.Native
 {
     internal static unsafe partial class NativeMethods
     {
+#if UNITY_IOS && !UNITY_EDITOR
+        const string __DllName = "__Internal";
+#else
         const string __DllName = "vrprops";
+#endif
+        
 
 
 
