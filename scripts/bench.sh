@@ -4,8 +4,10 @@
 #   (scripts/bench-blendshapes.sh, 7,000 samples of Bob; BENCH_PCA_COUNT to change), renderer
 #   fps (bench_render), render + preprocess images/s (bench_dataset), training images/s and
 #   predictor latency (bench_train, with --features train; BENCH_PAPER_STEPS=0 skips the paper
-#   network's training steps), tracker latency and fps (bench_track), and `vrprops eval` on
-#   the test prop. Output: target/bench/*.txt and target/bench/summary.md, the body of
+#   network's training steps), tracker latency and fps (bench_track), the depth fit's time and
+#   accuracy against the k-d tree path (bench_depth_fit), arrival-to-pose latency p50/p99 with
+#   one prop and with two props on one shared camera (`vrprops track --realtime`), and
+#   `vrprops eval` on the test prop. Output: target/bench/*.txt and target/bench/summary.md, the body of
 #   docs/performance.md. Takes about 20 minutes on 2 cores.
 # Usage: bash scripts/bench.sh
 set -euo pipefail
@@ -26,10 +28,12 @@ run render target/release/examples/bench_render
 run dataset target/release/examples/bench_dataset
 BENCH_PAPER_STEPS="${BENCH_PAPER_STEPS:-0}" run train target/release/examples/bench_train
 run track target/release/examples/bench_track
+run depth_fit target/release/examples/bench_depth_fit
+run latency bash -c 'target/release/vrprops track tests/data/sponge.vrprop --source synthetic:1 --realtime --background --frames 300 --quiet 2>&1 | tail -1; target/release/vrprops track tests/data/sponge.vrprop tests/data/spot.vrprop --source synthetic:1 --realtime --frames 300 --quiet 2>&1 | tail -2'
 run eval target/release/vrprops eval tests/data/sponge.vrprop --count 300 --seed 7 -o "$out/eval"
 {
     echo "Machine: $(nproc) CPU threads, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(date -u +%Y-%m-%d)"
-    for f in simulate blendshapes render dataset train track eval; do
+    for f in simulate blendshapes render dataset train track depth_fit latency eval; do
         echo
         echo "### $f"
         echo
