@@ -183,9 +183,16 @@ impl CameraCore {
     /// same index). Returns its view of the camera's other trackers.
     pub(crate) fn join(&self, prop: &Arc<Prop>, sh: &Arc<Shared>) -> Result<Peers, TrackError> {
         let mut g = self.inner.lock();
-        if g.opened >= MAX_TRACKERS_PER_CAMERA {
+        // Trackers alive now, not all ever opened: a prop enabled and disabled again and again
+        // must not use the camera up.
+        let alive = {
+            let mut joined = self.joined.lock();
+            joined.retain(|(w, _)| w.strong_count() > 0);
+            joined.len()
+        };
+        if alive >= MAX_TRACKERS_PER_CAMERA {
             return Err(TrackError::Invalid(format!(
-                "a camera feeds at most {MAX_TRACKERS_PER_CAMERA} trackers"
+                "a camera feeds at most {MAX_TRACKERS_PER_CAMERA} trackers at once"
             )));
         }
         let index = g.opened;
@@ -203,9 +210,9 @@ impl CameraCore {
             Slot::Broken(why) => return Err(TrackError::Internal(why.clone())),
         }
         g.opened += 1;
-        let mut joined = self.joined.lock();
-        joined.retain(|(w, _)| w.strong_count() > 0);
-        joined.push((Arc::downgrade(sh), prop.manifest.radius_m));
+        self.joined
+            .lock()
+            .push((Arc::downgrade(sh), prop.manifest.radius_m));
         Ok(Peers {
             all: Arc::clone(&self.joined),
             me: Arc::downgrade(sh),
@@ -278,7 +285,16 @@ impl CameraCore {
             let mut g = self.inner.lock();
             match end {
                 Ok(LoopEnd::Stopped) if g.running.iter().any(|sh| !sh.stopping()) => continue,
-                Ok(_) => {
+                Ok(LoopEnd::Stopped) => {
+                    g.slot = Slot::Idle(source);
+                    return;
+                }
+                Ok(LoopEnd::Finished) => {
+                    // A tracker that attached after the loop told the others is told too (it
+                    // saw the camera capturing, so it started no thread of its own).
+                    for sh in &g.running {
+                        sh.end_capture();
+                    }
                     g.slot = Slot::Idle(source);
                     return;
                 }

@@ -149,6 +149,11 @@ namespace UnityEngine
             }
         }
 
+        public void SetParent(Transform p, bool worldPositionStays)
+        {
+            SetParent(p);
+        }
+
         public void SetParent(Transform p)
         {
             parent = p;

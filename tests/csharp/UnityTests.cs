@@ -404,7 +404,8 @@ namespace VrProps.Tests
                         "for a in \"$@\"; do case \"$a\" in --progress-file=*) f=\"${a#--progress-file=}\";; --output=*) o=\"${a#--output=}\";; esac; done\n"
                         + "for i in 1 2 3 4 5 6; do printf '{\"stage\":\"train\",\"fraction\":0.%s,\"overall\":0.%s}\\n' $i $i >> \"$f\"; sleep 0.3; done\n"
                         + "mkdir -p \"$o\" && echo '{}' > \"$o/prop.json\"\n"
-                        + "printf '{\"stage\":\"done\",\"fraction\":1,\"overall\":1}\\n' >> \"$f\"");
+                        // The real CLI's last line (src/stages/chain.rs).
+                        + "printf '{\"stage\":\"build\",\"fraction\":1,\"overall\":1,\"message\":\"wrote x\"}\\n' >> \"$f\"");
                     UnityEditor.EditorPrefs.SetString(VrPropsSettings.ExecutableKey, exe);
                     var flags = System.Reflection.BindingFlags.NonPublic | System.Reflection.BindingFlags.Instance;
                     Func<object, string, object> get = (o, name) => o.GetType().GetField(name, flags).GetValue(o);

@@ -225,7 +225,9 @@ namespace VrProps.EditorTools
             running.Poll();
             BuildSession.Clear();
             // A reattached build is not this editor's child: its last progress line says how it ended.
-            bool done = running.Latest != null && running.Latest.Stage == "done";
+            // `vrprops build`'s last line: stage "build" at fraction 1 ("wrote ...").
+            BuildProgress last = running.Latest;
+            bool done = last != null && (last.Stage == "done" || (last.Stage == "build" && last.Fraction >= 1.0));
             int code = running.ExitCode ?? (done ? 0 : -1);
             if (running.Cancelled)
             {
@@ -251,7 +253,7 @@ namespace VrProps.EditorTools
             else
             {
                 status = running.ExitCode.HasValue
-                    ? "vrprops build failed (exit code " + code + "):\n" + running.ErrorText
+                    ? "vrprops build failed (exit code " + code + "):\n" + (string.IsNullOrEmpty(running.ErrorText) ? "its messages are in the Editor log" : running.ErrorText)
                     : "vrprops build ended before it finished (last stage: " + (running.Latest != null ? running.Latest.Stage : "none") + "); the Editor log has its messages; Build again resumes";
                 statusType = MessageType.Error;
             }

@@ -368,7 +368,6 @@ namespace VrProps.EditorTools
         // With a progress file: the lines come from the file, read on from `offset`.
         readonly string progressFile;
         long offset;
-        string partial = "";
         bool detached;
         readonly Queue<BuildProgress> progress = new Queue<BuildProgress>();
         readonly List<string> errorTail = new List<string>();
@@ -424,15 +423,17 @@ namespace VrProps.EditorTools
             var info = new ProcessStartInfo(executable, arguments)
             {
                 UseShellExecute = false,
+                // With a progress file nothing is piped: a pipe closed by a domain reload would
+                // break the child's writes (Rust panics on a failed stderr write).
                 RedirectStandardOutput = !fromFile,
-                RedirectStandardError = true,
+                RedirectStandardError = !fromFile,
                 CreateNoWindow = true,
                 WorkingDirectory = string.IsNullOrEmpty(workingDirectory) ? Environment.CurrentDirectory : workingDirectory,
-                StandardErrorEncoding = Encoding.UTF8,
             };
             if (!fromFile)
             {
                 info.StandardOutputEncoding = Encoding.UTF8;
+                info.StandardErrorEncoding = Encoding.UTF8;
             }
             long start = fromFile && File.Exists(progressFile) ? new FileInfo(progressFile).Length : 0;
             var p = new Process { StartInfo = info, EnableRaisingEvents = true };
@@ -441,14 +442,17 @@ namespace VrProps.EditorTools
             {
                 p.OutputDataReceived += (s, e) => run.OnOutput(e.Data);
             }
-            p.ErrorDataReceived += (s, e) => run.OnError(e.Data);
+            if (!fromFile)
+            {
+                p.ErrorDataReceived += (s, e) => run.OnError(e.Data);
+            }
             p.Start();
             run.ProcessId = p.Id;
             if (!fromFile)
             {
                 p.BeginOutputReadLine();
+                p.BeginErrorReadLine();
             }
-            p.BeginErrorReadLine();
             return run;
         }
 
@@ -496,7 +500,11 @@ namespace VrProps.EditorTools
             }
         }
 
-        /// <summary>Reads the progress file's new complete lines.</summary>
+        /// <summary>
+        /// Reads the progress file's new complete lines, to its end in 1 MiB steps. The offset
+        /// moves only past whole lines (a line being written, or a character split between
+        /// reads, is read whole next time, also by a reattached reader).
+        /// </summary>
         void ReadFile()
         {
             if (progressFile == null || !File.Exists(progressFile))
@@ -505,20 +513,18 @@ namespace VrProps.EditorTools
             }
             using (var f = new FileStream(progressFile, FileMode.Open, FileAccess.Read, FileShare.ReadWrite | FileShare.Delete))
             {
-                if (f.Length <= offset)
+                while (f.Length > offset)
                 {
-                    return;
-                }
-                f.Seek(offset, SeekOrigin.Begin);
-                var buf = new byte[Math.Min(f.Length - offset, 1 << 20)];
-                int n = f.Read(buf, 0, buf.Length);
-                offset += n;
-                string text = partial + Encoding.UTF8.GetString(buf, 0, n);
-                int end = text.LastIndexOf('\n');
-                partial = end < 0 ? text : text.Substring(end + 1);
-                if (end >= 0)
-                {
-                    foreach (string line in text.Substring(0, end).Split('\n'))
+                    f.Seek(offset, SeekOrigin.Begin);
+                    var buf = new byte[Math.Min(f.Length - offset, 1 << 20)];
+                    int n = f.Read(buf, 0, buf.Length);
+                    int end = Array.LastIndexOf(buf, (byte)'\n', Math.Max(0, n - 1));
+                    if (n <= 0 || end < 0)
+                    {
+                        return;
+                    }
+                    offset += end + 1;
+                    foreach (string line in Encoding.UTF8.GetString(buf, 0, end).Split('\n'))
                     {
                         OnOutput(line.TrimEnd('\r'));
                     }

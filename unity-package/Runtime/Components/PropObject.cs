@@ -94,7 +94,8 @@ namespace VrProps.Unity
             {
                 Buffer.BlockCopy(m.Texture, (h - 1 - y) * row, flipped, y * row, row);
             }
-            var tex = new Texture2D(w, h, TextureFormat.RGBA32, true);
+            // No mip chain: LoadRawTextureData takes exactly the one level's bytes.
+            var tex = new Texture2D(w, h, TextureFormat.RGBA32, false);
             tex.name = name;
             tex.LoadRawTextureData(flipped);
             tex.Apply();

@@ -78,6 +78,12 @@ namespace VrProps.Unity
             }
         }
 
+        /// <summary>The current camera of <paramref name="source"/>'s entry (after another caller renewed it).</summary>
+        internal static VrPropCamera Current(TrackerSource source)
+        {
+            return Acquire(source);
+        }
+
         /// <summary>
         /// Replaces <paramref name="stale"/>, the camera of <paramref name="source"/>, by a newly
         /// opened one (unless another caller did already) and returns the new one; the stale

@@ -327,6 +327,11 @@ namespace VrProps.Unity
             {
                 return global::VrProps.VrPropTracker.OpenOnCamera(prop, camera);
             }
+            catch (ObjectDisposedException)
+            {
+                // Another component renewed the camera meanwhile: take the new one.
+                return global::VrProps.VrPropTracker.OpenOnCamera(prop, SharedCameras.Current(src));
+            }
             catch (VrPropsException e)
             {
                 if (src.Kind != SourceKind.Synthetic || e.Status != VrPropsStatus.WrongState)
@@ -349,12 +354,22 @@ namespace VrProps.Unity
             prop = o.Prop;
             tracker = o.Tracker;
             cameraKey = o.CameraKey;
-            state = tracker.CreateState();
-            if (o.Mesh != null && Renderer() == null)
+            try
             {
-                CreateRenderer(o.Mesh);
+                state = tracker.CreateState();
+                if (o.Mesh != null && Renderer() == null)
+                {
+                    CreateRenderer(o.Mesh);
+                }
+                BindBlendshapes();
             }
-            BindBlendshapes();
+            catch (Exception e)
+            {
+                // A renderer that cannot be built (no lit shader in a player) is an error shown, not a stuck component.
+                End();
+                Fail(e.Message);
+                return;
+            }
             startPending = true;
             Phase = OpenPhase.Starting;
         }
@@ -374,7 +389,8 @@ namespace VrProps.Unity
             string[] names = new string[prop.BlendshapeCount];
             prop.BlendshapeNames.CopyTo(names, 0);
             var child = new GameObject(prop.Name + " mesh");
-            child.transform.parent = target != null ? target : transform;
+            // At the target's origin in its frame (not keeping a world position).
+            child.transform.SetParent(target != null ? target : transform, false);
             var smr = child.AddComponent<SkinnedMeshRenderer>();
             smr.sharedMesh = PropObject.BuildMesh(m, names, prop.Name);
             smr.sharedMaterial = PropObject.BuildMaterial(PropObject.BuildTexture(m, prop.Name), null, prop.Name);
