@@ -55,19 +55,7 @@ namespace VrProps.Unity
         /// <exception cref="VrPropsException">the camera cannot be opened.</exception>
         public static VrPropCamera Acquire(TrackerSource source)
         {
-            if (source == null)
-            {
-                throw new ArgumentNullException("source");
-            }
-            string key = source.DeviceKey();
-            Entry e;
-            lock (open)
-            {
-                if (!open.TryGetValue(key, out e))
-                {
-                    throw new InvalidOperationException("SharedCameras.Acquire without Reserve for " + key);
-                }
-            }
+            Entry e = Reserved(source, "Acquire");
             lock (e.Gate)
             {
                 if (e.Camera == null || e.Camera.IsDisposed)
@@ -78,10 +66,23 @@ namespace VrProps.Unity
             }
         }
 
-        /// <summary>The current camera of <paramref name="source"/>'s entry (after another caller renewed it).</summary>
-        internal static VrPropCamera Current(TrackerSource source)
+        /// <summary>The entry of <paramref name="source"/>, which must be reserved (<paramref name="caller"/> names the call in the error).</summary>
+        static Entry Reserved(TrackerSource source, string caller)
         {
-            return Acquire(source);
+            if (source == null)
+            {
+                throw new ArgumentNullException("source");
+            }
+            string key = source.DeviceKey();
+            lock (open)
+            {
+                Entry e;
+                if (!open.TryGetValue(key, out e))
+                {
+                    throw new InvalidOperationException("SharedCameras." + caller + " without Reserve for " + key);
+                }
+                return e;
+            }
         }
 
         /// <summary>
@@ -92,19 +93,7 @@ namespace VrProps.Unity
         /// </summary>
         public static VrPropCamera Renew(TrackerSource source, VrPropCamera stale)
         {
-            if (source == null)
-            {
-                throw new ArgumentNullException("source");
-            }
-            string key = source.DeviceKey();
-            Entry e;
-            lock (open)
-            {
-                if (!open.TryGetValue(key, out e))
-                {
-                    throw new InvalidOperationException("SharedCameras.Renew without Reserve for " + key);
-                }
-            }
+            Entry e = Reserved(source, "Renew");
             lock (e.Gate)
             {
                 if (e.Camera == stale)

@@ -330,7 +330,7 @@ namespace VrProps.Unity
             catch (ObjectDisposedException)
             {
                 // Another component renewed the camera meanwhile: take the new one.
-                return global::VrProps.VrPropTracker.OpenOnCamera(prop, SharedCameras.Current(src));
+                return global::VrProps.VrPropTracker.OpenOnCamera(prop, SharedCameras.Acquire(src));
             }
             catch (VrPropsException e)
             {
