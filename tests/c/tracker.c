@@ -12,42 +12,13 @@
 #include <string.h>
 #include <time.h>
 
-static int failures = 0;
-
-#define CHECK(cond)                                                                   \
-    do {                                                                              \
-        if (!(cond)) {                                                                \
-            fprintf(stderr, "%s:%d: check failed: %s\n", __FILE__, __LINE__, #cond);  \
-            failures++;                                                               \
-        }                                                                             \
-    } while (0)
+#include "check.h"
 
 static void last_error(char *buf, size_t len) {
     size_t n = 0;
     if (vrp_last_error_message(buf, len, &n) != VRP_STATUS_OK) {
         buf[0] = '\0';
     }
-}
-
-static double quat_angle_deg(const float a[4], const float b[4]) {
-    double d = fabs((double)a[0] * b[0] + (double)a[1] * b[1] + (double)a[2] * b[2] +
-                    (double)a[3] * b[3]);
-    if (d > 1.0) {
-        d = 1.0;
-    }
-    return 2.0 * acos(d) * 180.0 / 3.14159265358979323846;
-}
-
-static int cmp_double(const void *x, const void *y) {
-    double a = *(const double *)x, b = *(const double *)y;
-    return (a > b) - (a < b);
-}
-
-static void sleep_ms(long ms) {
-    struct timespec ts;
-    ts.tv_sec = ms / 1000;
-    ts.tv_nsec = (ms % 1000) * 1000000L;
-    nanosleep(&ts, NULL);
 }
 
 #define MAX_W 64
