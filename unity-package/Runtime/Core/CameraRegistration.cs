@@ -61,22 +61,9 @@ namespace VrProps
         }
     }
 
-    internal sealed class RegistrationHandle : System.Runtime.InteropServices.SafeHandle
+    /// <summary>Owns a <c>VrpRegistration*</c>; freed exactly once, by Dispose or the finalizer.</summary>
+    internal sealed class RegistrationHandle : NativeHandle
     {
-        internal RegistrationHandle() : base(IntPtr.Zero, true)
-        {
-        }
-
-        public override bool IsInvalid
-        {
-            get { return handle == IntPtr.Zero; }
-        }
-
-        internal void Adopt(IntPtr raw)
-        {
-            SetHandle(raw);
-        }
-
         protected override unsafe bool ReleaseHandle()
         {
             NativeMethods.vrp_registration_free((VrpRegistration*)handle);

@@ -166,10 +166,13 @@ namespace VrProps
         }
     }
 
-    /// <summary>Owns a <c>VrpProp*</c>; freed exactly once, by Dispose or the finalizer.</summary>
-    internal sealed class PropHandle : SafeHandle
+    /// <summary>
+    /// A native handle owned by one SafeHandle: invalid while NULL, taken with <see cref="Adopt"/>,
+    /// freed exactly once (Dispose or the finalizer) by the subclass's <c>ReleaseHandle</c>.
+    /// </summary>
+    internal abstract class NativeHandle : SafeHandle
     {
-        internal PropHandle() : base(IntPtr.Zero, true)
+        protected NativeHandle() : base(IntPtr.Zero, true)
         {
         }
 
@@ -178,11 +181,16 @@ namespace VrProps
             get { return handle == IntPtr.Zero; }
         }
 
+        /// <summary>Takes ownership of <paramref name="raw"/>.</summary>
         internal void Adopt(IntPtr raw)
         {
             SetHandle(raw);
         }
+    }
 
+    /// <summary>Owns a <c>VrpProp*</c>; freed exactly once, by Dispose or the finalizer.</summary>
+    internal sealed class PropHandle : NativeHandle
+    {
         protected override unsafe bool ReleaseHandle()
         {
             NativeMethods.vrp_prop_free((VrpProp*)handle);
@@ -191,22 +199,8 @@ namespace VrProps
     }
 
     /// <summary>Owns a <c>VrpCamera*</c>; freed exactly once, by Dispose or the finalizer.</summary>
-    internal sealed class CameraHandle : SafeHandle
+    internal sealed class CameraHandle : NativeHandle
     {
-        internal CameraHandle() : base(IntPtr.Zero, true)
-        {
-        }
-
-        public override bool IsInvalid
-        {
-            get { return handle == IntPtr.Zero; }
-        }
-
-        internal void Adopt(IntPtr raw)
-        {
-            SetHandle(raw);
-        }
-
         protected override unsafe bool ReleaseHandle()
         {
             NativeMethods.vrp_camera_free((VrpCamera*)handle);
