@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every benchmark in one rerunnable command (release builds, all cores), stage by stage:
 #   FEM samples/s (scripts/bench-simulate.sh), PCA time and memory at the paper's scale
-#   (scripts/bench-blendshapes.sh, 7,000 samples of Bob; BENCH_PCA_COUNT to change), renderer
+#   (scripts/bench-blendshapes.sh, 7,000 samples of Bob; BENCH_PCA_COUNT to change), PCA beside
+#   scikit-learn on one 6,300 x 30,726 matrix (scripts/bench-pca.sh), renderer
 #   fps (bench_render), render + preprocess images/s (bench_dataset), training images/s and
 #   predictor latency (bench_train, with --features train; BENCH_PAPER_STEPS=0 skips the paper
 #   network's training steps), tracker latency and fps (bench_track), the depth fit's time and
@@ -24,6 +25,7 @@ run() { # name command...
 }
 run simulate bash scripts/bench-simulate.sh "$out/simulate"
 run blendshapes bash scripts/bench-blendshapes.sh "$out/blendshapes" "${BENCH_PCA_COUNT:-7000}"
+run pca bash scripts/bench-pca.sh "$out/pca"
 run render target/release/examples/bench_render
 run dataset target/release/examples/bench_dataset
 BENCH_PAPER_STEPS="${BENCH_PAPER_STEPS:-0}" run train target/release/examples/bench_train
@@ -33,7 +35,7 @@ run latency bash -c 'target/release/vrprops track tests/data/sponge.vrprop --sou
 run eval target/release/vrprops eval tests/data/sponge.vrprop --count 300 --seed 7 -o "$out/eval"
 {
     echo "Machine: $(nproc) CPU threads, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(date -u +%Y-%m-%d)"
-    for f in simulate blendshapes render dataset train track depth_fit latency eval; do
+    for f in simulate blendshapes pca render dataset train track depth_fit latency eval; do
         echo
         echo "### $f"
         echo

@@ -109,18 +109,104 @@ pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), NpyError>
     })
 }
 
-/// Reads an f32 array from `path`.
+/// Reads an f32 array from `path`, streaming the data into the array: the memory held is the
+/// array and a 1 MiB buffer, never the file's bytes beside it (a deformation set may be GBs).
 pub fn read(path: &Path) -> Result<ArrayF32, NpyError> {
-    let bytes = std::fs::read(path).map_err(|source| NpyError::Io {
+    use std::io::Read;
+    let io = |source| NpyError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(NpyError::Format {
+            path: path.to_path_buf(),
+            offset: 0,
+            message: "not a regular file (a device, a pipe or a folder)".into(),
+        });
+    }
+    let mut f = std::io::BufReader::with_capacity(CHUNK, std::fs::File::open(path).map_err(io)?);
+    let head = read_header_bytes(&mut f, path)?;
+    let total = usize::try_from(meta.len()).unwrap_or(usize::MAX);
+    let (shape, end) = parse(&head, total, path, Dtype::F32)?;
+    let count = total.saturating_sub(end) / 4;
+    let mut data = Vec::new();
+    data.try_reserve_exact(count)
+        .map_err(|e| NpyError::Format {
+            path: path.to_path_buf(),
+            offset: end,
+            message: format!("cannot allocate {count} values: {e}"),
+        })?;
+    let mut buf = vec![0u8; CHUNK];
+    let mut body = f.take(4 * count as u64);
+    while data.len() < count {
+        let want = (4 * (count - data.len())).min(CHUNK);
+        body.read_exact(&mut buf[..want]).map_err(io)?;
+        data.extend(
+            buf[..want]
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
+        );
+    }
+    Ok(ArrayF32 { shape, data })
+}
+
+/// Bytes read at a time by [`read`].
+const CHUNK: usize = 1 << 20;
+
+/// Largest header [`read`] accepts (numpy writes under 1 KiB).
+const MAX_HEADER: usize = 1 << 20;
+
+/// The magic, version, length field and header text at the start of a `.npy` stream.
+fn read_header_bytes(f: &mut impl std::io::Read, path: &Path) -> Result<Vec<u8>, NpyError> {
+    let mut head = vec![0u8; 12];
+    let got = read_up_to(f, &mut head).map_err(|source| NpyError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    from_bytes(&bytes, path)
+    head.truncate(got);
+    let (len, start) = match head.get(6) {
+        Some(1) if got >= 10 => (usize::from(u16::from_le_bytes([head[8], head[9]])), 10),
+        Some(2 | 3) if got >= 12 => (
+            u32::from_le_bytes([head[8], head[9], head[10], head[11]]) as usize,
+            12,
+        ),
+        // parse() names what is wrong.
+        _ => return Ok(head),
+    };
+    if len > MAX_HEADER {
+        return Err(NpyError::Format {
+            path: path.to_path_buf(),
+            offset: 8,
+            message: format!("a header of {len} bytes is over the {MAX_HEADER} accepted"),
+        });
+    }
+    head.resize(start + len, 0);
+    let more = read_up_to(f, &mut head[got..]).map_err(|source| NpyError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    head.truncate(got + more);
+    Ok(head)
+}
+
+/// Reads until `buf` is full or the stream ends; the bytes read.
+fn read_up_to(f: &mut impl std::io::Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut at = 0;
+    while at < buf.len() {
+        match f.read(&mut buf[at..]) {
+            Ok(0) => break,
+            Ok(n) => at += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(at)
 }
 
 /// Decodes a `.npy` held in `bytes`; `path` names it in messages.
 pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<ArrayF32, NpyError> {
-    let (shape, end) = parse(bytes, path, Dtype::F32)?;
+    let (shape, end) = parse(bytes, bytes.len(), path, Dtype::F32)?;
     let data = bytes[end..]
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
@@ -139,7 +225,7 @@ pub struct ArrayU8 {
 
 /// Decodes a `.npy` of dtype `|u1` held in `bytes`.
 pub fn u8_from_bytes(bytes: &[u8], path: &Path) -> Result<ArrayU8, NpyError> {
-    let (shape, end) = parse(bytes, path, Dtype::U8)?;
+    let (shape, end) = parse(bytes, bytes.len(), path, Dtype::U8)?;
     Ok(ArrayU8 {
         shape,
         data: bytes[end..].to_vec(),
@@ -175,8 +261,14 @@ enum Dtype {
     U8,
 }
 
-/// Checks the header: the shape and the offset of the data.
-fn parse(bytes: &[u8], path: &Path, dtype: Dtype) -> Result<(Vec<usize>, usize), NpyError> {
+/// Checks the header at the start of `bytes` against a file of `total` bytes: the shape and the
+/// offset of the data.
+fn parse(
+    bytes: &[u8],
+    total: usize,
+    path: &Path,
+    dtype: Dtype,
+) -> Result<(Vec<usize>, usize), NpyError> {
     let err = |offset: usize, message: String| NpyError::Format {
         path: path.to_path_buf(),
         offset,
@@ -272,14 +364,13 @@ fn parse(bytes: &[u8], path: &Path, dtype: Dtype) -> Result<(Vec<usize>, usize),
                 format!("shape {shape:?} is larger than the {MAX_ELEMENTS} elements accepted"),
             )
         })?;
-    let body = &bytes[end..];
-    if body.len() != count * width {
+    let body = total.saturating_sub(end);
+    if body != count * width {
         return Err(err(
             end,
             format!(
-                "shape {shape:?} needs {} data bytes but the file has {}",
+                "shape {shape:?} needs {} data bytes but the file has {body}",
                 count * width,
-                body.len()
             ),
         ));
     }
@@ -344,5 +435,32 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("float32"));
+    }
+
+    #[test]
+    fn the_streaming_reader_agrees_with_the_bytes_reader() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.npy");
+        // More than one read chunk, so the loop runs more than once.
+        let n = CHUNK / 4 * 2 + 7;
+        let data: Vec<f32> = (0..n).map(|i| i as f32 * 0.25).collect();
+        let good = to_bytes(&[n], &data).unwrap();
+        std::fs::write(&p, &good).unwrap();
+        assert_eq!(read(&p).unwrap().data, data);
+        let small = to_bytes(&[2, 3], &[1.0; 6]).unwrap();
+        let cases = (0..small.len()).map(|cut| small[..cut].to_vec()).chain([
+            replace(&small, "(2, 3)", "(9, 3)"),
+            [&small[..], &[0u8; 4][..]].concat(),
+        ]);
+        for bytes in cases {
+            std::fs::write(&p, &bytes).unwrap();
+            assert_eq!(
+                read(&p).map_err(|e| e.to_string()),
+                from_bytes(&bytes, &p).map_err(|e| e.to_string()),
+                "{} bytes",
+                bytes.len()
+            );
+        }
+        assert!(read(dir.path()).is_err(), "a folder is refused");
     }
 }

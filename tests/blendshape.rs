@@ -26,7 +26,7 @@ fn randomised_pca_matches_a_dense_svd() {
         .map(|(i, j)| x[(i, j)] as f32)
         .collect();
     let pca = fit(
-        &data,
+        &mut data.clone(),
         k,
         d,
         &PcaOptions {
@@ -75,6 +75,18 @@ fn randomised_pca_matches_a_dense_svd() {
             "component {c} is {angle} rad off the dense one"
         );
     }
+    // The subspace as a whole: sin of the largest principal angle = |(I - A A^T) B|_2.
+    let a = DMatrix::<f64>::from_fn(d, rank, |i, j| pca.components[j][i]);
+    let b = DMatrix::<f64>::from_fn(d, rank, |i, j| vt[(sv[j].1, i)]);
+    let residual = &b - &a * (a.transpose() * &b);
+    let largest = residual
+        .svd(false, false)
+        .singular_values
+        .max()
+        .min(1.0)
+        .asin();
+    eprintln!("largest principal angle to the dense SVD: {largest:.2e} rad");
+    assert!(largest < 1e-3, "largest principal angle {largest} rad");
     let sigma0 = sv[0].0 / ((k - 1) as f64).sqrt();
     assert!((pca.sigma[0] - sigma0).abs() / sigma0 < 1e-6);
     assert_eq!(pair_weights(1.0), (0.5, 0.0));
@@ -109,7 +121,7 @@ fn sponge_fem_samples_reconstruct_and_export() {
     let (aligned, _) = align_set(&set.data, m.positions.len(), &rest, Reference::Rest).unwrap();
     let d = 3 * m.positions.len();
     let pca = fit(
-        &aligned,
+        &mut aligned.clone(),
         40,
         d,
         &PcaOptions {

@@ -5,11 +5,14 @@
 //! `w- = clamp(-a/2, 0, 1)` (docs/design.md).
 //!
 //! Scale: the `3V x 3V` covariance is never formed. A randomised SVD (Halko, Martinsson & Tropp,
-//! with power iterations) of the centred `K x 3V` data matrix in f64 costs `O(K 3V l)` for `l`
-//! components plus oversampling, and grows `l` until the kept variance is reached.
+//! with power iterations) of the `K x 3V` data matrix, centred in place in f32, costs
+//! `O(K 3V l)` for `l` components plus oversampling, each product one pass of faer's parallel
+//! GEMM over the set; the sketch is grown once, to `max_components`, when its first
+//! [`FIRST_COMPONENTS`] do not reach the kept variance. `scripts/bench_pca.sh` runs it beside
+//! scikit-learn's randomised PCA on the same `.npy`.
 
 use crate::mesh::{Mesh, MorphTarget};
-use nalgebra::{DMatrix, DVector};
+use faer::{Accum, Mat, MatRef, Par};
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 use serde::Serialize;
 
@@ -100,10 +103,10 @@ pub struct SampleCounts {
 /// The blendshapes stage, as `vrprops blendshapes` and `vrprops build` run it: the PCA of
 /// `aligned` (`[K, V, 3]` f32 positions of `rest`'s V vertices, metres, row-major, `shape` its
 /// dimensions) and the model mesh (the rest mesh with the mean shape and the `pcK+`/`pcK-`
-/// morph targets), with the report written beside it.
+/// morph targets), with the report written beside it. `aligned` is centred in place ([`fit`]).
 pub fn run_stage(
     rest: &Mesh,
-    aligned: &[f32],
+    aligned: &mut [f32],
     shape: &[usize],
     opts: &PcaOptions,
 ) -> Result<(Mesh, StageReport), BlendshapeError> {
@@ -163,6 +166,14 @@ pub struct Pca {
     pub working_bytes: usize,
 }
 
+/// Oversampling of the randomised range finder: Halko, Martinsson & Tropp (2011, §4.2) find
+/// `p = 5..10` enough for the sketch to hold the wanted subspace with high probability.
+pub const OVERSAMPLE: usize = 10;
+
+/// Components of the first sketch: most props need fewer (the demo sponge 12, a 10k-vertex scan
+/// about 8); only when these do not reach the variance is a sketch of `max_components` made.
+pub const FIRST_COMPONENTS: usize = 16;
+
 fn gaussian(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
     let u =
         |r: &mut rand_chacha::ChaCha8Rng| ((r.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
@@ -170,13 +181,152 @@ fn gaussian(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
     (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
 }
 
-fn orthonormal(m: DMatrix<f64>) -> DMatrix<f64> {
-    m.qr().q()
+/// Columns of the sample matrix summed in one task: 4 KiB of each row, so the pass streams.
+const COLUMN_BLOCK: usize = 1024;
+
+/// Subtracts from every row of `data` (`rows x d`, row-major) the mean of its first `n` rows,
+/// and returns that mean. Deterministic whatever the thread count: each task sums a fixed block
+/// of columns over the rows in order.
+fn centre_in_place(data: &mut [f32], d: usize, n: usize) -> Vec<f64> {
+    use rayon::prelude::*;
+    let mut mean = vec![0.0f64; d];
+    {
+        let rows = &*data;
+        mean.par_chunks_mut(COLUMN_BLOCK)
+            .enumerate()
+            .for_each(|(b, block)| {
+                let (c0, width) = (b * COLUMN_BLOCK, block.len());
+                for row in rows.chunks_exact(d).take(n) {
+                    for (m, &v) in block.iter_mut().zip(&row[c0..c0 + width]) {
+                        *m += f64::from(v);
+                    }
+                }
+                for m in block.iter_mut() {
+                    *m /= n as f64;
+                }
+            });
+    }
+    let mean32: Vec<f32> = mean.iter().map(|&m| m as f32).collect();
+    data.par_chunks_exact_mut(d).for_each(|row| {
+        for (v, m) in row.iter_mut().zip(&mean32) {
+            *v -= m;
+        }
+    });
+    mean
 }
 
-/// Fits the model to `data` (`k` samples of `d` values each, row-major).
-pub fn fit(data: &[f32], k: usize, d: usize, opt: &PcaOptions) -> Result<Pca, BlendshapeError> {
-    if k < 2 || d == 0 || data.len() != k * d {
+/// Squared norm of each row of `x` (`rows x d`, row-major), accumulated in f64.
+fn row_sq_norms(x: &[f32], d: usize) -> Vec<f64> {
+    use rayon::prelude::*;
+    x.par_chunks_exact(d)
+        .map(|row| row.iter().map(|&v| f64::from(v) * f64::from(v)).sum())
+        .collect()
+}
+
+/// `a b` with faer's parallel GEMM.
+fn product(a: MatRef<'_, f32>, b: MatRef<'_, f32>) -> Mat<f32> {
+    let mut out = Mat::<f32>::zeros(a.nrows(), b.ncols());
+    faer::linalg::matmul::matmul(out.as_mut(), Accum::Replace, a, b, 1.0, Par::rayon(0));
+    out
+}
+
+/// An orthonormal basis of the columns of `m` (thin Householder QR).
+fn orthonormal(m: &Mat<f32>) -> Mat<f32> {
+    m.qr().compute_thin_Q()
+}
+
+/// The randomised range finder with power iterations (Halko et al., Algorithms 4.1 and 4.4):
+/// an orthonormal `n x l` basis `Q` with `X ~ Q Q^T X`. Each power iteration re-orthonormalises
+/// both products, so the small singular values are not lost to rounding in f32.
+fn range_finder(x: MatRef<'_, f32>, l: usize, power_iterations: usize, seed: u64) -> Mat<f32> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let omega = Mat::<f32>::from_fn(x.ncols(), l, |_, _| gaussian(&mut rng) as f32);
+    let mut q = orthonormal(&product(x, omega.as_ref()));
+    for _ in 0..power_iterations {
+        let z = orthonormal(&product(x.transpose(), q.as_ref()));
+        q = orthonormal(&product(x, z.as_ref()));
+    }
+    q
+}
+
+/// The eigen-pairs of the covariance inside the range `q`: the thin SVD of `B = Q^T X` (in
+/// f64), as squared singular values (decreasing) and unit right singular vectors (`d` each).
+/// Signs follow scikit-learn's `svd_flip`: the largest coordinate of each vector is positive.
+fn decompose(
+    x: MatRef<'_, f32>,
+    q: &Mat<f32>,
+) -> Result<(Vec<f64>, Vec<Vec<f64>>), BlendshapeError> {
+    // B^T = X^T Q, d x l: one pass over X.
+    let bt = product(x.transpose(), q.as_ref());
+    let b = Mat::<f64>::from_fn(bt.ncols(), bt.nrows(), |i, j| f64::from(bt[(j, i)]));
+    let svd = b
+        .thin_svd()
+        .map_err(|e| BlendshapeError::Invalid(format!("the SVD did not converge: {e:?}")))?;
+    let s = svd.S().column_vector();
+    let v = svd.V();
+    let mut order: Vec<usize> = (0..s.nrows()).collect();
+    order.sort_by(|&a, &c| s[c].total_cmp(&s[a]));
+    let vals = order.iter().map(|&i| s[i] * s[i]).collect();
+    let vecs = order
+        .iter()
+        .map(|&i| {
+            let mut col: Vec<f64> = (0..v.nrows()).map(|r| v[(r, i)]).collect();
+            let big = col
+                .iter()
+                .copied()
+                .fold(0.0f64, |m, c| if c.abs() > m.abs() { c } else { m });
+            if big < 0.0 {
+                col.iter_mut().for_each(|c| *c = -*c);
+            }
+            col
+        })
+        .collect();
+    Ok((vals, vecs))
+}
+
+/// How many of the leading `vals` (squared singular values) reach `variance` of `total`, at most
+/// `cap`; and whether they reach it.
+fn components_for(vals: &[f64], total: f64, variance: f64, cap: usize) -> (usize, bool) {
+    let mut acc = 0.0;
+    for (i, v) in vals.iter().take(cap).enumerate() {
+        acc += v / total.max(f64::MIN_POSITIVE);
+        if acc >= variance {
+            return (i + 1, true);
+        }
+    }
+    (cap.min(vals.len()), false)
+}
+
+/// Sum of squared residuals of the rows of `x` (`rows x d`, centred) after projection on the
+/// orthonormal `components`, and the row count: `|x|^2 - |V^T x|^2` per row.
+fn residual_sum(x: &[f32], d: usize, components: &[Vec<f64>]) -> (f64, usize) {
+    let rows = x.len() / d.max(1);
+    if rows == 0 {
+        return (0.0, 0);
+    }
+    let norms = row_sq_norms(x, d);
+    let mut explained = 0.0;
+    if !components.is_empty() {
+        let v = Mat::<f32>::from_fn(d, components.len(), |i, j| components[j][i] as f32);
+        let p = product(MatRef::from_row_major_slice(x, rows, d), v.as_ref());
+        for i in 0..rows {
+            explained += (0..components.len())
+                .map(|j| f64::from(p[(i, j)]).powi(2))
+                .sum::<f64>();
+        }
+    }
+    ((norms.iter().sum::<f64>() - explained).max(0.0), rows)
+}
+
+/// Fits the model to `data` (`k` samples of `d` values each, row-major, metres), which it
+/// centres in place: on return each row holds its sample less the mean of the fitted rows. No
+/// copy of the set is made, so the memory held is the set plus `O((k + d) l)` for a sketch of
+/// `l` columns; every product is one pass of faer's parallel f32 GEMM over the set.
+///
+/// The last `held_out` fraction of the rows is not fitted; it measures the reconstruction.
+/// Reproducible for a seed on a machine (the sketch is seeded; the sums have a fixed order).
+pub fn fit(data: &mut [f32], k: usize, d: usize, opt: &PcaOptions) -> Result<Pca, BlendshapeError> {
+    if k < 2 || d == 0 || k.checked_mul(d) != Some(data.len()) {
         return Err(BlendshapeError::Invalid(format!(
             "{} values are not {k} samples of {d} coordinates (need at least 2 samples)",
             data.len()
@@ -190,60 +340,32 @@ pub fn fit(data: &[f32], k: usize, d: usize, opt: &PcaOptions) -> Result<Pca, Bl
     }
     let held = ((k as f64 * opt.held_out).round() as usize).min(k - 2);
     let n = k - held;
-    let mut x = DMatrix::<f64>::zeros(n, d);
-    for i in 0..n {
-        for j in 0..d {
-            x[(i, j)] = f64::from(data[i * d + j]);
-        }
-    }
-    let mean: DVector<f64> = x.row_mean().transpose();
-    for mut row in x.row_iter_mut() {
-        row -= mean.transpose();
-    }
-    let total: f64 = x.iter().map(|v| v * v).sum();
-    let total_variance = total / (n - 1) as f64;
+    let mean = centre_in_place(data, d, n);
+    let (train, test) = data.split_at(n * d);
+    let total: f64 = row_sq_norms(train, d).iter().sum();
+    let x = MatRef::from_row_major_slice(train, n, d);
     let rank_cap = n.min(d);
     let want = opt.max_components.min(rank_cap);
-    // `want` components with 10 more for oversampling: at most `want` are kept, so a larger
-    // sketch would only refine them, which the power iterations already do.
-    let l = (want + 10).min(rank_cap);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opt.seed);
-    let omega = DMatrix::<f64>::from_fn(d, l, |_, _| gaussian(&mut rng));
-    let mut q = orthonormal(&x * omega);
-    for _ in 0..opt.power_iterations {
-        let z = orthonormal(x.transpose() * &q);
-        q = orthonormal(&x * z);
+    let mut sketches = vec![want.min(FIRST_COMPONENTS)];
+    if want > FIRST_COMPONENTS {
+        sketches.push(want);
     }
-    let b = q.transpose() * &x; // l x d, Xc ~ Q B
-    let eig = (&b * b.transpose()).symmetric_eigen();
-    let mut order: Vec<usize> = (0..l).collect();
-    order.sort_by(|&a, &c| eig.eigenvalues[c].total_cmp(&eig.eigenvalues[a]));
-    let vals: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i].max(0.0)).collect();
-    let vecs: Vec<DVector<f64>> = order
-        .iter()
-        .map(|&i| {
-            let v = b.transpose() * eig.eigenvectors.column(i);
-            let n = v.norm();
-            if n > 0.0 {
-                v / n
-            } else {
-                v
-            }
-        })
-        .collect();
-    let mut keep = 0;
-    let mut acc = 0.0;
-    while keep < want && keep < vals.len() {
-        acc += vals[keep] / total.max(f64::MIN_POSITIVE);
-        keep += 1;
-        if acc >= opt.variance {
+    let mut fitted = None;
+    for &cap in &sketches {
+        let l = (cap + OVERSAMPLE).min(rank_cap);
+        let q = range_finder(x, l, opt.power_iterations, opt.seed);
+        let (vals, vecs) = decompose(x, &q)?;
+        let (keep, reached) = components_for(&vals, total, opt.variance, cap);
+        fitted = Some((vals, vecs, keep, l));
+        if reached {
             break;
         }
     }
-    let components: Vec<Vec<f64>> = vecs[..keep]
-        .iter()
-        .map(|v| v.iter().copied().collect())
-        .collect();
+    let Some((vals, mut vecs, keep, l)) = fitted else {
+        return Err(BlendshapeError::Invalid("no sketch was made".into()));
+    };
+    vecs.truncate(keep);
+    let components = vecs;
     let sigma: Vec<f64> = vals[..keep]
         .iter()
         .map(|s2| (s2 / (n - 1) as f64).sqrt())
@@ -252,40 +374,16 @@ pub fn fit(data: &[f32], k: usize, d: usize, opt: &PcaOptions) -> Result<Pca, Bl
         .iter()
         .map(|s2| s2 / total.max(f64::MIN_POSITIVE))
         .collect();
-    let mean_v: Vec<f64> = mean.iter().copied().collect();
-    let recon_rms = |rows: &mut dyn Iterator<Item = Vec<f64>>| -> (f64, usize) {
-        let mut sum = 0.0;
-        let mut count = 0;
-        for r in rows {
-            let c: Vec<f64> = r.iter().zip(&mean_v).map(|(a, m)| a - m).collect();
-            let mut res = c.clone();
-            for comp in &components {
-                let a: f64 = comp.iter().zip(&c).map(|(p, q)| p * q).sum();
-                for (r, p) in res.iter_mut().zip(comp) {
-                    *r -= a * p;
-                }
-            }
-            sum += res.iter().map(|v| v * v).sum::<f64>();
-            count += 1;
-        }
-        (sum, count)
-    };
-    let row = |i: usize| -> Vec<f64> {
-        data[i * d..(i + 1) * d]
-            .iter()
-            .map(|&v| f64::from(v))
-            .collect()
-    };
-    let (st, ct) = recon_rms(&mut (0..n).map(row));
-    let (sh, ch) = recon_rms(&mut (n..k).map(row));
+    let (st, ct) = residual_sum(train, d, &components);
+    let (sh, ch) = residual_sum(test, d, &components);
     let v = (d / 3).max(1) as f64;
     Ok(Pca {
-        mean: mean_v,
+        mean,
         components,
         sigma,
         explained_variance_ratio: explained.clone(),
         variance_kept: explained.iter().sum(),
-        total_variance,
+        total_variance: total / (n - 1) as f64,
         train_samples: n,
         held_out_samples: held,
         train_rms: (st / (ct as f64 * v)).sqrt(),
@@ -294,7 +392,8 @@ pub fn fit(data: &[f32], k: usize, d: usize, opt: &PcaOptions) -> Result<Pca, Bl
         } else {
             f64::NAN
         },
-        working_bytes: 8 * (n * d + 3 * d * l + n * l),
+        // The set, the sketch and its products (f32), B and V (f64).
+        working_bytes: 4 * (k * d + 2 * d * l + 2 * n * l) + 8 * 2 * d * l,
     })
 }
 

@@ -6,7 +6,7 @@
 //! included). `resume` continues from them when the configuration is identical; the result is
 //! byte-identical to an uninterrupted run. On completion `OUT.partial` is renamed to `OUT`.
 
-use super::random::{draw, position_normals, Draw, Intensity, Surface};
+use super::random::{draw, position_normals, Draw, Handling, Intensity, Surface, HANDLINGS};
 use super::{FemError, Grid, GridSummary, Material, Model, SolveOptions, SolveStats};
 use crate::mesh::Mesh;
 use nalgebra::Vector3;
@@ -69,12 +69,38 @@ pub struct RandomReport {
     pub failed: usize,
     /// Percentiles 0, 10, 50, 90, 100 of the relative maximum displacement of the samples.
     pub relative_max_displacement_percentiles: [f64; 5],
+    /// The same per kind of handling, in [`HANDLINGS`] order.
+    pub relative_max_displacement_by_handling: Vec<HandlingSpread>,
     /// Seconds of this invocation (a resumed run counts only its own part).
     pub seconds: f64,
     /// Samples per second of this invocation.
     pub samples_per_second: f64,
     /// Every draw.
     pub samples: Vec<SampleRecord>,
+}
+
+/// The spread of one kind of handling's samples in [`RandomReport`].
+#[derive(Debug, Clone, Serialize)]
+pub struct HandlingSpread {
+    /// The handling.
+    pub kind: Handling,
+    /// Solved samples of this kind.
+    pub samples: usize,
+    /// Percentiles 0, 10, 50, 90, 100 of their maximum displacement over the bounding-box
+    /// diagonal (zeros when there are none).
+    pub relative_max_displacement_percentiles: [f64; 5],
+}
+
+/// Nearest-rank percentiles 0, 10, 50, 90 and 100 of `values` (zeros when empty).
+fn percentiles(mut values: Vec<f64>) -> [f64; 5] {
+    values.sort_by(f64::total_cmp);
+    [0.0, 0.1, 0.5, 0.9, 1.0].map(|q| {
+        let last = values.len().saturating_sub(1);
+        values
+            .get((last as f64 * q).round() as usize)
+            .copied()
+            .unwrap_or(0.0)
+    })
 }
 
 /// FNV-1a over the mesh's positions and triangles.
@@ -305,23 +331,30 @@ pub fn run_random(
     drop(npy);
     std::fs::rename(&npy_path, out).map_err(io(out))?;
     let _ = std::fs::remove_file(&log_path);
-    let mut rel: Vec<f64> = records
+    let solved = || records.iter().filter(|r| r.row.is_some());
+    let by_handling = HANDLINGS
         .iter()
-        .filter(|r| r.row.is_some())
-        .map(|r| r.relative_max_displacement)
+        .map(|&kind| {
+            let of_kind: Vec<f64> = solved()
+                .filter(|r| r.draw.kind == kind)
+                .map(|r| r.relative_max_displacement)
+                .collect();
+            HandlingSpread {
+                kind,
+                samples: of_kind.len(),
+                relative_max_displacement_percentiles: percentiles(of_kind),
+            }
+        })
         .collect();
-    rel.sort_by(f64::total_cmp);
-    let pct = |q: f64| {
-        rel.get(((rel.len() - 1) as f64 * q).round() as usize)
-            .copied()
-            .unwrap_or(0.0)
-    };
     let seconds = t0.elapsed().as_secs_f64();
     Ok(RandomReport {
         config: config.clone(),
         grid: summary,
         failed,
-        relative_max_displacement_percentiles: [pct(0.0), pct(0.1), pct(0.5), pct(0.9), pct(1.0)],
+        relative_max_displacement_percentiles: percentiles(
+            solved().map(|r| r.relative_max_displacement).collect(),
+        ),
+        relative_max_displacement_by_handling: by_handling,
         seconds,
         samples_per_second: (done - fresh_start) as f64 / seconds.max(1e-9),
         samples: records,

@@ -51,6 +51,15 @@ pub enum Handling {
     Poke,
 }
 
+/// Every kind of handling, in the order a draw picks from.
+pub const HANDLINGS: [Handling; 5] = [
+    Handling::PushPull,
+    Handling::Squeeze,
+    Handling::Bend,
+    Handling::Twist,
+    Handling::Poke,
+];
+
 /// What one draw did (recorded per sample in `simulate.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Draw {
@@ -137,14 +146,7 @@ pub fn draw(
     let size = hi - lo;
     let diag = size.norm();
     let h = model.grid.h;
-    let kinds = [
-        Handling::PushPull,
-        Handling::Squeeze,
-        Handling::Bend,
-        Handling::Twist,
-        Handling::Poke,
-    ];
-    let kind = kinds[rng.index(kinds.len())];
+    let kind = HANDLINGS[rng.index(HANDLINGS.len())];
     let radius = (rng.range(0.12, 0.22) * diag).max(1.5 * h);
     let cap =
         (intensity.max_fraction * diag).min(intensity.hand_force / (model.material.young * radius));

@@ -62,8 +62,8 @@ pub fn run(
     seed: u64,
 ) -> Result<StageReport, StageError> {
     let err = stage_err("blendshapes");
-    let a = crate::npy::read(aligned).map_err(|e| err(&e))?;
-    let (model, report) = run_stage(mesh, &a.data, &a.shape, &settings.pca(seed))
+    let mut a = crate::npy::read(aligned).map_err(|e| err(&e))?;
+    let (model, report) = run_stage(mesh, &mut a.data, &a.shape, &settings.pca(seed))
         .map_err(|e| err(&format!("{}: {e}", aligned.display())))?;
     mesh::save(&model, output).map_err(|e| err(&e))?;
     write_json(&report_path(output), &report)?;
