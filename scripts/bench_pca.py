@@ -128,6 +128,30 @@ def glb_components(path):
     return np.array(out)
 
 
+def glb_mean(path):
+    """The mean shape (the base positions) of a vrprops model.glb, [3V], position order."""
+    data = open(path, "rb").read()
+    jlen = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20:20 + jlen])
+    binary = data[20 + jlen + 8:]
+    prim = doc["meshes"][0]["primitives"][0]
+
+    def accessor(i, dtype, width):
+        acc = doc["accessors"][i]
+        view = doc["bufferViews"][acc["bufferView"]]
+        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+        return np.frombuffer(binary, dtype=dtype, count=width * acc["count"], offset=start)
+
+    p = accessor(prim["attributes"]["POSITION"], "<f4", 3).reshape(-1, 3).astype(np.float64)
+    index = prim["attributes"].get("_VRP_POSITION_INDEX")
+    if index is not None:
+        order = np.rint(accessor(index, "<f4", 1)).astype(np.int64)
+        by_position = np.zeros((order.max() + 1, 3))
+        by_position[order] = p
+        p = by_position
+    return p.ravel()
+
+
 def compare(out):
     ours = glb_components(f"{out}/model.glb")
     theirs = np.load(f"{out}/sklearn_components.npy")

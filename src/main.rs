@@ -351,6 +351,9 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         }),
         scenes: a.scene,
         away: a.away,
+        // The build's default work folder, when the prop was built here.
+        deformations: Some(vrprops::stages::default_work_dir(&a.prop).join("simulate.json"))
+            .filter(|p| p.is_file()),
     };
     let r = vrprops::report::evaluate(std::sync::Arc::new(prop), &opt, &out, &mut |_, _| {})?;
     r.to_lines().iter().for_each(|l| eprintln!("{l}"));

@@ -80,7 +80,7 @@ pub struct RandomReport {
 }
 
 /// The spread of one kind of handling's samples in [`RandomReport`].
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct HandlingSpread {
     /// The handling.
     pub kind: Handling,

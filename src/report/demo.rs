@@ -60,6 +60,7 @@ pub fn run(
         depth_fit: Some(crate::track::refine::RefineOptions::default()),
         scenes: opt.scenes.clone(),
         away: opt.away,
+        deformations: Some(built.work.join("simulate.json")).filter(|p| p.is_file()),
     };
     let report = evaluate(std::sync::Arc::new(prop), &eval, &opt.output, eval_progress)?;
     Ok((built, report))

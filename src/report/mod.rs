@@ -89,6 +89,9 @@ pub struct EvalOptions {
     pub scenes: Vec<Scene>,
     /// Take the prop out of view for a while in every sequence.
     pub away: Option<Away>,
+    /// The `simulate.json` of the prop's deformation set (in its build's work folder), whose
+    /// spread per kind of handling the report shows; `None`: not shown.
+    pub deformations: Option<std::path::PathBuf>,
 }
 
 impl Default for EvalOptions {
@@ -103,6 +106,7 @@ impl Default for EvalOptions {
             depth_fit: Some(crate::track::refine::RefineOptions::default()),
             scenes: vec![Scene::Room, Scene::Studio],
             away: None,
+            deformations: None,
         }
     }
 }
@@ -216,6 +220,33 @@ pub struct EvalReport {
     pub sequences: Vec<SequenceReport>,
     /// Where this ran: CPU threads.
     pub machine_threads: usize,
+    /// The deformation set's largest displacement over the bounding-box diagonal, overall and
+    /// per kind of handling (from [`EvalOptions::deformations`]).
+    #[serde(default)]
+    pub deformations: Option<DeformationSpread>,
+}
+
+/// What [`EvalReport::deformations`] takes from `simulate.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DeformationSpread {
+    /// Percentiles 0, 10, 50, 90, 100 over every sample.
+    pub relative_max_displacement_percentiles: [f64; 5],
+    /// The same per kind of handling.
+    #[serde(default)]
+    pub relative_max_displacement_by_handling: Vec<crate::fem::batch::HandlingSpread>,
+}
+
+/// The deformation spread recorded in the `simulate.json` at `path`.
+fn read_deformations(path: &Path) -> Result<DeformationSpread, ReportError> {
+    let text = crate::fsio::read_to_string_limited(path, 256 << 20).map_err(|e| io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| {
+        ReportError::Failed(format!(
+            "'{}', line {} column {}: {e} (a simulate.json of random mode is expected)",
+            path.display(),
+            e.line(),
+            e.column()
+        ))
+    })
 }
 
 fn quat(q: &[f32; 4]) -> Quat {
@@ -297,6 +328,11 @@ pub fn evaluate(
         sequences.push(seq);
         images.append(&mut imgs);
     }
+    let deformations = opt
+        .deformations
+        .as_deref()
+        .map(read_deformations)
+        .transpose()?;
     let n = prop.manifest.blendshapes.len();
     let report = EvalReport {
         prop: prop.manifest.name.clone(),
@@ -306,6 +342,7 @@ pub fn evaluate(
         tracking: sequences[0].tracking.clone(),
         sequences,
         machine_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        deformations,
     };
     let path = out.join("eval.json");
     let bytes = serde_json::to_vec_pretty(&report).map_err(|e| io(&path, e))?;
@@ -804,6 +841,39 @@ fn esc(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
+/// The deformation set's spread as an HTML table: percent of the bounding-box diagonal.
+fn deformation_table(h: &mut String, d: &DeformationSpread) {
+    h.push_str("<h2>Deformation set: largest vertex displacement, % of the bounding-box diagonal</h2>\
+        <table><tr><th>handling</th><th>samples</th><th>min</th><th>p10</th><th>median</th><th>p90</th><th>max</th></tr>");
+    let mut row = |name: &str, samples: String, p: &[f64; 5]| {
+        h.push_str(&format!(
+            "<tr><td style=\"text-align:left\">{}</td><td>{samples}</td>",
+            esc(name)
+        ));
+        for v in p {
+            h.push_str(&format!("<td>{:.1}</td>", 100.0 * v));
+        }
+        h.push_str("</tr>");
+    };
+    for k in &d.relative_max_displacement_by_handling {
+        let name = serde_json::to_value(k.kind)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_owned))
+            .unwrap_or_default();
+        row(
+            &name,
+            k.samples.to_string(),
+            &k.relative_max_displacement_percentiles,
+        );
+    }
+    row(
+        "all",
+        String::new(),
+        &d.relative_max_displacement_percentiles,
+    );
+    h.push_str("</table>");
+}
+
 fn write_html(
     r: &EvalReport,
     frames: &[(String, Scene, FrameError)],
@@ -957,6 +1027,9 @@ fn write_html(
     }
     if shapes {
         h.push_str("<h2>Blendshapes: each component at -2 s.d., mean, +2 s.d.</h2><img src=\"blendshapes.png\" alt=\"blendshapes\">");
+    }
+    if let Some(d) = &r.deformations {
+        deformation_table(&mut h, d);
     }
     h.push_str("<p>Data: <a href=\"eval.json\">eval.json</a>.</p></body></html>\n");
     crate::fsio::write_atomic(path, h.as_bytes()).map_err(|e| io(path, e))

@@ -30,7 +30,9 @@ pub mod simulate;
 pub mod train;
 
 pub use crate::progress::Event;
-pub use chain::{build, BuildConfig, BuildReport, BuildRequest, Kind, StageOutcome};
+pub use chain::{
+    build, default_work_dir, BuildConfig, BuildReport, BuildRequest, Kind, StageOutcome,
+};
 
 use std::path::{Path, PathBuf};
 
