@@ -63,18 +63,24 @@ fn cantilever_matches_euler_bernoulli_and_converges_with_resolution() {
         let (model, l, b) = beam(resolution, material);
         let i = b.powi(4) / 12.0;
         let exact = f * l.powi(3) / (3.0 * material.young * i);
+        // The elements (with incompatible modes) converge to the 3D answer, which includes the
+        // shear deflection F L / (kappa G A) (0.6% here): Timoshenko's beam, kappa = 5/6.
+        let g = material.young / (2.0 * (1.0 + material.poisson));
+        let timoshenko = exact + f * l / (5.0 / 6.0 * g * b * b);
         let (_, d) = cantilever(&model, l, f, 1, 1e-8);
         let err = (d - exact).abs() / exact;
-        eprintln!("resolution {resolution}: tip deflection {d:.6e} m, Euler-Bernoulli {exact:.6e} m, error {:.2}%", 100.0 * err);
-        errors.push(err);
+        let err_t = (d - timoshenko).abs() / timoshenko;
+        eprintln!("resolution {resolution}: tip deflection {d:.6e} m, Euler-Bernoulli {exact:.6e} m, error {:.2}%, Timoshenko {timoshenko:.6e} m, error {:.2}%", 100.0 * err, 100.0 * err_t);
+        assert!(err < 0.05, "within 5% of Euler-Bernoulli: {err}");
+        errors.push(err_t);
     }
     assert!(
         errors.windows(2).all(|w| w[1] < w[0]),
-        "error falls with resolution: {errors:?}"
+        "error against Timoshenko falls with resolution: {errors:?}"
     );
     assert!(
-        *errors.last().unwrap() < 0.05,
-        "within 5% at the finest resolution: {errors:?}"
+        *errors.last().unwrap() < 0.01,
+        "within 1% of Timoshenko at the finest resolution: {errors:?}"
     );
 }
 

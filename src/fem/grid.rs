@@ -1,7 +1,12 @@
-//! The volumetric discretisation: a regular grid of cubes over the mesh's bounding box, keeping
+//! The volumetric discretisation: a regular grid of boxes over the mesh's bounding box, keeping
 //! the cells whose centre is inside the surface (generalised winding number > 1/2, robust to small
 //! holes, duplicate vertices and a few flipped triangles) or that hold a surface vertex, so that
 //! every vertex is embedded in a kept cell (trilinear weights), as SOFA's sparse grid does.
+//!
+//! The cells are as close to cubes of side `longest side / resolution` as fits the bounding box
+//! exactly: each axis gets a whole number of cells and its own spacing (at most that side). A
+//! grid of cubes would overhang a box-like body by up to a cell on each side, and the overhang
+//! is material: a beam two cells thick whose section is 80% of them is 2.4 times too stiff.
 
 use super::element::{weights, CORNERS};
 use super::FemError;
@@ -18,8 +23,10 @@ pub const MAX_CELLS: usize = 1 << 21;
 pub struct Grid {
     /// Minimum corner of cell (0, 0, 0), metres, mesh frame.
     pub origin: Vector3<f64>,
-    /// Cell side, metres.
+    /// Nominal cell side (the spacing along the longest side, the largest), metres.
     pub h: f64,
+    /// Cell sides along x, y, z, metres (each at most `h`, at least `h / 4`).
+    pub spacing: Vector3<f64>,
     /// Cells along x, y, z of the full grid.
     pub dims: [usize; 3],
     /// Rest positions of the nodes used by kept cells, metres.
@@ -60,16 +67,19 @@ impl Grid {
             return Err(FemError::Invalid("the mesh has no extent".into()));
         }
         let h = longest / resolution as f64;
-        // A small margin so that vertices on the maximum faces fall inside the last cell.
+        // A small margin so that a side of a whole number of cells does not get one more.
         let dims: [usize; 3] =
-            std::array::from_fn(|k| ((size[k] / h - 1e-6).ceil() as usize).max(1));
+            std::array::from_fn(|k| ((size[k] / h - 1e-3).ceil() as usize).max(1));
+        // Thinner than a quarter cell (a flat or nearly flat side): cells of h / 4 overhanging.
+        let spacing = Vector3::from_fn(|k, _| (size[k] / dims[k] as f64).max(0.25 * h));
         let cells_total = dims[0] * dims[1] * dims[2];
         if cells_total > MAX_CELLS {
             return Err(FemError::Invalid(format!(
                 "{cells_total} grid cells exceed the limit of {MAX_CELLS}; lower the resolution"
             )));
         }
-        let extent = Vector3::new(dims[0] as f64, dims[1] as f64, dims[2] as f64) * h;
+        let extent =
+            Vector3::new(dims[0] as f64, dims[1] as f64, dims[2] as f64).component_mul(&spacing);
         let origin = bbox.centre().cast::<f64>() - extent * 0.5;
         let pos: Vec<Vector3<f64>> = mesh.positions.iter().map(|p| p.cast::<f64>()).collect();
         let tris: Vec<[Vector3<f64>; 3]> = mesh
@@ -79,7 +89,7 @@ impl Grid {
             .collect();
         let cell_of = |p: &Vector3<f64>| -> [usize; 3] {
             std::array::from_fn(|k| {
-                (((p[k] - origin[k]) / h).floor().max(0.0) as usize).min(dims[k] - 1)
+                (((p[k] - origin[k]) / spacing[k]).floor().max(0.0) as usize).min(dims[k] - 1)
             })
         };
         let index = |c: [usize; 3]| c[0] + dims[0] * (c[1] + dims[1] * c[2]);
@@ -92,7 +102,8 @@ impl Grid {
                     i / (dims[0] * dims[1]),
                 ];
                 let centre = origin
-                    + Vector3::new(c[0] as f64 + 0.5, c[1] as f64 + 0.5, c[2] as f64 + 0.5) * h;
+                    + Vector3::new(c[0] as f64 + 0.5, c[1] as f64 + 0.5, c[2] as f64 + 0.5)
+                        .component_mul(&spacing);
                 winding_number(&centre, &tris) > 0.5
             })
             .collect();
@@ -119,7 +130,11 @@ impl Grid {
                     c[2] + CORNERS[a][2] as usize,
                 ];
                 *node_index.entry(n).or_insert_with(|| {
-                    nodes.push(origin + Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64) * h);
+                    nodes.push(
+                        origin
+                            + Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)
+                                .component_mul(&spacing),
+                    );
                     (nodes.len() - 1) as u32
                 })
             });
@@ -131,14 +146,16 @@ impl Grid {
             .map(|p| {
                 let c = cell_of(p);
                 let e = element_of_cell[&index(c)];
-                let t: [f64; 3] =
-                    std::array::from_fn(|k| ((p[k] - origin[k]) / h - c[k] as f64).clamp(0.0, 1.0));
+                let t: [f64; 3] = std::array::from_fn(|k| {
+                    ((p[k] - origin[k]) / spacing[k] - c[k] as f64).clamp(0.0, 1.0)
+                });
                 (e, weights(t))
             })
             .collect();
         Ok(Grid {
             origin,
             h,
+            spacing,
             dims,
             nodes,
             elements,
@@ -165,12 +182,12 @@ impl Grid {
             for &a in &q {
                 for &b in &q {
                     for &c in &q {
-                        let g = super::element::gradients([a, b, c], self.h);
+                        let g = super::element::gradients([a, b, c], &self.spacing);
                         let mut f = nalgebra::Matrix3::zeros();
                         for n in 0..8 {
                             f += x[el[n] as usize] * g[n].transpose();
                         }
-                        v += f.determinant() * self.h.powi(3) / 8.0;
+                        v += f.determinant() * self.spacing.product() / 8.0;
                     }
                 }
             }

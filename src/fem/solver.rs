@@ -134,7 +134,7 @@ impl Model {
     pub fn new(grid: Grid, material: Material) -> Result<Model, FemError> {
         material.validate()?;
         let (l, m) = lame(material.young, material.poisson);
-        let k = stiffness(grid.h, l, m);
+        let k = stiffness(&grid.spacing, l, m);
         Ok(Model { grid, material, k })
     }
 
@@ -142,7 +142,7 @@ impl Model {
         self.grid
             .elements
             .iter()
-            .map(|el| rotation(&el.map(|n| x[n as usize]), self.grid.h))
+            .map(|el| rotation(&el.map(|n| x[n as usize]), &self.grid.spacing))
             .collect()
     }
 
