@@ -5,7 +5,6 @@
 mod cli;
 
 use anyhow::{bail, Context, Result};
-use clap::Parser;
 use cli::args::*;
 use vrprops::capture::SourceSpec;
 use vrprops::mesh;
@@ -191,9 +190,12 @@ fn simulate_cmd(a: SimulateArgs) -> Result<()> {
             &a.mesh,
             scenario,
             &a.output,
-            a.settings.resolution,
+            a.resolution_given.then_some(a.settings.resolution),
             a.preview.as_deref(),
         )?;
+        for w in &r.warnings {
+            eprintln!("warning: {w}");
+        }
         let s = &r.samples[0];
         eprintln!("wrote {} ({} elements, {} Newton / {} CG iterations, max displacement {:.2} mm, {:.2} s)", a.output.display(), r.grid.elements, s.stats.newton_iterations, s.stats.cg_iterations, 1000.0 * s.max_displacement_m, s.seconds);
         return Ok(());
@@ -534,7 +536,17 @@ fn track_shared(
 }
 
 fn main() {
-    if let Err(e) = run(Cli::parse()) {
+    use clap::{CommandFactory, FromArgMatches};
+    let matches = Cli::command().get_matches();
+    let mut cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    // Scenario mode chooses its own resolution unless one is given on the command line.
+    if let (Command::Simulate(a), Some(m)) =
+        (&mut cli.command, matches.subcommand_matches("simulate"))
+    {
+        a.resolution_given =
+            m.value_source("resolution") == Some(clap::parser::ValueSource::CommandLine);
+    }
+    if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }

@@ -420,7 +420,7 @@ mod random_mode {
         assert!(run_scenario(&m, &bad, Some(8))
             .unwrap_err()
             .to_string()
-            .contains("selects no grid node"));
+            .contains("takes in none of the mesh's surface"));
     }
 }
 

@@ -321,6 +321,9 @@ pub struct SimulateArgs {
     pub run: RunArgs,
     #[command(flatten)]
     pub read: ReadArgs,
+    /// Whether --resolution was given (scenario mode otherwise picks one for the mesh).
+    #[arg(skip)]
+    pub resolution_given: bool,
 }
 
 /// The frame source of `track` and `record`.

@@ -155,22 +155,22 @@ mod tests {
     fn stiffness_is_symmetric_with_six_rigid_modes() {
         let (l, m) = lame(1e5, 0.3);
         for h in [Vector3::repeat(0.01), Vector3::new(0.01, 0.007, 0.012)] {
-        let k = stiffness(&h, l, m);
-        assert!((k - k.transpose()).abs().max() < 1e-9 * k.abs().max());
-        let eig = k.symmetric_eigen();
-        let mut ev: Vec<f64> = eig.eigenvalues.iter().copied().collect();
-        ev.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        let scale = ev[23];
-        assert!(
-            ev[..6].iter().all(|e| e.abs() < 1e-9 * scale),
-            "{:?}",
-            &ev[..7]
-        );
-        assert!(
-            ev[6] > 1e-4 * scale,
-            "no hourglass (spurious zero-energy) modes: {}",
-            ev[6] / scale
-        );
+            let k = stiffness(&h, l, m);
+            assert!((k - k.transpose()).abs().max() < 1e-9 * k.abs().max());
+            let eig = k.symmetric_eigen();
+            let mut ev: Vec<f64> = eig.eigenvalues.iter().copied().collect();
+            ev.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            let scale = ev[23];
+            assert!(
+                ev[..6].iter().all(|e| e.abs() < 1e-9 * scale),
+                "{:?}",
+                &ev[..7]
+            );
+            assert!(
+                ev[6] > 1e-4 * scale,
+                "no hourglass (spurious zero-energy) modes: {}",
+                ev[6] / scale
+            );
         }
     }
 

@@ -35,6 +35,8 @@ pub struct Grid {
     pub elements: Vec<[u32; 8]>,
     /// For each mesh position: its element and trilinear weights of that element's nodes.
     pub embedding: Vec<(u32, [f64; 8])>,
+    /// Element of each kept cell (by linear cell index).
+    element_of_cell: HashMap<usize, u32>,
 }
 
 /// Generalised winding number of the closed-or-not triangle soup at `p` (1 inside, 0 outside).
@@ -160,7 +162,26 @@ impl Grid {
             nodes,
             elements,
             embedding,
+            element_of_cell,
         })
+    }
+
+    /// The element holding point `p` (metres) and the trilinear weights of its nodes there;
+    /// `None` outside the kept cells.
+    pub fn locate(&self, p: &Vector3<f64>) -> Option<(u32, [f64; 8])> {
+        let mut c = [0usize; 3];
+        let mut t = [0.0; 3];
+        for k in 0..3 {
+            let f = (p[k] - self.origin[k]) / self.spacing[k];
+            // Points on the grid's outer faces (within rounding) belong to the last cell.
+            if !(f > -1e-9 && f < self.dims[k] as f64 + 1e-9) {
+                return None;
+            }
+            c[k] = (f.floor().max(0.0) as usize).min(self.dims[k] - 1);
+            t[k] = (f - c[k] as f64).clamp(0.0, 1.0);
+        }
+        let i = c[0] + self.dims[0] * (c[1] + self.dims[1] * c[2]);
+        self.element_of_cell.get(&i).map(|&e| (e, weights(t)))
     }
 
     /// Positions of the embedded mesh for node positions `x` (metres), one per mesh position.

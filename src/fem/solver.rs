@@ -3,6 +3,15 @@
 //! there), each linear system solved matrix-free by conjugate gradients with a 3x3 block-Jacobi
 //! preconditioner, loads applied in steps, convergence tested on the residual force.
 //!
+//! The tangent `sum_e R_e K_e R_e^T` is positive semi-definite by construction (each `K_e` is),
+//! whatever the rotations; it is positive definite exactly when the constraints remove the six
+//! rigid motions of every connected piece of the body. A "not positive definite" CG breakdown
+//! therefore always meant an unheld body: a fixed region that caught the grid at one node or
+//! along one line of nodes (a box around a face that missed the grid nodes, which lay outside
+//! it), leaving rotations free, and CG wandering along that null space until rounding made
+//! `p.Ap` negative or the Newton step diverged. [`Model::solve`] checks this up front
+//! (`held_rigidly`) and says which piece is free, instead of failing inside CG.
+//!
 //! Threading: a [`Model`] is immutable and `Sync`; one `solve` runs on the calling thread, so
 //! samples are solved in parallel by calling it from several threads.
 
@@ -56,6 +65,8 @@ impl Material {
 pub struct Loads {
     /// Nodes held at their rest position.
     pub fixed: Vec<bool>,
+    /// Nodes held at their rest position along some axes only (`true`: held; rollers).
+    pub held: Vec<(u32, [bool; 3])>,
     /// Nodes moved to a target position (metres), reached gradually over the load steps.
     pub prescribed: Vec<(u32, Vector3<f64>)>,
     /// External force on each node, newtons (empty: none).
@@ -209,7 +220,7 @@ impl Model {
         &self,
         rots: &[Matrix3<f64>],
         b: &[V3],
-        free: &[bool],
+        free: &[V3],
         opt: &SolveOptions,
         x: &mut [V3],
     ) -> Result<usize, FemError> {
@@ -220,26 +231,29 @@ impl Model {
         let mut r: Vec<V3> = b
             .iter()
             .zip(free)
-            .map(|(v, &f)| if f { *v } else { V3::zeros() })
+            .map(|(v, f)| v.component_mul(f))
             .collect();
         let b_norm = dot(&r, &r).sqrt();
         if b_norm == 0.0 {
             return Ok(0);
         }
-        let mut z: Vec<V3> = r.iter().zip(&pinv).map(|(v, m)| m * v).collect();
+        let mut z: Vec<V3> = r
+            .iter()
+            .zip(&pinv)
+            .zip(free)
+            .map(|((v, m), f)| (m * v).component_mul(f))
+            .collect();
         let mut p = z.clone();
         let mut rz = dot(&r, &z);
         let mut ap = vec![V3::zeros(); n];
         for it in 1..=opt.max_cg {
             self.apply_tangent(&p, rots, &mut ap);
-            for (v, &f) in ap.iter_mut().zip(free) {
-                if !f {
-                    *v = V3::zeros();
-                }
+            for (v, f) in ap.iter_mut().zip(free) {
+                v.component_mul_assign(f);
             }
             let pap = dot(&p, &ap);
             if pap.is_nan() || pap <= 0.0 {
-                return Err(FemError::Solver(format!("the stiffness is not positive definite (p.Ap = {pap:e}); the body is not held in place or an element inverted")));
+                return Err(FemError::Solver(format!("the stiffness is not positive definite (p.Ap = {pap:e}); an element inverted (a load too large for the resolution: use more load steps)")));
             }
             let alpha = rz / pap;
             for i in 0..n {
@@ -250,7 +264,7 @@ impl Model {
                 return Ok(it);
             }
             for i in 0..n {
-                z[i] = pinv[i] * r[i];
+                z[i] = (pinv[i] * r[i]).component_mul(&free[i]);
             }
             let rz_new = dot(&r, &z);
             let beta = rz_new / rz;
@@ -265,6 +279,97 @@ impl Model {
         )))
     }
 
+    /// Checks that the held components (`free[i][k] == 0`) remove the six rigid motions of every
+    /// connected piece of the grid: the tangent is then positive definite. A piece held at one
+    /// node or along one line of nodes would turn freely, and CG would break down on it. A piece
+    /// with no force and no prescribed node stays at rest and is not checked (loose debris of
+    /// a scan).
+    fn held_rigidly(&self, free: &[V3], loads: &Loads) -> Result<(), FemError> {
+        let n = free.len();
+        // Connected pieces (elements sharing a node), by union-find over the nodes.
+        let mut parent: Vec<usize> = (0..n).collect();
+        fn find(p: &mut [usize], mut i: usize) -> usize {
+            while p[i] != i {
+                p[i] = p[p[i]];
+                i = p[i];
+            }
+            i
+        }
+        for el in &self.grid.elements {
+            let a = find(&mut parent, el[0] as usize);
+            for &b in &el[1..] {
+                let b = find(&mut parent, b as usize);
+                parent[b] = a;
+            }
+        }
+        let mut pieces: std::collections::HashMap<usize, Vec<usize>> = Default::default();
+        for i in 0..n {
+            let r = find(&mut parent, i);
+            pieces.entry(r).or_default().push(i);
+        }
+        let nodes = &self.grid.nodes;
+        let size = self.grid.h * self.grid.dims.iter().copied().max().unwrap_or(1) as f64;
+        let mut moved = vec![false; n];
+        for &(i, _) in &loads.prescribed {
+            moved[i as usize] = true;
+        }
+        for (i, f) in loads.forces.iter().enumerate() {
+            if *f != V3::zeros() {
+                moved[i] = true;
+            }
+        }
+        for members in pieces.values() {
+            if !members.iter().any(|&i| moved[i]) {
+                continue;
+            }
+            let c = members.iter().map(|&i| nodes[i]).sum::<V3>() / members.len() as f64;
+            // Gram matrix of the six rigid modes (translations, rotations about c scaled by the
+            // body's size) over the held components: singular exactly when a mode stays free.
+            let mut g = nalgebra::Matrix6::<f64>::zeros();
+            for &i in members {
+                let p = (nodes[i] - c) / size;
+                for k in 0..3 {
+                    if free[i][k] != 0.0 {
+                        continue;
+                    }
+                    let mut e = V3::zeros();
+                    e[k] = 1.0;
+                    // Component k of translation t_j is delta_jk; of rotation w_j: (e_j x p)_k.
+                    let m = nalgebra::Vector6::new(
+                        e.x,
+                        e.y,
+                        e.z,
+                        (V3::x().cross(&p))[k],
+                        (V3::y().cross(&p))[k],
+                        (V3::z().cross(&p))[k],
+                    );
+                    g += m * m.transpose();
+                }
+            }
+            let ev = g.symmetric_eigen().eigenvalues;
+            let (lo, hi) = ev
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(a, b), &e| (a.min(e), b.max(e)));
+            if !(lo > 1e-9 * hi.max(1e-300)) {
+                let lo_corner = members
+                    .iter()
+                    .fold(V3::repeat(f64::INFINITY), |a, &i| a.inf(&nodes[i]));
+                let hi_corner = members
+                    .iter()
+                    .fold(V3::repeat(f64::NEG_INFINITY), |a, &i| a.sup(&nodes[i]));
+                let held = members
+                    .iter()
+                    .filter(|&&i| free[i] != V3::repeat(1.0))
+                    .count();
+                return Err(FemError::Unheld(format!(
+                    "the piece of the body within [{:.4}, {:.4}, {:.4}]-[{:.4}, {:.4}, {:.4}] m is held at {held} grid node(s) that do not stop it moving or turning (none, one, or all on one line); make a [[fixed]] or [[displace]] box take in more of its surface, e.g. a whole face",
+                    lo_corner.x, lo_corner.y, lo_corner.z, hi_corner.x, hi_corner.y, hi_corner.z
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// Solves for the equilibrium positions (metres, per node) under `loads`.
     pub fn solve(
         &self,
@@ -272,17 +377,30 @@ impl Model {
         opt: &SolveOptions,
     ) -> Result<(Vec<V3>, SolveStats), FemError> {
         let n = self.grid.nodes.len();
-        let mut constrained = vec![false; n];
+        // Per node and axis: 1 free, 0 held.
+        let mut free = vec![V3::repeat(1.0); n];
         for (i, &f) in loads.fixed.iter().enumerate().take(n) {
-            constrained[i] = f;
+            if f {
+                free[i] = V3::zeros();
+            }
+        }
+        for &(i, axes) in &loads.held {
+            let c = free
+                .get_mut(i as usize)
+                .ok_or_else(|| FemError::Invalid(format!("held node {i} out of range")))?;
+            for k in 0..3 {
+                if axes[k] {
+                    c[k] = 0.0;
+                }
+            }
         }
         for &(i, _) in &loads.prescribed {
-            let c = constrained
+            let c = free
                 .get_mut(i as usize)
                 .ok_or_else(|| FemError::Invalid(format!("prescribed node {i} out of range")))?;
-            *c = true;
+            *c = V3::zeros();
         }
-        if !constrained.iter().any(|&c| c) {
+        if free.iter().all(|f| *f == V3::repeat(1.0)) {
             return Err(FemError::Invalid(
                 "the body is not held anywhere: add a fixed or displaced region".into(),
             ));
@@ -290,7 +408,7 @@ impl Model {
         if !loads.forces.is_empty() && loads.forces.len() != n {
             return Err(FemError::Invalid("one force per node expected".into()));
         }
-        let free: Vec<bool> = constrained.iter().map(|c| !c).collect();
+        self.held_rigidly(&free, loads)?;
         let rest = &self.grid.nodes;
         let mut x = rest.clone();
         let mut stats = SolveStats::default();
@@ -312,11 +430,10 @@ impl Model {
             let residual = |x: &[V3], rots: &[Matrix3<f64>]| -> (Vec<V3>, f64) {
                 let mut r = self.forces_with(x, rots);
                 for (i, ri) in r.iter_mut().enumerate() {
-                    if constrained[i] {
-                        *ri = V3::zeros();
-                    } else if let Some(f) = loads.forces.get(i) {
+                    if let Some(f) = loads.forces.get(i) {
                         *ri += f * alpha;
                     }
+                    ri.component_mul_assign(&free[i]);
                 }
                 let norm = r.iter().map(|v| v.norm_squared()).sum::<f64>().sqrt();
                 (r, norm)

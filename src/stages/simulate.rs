@@ -17,7 +17,8 @@ pub struct Settings {
     /// Deformed samples (the paper: 1,000-7,000).
     #[arg(long, default_value_t = Settings::default().count)]
     pub count: usize,
-    /// FEM grid cells along the longest side (a scenario's own `resolution` wins).
+    /// FEM grid cells along the longest side (a scenario's own `resolution` wins; scenario mode
+    /// without either raises 16 to give 3 cells across the thinnest side).
     #[arg(long, default_value_t = Settings::default().resolution)]
     pub resolution: usize,
     /// Young's modulus, pascals (3e4: a foam sponge).
@@ -147,17 +148,19 @@ pub struct ScenarioReport {
     pub grid: GridSummary,
     /// The one sample.
     pub samples: Vec<ScenarioSample>,
+    /// Things the user should know (a grid too coarse across a thin part); also on stderr.
+    pub warnings: Vec<String>,
 }
 
 /// Scenario mode: one load case (`[1, V, 3]` to `output`, `simulate.json` beside it, and the
 /// deformed mesh to `preview` when given). The grid has the scenario's `resolution`, else
-/// `resolution`.
+/// `resolution`, else one chosen for the mesh ([`fem::scenario_resolution`]).
 pub fn run_scenario(
     mesh: &Mesh,
     mesh_path: &Path,
     scenario_path: &Path,
     output: &Path,
-    resolution: usize,
+    resolution: Option<usize>,
     preview: Option<&Path>,
 ) -> Result<ScenarioReport, StageError> {
     let err = stage_err("simulate");
@@ -166,8 +169,8 @@ pub fn run_scenario(
     let sc =
         Scenario::from_toml(&text, &scenario_path.display().to_string()).map_err(|e| err(&e))?;
     let t0 = Instant::now();
-    let res = sc.resolution.unwrap_or(resolution);
-    let (d, grid) = fem::run_scenario(mesh, &sc, Some(res)).map_err(|e| err(&e))?;
+    let res = sc.resolution.or(resolution);
+    let (d, grid) = fem::run_scenario(mesh, &sc, res).map_err(|e| err(&e))?;
     let seconds = t0.elapsed().as_secs_f64();
     let flat: Vec<f32> = d.positions.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
     crate::npy::write(output, &[1, mesh.positions.len(), 3], &flat).map_err(|e| err(&e))?;
@@ -186,6 +189,7 @@ pub fn run_scenario(
             max_displacement_m: d.max_displacement,
             seconds,
         }],
+        warnings: d.warnings,
     };
     write_json(&report_path(output), &report)?;
     Ok(report)
