@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs what a bare machine needs to build and test vrprops. Idempotent; safe to rerun.
 # The Rust toolchain with rustfmt and clippy (Rust >= 1.85), a C compiler, the glTF validator
-# (npm), Mono (apt mono-devel, for the C# tests), numpy and onnx (PyPI), and ONNX Runtime's shared library taken from the PyPI wheel into
+# (npm), Mono (apt mono-devel, for the C# tests), numpy, scikit-fem and onnx (PyPI), and ONNX Runtime's shared library taken from the PyPI wheel into
 # .tools/onnxruntime/ (the predictor's project-local fallback).
 set -euo pipefail
 
@@ -75,6 +75,13 @@ fi
 if command -v python3 >/dev/null 2>&1 && ! python3 -c "import numpy" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check numpy \
         || echo "setup: could not install numpy from PyPI; tests/npy_numpy.rs will skip" >&2
+fi
+
+# scikit-fem (pure Python, on numpy and scipy), the reference solver of tests/fem_cli.rs
+# (tests/fem_skfem.py).
+if command -v python3 >/dev/null 2>&1 && ! python3 -c "import skfem" >/dev/null 2>&1; then
+    python3 -m pip install --quiet --disable-pip-version-check scikit-fem \
+        || echo "setup: could not install scikit-fem from PyPI; tests/fem_cli.rs's comparison will skip" >&2
 fi
 
 # ONNX Runtime: the shared library from the PyPI wheel (no other download works here). The
