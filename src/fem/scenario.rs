@@ -317,8 +317,8 @@ impl Scenario {
                 return Err(empty("fixed", i, &r));
             }
             for k in sel {
-                for a in 0..3 {
-                    held[k][a] |= f.axes[a];
+                for (h, a) in held[k].iter_mut().zip(f.axes) {
+                    *h |= a;
                 }
             }
         }
@@ -428,5 +428,17 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("not below"), "{e}");
+        let e = Scenario::from_toml(
+            "[material]\nyoung = 1e5\npoisson = 0.3\n[[fixed]]\nmin = [0, 0, 0]\nmax = [1, 1, 1]\naxes = [false, false, false]\n",
+            "s.toml",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("holds no axis"), "{e}");
+        let s = Scenario::from_toml(
+            "[material]\nyoung = 1e5\npoisson = 0.3\n[[fixed]]\nmin = [0, 0, 0]\nmax = [1, 1, 1]\n",
+            "s.toml",
+        )
+        .unwrap();
+        assert_eq!(s.fixed[0].axes, [true; 3], "a clamp by default");
     }
 }

@@ -302,7 +302,8 @@ impl Model {
                 parent[b] = a;
             }
         }
-        let mut pieces: std::collections::HashMap<usize, Vec<usize>> = Default::default();
+        // Ordered, so that the piece an error names does not depend on hashing.
+        let mut pieces: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
         for i in 0..n {
             let r = find(&mut parent, i);
             pieces.entry(r).or_default().push(i);
@@ -350,7 +351,7 @@ impl Model {
             let (lo, hi) = ev
                 .iter()
                 .fold((f64::INFINITY, 0.0f64), |(a, b), &e| (a.min(e), b.max(e)));
-            if !(lo > 1e-9 * hi.max(1e-300)) {
+            if lo.is_nan() || lo <= 1e-9 * hi.max(1e-300) {
                 let lo_corner = members
                     .iter()
                     .fold(V3::repeat(f64::INFINITY), |a, &i| a.inf(&nodes[i]));
