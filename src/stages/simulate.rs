@@ -18,7 +18,7 @@ pub struct Settings {
     #[arg(long, default_value_t = Settings::default().count)]
     pub count: usize,
     /// FEM grid cells along the longest side (a scenario's own `resolution` wins; scenario mode
-    /// without either raises 16 to give 3 cells across the thinnest side).
+    /// without either raises 16 to give 4 cells across the thinnest side).
     #[arg(long, default_value_t = Settings::default().resolution)]
     pub resolution: usize,
     /// Young's modulus, pascals (3e4: a foam sponge).
