@@ -1,9 +1,7 @@
 //! Random handling scenarios (the paper's random mode, made physical): what a hand does to a
 //! held prop. Each draw picks one of grip-and-push/pull, squeeze between opposite sides, bend,
 //! twist or poke, at random places, directions and magnitudes scaled to the object's size and
-//! stiffness, from subtle to large. A squeeze presses two sides of the body together across its
-//! thickness, up to half of it (a hand squeezing a kitchen sponge compresses it by a third to a
-//! half; `simulate.json` records the spread per kind of handling). Every draw prescribes a *relative* motion of regions (a
+//! stiffness, from subtle to large. Every draw prescribes a *relative* motion of regions (a
 //! motion that only moves the object rigidly is never drawn), which also keeps the solve
 //! displacement-driven and robust.
 //!
@@ -43,8 +41,7 @@ impl Default for Intensity {
 pub enum Handling {
     /// One region held, another pushed or pulled.
     PushPull,
-    /// A random surface region and the one across the body from it (along its inward normal)
-    /// pressed together, by up to half the thickness between them: a pinch or a grip.
+    /// Two opposite regions pressed together.
     Squeeze,
     /// The two ends along an axis rotated like a bent bar.
     Bend,
@@ -130,26 +127,6 @@ fn extreme(points: &[V3], dir: &V3) -> usize {
     best
 }
 
-/// The point of `points` across the body from `points[p]` along the inward direction `u`: the
-/// nearest to the line `p + t u` among those at least a fifth of the way along it (a pinch or a
-/// grip holds the body between two opposite sides, not at two corners).
-fn across(points: &[V3], p: usize, u: &V3) -> usize {
-    let a = points[p];
-    let reach = points.iter().map(|x| (x - a).dot(u)).fold(0.0, f64::max);
-    let mut best = (f64::INFINITY, p);
-    for (i, x) in points.iter().enumerate() {
-        let r = x - a;
-        let t = r.dot(u);
-        if t >= 0.2 * reach {
-            let off = (r - u * t).norm_squared();
-            if off < best.0 {
-                best = (off, i);
-            }
-        }
-    }
-    best.1
-}
-
 /// Draw `attempt` of `seed`: a handling and the loads that realise it on `model`.
 pub fn draw(
     model: &Model,
@@ -173,9 +150,7 @@ pub fn draw(
     let radius = (rng.range(0.12, 0.22) * diag).max(1.5 * h);
     let cap =
         (intensity.max_fraction * diag).min(intensity.hand_force / (model.material.young * radius));
-    // From a light touch (a tenth of the cap) to the cap.
-    let strength = rng.range(0.1, 1.0);
-    let mut magnitude = cap * strength;
+    let magnitude = cap * rng.range(0.1, 1.0);
     let n = model.grid.nodes.len();
     let mut loads = Loads {
         fixed: vec![false; n],
@@ -243,14 +218,13 @@ pub fn draw(
             centres = vec![pts[a].into(), pts[b].into()];
         }
         Handling::Squeeze | Handling::Bend | Handling::Twist => {
-            let (p, q, u) = if kind == Handling::Squeeze {
-                let p = rng.index(pts.len());
-                let u = -surface.normals[p];
-                (p, across(pts, p, &u), u)
+            let u = if kind == Handling::Squeeze {
+                rng.unit()
             } else {
-                let u = long_axis(&mut rng);
-                (extreme(pts, &u), extreme(pts, &-u), u)
+                long_axis(&mut rng)
             };
+            let p = extreme(pts, &u);
+            let q = extreme(pts, &-u);
             let (sp, cp) = region(&pts[p], radius);
             let (sq, cq) = region(&pts[q], radius);
             let sq: Vec<usize> = sq.into_iter().filter(|i| !sp.contains(i)).collect();
@@ -258,8 +232,6 @@ pub fn draw(
             let length = (cp - cq).norm();
             match kind {
                 Handling::Squeeze => {
-                    // A hand presses a soft body to half its thickness at most.
-                    magnitude = cap.min(0.5 * length) * strength;
                     move_region(
                         &mut loads,
                         &sp,
