@@ -337,6 +337,30 @@ fn compression_matches_hooke() {
 }
 
 #[test]
+fn compression_and_torsion_solve_at_every_resolution_without_breakdown() {
+    let (_, exact_twist) = torsion_scenario();
+    for r in [8, 16, 32, 64] {
+        let dir = tmp();
+        let (rate, _, _) = torsion(dir.path(), Some(r));
+        eprintln!(
+            "torsion, resolution {r}: {:+.2}% of Saint-Venant",
+            100.0 * (rate / exact_twist - 1.0)
+        );
+        assert!(
+            rate > 0.5 * exact_twist && rate < 2.0 * exact_twist,
+            "torsion at resolution {r}: {rate:e}"
+        );
+        let (d, exact, _, _, _) = compression(dir.path(), Some(r));
+        eprintln!(
+            "compression, resolution {r}: {:+.3}% of Hooke",
+            100.0 * (d / exact - 1.0)
+        );
+        // A uniform stress: within the solver's tolerance on every grid.
+        assert!(rel(d, exact) < 0.05, "compression at resolution {r}: {d:e}");
+    }
+}
+
+#[test]
 fn torsion_matches_saint_venant() {
     let dir = tmp();
     let mut errors = Vec::new();
@@ -357,8 +381,8 @@ fn torsion_matches_saint_venant() {
     // resolution (4 cells across), and Richardson's extrapolation of the two finer grids lands
     // on Saint-Venant's value.
     assert!(
-        errors[0] < 0.06,
-        "within 6% at the default resolution: {errors:?}"
+        errors[0] < 0.05,
+        "within 5% at the default resolution: {errors:?}"
     );
     assert!(
         errors.windows(2).all(|w| w[1] < w[0]),
