@@ -110,7 +110,7 @@ pub fn write(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), NpyError>
 }
 
 /// Reads an f32 array from `path`, streaming the data into the array: the memory held is the
-/// array and a 1 MiB buffer, never the file's bytes beside it (a deformation set may be GBs).
+/// array and two 1 MiB buffers, never the file's bytes beside it (a deformation set may be GBs).
 pub fn read(path: &Path) -> Result<ArrayF32, NpyError> {
     use std::io::Read;
     let io = |source| NpyError::Io {
@@ -181,7 +181,8 @@ fn read_header_bytes(f: &mut impl std::io::Read, path: &Path) -> Result<Vec<u8>,
             message: format!("a header of {len} bytes is over the {MAX_HEADER} accepted"),
         });
     }
-    head.resize(start + len, 0);
+    // A header shorter than the bytes already read needs no more.
+    head.resize((start + len).max(got), 0);
     let more = read_up_to(f, &mut head[got..]).map_err(|source| NpyError::Io {
         path: path.to_path_buf(),
         source,
@@ -451,6 +452,11 @@ mod tests {
         let cases = (0..small.len()).map(|cut| small[..cut].to_vec()).chain([
             replace(&small, "(2, 3)", "(9, 3)"),
             [&small[..], &[0u8; 4][..]].concat(),
+            // Header lengths shorter than the bytes read with them.
+            b"\x93NUMPY\x01\x00\x00\x00XY".to_vec(),
+            b"\x93NUMPY\x01\x00\x01\x00XY".to_vec(),
+            b"\x93NUMPY\x01\x00\x00\x00X".to_vec(),
+            b"\x93NUMPY\x02\x00\x00\x00\x00\x00XY".to_vec(),
         ]);
         for bytes in cases {
             std::fs::write(&p, &bytes).unwrap();

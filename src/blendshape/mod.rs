@@ -8,7 +8,7 @@
 //! with power iterations) of the `K x 3V` data matrix, centred in place in f32, costs
 //! `O(K 3V l)` for `l` components plus oversampling, each product one pass of faer's parallel
 //! GEMM over the set; the sketch is grown once, to `max_components`, when its first
-//! [`FIRST_COMPONENTS`] do not reach the kept variance. `scripts/bench_pca.sh` runs it beside
+//! [`FIRST_COMPONENTS`] do not reach the kept variance. `scripts/bench-pca.sh` runs it beside
 //! scikit-learn's randomised PCA on the same `.npy`.
 
 use crate::mesh::{Mesh, MorphTarget};
@@ -346,24 +346,19 @@ pub fn fit(data: &mut [f32], k: usize, d: usize, opt: &PcaOptions) -> Result<Pca
     let x = MatRef::from_row_major_slice(train, n, d);
     let rank_cap = n.min(d);
     let want = opt.max_components.min(rank_cap);
-    let mut sketches = vec![want.min(FIRST_COMPONENTS)];
-    if want > FIRST_COMPONENTS {
-        sketches.push(want);
-    }
-    let mut fitted = None;
-    for &cap in &sketches {
+    // The first sketch; a second of `want` only when it falls short of the variance.
+    let sketch = |cap: usize| -> Result<_, BlendshapeError> {
         let l = (cap + OVERSAMPLE).min(rank_cap);
         let q = range_finder(x, l, opt.power_iterations, opt.seed);
         let (vals, vecs) = decompose(x, &q)?;
         let (keep, reached) = components_for(&vals, total, opt.variance, cap);
-        fitted = Some((vals, vecs, keep, l));
-        if reached {
-            break;
-        }
-    }
-    let Some((vals, mut vecs, keep, l)) = fitted else {
-        return Err(BlendshapeError::Invalid("no sketch was made".into()));
+        Ok((vals, vecs, keep, l, reached))
     };
+    let mut fitted = sketch(want.min(FIRST_COMPONENTS))?;
+    if !fitted.4 && want > FIRST_COMPONENTS {
+        fitted = sketch(want)?;
+    }
+    let (vals, mut vecs, keep, l, _) = fitted;
     vecs.truncate(keep);
     let components = vecs;
     let sigma: Vec<f64> = vals[..keep]

@@ -86,6 +86,10 @@ pub fn scenario_resolution(mesh: &Mesh, requested: Option<usize>) -> (usize, Vec
             .map(|k| ((size[k] / h - 1e-3).ceil() as usize).max(1))
             .product()
     };
+    if thinnest <= 0.0 {
+        warnings.push(format!("the mesh is flat (0 m across its thinnest side, {longest:.4} m long): the FEM needs a solid, so only the cells around its vertices are simulated; close the surface or give it thickness"));
+        return (requested.unwrap_or(DEFAULT_RESOLUTION), warnings);
+    }
     if let Some(r) = requested {
         if across(r) < MIN_CELLS_ACROSS {
             warnings.push(format!("resolution {r} gives {} cell(s) across the thinnest side of the mesh ({:.4} m of {:.4} m); bending there will be too stiff and a box around a face may hold too little: use at least resolution {} (or leave it out to have it chosen)", across(r), thinnest, longest, (MIN_CELLS_ACROSS as f64 * longest / thinnest - 1e-3).ceil()));
@@ -93,13 +97,11 @@ pub fn scenario_resolution(mesh: &Mesh, requested: Option<usize>) -> (usize, Vec
         return (r, warnings);
     }
     let mut r = DEFAULT_RESOLUTION;
-    if thinnest > 0.0 {
-        let needed = (MIN_CELLS_ACROSS as f64 * longest / thinnest - 1e-3).ceil();
-        if needed > r as f64 {
-            r = needed.min(512.0) as usize;
-            while r > DEFAULT_RESOLUTION && cells(r) > MAX_AUTO_CELLS {
-                r -= 1;
-            }
+    let needed = (MIN_CELLS_ACROSS as f64 * longest / thinnest - 1e-3).ceil();
+    if needed > r as f64 {
+        r = needed.min(512.0) as usize;
+        while r > DEFAULT_RESOLUTION && cells(r) > MAX_AUTO_CELLS {
+            r -= 1;
         }
     }
     if across(r) < MIN_CELLS_ACROSS {

@@ -147,10 +147,22 @@ struct Samples {
     area: Vec<f64>,
 }
 
-/// Samples the triangles of `mesh` that reach into `r`, at most `step` apart: the centroids of
-/// an even subdivision of each (weighted by their area) and the mesh's vertices (weight 0, so
-/// that a box around a lone vertex still selects it), keeping those inside `r`.
-fn surface_in(mesh: &Mesh, r: &Region, step: f64) -> Samples {
+/// Surface samples one box may take (40 MB of points and areas); a box over a mesh of many
+/// long triangles could otherwise ask for 10^6 samples each.
+pub const MAX_SURFACE_SAMPLES: usize = 1 << 20;
+
+/// Samples the triangles of `mesh` that reach into `r`, about `step` apart (each edge split in at
+/// most 1,000): the centroids of an even subdivision of each (weighted by their area) and the
+/// mesh's vertices (weight 0, so that a box around a lone vertex still selects it), keeping those
+/// inside `r`. `what` names the box in the error when it takes more than
+/// [`MAX_SURFACE_SAMPLES`].
+fn surface_in(mesh: &Mesh, r: &Region, step: f64, what: &str) -> Result<Samples, FemError> {
+    let too_many = || {
+        FemError::Invalid(format!(
+            "{what} (min {:?}, max {:?}) takes in more than {MAX_SURFACE_SAMPLES} surface samples at this resolution; make the box smaller or lower the resolution",
+            r.min, r.max
+        ))
+    };
     let pos: Vec<Vector3<f64>> = mesh.positions.iter().map(|p| p.cast()).collect();
     let mut s = Samples {
         points: Vec::new(),
@@ -158,6 +170,9 @@ fn surface_in(mesh: &Mesh, r: &Region, step: f64) -> Samples {
     };
     for p in &pos {
         if r.contains(p) {
+            if s.points.len() >= MAX_SURFACE_SAMPLES {
+                return Err(too_many());
+            }
             s.points.push(*p);
             s.area.push(0.0);
         }
@@ -186,9 +201,12 @@ fn surface_in(mesh: &Mesh, r: &Region, step: f64) -> Samples {
                     add(2.0 / 3.0, 2.0 / 3.0);
                 }
             }
+            if s.points.len() > MAX_SURFACE_SAMPLES {
+                return Err(too_many());
+            }
         }
     }
-    s
+    Ok(s)
 }
 
 /// The mesh's bounding box, for messages.
@@ -312,7 +330,12 @@ impl Scenario {
                 min: f.min,
                 max: f.max,
             };
-            let sel = nodes_of(&surface_in(mesh, &r, step));
+            let sel = nodes_of(&surface_in(
+                mesh,
+                &r,
+                step,
+                &format!("[[fixed]] {}", i + 1),
+            )?);
             if sel.is_empty() {
                 return Err(empty("fixed", i, &r));
             }
@@ -334,23 +357,34 @@ impl Scenario {
                 min: l.min,
                 max: l.max,
             };
-            let mut s = surface_in(mesh, &r, step);
-            s.points.retain(|p| grid.locate(p).is_some());
-            let total: f64 = s.area.iter().sum();
+            let s = surface_in(mesh, &r, step, &format!("[[load]] {}", i + 1))?;
             if s.points.is_empty() {
                 return Err(empty("load", i, &r));
             }
+            // Only the samples inside kept cells carry force; their areas go with them.
+            let located: Vec<(usize, [f64; 8], f64)> = s
+                .points
+                .iter()
+                .zip(&s.area)
+                .filter_map(|(p, &a)| grid.locate(p).map(|(e, w)| (e as usize, w, a)))
+                .collect();
+            if located.is_empty() {
+                return Err(FemError::Invalid(format!(
+                    "[[load]] {} (min {:?}, max {:?}): its surface lies in no cell of the grid; enlarge the box into the body or raise the resolution",
+                    i + 1,
+                    r.min,
+                    r.max
+                )));
+            }
+            let total: f64 = located.iter().map(|l| l.2).sum();
             // Evenly over the area; a box around vertices only (no area): over those vertices.
-            let share: Vec<f64> = if total > 0.0 {
-                s.area.iter().map(|a| a / total).collect()
-            } else {
-                vec![1.0 / s.points.len() as f64; s.points.len()]
-            };
-            for (p, w_p) in s.points.iter().zip(share) {
-                let Some((e, w)) = grid.locate(p) else {
-                    continue;
+            for &(e, w, area) in &located {
+                let w_p = if total > 0.0 {
+                    area / total
+                } else {
+                    1.0 / located.len() as f64
                 };
-                for (a, &node) in grid.elements[e as usize].iter().enumerate() {
+                for (a, &node) in grid.elements[e].iter().enumerate() {
                     loads.forces[node as usize] += Vector3::from(l.force) * (w_p * w[a]);
                 }
             }
@@ -360,7 +394,7 @@ impl Scenario {
                 min: d.min,
                 max: d.max,
             };
-            let s = surface_in(mesh, &r, step);
+            let s = surface_in(mesh, &r, step, &format!("[[displace]] {}", i + 1))?;
             let sel = nodes_of(&s);
             if sel.is_empty() {
                 return Err(empty("displace", i, &r));

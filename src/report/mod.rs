@@ -241,7 +241,7 @@ fn read_deformations(path: &Path) -> Result<DeformationSpread, ReportError> {
     let text = crate::fsio::read_to_string_limited(path, 256 << 20).map_err(|e| io(path, e))?;
     serde_json::from_str(&text).map_err(|e| {
         ReportError::Failed(format!(
-            "'{}', line {} column {}: {e} (a simulate.json of random mode is expected)",
+            "'{}', line {} column {}: {e} (a simulate.json of random mode is expected; rerun `vrprops simulate`, or move the file away to evaluate without it)",
             path.display(),
             e.line(),
             e.column()
@@ -275,6 +275,12 @@ pub fn evaluate(
     progress: &mut dyn FnMut(&str, f64),
 ) -> Result<EvalReport, ReportError> {
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    // Read first: a bad file fails in milliseconds, not after the sequences.
+    let deformations = opt
+        .deformations
+        .as_deref()
+        .map(read_deformations)
+        .transpose()?;
     let dc = prop.dataset_config();
     // Test set.
     progress("test set", 0.0);
@@ -328,11 +334,6 @@ pub fn evaluate(
         sequences.push(seq);
         images.append(&mut imgs);
     }
-    let deformations = opt
-        .deformations
-        .as_deref()
-        .map(read_deformations)
-        .transpose()?;
     let n = prop.manifest.blendshapes.len();
     let report = EvalReport {
         prop: prop.manifest.name.clone(),
