@@ -94,62 +94,57 @@ def sklearn_fit(out, components):
                       "explained": float(pca.explained_variance_ratio_.sum())}))
 
 
-def glb_components(path):
-    """The unit `pcI+` directions of a vrprops model.glb, in the mesh's position order (the GLB's
-    vertices map to positions by its `_VRP_POSITION_INDEX` attribute)."""
+def read_glb(path):
+    """The first primitive of a vrprops model.glb: `(attribute, targets, names)`, where
+    `attribute(accessor)` is that accessor's [count, width] float64 values in the mesh's position
+    order (the GLB's vertices map to positions by its `_VRP_POSITION_INDEX` attribute)."""
     data = open(path, "rb").read()
     jlen = struct.unpack_from("<I", data, 12)[0]
     doc = json.loads(data[20:20 + jlen])
     binary = data[20 + jlen + 8:]
     prim = doc["meshes"][0]["primitives"][0]
     names = doc["meshes"][0].get("extras", {}).get("targetNames", [])
+    kinds = {5126: "<f4", 5125: "<u4", 5123: "<u2", 5121: "u1"}
+    widths = {"SCALAR": 1, "VEC3": 3}
 
-    def accessor(i, dtype, width):
+    def raw(i):
         acc = doc["accessors"][i]
         view = doc["bufferViews"][acc["bufferView"]]
         start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-        return np.frombuffer(binary, dtype=dtype, count=width * acc["count"], offset=start)
+        width = widths[acc["type"]]
+        d = np.frombuffer(binary, dtype=kinds[acc["componentType"]], count=width * acc["count"],
+                          offset=start)
+        return d.reshape(-1, width).astype(np.float64)
 
     index = prim["attributes"].get("_VRP_POSITION_INDEX")
-    kinds = {5126: "<f4", 5125: "<u4", 5123: "<u2", 5121: "u1"}
-    order = (np.rint(accessor(index, kinds[doc["accessors"][index]["componentType"]], 1)).astype(np.int64)
-             if index is not None else None)
+    order = np.rint(raw(index)[:, 0]).astype(np.int64) if index is not None else None
+
+    def attribute(i):
+        d = raw(i)
+        if order is None:
+            return d
+        by_position = np.zeros((order.max() + 1, d.shape[1]))
+        by_position[order] = d
+        return by_position
+
+    return attribute, prim, names
+
+
+def glb_components(path):
+    """The unit `pcI+` directions of a vrprops model.glb, [N, 3V], position order."""
+    attribute, prim, names = read_glb(path)
     out = []
     for name, target in zip(names, prim.get("targets", [])):
-        if not name.endswith("+"):
-            continue
-        d = accessor(target["POSITION"], "<f4", 3).reshape(-1, 3).astype(np.float64)
-        if order is not None:
-            by_position = np.zeros((order.max() + 1, 3))
-            by_position[order] = d
-            d = by_position
-        d = d.ravel()
-        out.append(d / np.linalg.norm(d))
+        if name.endswith("+"):
+            d = attribute(target["POSITION"]).ravel()
+            out.append(d / np.linalg.norm(d))
     return np.array(out)
 
 
 def glb_mean(path):
     """The mean shape (the base positions) of a vrprops model.glb, [3V], position order."""
-    data = open(path, "rb").read()
-    jlen = struct.unpack_from("<I", data, 12)[0]
-    doc = json.loads(data[20:20 + jlen])
-    binary = data[20 + jlen + 8:]
-    prim = doc["meshes"][0]["primitives"][0]
-
-    def accessor(i, dtype, width):
-        acc = doc["accessors"][i]
-        view = doc["bufferViews"][acc["bufferView"]]
-        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
-        return np.frombuffer(binary, dtype=dtype, count=width * acc["count"], offset=start)
-
-    p = accessor(prim["attributes"]["POSITION"], "<f4", 3).reshape(-1, 3).astype(np.float64)
-    index = prim["attributes"].get("_VRP_POSITION_INDEX")
-    if index is not None:
-        order = np.rint(accessor(index, "<f4", 1)).astype(np.int64)
-        by_position = np.zeros((order.max() + 1, 3))
-        by_position[order] = p
-        p = by_position
-    return p.ravel()
+    attribute, prim, _ = read_glb(path)
+    return attribute(prim["attributes"]["POSITION"]).ravel()
 
 
 def compare(out):

@@ -475,24 +475,32 @@ fn the_three_problems_agree_with_scikit_fem() {
     assert!(rel(r, rate) < 0.06, "{r} vs scikit-fem {rate}");
 }
 
+/// Runs `vrprops simulate MESH --scenario` on `scenario`, which must fail; its stderr.
+fn simulate_fails(dir: &Path, mesh: &Path, scenario: &str) -> String {
+    std::fs::write(dir.join("s.toml"), scenario).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_vrprops"))
+        .arg("simulate")
+        .arg(mesh)
+        .arg("--scenario")
+        .arg(dir.join("s.toml"))
+        .arg("-o")
+        .arg(dir.join("d.npy"))
+        .output()
+        .unwrap();
+    assert!(
+        !o.status.success(),
+        "the scenario was accepted:\n{scenario}"
+    );
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
 #[test]
 fn a_box_that_takes_in_no_surface_is_an_error_naming_it() {
     let dir = tmp();
     let (l, b) = CANTILEVER;
     let mesh = write_box(dir.path(), [l, b, b], [10, 1, 1]);
     let s = material() + &table("fixed", [1.0, 1.0, 1.0], [2.0, 2.0, 2.0], "");
-    std::fs::write(dir.path().join("s.toml"), &s).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_vrprops"))
-        .arg("simulate")
-        .arg(&mesh)
-        .arg("--scenario")
-        .arg(dir.path().join("s.toml"))
-        .arg("-o")
-        .arg(dir.path().join("d.npy"))
-        .output()
-        .unwrap();
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success());
+    let e = simulate_fails(dir.path(), &mesh, &s);
     assert!(
         e.contains("[[fixed]] number 1 (min [1.0, 1.0, 1.0], max [2.0, 2.0, 2.0])")
             && e.contains("bounding box"),
@@ -512,18 +520,7 @@ fn a_box_that_takes_in_no_surface_is_an_error_naming_it() {
             [l / 2.0 + SKIN, b, b],
             "force = [0.0, 0.0, -1e-4]",
         );
-    std::fs::write(dir.path().join("s.toml"), &s).unwrap();
-    let o = Command::new(env!("CARGO_BIN_EXE_vrprops"))
-        .arg("simulate")
-        .arg(&mesh)
-        .arg("--scenario")
-        .arg(dir.path().join("s.toml"))
-        .arg("-o")
-        .arg(dir.path().join("d.npy"))
-        .output()
-        .unwrap();
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success());
+    let e = simulate_fails(dir.path(), &mesh, &s);
     assert!(
         e.contains("not held in place") && e.contains("[[fixed]]"),
         "{e}"

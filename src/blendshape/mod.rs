@@ -297,14 +297,14 @@ fn components_for(vals: &[f64], total: f64, variance: f64, cap: usize) -> (usize
     (cap.min(vals.len()), false)
 }
 
-/// Sum of squared residuals of the rows of `x` (`rows x d`, centred) after projection on the
-/// orthonormal `components`, and the row count: `|x|^2 - |V^T x|^2` per row.
-fn residual_sum(x: &[f32], d: usize, components: &[Vec<f64>]) -> (f64, usize) {
+/// Sum of squared residuals of the rows of `x` (`rows x d`, centred, their squared norms
+/// summing to `sq_norm`) after projection on the orthonormal `components`, and the row count:
+/// `|x|^2 - |V^T x|^2` per row.
+fn residual_sum(x: &[f32], d: usize, components: &[Vec<f64>], sq_norm: f64) -> (f64, usize) {
     let rows = x.len() / d.max(1);
     if rows == 0 {
         return (0.0, 0);
     }
-    let norms = row_sq_norms(x, d);
     let mut explained = 0.0;
     if !components.is_empty() {
         let v = Mat::<f32>::from_fn(d, components.len(), |i, j| components[j][i] as f32);
@@ -315,7 +315,7 @@ fn residual_sum(x: &[f32], d: usize, components: &[Vec<f64>]) -> (f64, usize) {
                 .sum::<f64>();
         }
     }
-    ((norms.iter().sum::<f64>() - explained).max(0.0), rows)
+    ((sq_norm - explained).max(0.0), rows)
 }
 
 /// Fits the model to `data` (`k` samples of `d` values each, row-major, metres), which it
@@ -369,8 +369,10 @@ pub fn fit(data: &mut [f32], k: usize, d: usize, opt: &PcaOptions) -> Result<Pca
         .iter()
         .map(|s2| s2 / total.max(f64::MIN_POSITIVE))
         .collect();
-    let (st, ct) = residual_sum(train, d, &components);
-    let (sh, ch) = residual_sum(test, d, &components);
+    // The training rows' norms are `total`: one pass over the set fewer.
+    let (st, ct) = residual_sum(train, d, &components, total);
+    let test_norm = row_sq_norms(test, d).iter().sum();
+    let (sh, ch) = residual_sum(test, d, &components, test_norm);
     let v = (d / 3).max(1) as f64;
     Ok(Pca {
         mean,
