@@ -133,39 +133,44 @@ pub fn write_png(path: &Path, img: &image::DynamicImage) -> std::io::Result<()> 
     write_atomic(path, &bytes)
 }
 
-/// Reads a whole regular file of at most `limit` bytes. Refused before any read: a path that is
-/// not a regular file (a FIFO would block, a device never end) and a file whose size is over
-/// the limit; and the read itself stops past the limit, whatever size the file reported.
-pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
-    use std::io::Read;
-    let invalid = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, m);
+/// Opens a regular file for reading, and its size in bytes. Refused before the open: a path that
+/// is not a regular file (a FIFO would block, a device never end); and the open does not wait
+/// should the path have become a FIFO since.
+pub fn open_regular(path: &Path) -> std::io::Result<(std::fs::File, u64)> {
+    let invalid = |m: &str| std::io::Error::new(std::io::ErrorKind::InvalidData, m.to_owned());
     // stat, not open: opening a FIFO waits for a writer.
     let meta = std::fs::metadata(path)?;
     if !meta.is_file() {
-        return Err(invalid(
-            "not a regular file (a device, a pipe or a folder)".into(),
-        ));
-    }
-    if meta.len() > limit {
-        return Err(invalid(format!(
-            "{} bytes, more than the {limit} this file may have",
-            meta.len()
-        )));
+        return Err(invalid("not a regular file (a device, a pipe or a folder)"));
     }
     let mut opts = std::fs::OpenOptions::new();
     opts.read(true);
     #[cfg(unix)]
     {
         use std::os::unix::fs::OpenOptionsExt;
-        // Should the path have become a FIFO since the stat, the open must not wait.
         opts.custom_flags(libc::O_NONBLOCK);
     }
     let f = opts.open(path)?;
     if !f.metadata()?.is_file() {
-        return Err(invalid("not a regular file".into()));
+        return Err(invalid("not a regular file"));
+    }
+    Ok((f, meta.len()))
+}
+
+/// Reads a whole regular file of at most `limit` bytes. Refused before any read: a path that is
+/// not a regular file (a FIFO would block, a device never end) and a file whose size is over
+/// the limit; and the read itself stops past the limit, whatever size the file reported.
+pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let invalid = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, m);
+    let (f, len) = open_regular(path)?;
+    if len > limit {
+        return Err(invalid(format!(
+            "{len} bytes, more than the {limit} this file may have"
+        )));
     }
     let mut out = Vec::new();
-    out.try_reserve_exact(meta.len() as usize)
+    out.try_reserve_exact(len as usize)
         .map_err(|e| std::io::Error::new(std::io::ErrorKind::OutOfMemory, e.to_string()))?;
     // The file may grow after the stat: never take more than the limit.
     f.take(limit + 1).read_to_end(&mut out)?;

@@ -117,17 +117,10 @@ pub fn read(path: &Path) -> Result<ArrayF32, NpyError> {
         path: path.to_path_buf(),
         source,
     };
-    let meta = std::fs::metadata(path).map_err(io)?;
-    if !meta.is_file() {
-        return Err(NpyError::Format {
-            path: path.to_path_buf(),
-            offset: 0,
-            message: "not a regular file (a device, a pipe or a folder)".into(),
-        });
-    }
-    let mut f = std::io::BufReader::with_capacity(CHUNK, std::fs::File::open(path).map_err(io)?);
+    let (file, len) = crate::fsio::open_regular(path).map_err(io)?;
+    let mut f = std::io::BufReader::with_capacity(CHUNK, file);
     let head = read_header_bytes(&mut f, path)?;
-    let total = usize::try_from(meta.len()).unwrap_or(usize::MAX);
+    let total = usize::try_from(len).unwrap_or(usize::MAX);
     let (shape, end) = parse(&head, total, path, Dtype::F32)?;
     let count = total.saturating_sub(end) / 4;
     let mut data = Vec::new();
