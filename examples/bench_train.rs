@@ -1,13 +1,17 @@
-//! Benchmark: training images per second per preset (random inputs, Adam, on all rayon
-//! threads) and ONNX Runtime latency at batch 1 for the exported `compact` and `paper` networks
-//! with 1 and 2 intra-op threads. One JSON line per measurement.
-//! Run: `cargo run --release --features train --example bench_train` (ONNX Runtime from
-//! `bash scripts/setup.sh` or $ORT_DYLIB_PATH). `BENCH_PAPER_STEPS=0` skips training the paper
-//! preset (about a minute per step on 2 cores).
+//! Benchmark: training images per second per backend and preset (random inputs made
+//! beforehand, Adam, the loss read back every step as training does), and ONNX Runtime latency
+//! at batch 1 for the exported `compact` and `paper` networks with 1 and 2 intra-op threads.
+//! One JSON line per measurement.
+//!
+//! Run: `cargo run --release --features train --example bench_train` (CPU), or with
+//! `--features gpu` (wgpu) or `--features cuda`, and `BENCH_DEVICES=cpu,gpu` (the default: `cpu`,
+//! plus `gpu` when built with a GPU feature). ONNX Runtime from `bash scripts/setup.sh` or
+//! $ORT_DYLIB_PATH. `BENCH_PAPER_STEPS=0` skips training the paper preset (about a minute per
+//! step on 2 CPU cores); on a GPU the paper preset runs at its own batch of 16.
 
 use std::time::Instant;
 use vrprops::track::{Predictor, PredictorOptions};
-use vrprops::train::{export, throughput, TrainConfig};
+use vrprops::train::{device, export, throughput, TrainConfig, TrainDevice};
 
 fn main() {
     let outputs = 9 + 6; // the demo sponge: 9 components + a 6-D rotation
@@ -15,28 +19,67 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(1);
+    let default_devices = if cfg!(any(feature = "gpu", feature = "cuda")) {
+        "cpu,gpu"
+    } else {
+        "cpu"
+    };
+    let devices = std::env::var("BENCH_DEVICES").unwrap_or_else(|_| default_devices.into());
     let dir = tempfile_dir();
-    for (preset, steps) in [("tiny", 10), ("compact", 8), ("paper", paper_steps)] {
-        let mut cfg = TrainConfig::preset(preset).expect("preset");
-        if preset == "paper" {
-            cfg.batch = 2;
-        }
-        let (ips, model) = throughput(&cfg, outputs, steps.max(1)).expect("throughput");
-        if steps > 0 {
+    for name in devices.split(',') {
+        let choice = match name.trim() {
+            "cpu" => TrainDevice::Cpu,
+            "gpu" => TrainDevice::Gpu,
+            "auto" => TrainDevice::Auto,
+            other => {
+                eprintln!("unknown device '{other}' in BENCH_DEVICES: use cpu, gpu or auto");
+                std::process::exit(2);
+            }
+        };
+        let sel = match device::select(choice) {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("skipping {name}: {e}");
+                continue;
+            }
+        };
+        eprintln!("{}", sel.describe());
+        let gpu = sel.backend != device::Backend::Flex;
+        for (preset, steps) in [("tiny", 10), ("compact", 8), ("paper", paper_steps)] {
+            let mut cfg = TrainConfig::preset(preset).expect("preset");
+            if preset == "paper" && !gpu {
+                cfg.batch = 2;
+            }
+            if steps == 0 {
+                continue;
+            }
+            let steps = if gpu { steps.max(10) } else { steps };
+            let (ips, _) = throughput(&cfg, outputs, steps, &sel).expect("throughput");
             println!(
                 "{}",
-                serde_json::json!({"bench": "train", "preset": preset, "net": cfg.net.name(), "batch": cfg.batch,
+                serde_json::json!({"bench": "train", "backend": sel.backend.name(), "device": sel.name,
+                    "preset": preset, "net": cfg.net.name(), "batch": cfg.batch, "steps": steps,
                     "images_per_s": (ips * 10.0).round() / 10.0, "threads": rayon::current_num_threads()})
             );
         }
-        if preset == "tiny" {
-            continue;
-        }
+    }
+    let cpu = device::Selected::cpu(None);
+    for preset in ["compact", "paper"] {
+        let cfg = TrainConfig::preset(preset).expect("preset");
+        let mut net = cfg.net.clone();
+        net.outputs = outputs;
+        let model = vrprops::train::ResNet::new(&net, &cpu.device);
         let onnx = export::to_onnx(&model, cfg.net.input_size).expect("export");
         let path = dir.join(format!("{preset}.onnx"));
         std::fs::write(&path, onnx).expect("write");
         for threads in [1, 2] {
-            let mut p = match Predictor::load(&path, &PredictorOptions { threads }) {
+            let mut p = match Predictor::load(
+                &path,
+                &PredictorOptions {
+                    threads,
+                    ..Default::default()
+                },
+            ) {
                 Ok(p) => p,
                 Err(e) => {
                     eprintln!("skipping the predictor benchmark: {e}");

@@ -8,7 +8,7 @@
 
 // Version of the C ABI. Bumped on any incompatible change to an exported signature or struct;
 // bindings (C#) refuse a library whose version differs from the one they were generated for.
-#define VRP_ABI_VERSION 4
+#define VRP_ABI_VERSION 5
 
 // Status codes returned by every C function that can fail. The numbers are fixed: new codes get
 // new numbers, and retired numbers are never reused.
@@ -126,6 +126,27 @@ typedef int32_t VrpRunState;
 #endif // __STDC_VERSION__ >= 202311L
 #endif // __cplusplus
 
+// Where ONNX Runtime runs the network ([`VrpSourceDesc::execution_provider`]). Fixed numbers.
+enum VrpExecutionProvider
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : int32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  // ONNX Runtime's CPU provider (the default).
+  VRP_EXECUTION_PROVIDER_CPU = 0,
+  // NVIDIA CUDA, device 0: needs the onnxruntime-gpu library with CUDA and cuDNN.
+  VRP_EXECUTION_PROVIDER_CUDA = 1,
+  // DirectML (Windows, any DirectX 12 GPU): needs the onnxruntime-directml library.
+  VRP_EXECUTION_PROVIDER_DIRECTML = 2,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum VrpExecutionProvider VrpExecutionProvider;
+#else
+typedef int32_t VrpExecutionProvider;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
 // A camera that several trackers share (opaque): one capture thread feeds every tracker
 // started on it. Threading: every call on it may come from any thread at once; trackers
 // keep the camera open, so [`vrp_camera_free`] may come before theirs (the capture stops
@@ -169,6 +190,10 @@ typedef struct VrpSourceDesc {
   // Most observed depth points the fit uses a frame (its point budget; 0: the prop's
   // setting; 16..=1000000).
   uint32_t fit_points;
+  // A [`VrpExecutionProvider`] value: where ONNX Runtime runs the network. One the loaded
+  // ONNX Runtime library lacks, or that fails to start, falls back to the CPU; the tracker
+  // says so ([`vrp_tracker_execution_provider`]).
+  int32_t execution_provider;
 } VrpSourceDesc;
 
 // A pose in the camera frame (OpenCV axes: x right, y down, z forward; metres).
@@ -403,6 +428,24 @@ int32_t vrp_tracker_run_state(const struct VrpTracker *tracker);
 // # Safety
 // `tracker` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL or writable.
 VrpStatus vrp_tracker_error_message(const struct VrpTracker *tracker,
+                                    char *buf,
+                                    size_t len,
+                                    size_t *out_len);
+
+// Writes where the tracker's network runs (a [`VrpExecutionProvider`] value) to
+// `*out_provider`: the provider its desc asked for, or `VRP_EXECUTION_PROVIDER_CPU` after a
+// fallback, whose reason [`vrp_tracker_provider_note`] gives. Thread-safe.
+//
+// # Safety
+// `tracker` NULL or live; `out_provider` NULL or writable.
+VrpStatus vrp_tracker_execution_provider(const struct VrpTracker *tracker, int32_t *out_provider);
+
+// Copies why the tracker's network does not run on the provider its desc asked for (empty if
+// it does) like [`vrp_prop_blendshape_name`]. Thread-safe.
+//
+// # Safety
+// `tracker` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL or writable.
+VrpStatus vrp_tracker_provider_note(const struct VrpTracker *tracker,
                                     char *buf,
                                     size_t len,
                                     size_t *out_len);

@@ -48,6 +48,19 @@ if ! command -v patchelf >/dev/null 2>&1; then
     fi
 fi
 
+# Mesa's software Vulkan driver (lavapipe, Debian's mesa-vulkan-drivers) and the Vulkan loader:
+# tests/train_gpu.rs runs the GPU training path (feature `gpu`, burn's wgpu backend) on it, so the
+# path is tested on machines without a GPU.
+if [ ! -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] && [ ! -e /usr/share/vulkan/icd.d/lvp_icd.json ]; then
+    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+        (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+            mesa-vulkan-drivers libvulkan1 >/dev/null) \
+            || echo "setup: could not install mesa-vulkan-drivers; tests/train_gpu.rs will skip" >&2
+    else
+        echo "setup: Mesa's lavapipe not found; install mesa-vulkan-drivers (apt) for the GPU-path test" >&2
+    fi
+fi
+
 # Mono's C# compiler and runtime (Debian's mono-devel), used by tests/csharp_bindings.rs to compile
 # the Unity package's scripts (C# 7.2, mcs -sdk:4.7.1) and run its C# tests against the cdylib.
 if ! command -v mcs >/dev/null 2>&1 || ! command -v mono >/dev/null 2>&1; then

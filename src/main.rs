@@ -270,6 +270,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         depth_fit: a.depth_fit == OnOff::On,
         resume: a.resume,
         init: a.init.as_deref(),
+        device: a.settings.device,
     };
     let (bar, mut sink) = a.run.sink()?;
     let r = stages::train::run(&input, &a.output, &job, &mut sink)?;
@@ -297,6 +298,7 @@ fn build_cmd(a: BuildArgs) -> Result<()> {
     };
     cfg.kind = a.kind.unwrap_or(cfg.kind);
     cfg.train.preset = a.preset.unwrap_or(cfg.train.preset);
+    cfg.train.device = a.device.unwrap_or(cfg.train.device);
     cfg.simulate.young_pa = a.young.unwrap_or(cfg.simulate.young_pa);
     cfg.seed = a.seed.unwrap_or(cfg.seed);
     cfg.import.scale = a.scale.unwrap_or(cfg.import.scale);
@@ -460,6 +462,7 @@ fn track_options(
     vrprops::track::TrackerOptions {
         every: a.every,
         threads: a.threads,
+        provider: a.provider,
         lossless: !spec.is_live(),
         depth_fit: match a.depth_fit {
             None => RefineOptions::from_settings(&settings),
@@ -482,6 +485,9 @@ fn track_one(
     let opt = track_options(a, prop, spec);
     let names = prop.manifest.blendshapes.clone();
     let mut tracker = vrprops::track::Tracker::new(std::sync::Arc::clone(prop), source, opt)?;
+    if let Some(note) = tracker.provider_note() {
+        eprintln!("{}: {note}", prop.manifest.name);
+    }
     Ok(vrprops::track::session::run(
         &mut tracker,
         desc,
@@ -513,6 +519,11 @@ fn track_shared(
             )
         })
         .collect::<Result<Vec<_>, _>>()?;
+    for (t, p) in trackers.iter().zip(props) {
+        if let Some(note) = t.provider_note() {
+            eprintln!("{}: {note}", p.manifest.name);
+        }
+    }
     let sources: Vec<String> = props
         .iter()
         .map(|p| format!("{} ({})", camera.describe(), p.manifest.name))

@@ -54,6 +54,7 @@ fn generate() -> String {
             "VrpSourceKind",
             "VrpTrackStatus",
             "VrpRunState",
+            "VrpExecutionProvider",
         ])
         .generate_csharp_file(&out)
         .expect("csbindgen generates the bindings");

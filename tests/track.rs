@@ -356,7 +356,7 @@ fn the_depth_fit_recovers_the_shape_that_the_network_misses() {
     let g = vrprops::dataset::Generator::new(&p.mesh, &p.dataset_config(), 77).unwrap();
     let mut predictor = vrprops::track::Predictor::load(
         &p.network_path(),
-        &vrprops::track::PredictorOptions { threads: 2 },
+        &vrprops::track::PredictorOptions::default(),
     )
     .unwrap();
     let fit = vrprops::track::refine::DepthFit::new(

@@ -10,7 +10,16 @@ use std::path::Path;
 use std::sync::Arc;
 use vrprops::dataset::{DatasetConfig, Generator};
 use vrprops::track::{image_to_chw, Predictor, PredictorOptions};
-use vrprops::train::{self, Data, NetConfig, ResNet, TrainConfig};
+use vrprops::train::{self, Data, NetConfig, ResNet, RunOptions, TrainConfig, TrainDevice};
+
+/// A run on the CPU, fresh or resumed.
+fn cpu(resume: bool) -> RunOptions<'static> {
+    RunOptions {
+        resume,
+        init: None,
+        device: TrainDevice::Cpu,
+    }
+}
 
 fn tiny_generator(seed: u64) -> Arc<Generator> {
     let cfg = DatasetConfig {
@@ -28,7 +37,7 @@ fn tiny_run_learns_exports_and_ort_agrees_with_burn() {
     cfg.epochs = 4;
     let g = tiny_generator(3);
     let mut steps = 0;
-    let report = train::train(&cfg, Data::Online(g.clone()), &out, false, None, &mut |p| {
+    let report = train::train(&cfg, Data::Online(g.clone()), &out, &cpu(false), &mut |p| {
         if let train::Progress::Step { .. } = p {
             steps += 1;
         }
@@ -74,7 +83,7 @@ fn tiny_run_learns_exports_and_ort_agrees_with_burn() {
 
     // Resume: two more epochs continue the history; other settings are refused.
     cfg.epochs = 6;
-    let r2 = train::train(&cfg, Data::Online(g.clone()), &out, true, None, &mut |_| {}).unwrap();
+    let r2 = train::train(&cfg, Data::Online(g.clone()), &out, &cpu(true), &mut |_| {}).unwrap();
     assert_eq!(r2.history.len(), 6);
     let key = |m: &train::EpochMetrics| (m.epoch, m.train_loss, m.mse_per_param);
     assert_eq!(
@@ -84,7 +93,7 @@ fn tiny_run_learns_exports_and_ort_agrees_with_burn() {
     assert!(r2.history[5].elapsed_s > report.history[3].elapsed_s);
     let mut other = cfg.clone();
     other.batch = 4;
-    assert!(train::train(&other, Data::Online(g), &out, true, None, &mut |_| {}).is_err());
+    assert!(train::train(&other, Data::Online(g), &out, &cpu(true), &mut |_| {}).is_err());
 }
 
 /// ONNX Runtime on `out/model.onnx` against burn on `out/checkpoint/best.bpk`, on five samples
@@ -101,7 +110,13 @@ fn ort_agrees_with_burn(cfg: &TrainConfig, report: &train::TrainReport, out: &Pa
         image_to_chw(&g.sample(i, &mut s).unwrap().image, 64, &mut x).unwrap();
     }
     let burn_out = train::predict_batches(&best, &x, 5, 64, net.outputs).unwrap();
-    match Predictor::load(&out.join("model.onnx"), &PredictorOptions { threads: 1 }) {
+    match Predictor::load(
+        &out.join("model.onnx"),
+        &PredictorOptions {
+            threads: 1,
+            ..Default::default()
+        },
+    ) {
         Ok(mut p) => {
             assert_eq!((p.input_size(), p.output_count()), (64, 7));
             let ort_out = p.predict(&x, 5).unwrap();
@@ -139,8 +154,7 @@ fn the_spatial_and_mlp_heads_export_and_ort_agrees_with_burn() {
             &cfg,
             Data::Online(g.clone()),
             &out,
-            false,
-            None,
+            &cpu(false),
             &mut |_| {},
         )
         .unwrap();

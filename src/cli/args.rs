@@ -372,6 +372,10 @@ pub struct TrackArgs {
     /// ONNX Runtime threads (0: its default).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Where ONNX Runtime runs the network: cpu, cuda or directml (one the loaded ONNX Runtime
+    /// library lacks falls back to the CPU, saying why on stderr).
+    #[arg(long, value_enum, default_value_t = vrprops::track::ExecutionProvider::Cpu)]
+    pub provider: vrprops::track::ExecutionProvider,
     /// Run capture and inference on the background threads (as the C API's start) and sample
     /// the latest state, instead of stepping frame by frame.
     #[arg(long)]
@@ -454,6 +458,9 @@ pub struct BuildArgs {
     /// Overrides the training preset.
     #[arg(long, value_enum)]
     pub preset: Option<stages::train::Preset>,
+    /// Where to train: cpu, gpu or auto (overrides `[train] device`; default auto).
+    #[arg(long, value_enum)]
+    pub device: Option<stages::train::TrainDevice>,
     /// Overrides the material's Young's modulus, pascals (soft).
     #[arg(long)]
     pub young: Option<f64>,

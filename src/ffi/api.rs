@@ -32,6 +32,31 @@ pub struct VrpTracker {
     control: parking_lot::Mutex<Tracker>,
     reader: TrackReader,
     components: usize,
+    /// Where the network runs, and why not where the desc asked (empty: it does).
+    provider: VrpExecutionProvider,
+    provider_note: String,
+}
+
+/// Where ONNX Runtime runs the network ([`VrpSourceDesc::execution_provider`]). Fixed numbers.
+#[repr(i32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VrpExecutionProvider {
+    /// ONNX Runtime's CPU provider (the default).
+    Cpu = 0,
+    /// NVIDIA CUDA, device 0: needs the onnxruntime-gpu library with CUDA and cuDNN.
+    Cuda = 1,
+    /// DirectML (Windows, any DirectX 12 GPU): needs the onnxruntime-directml library.
+    Directml = 2,
+}
+
+impl VrpExecutionProvider {
+    fn of(p: crate::track::ExecutionProvider) -> VrpExecutionProvider {
+        match p {
+            crate::track::ExecutionProvider::Cpu => VrpExecutionProvider::Cpu,
+            crate::track::ExecutionProvider::Cuda => VrpExecutionProvider::Cuda,
+            crate::track::ExecutionProvider::DirectMl => VrpExecutionProvider::Directml,
+        }
+    }
 }
 
 /// Which capture source [`VrpSourceDesc::kind`] names. Fixed numbers.
@@ -76,6 +101,10 @@ pub struct VrpSourceDesc {
     /// Most observed depth points the fit uses a frame (its point budget; 0: the prop's
     /// setting; 16..=1000000).
     pub fit_points: u32,
+    /// A [`VrpExecutionProvider`] value: where ONNX Runtime runs the network. One the loaded
+    /// ONNX Runtime library lacks, or that fails to start, falls back to the CPU; the tracker
+    /// says so ([`vrp_tracker_execution_provider`]).
+    pub execution_provider: i32,
 }
 
 /// A pose in the camera frame (OpenCV axes: x right, y down, z forward; metres).
@@ -425,6 +454,7 @@ pub unsafe extern "C" fn vrp_source_desc_default(out: *mut VrpSourceDesc) -> Vrp
             threads: 0,
             depth_fit: -1,
             fit_points: 0,
+            execution_provider: VrpExecutionProvider::Cpu as i32,
         }
     };
     VrpStatus::Ok
@@ -482,6 +512,7 @@ pub(crate) struct TrackingDesc {
     threads: u32,
     depth_fit: i32,
     fit_points: u32,
+    execution_provider: i32,
 }
 
 impl TrackingDesc {
@@ -491,6 +522,7 @@ impl TrackingDesc {
             threads: d.threads,
             depth_fit: d.depth_fit,
             fit_points: d.fit_points,
+            execution_provider: d.execution_provider,
         }
     }
 
@@ -518,9 +550,20 @@ impl TrackingDesc {
                 format!("source.fit_points: {e}"),
             )
         })?;
+        let provider = crate::track::ExecutionProvider::from_code(self.execution_provider)
+            .ok_or_else(|| {
+                err(
+                    VrpStatus::InvalidArgument,
+                    format!(
+                        "source.execution_provider {} must be 0 (CPU), 1 (CUDA) or 2 (DirectML)",
+                        self.execution_provider
+                    ),
+                )
+            })?;
         Ok(TrackerOptions {
             every: self.every.max(1),
             threads: self.threads as usize,
+            provider,
             lossless,
             depth_fit: crate::track::refine::RefineOptions::from_settings(&settings),
             ..Default::default()
@@ -533,10 +576,14 @@ impl VrpTracker {
     pub(crate) fn of(t: Tracker) -> Box<VrpTracker> {
         let reader = t.reader();
         let components = t.components();
+        let provider = VrpExecutionProvider::of(t.provider());
+        let provider_note = t.provider_note().unwrap_or_default().to_string();
         Box::new(VrpTracker {
             control: parking_lot::Mutex::new(t),
             reader,
             components,
+            provider,
+            provider_note,
         })
     }
 }
@@ -884,6 +931,71 @@ pub unsafe extern "C" fn vrp_tracker_error_message(
             len,
             out_len,
         )
+    })
+}
+
+/// Writes where the tracker's network runs (a [`VrpExecutionProvider`] value) to
+/// `*out_provider`: the provider its desc asked for, or `VRP_EXECUTION_PROVIDER_CPU` after a
+/// fallback, whose reason [`vrp_tracker_provider_note`] gives. Thread-safe.
+///
+/// # Safety
+/// `tracker` NULL or live; `out_provider` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_execution_provider(
+    tracker: *const VrpTracker,
+    out_provider: *mut i32,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((tracker, out_provider));
+    boundary(move || {
+        let (tracker, out_provider) = *a;
+        // SAFETY: NULL or live by contract.
+        let Some(t) = (unsafe { tracker.as_ref() }) else {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_execution_provider: tracker is NULL",
+            ));
+        };
+        if out_provider.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_execution_provider: out_provider is NULL",
+            ));
+        }
+        // SAFETY: checked non-null, writable by contract.
+        unsafe { *out_provider = t.provider as i32 };
+        Ok(())
+    })
+}
+
+/// Copies why the tracker's network does not run on the provider its desc asked for (empty if
+/// it does) like [`vrp_prop_blendshape_name`]. Thread-safe.
+///
+/// # Safety
+/// `tracker` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vrp_tracker_provider_note(
+    tracker: *const VrpTracker,
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((tracker, buf, out_len));
+    boundary(move || {
+        let (tracker, buf, out_len) = *a;
+        // SAFETY: NULL or live by contract.
+        let Some(t) = (unsafe { tracker.as_ref() }) else {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_provider_note: tracker is NULL",
+            ));
+        };
+        if out_len.is_null() {
+            return Err(err(
+                VrpStatus::NullArgument,
+                "vrp_tracker_provider_note: out_len is NULL",
+            ));
+        }
+        copy_out(&t.provider_note, buf, len, out_len)
     })
 }
 

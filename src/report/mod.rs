@@ -290,6 +290,7 @@ pub fn evaluate(
         &prop.network_path(),
         &crate::track::PredictorOptions {
             threads: opt.threads,
+            ..Default::default()
         },
     )
     .map_err(|e| failed("loading the network")(&e))?;

@@ -500,6 +500,7 @@ fn train_stage(
                 depth_fit: true,
                 resume,
                 init: None,
+                device: cfg.train.device,
             };
             let r = train::run(&input, dir, &job, &mut |e| ctx.forward(e))?;
             Ok(to_json(&r))

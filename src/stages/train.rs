@@ -33,6 +33,20 @@ impl Preset {
     }
 }
 
+/// Where to train.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainDevice {
+    /// The CPU (burn's flex backend, on all `--threads`).
+    Cpu,
+    /// A GPU: CUDA (built with feature `cuda`) or wgpu (feature `gpu`: Vulkan, Metal, DirectX
+    /// 12), a software adapter such as lavapipe included; fails when there is none.
+    Gpu,
+    /// A hardware GPU when one is usable, else the CPU, saying why.
+    #[default]
+    Auto,
+}
+
 /// `[train]` settings, and `vrprops train`'s main flags.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, clap::Args)]
 #[serde(default, deny_unknown_fields)]
@@ -53,6 +67,11 @@ pub struct Settings {
     /// Online data: fresh samples of another seed to measure the exported model on (0: none).
     #[arg(long, default_value_t = Settings::default().test_samples)]
     pub test_samples: usize,
+    /// Where to train: cpu, gpu (CUDA or wgpu, fails without one) or auto (a hardware GPU when
+    /// one is usable, else the CPU). Not part of the build's stage hash: checkpoints move
+    /// between devices.
+    #[arg(long, value_enum, default_value_t = Settings::default().device)]
+    pub device: TrainDevice,
 }
 
 impl Default for Settings {
@@ -63,6 +82,7 @@ impl Default for Settings {
             epochs: None,
             epoch_samples: None,
             test_samples: 500,
+            device: TrainDevice::Auto,
         }
     }
 }
@@ -271,6 +291,8 @@ pub struct Job<'a> {
     pub resume: bool,
     /// Initial weights: a torchvision ResNet `.pth` or `.safetensors`.
     pub init: Option<&'a Path>,
+    /// Where to train.
+    pub device: TrainDevice,
 }
 
 /// Trains into `dir` (model.onnx, train.json, checkpoint/, test.json), reporting on the caller's
@@ -314,69 +336,75 @@ pub fn run(input: &Input, dir: &Path, job: &Job, progress: Progress) -> Result<R
     let epochs = job.config.epochs.max(1);
     let limit = job.config.time_limit_s;
     let mut last: Option<std::time::Instant> = None;
-    let report = train::train(
-        &job.config,
-        data,
-        dir,
-        job.resume,
-        job.init,
-        &mut |p| match p {
-            train::Progress::Step {
-                epoch,
-                step,
-                steps,
-                loss,
-            } => {
-                if last.is_some_and(|l| l.elapsed().as_millis() < 500) && step != steps {
-                    return;
-                }
-                last = Some(std::time::Instant::now());
-                let by_epoch =
-                    ((epoch - 1) as f64 + step as f64 / steps.max(1) as f64) / epochs as f64;
-                let el = t0.elapsed().as_secs_f64();
-                // A time limit ends training before the last epoch: whichever comes first.
-                let f = limit.map_or(by_epoch, |l| by_epoch.max(el / l)).min(0.99);
-                let eta = (f > 0.0).then(|| el / f - el);
-                let e = Event::new(
-                    "train",
-                    f,
-                    f,
-                    eta,
-                    format!("epoch {epoch}/{epochs}, step {step}/{steps}, loss {loss:.4}"),
-                )
+    let opts = train::RunOptions {
+        resume: job.resume,
+        init: job.init,
+        device: job.device,
+    };
+    let report = train::train(&job.config, data, dir, &opts, &mut |p| match p {
+        train::Progress::Device(sel) => {
+            let e = Event::new("train", 0.0, 0.0, None, sel.describe())
                 .with_detail(serde_json::json!({
-                    "epoch": epoch, "step": step, "steps": steps, "loss": loss, "elapsed_s": el,
-                }));
-                progress(&e);
-            }
-            train::Progress::Epoch(m) => {
-                let f = (m.epoch as f64 / epochs as f64).min(0.99);
-                let weight_mae = crate::stats::mean(&m.weight_mae).unwrap_or(0.0);
-                let e = Event::new(
-                    "train",
-                    f,
-                    f,
-                    None,
-                    format!(
-                        "epoch {}: train loss {:.4}, val MSE/param {:.4}, rotation median {:.2} \
-                         deg (p90 {:.2}), weight MAE {weight_mae:.4}, {:.1} img/s, lr {:.2e}, \
-                         {:.0} s",
-                        m.epoch,
-                        m.train_loss,
-                        m.mse_per_param,
-                        m.rotation_median_deg,
-                        m.rotation_p90_deg,
-                        m.images_per_s,
-                        m.lr,
-                        m.elapsed_s
-                    ),
-                )
-                .with_detail(serde_json::json!({ "epoch_metrics": m }))
+                    "backend": sel.backend.name(), "device": sel.name, "note": sel.note,
+                }))
                 .logged();
-                progress(&e);
+            progress(&e);
+        }
+        train::Progress::Step {
+            epoch,
+            step,
+            steps,
+            loss,
+        } => {
+            if last.is_some_and(|l| l.elapsed().as_millis() < 500) && step != steps {
+                return;
             }
-        },
-    )
+            last = Some(std::time::Instant::now());
+            let by_epoch = ((epoch - 1) as f64 + step as f64 / steps.max(1) as f64) / epochs as f64;
+            let el = t0.elapsed().as_secs_f64();
+            // A time limit ends training before the last epoch: whichever comes first.
+            let f = limit.map_or(by_epoch, |l| by_epoch.max(el / l)).min(0.99);
+            let eta = (f > 0.0).then(|| el / f - el);
+            let e = Event::new(
+                "train",
+                f,
+                f,
+                eta,
+                format!("epoch {epoch}/{epochs}, step {step}/{steps}, loss {loss:.4}"),
+            )
+            .with_detail(serde_json::json!({
+                "epoch": epoch, "step": step, "steps": steps, "loss": loss, "elapsed_s": el,
+            }));
+            progress(&e);
+        }
+        train::Progress::Epoch(m) => {
+            let f = (m.epoch as f64 / epochs as f64).min(0.99);
+            let weight_mae = crate::stats::mean(&m.weight_mae).unwrap_or(0.0);
+            let e = Event::new(
+                "train",
+                f,
+                f,
+                None,
+                format!(
+                    "epoch {}: train loss {:.4}, val MSE/param {:.4}, rotation median {:.2} \
+                         deg (p90 {:.2}), weight MAE {weight_mae:.4}, {:.1} img/s ({:.1} s \
+                         waiting for data), lr {:.2e}, {:.0} s",
+                    m.epoch,
+                    m.train_loss,
+                    m.mse_per_param,
+                    m.rotation_median_deg,
+                    m.rotation_p90_deg,
+                    m.images_per_s,
+                    m.data_wait_s,
+                    m.lr,
+                    m.elapsed_s
+                ),
+            )
+            .with_detail(serde_json::json!({ "epoch_metrics": m }))
+            .logged();
+            progress(&e);
+        }
+    })
     .map_err(|e| err(&e))?;
     let mut out = Report {
         best_epoch: report.best_epoch,

@@ -173,7 +173,7 @@ pub fn measure_run(
 ) -> Result<TestMetrics, EvalError> {
     let mut p = Predictor::load(
         &run.join("model.onnx"),
-        &super::predict::PredictorOptions { threads: 2 },
+        &super::predict::PredictorOptions::default(),
     )?;
     let fit = match fit {
         Some(o) => Some(DepthFit::new(

@@ -17,7 +17,7 @@ pub mod tracker;
 
 pub use camera::Camera;
 pub use params::{Decoded, ParamLayout, RotationFrame, RotationRepr};
-pub use predict::{image_to_chw, PredictError, Predictor, PredictorOptions};
+pub use predict::{image_to_chw, ExecutionProvider, PredictError, Predictor, PredictorOptions};
 pub use tracker::{
     robust_depth_m, Latency, Pipeline, RunState, TrackError, TrackState, TrackStatus, Tracker,
     TrackerOptions,

@@ -168,16 +168,132 @@ pub fn environment() -> Result<ort::environment::Environment, PredictError> {
     )))
 }
 
+/// Where ONNX Runtime runs the network. A provider that the loaded ONNX Runtime library lacks
+/// (the PyPI `onnxruntime` wheel's library is CPU-only; CUDA needs the `onnxruntime-gpu` one
+/// with CUDA and cuDNN, DirectML the Windows `onnxruntime-directml` one), or that fails to start,
+/// falls back to the CPU, and [`Predictor::provider_note`] says why.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExecutionProvider {
+    /// ONNX Runtime's CPU provider.
+    #[default]
+    Cpu,
+    /// NVIDIA CUDA (`CUDAExecutionProvider`), device 0.
+    Cuda,
+    /// DirectML on Windows (`DmlExecutionProvider`): any DirectX 12 GPU.
+    #[value(name = "directml")]
+    #[serde(rename = "directml")]
+    DirectMl,
+}
+
+impl ExecutionProvider {
+    /// ONNX Runtime's name for it.
+    pub fn ort_name(self) -> &'static str {
+        match self {
+            ExecutionProvider::Cpu => "CPUExecutionProvider",
+            ExecutionProvider::Cuda => "CUDAExecutionProvider",
+            ExecutionProvider::DirectMl => "DmlExecutionProvider",
+        }
+    }
+
+    /// The fixed number of the C API (`VRP_PROVIDER_*`): 0 CPU, 1 CUDA, 2 DirectML.
+    pub fn from_code(code: i32) -> Option<ExecutionProvider> {
+        match code {
+            0 => Some(ExecutionProvider::Cpu),
+            1 => Some(ExecutionProvider::Cuda),
+            2 => Some(ExecutionProvider::DirectMl),
+            _ => None,
+        }
+    }
+}
+
 /// Settings of a [`Predictor`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PredictorOptions {
     /// ONNX Runtime intra-op threads (0: ONNX Runtime's default, all cores).
     pub threads: usize,
+    /// Where the network runs (falling back to the CPU, see [`ExecutionProvider`]).
+    pub provider: ExecutionProvider,
 }
 
 impl Default for PredictorOptions {
     fn default() -> Self {
-        PredictorOptions { threads: 2 }
+        PredictorOptions {
+            threads: 2,
+            provider: ExecutionProvider::Cpu,
+        }
+    }
+}
+
+/// `b` with the provider `want` appended, or `b` as it was with why not: the provider is not in
+/// the loaded library, or it failed to start (a missing CUDA or cuDNN library, no device).
+fn with_provider(
+    b: ort::session::builder::SessionBuilder,
+    want: ExecutionProvider,
+) -> (
+    ort::session::builder::SessionBuilder,
+    ExecutionProvider,
+    Option<String>,
+) {
+    use ort::ep::ExecutionProvider as _;
+    let (available, dispatch) = match want {
+        ExecutionProvider::Cpu => return (b, want, None),
+        ExecutionProvider::Cuda => (
+            ort::ep::CUDA::is_available(),
+            ort::ep::CUDA::default().build().error_on_failure(),
+        ),
+        ExecutionProvider::DirectMl => (
+            ort::ep::DirectML::is_available(),
+            ort::ep::DirectML::default().build().error_on_failure(),
+        ),
+    };
+    let name = want.ort_name();
+    match available {
+        Ok(true) => {}
+        Ok(false) => {
+            return (
+                b,
+                ExecutionProvider::Cpu,
+                Some(format!(
+                    "{name} is not in the loaded ONNX Runtime library (a CPU-only build): the \
+                     network runs on the CPU. For CUDA point ORT_DYLIB_PATH at the library of the \
+                     onnxruntime-gpu wheel (with CUDA 12 and cuDNN 9 installed); for DirectML, at \
+                     onnxruntime-directml's onnxruntime.dll"
+                )),
+            )
+        }
+        Err(e) => {
+            return (
+                b,
+                ExecutionProvider::Cpu,
+                Some(format!(
+                    "cannot ask ONNX Runtime for its providers ({e}): the network runs on the CPU"
+                )),
+            )
+        }
+    }
+    match b.with_execution_providers([dispatch]) {
+        Ok(b) => (b, want, None),
+        Err(e) => {
+            let msg = e.to_string();
+            (
+                e.recover(),
+                ExecutionProvider::Cpu,
+                Some(format!(
+                    "{name} did not start ({msg}): the network runs on the CPU"
+                )),
+            )
+        }
     }
 }
 
@@ -191,6 +307,8 @@ pub struct Predictor {
     output: String,
     size: usize,
     params: usize,
+    provider: ExecutionProvider,
+    provider_note: Option<String>,
 }
 
 /// Cancels the runs of one [`Predictor`] from another thread (ONNX Runtime's terminate flag): a
@@ -249,6 +367,7 @@ impl Predictor {
                 .with_intra_threads(opt.threads)
                 .map_err(|e| merr(e.to_string()))?;
         }
+        let (mut b, provider, provider_note) = with_provider(b, opt.provider);
         // From memory: a bounded read of a regular file, and no external-data files, whose
         // names inside the graph could point anywhere.
         let bytes = crate::fsio::read_limited(model, MAX_MODEL_BYTES)
@@ -287,7 +406,19 @@ impl Predictor {
             output,
             size: ishape[2] as usize,
             params: oshape[1] as usize,
+            provider,
+            provider_note,
         })
+    }
+
+    /// Where the network runs: the provider asked for, or the CPU after a fallback.
+    pub fn provider(&self) -> ExecutionProvider {
+        self.provider
+    }
+
+    /// Why the provider asked for is not the one used (`None`: it is).
+    pub fn provider_note(&self) -> Option<&str> {
+        self.provider_note.as_deref()
     }
 
     /// A handle that cancels this predictor's runs from another thread.

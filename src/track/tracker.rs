@@ -39,7 +39,9 @@ use super::camera::{Camera, CameraCore};
 use super::feed::{capture_loop, guarded, inference_loop, Shared};
 use super::filter::{Kalman1, RotationFilter};
 use super::params::{ray_rotation, to_quaternion, ParamLayout};
-use super::predict::{image_to_chw_with, PredictError, Predictor, PredictorOptions};
+use super::predict::{
+    image_to_chw_with, ExecutionProvider, PredictError, Predictor, PredictorOptions,
+};
 use super::refine::{DepthFit, FitScratch, Observed, RefineOptions};
 use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
@@ -84,6 +86,9 @@ pub struct TrackerOptions {
     pub every: u32,
     /// ONNX Runtime intra-op threads (0: its default).
     pub threads: usize,
+    /// Where ONNX Runtime runs the network (a provider it lacks falls back to the CPU, see
+    /// [`Tracker::provider_note`]).
+    pub provider: ExecutionProvider,
     /// Slerp factor of each rotation measurement (1: no smoothing).
     pub rotation_alpha: f32,
     /// Position process noise (white acceleration), m^2/s^3.
@@ -123,6 +128,7 @@ impl Default for TrackerOptions {
         TrackerOptions {
             every: 1,
             threads: 0,
+            provider: ExecutionProvider::Cpu,
             rotation_alpha: 0.6,
             position_q: 0.5,
             position_r: 4e-6,
@@ -406,6 +412,7 @@ impl Pipeline {
             &prop.network_path(),
             &PredictorOptions {
                 threads: opt.threads,
+                provider: opt.provider,
             },
         )?;
         let layout: &ParamLayout = &prop.manifest.layout;
@@ -1191,6 +1198,8 @@ pub struct Tracker {
     opt: TrackerOptions,
     components: usize,
     canceller: super::predict::Canceller,
+    provider: ExecutionProvider,
+    provider_note: Option<String>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -1245,6 +1254,8 @@ impl Tracker {
         let components = prop.manifest.layout.components;
         let pipeline = Pipeline::new(prop, opt.clone())?;
         let canceller = pipeline.predictor.canceller();
+        let provider = pipeline.predictor.provider();
+        let provider_note = pipeline.predictor.provider_note().map(str::to_string);
         Ok(Tracker {
             shared: Arc::new(Shared::new(truth)),
             input,
@@ -1253,7 +1264,19 @@ impl Tracker {
             opt,
             components,
             canceller,
+            provider,
+            provider_note,
         })
+    }
+
+    /// Where ONNX Runtime runs the network: `opt.provider`, or the CPU after a fallback.
+    pub fn provider(&self) -> ExecutionProvider {
+        self.provider
+    }
+
+    /// Why the network does not run where `opt.provider` asked (`None`: it does).
+    pub fn provider_note(&self) -> Option<&str> {
+        self.provider_note.as_deref()
     }
 
     /// Shape components of the prop (weights are twice as many).

@@ -1,4 +1,5 @@
-//! CNN training (burn, pure-Rust `flex` CPU backend), behind the `train` cargo feature.
+//! CNN training with burn, behind the `train` cargo feature: on the CPU (the pure-Rust `flex`
+//! backend), or on a GPU through wgpu (feature `gpu`) or CUDA (feature `cuda`); see [`device`].
 //!
 //! The network regresses the standardised targets of [`crate::track::ParamLayout`]: the shape
 //! coefficients and the rotation (9 entries or 6-D), with MSE. Data come from a dataset directory
@@ -8,14 +9,19 @@
 //!
 //! Output directory: `model.onnx` (best epoch), `train.json` (settings, target layout and
 //! statistics, metrics per epoch), `checkpoint/` (model, optimiser and loop state after every
-//! epoch, for `resume`). Threading: burn's flex backend and the renderer run on the global rayon
-//! pool (set it with `--threads`); online producers are extra threads.
+//! epoch, for `resume`; portable between backends). Threading: burn's flex backend and the
+//! validation rendering run on the global rayon pool (set it with `--threads`); the batch feeder
+//! and the online producers are threads of their own ([`feed`]).
 
+pub mod device;
 pub mod export;
+pub mod feed;
 pub mod model;
 
+pub use device::{Selected, TrainDevice};
 pub use model::{Head, NetConfig, ResNet};
 
+use crate::camera::Intrinsics;
 use crate::dataset::{self, DatasetError, Generator, Scratch};
 use crate::track::{image_to_chw, params, ParamLayout, RotationFrame, RotationRepr};
 use burn::module::Module;
@@ -23,6 +29,7 @@ use burn::nn::loss::{MseLoss, Reduction};
 use burn::optim::momentum::MomentumConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, SgdConfig};
 use burn::tensor::{Device, Tensor, TensorData};
+use feed::{permutation, steps_per_epoch, Batch, Feeder, Offline, Rows, Source};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -281,8 +288,12 @@ pub struct EpochMetrics {
     pub rotation_p90_deg: f32,
     /// Learning rate used.
     pub lr: f64,
-    /// Training images per second in this epoch.
+    /// Training images per second in this epoch (its steps and their waits for data).
     pub images_per_s: f64,
+    /// Seconds of this epoch the training step waited for the batch feeder (rendering and
+    /// preprocessing not keeping up with the device).
+    #[serde(default)]
+    pub data_wait_s: f64,
     /// Wall time since the start of training, seconds (across resumes).
     pub elapsed_s: f64,
 }
@@ -296,6 +307,9 @@ pub struct TrainReport {
     pub layout: ParamLayout,
     /// Where the data came from.
     pub data: String,
+    /// What it trained on ([`Selected::describe`]; runs written before this field: empty).
+    #[serde(default)]
+    pub device: String,
     /// Epochs run.
     pub history: Vec<EpochMetrics>,
     /// Epoch of the exported model.
@@ -322,6 +336,8 @@ pub enum Progress<'a> {
     },
     /// An epoch finished.
     Epoch(&'a EpochMetrics),
+    /// The device was chosen (before the data are prepared).
+    Device(&'a Selected),
 }
 
 /// Where training data come from.
@@ -360,189 +376,180 @@ fn guarded<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, TrainError> {
     })
 }
 
-struct Offline {
-    images: Vec<u8>,
-    raw: Vec<f32>,
-    train: Vec<usize>,
-    size: usize,
+/// How a run starts, besides its settings and data.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions<'a> {
+    /// Continue from `out/checkpoint` (refused when its settings differ; the device may).
+    pub resume: bool,
+    /// Initial weights: a torchvision ResNet `.pth` or `.safetensors`.
+    pub init: Option<&'a Path>,
+    /// Where to train ([`device::select`]).
+    pub device: TrainDevice,
 }
 
-struct Online {
-    rx: std::sync::mpsc::Receiver<(u64, Result<dataset::Sample, DatasetError>)>,
-    pending: std::collections::BTreeMap<u64, dataset::Sample>,
-    next: u64,
-    stop: Arc<std::sync::atomic::AtomicBool>,
-    threads: Vec<std::thread::JoinHandle<()>>,
+/// The data of a run, read or rendered before training: the batches' source, what turns a
+/// sample into targets, and the validation set.
+struct Prepared {
+    source: Source,
+    rows: Rows,
+    val: Val,
+    /// What the data are, for `train.json` (and the resume check).
+    desc: String,
 }
 
-impl Drop for Online {
-    fn drop(&mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
-        // Drain so producers blocked on a full channel see the stop flag.
-        while self.rx.try_recv().is_ok() {}
-        for t in self.threads.drain(..) {
-            while !t.is_finished() {
-                while self.rx.try_recv().is_ok() {}
-                std::thread::sleep(std::time::Duration::from_millis(1));
-            }
-            let _ = t.join();
-        }
-    }
-}
-
-impl Online {
-    fn start(g: Arc<Generator>, first: u64, producers: usize, capacity: usize) -> Online {
-        let (tx, rx) = std::sync::mpsc::sync_channel(capacity);
-        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let counter = Arc::new(std::sync::atomic::AtomicU64::new(first));
-        let threads = (0..producers.max(1))
-            .map(|_| {
-                let (g, tx, stop, counter) = (g.clone(), tx.clone(), stop.clone(), counter.clone());
-                std::thread::spawn(move || {
-                    let mut s = Scratch::default();
-                    while !stop.load(std::sync::atomic::Ordering::SeqCst) {
-                        let i = counter.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                        let r = g.sample(i, &mut s);
-                        if tx.send((i, r)).is_err() {
-                            break;
-                        }
-                    }
-                })
-            })
-            .collect();
-        Online {
-            rx,
-            pending: Default::default(),
-            next: first,
-            stop,
-            threads,
-        }
-    }
-
-    /// The next sample in index order (deterministic whatever the producers' timing).
-    fn next(&mut self) -> Result<dataset::Sample, TrainError> {
-        loop {
-            if let Some(s) = self.pending.remove(&self.next) {
-                self.next += 1;
-                return Ok(s);
-            }
-            let (i, r) = self
-                .rx
-                .recv()
-                .map_err(|_| TrainError::Invalid("the sample producers stopped".into()))?;
-            self.pending.insert(i, r?);
-        }
-    }
-}
-
-fn permutation(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
-    let mut rng = crate::rng::Rng::new(seed ^ 0x5348_5546, epoch as u64);
-    let mut p: Vec<usize> = (0..n).collect();
-    for i in (1..n).rev() {
-        let j = rng.index(i + 1);
-        p.swap(i, j);
-    }
-    p
-}
-
-/// Trains a network and exports `model.onnx` into `out`.
-///
-/// With `resume`, continues from `out/checkpoint` (refused when its settings differ).
-pub fn train(
-    cfg: &TrainConfig,
-    data: Data,
-    out: &Path,
-    resume: bool,
-    init: Option<&Path>,
-    progress: &mut dyn FnMut(Progress),
-) -> Result<TrainReport, TrainError> {
-    cfg.validate()?;
-    let io = |path: &Path, e: &dyn std::fmt::Display| TrainError::Io {
+fn io_err(path: &Path, e: &dyn std::fmt::Display) -> TrainError {
+    TrainError::Io {
         path: path.to_path_buf(),
         message: e.to_string(),
-    };
-    std::fs::create_dir_all(out.join("checkpoint")).map_err(|e| io(out, &e))?;
+    }
+}
+
+/// A validation sample as rendered: the RGB8 crop and its raw labels.
+type ValRow = (Vec<u8>, Vec<f32>);
+
+/// A dataset directory: its training split, the validation split's rows, the component count,
+/// the label names, the camera and a description.
+#[allow(clippy::type_complexity)]
+fn read_offline(
+    cfg: &TrainConfig,
+    dir: &Path,
+) -> Result<(Offline, Vec<ValRow>, usize, Vec<String>, Intrinsics, String), TrainError> {
     let size = cfg.net.input_size;
-    // Validation set and target layout.
-    let (components, label_names, val_rows, data_desc, mut offline, generator, camera) = match &data
-    {
-        Data::Offline(dir) => {
-            let ds = dataset::read_dataset(dir)?;
-            if ds.meta.input_size as usize != size {
-                return Err(TrainError::Invalid(format!(
-                    "the dataset's images are {0}x{0}, the network takes {size}x{size}: regenerate \
-                     the dataset with input_size = {size} or pick a preset with that input",
-                    ds.meta.input_size
-                )));
-            }
-            let k = ds.meta.samples as usize;
-            if k < 10 {
-                return Err(TrainError::Invalid(format!(
-                    "{k} samples are too few to train on"
-                )));
-            }
-            let p = ds.meta.parameter_names.len();
-            let perm = permutation(k, cfg.seed, usize::MAX);
-            let n_val = (k / 10).clamp(1, cfg.val_samples);
-            let (val_idx, train_idx) = perm.split_at(n_val);
-            let rows: Vec<(Vec<u8>, Vec<f32>)> = val_idx
-                .iter()
-                .map(|&i| {
-                    (
-                        ds.images[i * size * size * 3..(i + 1) * size * size * 3].to_vec(),
-                        ds.labels[i * p..(i + 1) * p].to_vec(),
-                    )
-                })
-                .collect();
-            let off = Offline {
-                images: ds.images,
-                raw: ds.labels,
-                train: train_idx.to_vec(),
-                size,
-            };
+    let ds = dataset::read_dataset(dir)?;
+    if ds.meta.input_size as usize != size {
+        return Err(TrainError::Invalid(format!(
+            "the dataset's images are {0}x{0}, the network takes {size}x{size}: regenerate \
+             the dataset with input_size = {size} or pick a preset with that input",
+            ds.meta.input_size
+        )));
+    }
+    let k = ds.meta.samples as usize;
+    if k < 10 {
+        return Err(TrainError::Invalid(format!(
+            "{k} samples are too few to train on"
+        )));
+    }
+    let p = ds.meta.parameter_names.len();
+    let perm = permutation(k, cfg.seed, usize::MAX);
+    let n_val = (k / 10).clamp(1, cfg.val_samples);
+    let (val_idx, train_idx) = perm.split_at(n_val);
+    let per = size * size * 3;
+    let rows = val_idx
+        .iter()
+        .map(|&i| {
             (
-                ds.meta.components,
-                ds.meta.parameter_names,
-                rows,
-                format!(
-                    "dataset {} ({k} samples, {} for validation)",
-                    dir.display(),
-                    n_val
-                ),
-                Some(off),
-                None,
-                ds.meta.intrinsics,
+                ds.images[i * per..(i + 1) * per].to_vec(),
+                ds.labels[i * p..(i + 1) * p].to_vec(),
             )
+        })
+        .collect();
+    let desc = format!(
+        "dataset {} ({k} samples, {n_val} for validation)",
+        dir.display()
+    );
+    let off = Offline {
+        images: ds.images,
+        raw: ds.labels,
+        train: train_idx.to_vec(),
+        size,
+    };
+    Ok((
+        off,
+        rows,
+        ds.meta.components,
+        ds.meta.parameter_names,
+        ds.meta.intrinsics,
+        desc,
+    ))
+}
+
+/// Online data: the validation rows, samples `0..val_samples` of the generator's seed.
+fn render_validation(cfg: &TrainConfig, g: &Generator) -> Result<Vec<ValRow>, TrainError> {
+    if g.config().input_size as usize != cfg.net.input_size {
+        return Err(TrainError::Invalid(format!(
+            "the generator renders {0}x{0} crops, the network takes {1}x{1}",
+            g.config().input_size,
+            cfg.net.input_size
+        )));
+    }
+    use rayon::prelude::*;
+    Ok((0..cfg.val_samples as u64)
+        .into_par_iter()
+        .map_init(Scratch::default, |s, i| {
+            g.sample(i, s).map(|x| (x.image, x.labels))
+        })
+        .collect::<Result<_, _>>()?)
+}
+
+/// The targets' mean and standard deviation, set in `layout` from `rows` of raw targets.
+fn fit_statistics(layout: &mut ParamLayout, rows: &[Vec<f32>]) {
+    let p = layout.len();
+    let n = rows.len().max(1) as f64;
+    layout.mean = (0..p)
+        .map(|j| (rows.iter().map(|r| f64::from(r[j])).sum::<f64>() / n) as f32)
+        .collect();
+    layout.std = (0..p)
+        .map(|j| {
+            let m = f64::from(layout.mean[j]);
+            let v = rows
+                .iter()
+                .map(|r| (f64::from(r[j]) - m).powi(2))
+                .sum::<f64>()
+                / n;
+            (v.sqrt() as f32).max(1e-6)
+        })
+        .collect();
+}
+
+/// The validation set as network inputs, raw targets and true rotations.
+fn validation_set(rows: &Rows, val_rows: &[ValRow], size: usize) -> Result<Val, TrainError> {
+    let mut x = Vec::with_capacity(val_rows.len() * 3 * size * size);
+    let mut raw = Vec::with_capacity(val_rows.len() * rows.layout.len());
+    let (mut rot, mut ray) = (Vec::new(), Vec::new());
+    for (img, l) in val_rows {
+        image_to_chw(img, size, &mut x).map_err(|e| TrainError::Invalid(e.to_string()))?;
+        raw.extend(
+            rows.layout
+                .raw_targets(&rows.label_names, l, &rows.camera)
+                .map_err(TrainError::Invalid)?,
+        );
+        rot.push(rotation_of(&rows.label_names, l)?);
+        let c = params::crop_centre_of(&rows.label_names, l).map_err(TrainError::Invalid)?;
+        ray.push(params::ray_rotation(&rows.camera, c));
+    }
+    Ok(Val {
+        x,
+        raw,
+        rot,
+        ray,
+        n: val_rows.len(),
+    })
+}
+
+/// Reads or renders what the run trains and validates on, with the target statistics: those
+/// of the offline training split, or of the online validation samples.
+fn prepare(cfg: &TrainConfig, data: &Data) -> Result<Prepared, TrainError> {
+    let (source, val_rows, components, label_names, camera, desc) = match data {
+        Data::Offline(dir) => {
+            let (off, rows, c, names, cam, desc) = read_offline(cfg, dir)?;
+            (Source::Offline(Arc::new(off)), rows, c, names, cam, desc)
         }
         Data::Online(g) => {
-            if g.config().input_size as usize != size {
-                return Err(TrainError::Invalid(format!(
-                    "the generator renders {0}x{0} crops, the network takes {size}x{size}",
-                    g.config().input_size
-                )));
-            }
-            let rows: Vec<(Vec<u8>, Vec<f32>)> = {
-                use rayon::prelude::*;
-                (0..cfg.val_samples as u64)
-                    .into_par_iter()
-                    .map_init(Scratch::default, |s, i| {
-                        g.sample(i, s).map(|x| (x.image, x.labels))
-                    })
-                    .collect::<Result<_, _>>()?
-            };
+            let rows = render_validation(cfg, g)?;
+            let desc = format!(
+                "online (seed {}, validation samples 0..{}, training from {})",
+                g.seed(),
+                cfg.val_samples,
+                cfg.val_samples
+            );
+            let names = g.parameter_names().to_vec();
             (
-                g.components(),
-                g.parameter_names().to_vec(),
+                Source::Online(g.clone()),
                 rows,
-                format!(
-                    "online (seed {}, validation samples 0..{}, training from {})",
-                    g.seed(),
-                    cfg.val_samples,
-                    cfg.val_samples
-                ),
-                None,
-                Some(g.clone()),
+                g.components(),
+                names,
                 *g.camera(),
+                desc,
             )
         }
     };
@@ -553,79 +560,38 @@ pub fn train(
         mean: Vec::new(),
         std: Vec::new(),
     };
-    let p_out = layout.len();
-    // Statistics: the offline training split, or the online validation samples' labels.
-    let stat_rows: Vec<Vec<f32>> = match &offline {
-        Some(o) => {
+    let raw_rows: Vec<Vec<f32>> = match &source {
+        Source::Offline(o) => {
             let p = label_names.len();
             o.train
                 .iter()
                 .map(|&i| layout.raw_targets(&label_names, &o.raw[i * p..(i + 1) * p], &camera))
                 .collect::<Result<_, _>>()
-                .map_err(TrainError::Invalid)?
         }
-        None => val_rows
+        Source::Online(_) => val_rows
             .iter()
             .map(|(_, l)| layout.raw_targets(&label_names, l, &camera))
-            .collect::<Result<_, _>>()
-            .map_err(TrainError::Invalid)?,
+            .collect::<Result<_, _>>(),
+    }
+    .map_err(TrainError::Invalid)?;
+    fit_statistics(&mut layout, &raw_rows);
+    let rows = Rows {
+        layout,
+        label_names,
+        camera,
     };
-    let n = stat_rows.len() as f64;
-    layout.mean = (0..p_out)
-        .map(|j| (stat_rows.iter().map(|r| f64::from(r[j])).sum::<f64>() / n) as f32)
-        .collect();
-    layout.std = (0..p_out)
-        .map(|j| {
-            let m = f64::from(layout.mean[j]);
-            let v = stat_rows
-                .iter()
-                .map(|r| (f64::from(r[j]) - m).powi(2))
-                .sum::<f64>()
-                / n;
-            (v.sqrt() as f32).max(1e-6)
-        })
-        .collect();
-    let val = {
-        let mut x = Vec::with_capacity(val_rows.len() * 3 * size * size);
-        let mut raw = Vec::with_capacity(val_rows.len() * p_out);
-        let mut rot = Vec::new();
-        let mut ray = Vec::new();
-        for (img, l) in &val_rows {
-            image_to_chw(img, size, &mut x).map_err(|e| TrainError::Invalid(e.to_string()))?;
-            raw.extend(
-                layout
-                    .raw_targets(&label_names, l, &camera)
-                    .map_err(TrainError::Invalid)?,
-            );
-            rot.push(rotation_of(&label_names, l)?);
-            let c = params::crop_centre_of(&label_names, l).map_err(TrainError::Invalid)?;
-            ray.push(params::ray_rotation(&camera, c));
-        }
-        Val {
-            x,
-            raw,
-            rot,
-            ray,
-            n: val_rows.len(),
-        }
-    };
-    let mut net = cfg.net.clone();
-    net.outputs = p_out;
-    net.validate().map_err(TrainError::Invalid)?;
-    // What a resumed run must share (it may extend epochs, patience and the time limit).
-    let settings = {
-        let mut c = cfg.clone();
-        c.epochs = 0;
-        c.patience = 0;
-        c.time_limit_s = None;
-        serde_json::json!({"config": c, "net": net, "data": data_desc})
-    };
-    let ckpt = out.join("checkpoint");
-    let state_path = ckpt.join("state.json");
-    let dev = Device::flex().autodiff();
-    dev.seed(cfg.seed);
-    let mut model = ResNet::new(&net, &dev);
-    let mut optim: ModuleOptimizer = match cfg.optimiser {
+    let val = validation_set(&rows, &val_rows, cfg.net.input_size)?;
+    Ok(Prepared {
+        source,
+        rows,
+        val,
+        desc,
+    })
+}
+
+/// The optimiser of `cfg`, fresh.
+fn optimiser(cfg: &TrainConfig) -> ModuleOptimizer {
+    match cfg.optimiser {
         Optimiser::Adam { .. } => AdamConfig::new().init(),
         Optimiser::Sgd { momentum, .. } => SgdConfig::new()
             .with_momentum(Some(
@@ -635,73 +601,240 @@ pub fn train(
                     .with_nesterov(false),
             ))
             .init(),
-    };
-    let mut report = TrainReport {
+    }
+}
+
+/// A fresh network on the selected device (with autodiff), initialised on the CPU from the
+/// seed so that every backend starts from the same weights. burn initialises parameters lazily,
+/// in the order they are first used, so the weights are drawn here, all at once in the module's
+/// order (`into_record`), whatever the device: a forward pass would draw them in another order.
+fn initial_model(net: &NetConfig, seed: u64, sel: &Selected) -> Result<ResNet, TrainError> {
+    let cpu = Device::flex().autodiff();
+    cpu.seed(seed);
+    let record = guarded("initialising the network", || {
+        ResNet::new(net, &cpu).into_record()
+    })?;
+    let dev = sel.device.clone().autodiff();
+    guarded("moving the network to its device", || {
+        ResNet::new(net, &dev).try_load_record(record)
+    })?
+    .map_err(|e| TrainError::Burn(format!("moving the network to its device: {e}")))
+}
+
+/// The model, optimiser and report a run goes on from.
+struct Start {
+    model: ResNet,
+    optim: ModuleOptimizer,
+    report: TrainReport,
+}
+
+/// A fresh start (from `init` weights if given), or the last checkpoint of `out` when resuming
+/// a run with the same `settings`. Checkpoints load onto any backend.
+fn start_or_resume(
+    cfg: &TrainConfig,
+    net: &NetConfig,
+    sel: &Selected,
+    prepared: &Prepared,
+    out: &Path,
+    opts: &RunOptions,
+    settings: &serde_json::Value,
+) -> Result<Start, TrainError> {
+    let ckpt = out.join("checkpoint");
+    let state_path = ckpt.join("state.json");
+    let report = TrainReport {
         config: cfg.clone(),
-        layout: layout.clone(),
-        data: data_desc.clone(),
+        layout: prepared.rows.layout.clone(),
+        data: prepared.desc.clone(),
+        device: sel.describe(),
         history: Vec::new(),
         best_epoch: 0,
         next_sample: cfg.val_samples as u64,
         stopped: String::new(),
     };
-    let mut start_epoch = 1;
-    if resume && state_path.exists() {
-        let text = std::fs::read(&state_path).map_err(|e| io(&state_path, &e))?;
-        let state: serde_json::Value =
-            serde_json::from_slice(&text).map_err(|e| io(&state_path, &e))?;
-        if state["settings"] != settings {
+    let mut model = initial_model(net, cfg.seed, sel)?;
+    let optim = optimiser(cfg);
+    if !(opts.resume && state_path.exists()) {
+        if let Some(init) = opts.init {
+            model = load_init(model, init)?;
+        }
+        return Ok(Start {
+            model,
+            optim,
+            report,
+        });
+    }
+    let text = std::fs::read(&state_path).map_err(|e| io_err(&state_path, &e))?;
+    let state: serde_json::Value =
+        serde_json::from_slice(&text).map_err(|e| io_err(&state_path, &e))?;
+    if state["settings"] != *settings {
+        return Err(TrainError::Invalid(format!(
+            "'{}' was trained with other settings or data; train into another directory or \
+             drop --resume",
+            out.display()
+        )));
+    }
+    let mut report: TrainReport =
+        serde_json::from_value(state["report"].clone()).map_err(|e| io_err(&state_path, &e))?;
+    report.config = cfg.clone();
+    report.device = sel.describe();
+    // The files the state names (older checkpoints: the fixed names).
+    let named = |key: &str, old: &str| {
+        let n = state[key].as_str().unwrap_or(old);
+        let plain = std::path::Path::new(n).components().count() == 1 && !n.contains("..");
+        ckpt.join(if plain { n } else { old })
+    };
+    let mp = named("model", "model.bpk");
+    let dev = sel.device.clone().autodiff();
+    let model = guarded("loading the checkpoint", || {
+        ResNet::new(net, &dev).try_load_file(&mp)
+    })?
+    .map_err(|e| io_err(&mp, &e))?;
+    let op = named("optim", "optim.bpk");
+    let optim =
+        guarded("loading the optimiser state", || optim.load(&op))?.map_err(|e| io_err(&op, &e))?;
+    Ok(Start {
+        model,
+        optim,
+        report,
+    })
+}
+
+/// What one epoch's steps did.
+struct EpochRun {
+    loss_sum: f64,
+    steps: usize,
+    /// Seconds the step waited for the feeder.
+    data_wait_s: f64,
+    timed_out: bool,
+}
+
+/// The epoch's optimiser steps on batches from `feeder`, until `steps` or the time limit.
+#[allow(clippy::too_many_arguments)]
+fn run_epoch(
+    cfg: &TrainConfig,
+    epoch: usize,
+    steps: usize,
+    lr: f64,
+    feeder: &Feeder,
+    dev: &Device,
+    p_out: usize,
+    model: &mut ResNet,
+    optim: &mut ModuleOptimizer,
+    deadline: &dyn Fn() -> bool,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<EpochRun, TrainError> {
+    let size = cfg.net.input_size;
+    let loss_fn = MseLoss::new();
+    let mut run = EpochRun {
+        loss_sum: 0.0,
+        steps: 0,
+        data_wait_s: 0.0,
+        timed_out: false,
+    };
+    for step in 0..steps {
+        let t_wait = std::time::Instant::now();
+        let Batch { x: xs, y: ys } = feeder.next()?;
+        run.data_wait_s += t_wait.elapsed().as_secs_f64();
+        let (m2, loss) = guarded("training step", || {
+            let x = Tensor::<4>::from_data(TensorData::new(xs, [cfg.batch, 3, size, size]), dev);
+            let y = Tensor::<2>::from_data(TensorData::new(ys, [cfg.batch, p_out]), dev);
+            let pred = model.clone().forward(x);
+            let loss = loss_fn.forward(pred, y, Reduction::Mean);
+            let lv = loss.clone().into_scalar::<f32>();
+            let grads = GradientsParams::from_grads(loss.backward(), &*model);
+            (optim.step(lr, model.clone(), grads), lv)
+        })?;
+        *model = m2;
+        if !loss.is_finite() {
             return Err(TrainError::Invalid(format!(
-                "'{}' was trained with other settings or data; train into another directory or \
-                 drop --resume",
-                out.display()
+                "the loss became {loss} at epoch {epoch}, step {step}: lower the learning rate"
             )));
         }
-        report =
-            serde_json::from_value(state["report"].clone()).map_err(|e| io(&state_path, &e))?;
-        report.config = cfg.clone();
-        // The files the state names (older checkpoints: the fixed names).
-        let named = |key: &str, old: &str| {
-            let n = state[key].as_str().unwrap_or(old);
-            let plain = std::path::Path::new(n).components().count() == 1 && !n.contains("..");
-            ckpt.join(if plain { n } else { old })
-        };
-        let mp = named("model", "model.bpk");
-        model = guarded("loading the checkpoint", || {
-            ResNet::new(&net, &dev).try_load_file(&mp)
-        })?
-        .map_err(|e| io(&mp, &e))?;
-        let op = named("optim", "optim.bpk");
-        optim =
-            guarded("loading the optimiser state", || optim.load(&op))?.map_err(|e| io(&op, &e))?;
-        start_epoch = report.history.len() + 1;
-    } else if let Some(init) = init {
-        model = load_init(model, init)?;
+        run.loss_sum += f64::from(loss);
+        run.steps += 1;
+        progress(Progress::Step {
+            epoch,
+            step: step + 1,
+            steps,
+            loss,
+        });
+        if deadline() {
+            run.timed_out = true;
+            break;
+        }
     }
+    Ok(run)
+}
+
+/// What a resumed run must share with the checkpoint: the settings less epochs, patience and
+/// the time limit (a resume may extend them), the network and the data. The device is not part
+/// of it: checkpoints are portable between backends.
+fn resume_settings(cfg: &TrainConfig, net: &NetConfig, desc: &str) -> serde_json::Value {
+    let mut c = cfg.clone();
+    c.epochs = 0;
+    c.patience = 0;
+    c.time_limit_s = None;
+    serde_json::json!({"config": c, "net": net, "data": desc})
+}
+
+/// Exports the best epoch's checkpoint as `out/model.onnx`, traced on the CPU whatever the run
+/// trained on, and writes `out/train.json`.
+fn export_best(
+    net: &NetConfig,
+    size: usize,
+    out: &Path,
+    report: &TrainReport,
+) -> Result<(), TrainError> {
+    let best_path = out.join("checkpoint").join("best.bpk");
+    let best_model = guarded("loading the best epoch", || {
+        ResNet::new(net, &Device::flex()).try_load_file(&best_path)
+    })?
+    .map_err(|e| io_err(&best_path, &e))?;
+    let onnx = guarded("ONNX export", || export::to_onnx(&best_model, size))??;
+    let onnx_path = out.join("model.onnx");
+    crate::fsio::write_atomic(&onnx_path, &onnx).map_err(|e| io_err(&onnx_path, &e))?;
+    let rp = out.join("train.json");
+    let text = serde_json::to_vec_pretty(report).map_err(|e| io_err(&rp, &e))?;
+    crate::fsio::write_atomic(&rp, &text).map_err(|e| io_err(&rp, &e))
+}
+
+/// Trains a network and exports `model.onnx` into `out`.
+///
+/// Steps: pick the device ([`device::select`]); read or render the data and the validation set
+/// ([`prepare`]); start afresh or from the checkpoint; per epoch, the optimiser steps on batches
+/// from the feeder ([`feed`]), validation, and the checkpoint; then the best epoch's ONNX export.
+pub fn train(
+    cfg: &TrainConfig,
+    data: Data,
+    out: &Path,
+    opts: &RunOptions,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport, TrainError> {
+    cfg.validate()?;
+    std::fs::create_dir_all(out.join("checkpoint")).map_err(|e| io_err(out, &e))?;
+    let sel = device::select(opts.device)?;
+    progress(Progress::Device(&sel));
+    let prepared = prepare(cfg, &data)?;
+    let size = cfg.net.input_size;
+    let p_out = prepared.rows.layout.len();
+    let mut net = cfg.net.clone();
+    net.outputs = p_out;
+    net.validate().map_err(TrainError::Invalid)?;
+    let settings = resume_settings(cfg, &net, &prepared.desc);
+    let ckpt = out.join("checkpoint");
+    let Start {
+        mut model,
+        mut optim,
+        mut report,
+    } = start_or_resume(cfg, &net, &sel, &prepared, out, opts, &settings)?;
+    let start_epoch = report.history.len() + 1;
+    let dev = sel.device.clone().autodiff();
     let t_start = std::time::Instant::now();
     let elapsed0 = report.history.last().map_or(0.0, |m| m.elapsed_s);
-    // The generator of an epoch: the full one, or one with the curriculum's rotation range.
-    let epoch_generator = |epoch: usize| -> Result<Option<Arc<Generator>>, TrainError> {
-        let Some(g) = &generator else {
-            return Ok(None);
-        };
-        let full = g.config().max_angle_deg;
-        let a = cfg.curriculum_angle(epoch, full);
-        if a >= full {
-            return Ok(Some(g.clone()));
-        }
-        let dc = dataset::DatasetConfig {
-            max_angle_deg: a,
-            palette: Some(g.palette().clone()),
-            ..g.config().clone()
-        };
-        Ok(Some(Arc::new(Generator::new(g.mesh(), &dc, g.seed())?)))
+    let deadline = || {
+        cfg.time_limit_s
+            .is_some_and(|l| elapsed0 + t_start.elapsed().as_secs_f64() > l)
     };
-    let mut online_angle = generator
-        .as_ref()
-        .map(|g| cfg.curriculum_angle(start_epoch, g.config().max_angle_deg));
-    let mut online = epoch_generator(start_epoch)?
-        .map(|g| Online::start(g, report.next_sample, cfg.producers, 4 * cfg.batch));
     let mut best = report
         .history
         .iter()
@@ -713,113 +846,45 @@ pub fn train(
         .rev()
         .take_while(|m| m.epoch > report.best_epoch)
         .count();
-    let loss_fn = MseLoss::new();
-    let per = 3 * size * size;
+    let steps = steps_per_epoch(cfg, &prepared.source);
+    if steps == 0 {
+        return Err(TrainError::Invalid(
+            "fewer training samples than one batch".into(),
+        ));
+    }
+    let online = matches!(prepared.source, Source::Online(_));
+    let first_sample = report.next_sample;
+    let mut batches_done = 0u64;
+    let feeder = Feeder::start(
+        cfg,
+        prepared.source.clone(),
+        prepared.rows.clone(),
+        start_epoch,
+        first_sample,
+    )?;
     let mut stopped = String::from("epochs done");
-    let mut timed_out = false;
     for epoch in start_epoch..=cfg.epochs {
-        if let (Some(g), Some(on)) = (&generator, &mut online) {
-            let a = cfg.curriculum_angle(epoch, g.config().max_angle_deg);
-            if online_angle != Some(a) {
-                let next = on.next;
-                let eg = epoch_generator(epoch)?.ok_or_else(|| {
-                    TrainError::Invalid("internal: online data without a generator".into())
-                })?;
-                *on = Online::start(eg, next, cfg.producers, 4 * cfg.batch);
-                online_angle = Some(a);
-            }
-        }
         let lr = cfg.lr(epoch - 1);
         let t_epoch = std::time::Instant::now();
-        let order = offline
-            .as_ref()
-            .map(|o| permutation(o.train.len(), cfg.seed, epoch));
-        let steps = match &offline {
-            Some(o) => o.train.len() / cfg.batch,
-            None => cfg.epoch_samples / cfg.batch,
-        };
-        if steps == 0 {
-            return Err(TrainError::Invalid(
-                "fewer training samples than one batch".into(),
-            ));
-        }
-        let mut loss_sum = 0f64;
-        let mut done = 0usize;
-        for step in 0..steps {
-            let mut xs = Vec::with_capacity(cfg.batch * per);
-            let mut ys = Vec::with_capacity(cfg.batch * p_out);
-            for b in 0..cfg.batch {
-                let (img, mut t): (Vec<u8>, Vec<f32>) = match (&mut offline, &mut online) {
-                    (Some(o), _) => {
-                        let i = o.train[order.as_ref().map_or(0, |p| p[step * cfg.batch + b])];
-                        let p = label_names.len();
-                        let s = o.size;
-                        (
-                            o.images[i * s * s * 3..(i + 1) * s * s * 3].to_vec(),
-                            layout
-                                .raw_targets(&label_names, &o.raw[i * p..(i + 1) * p], &camera)
-                                .map_err(TrainError::Invalid)?,
-                        )
-                    }
-                    (None, Some(on)) => {
-                        let s = on.next()?;
-                        let t = layout
-                            .raw_targets(&label_names, &s.labels, &camera)
-                            .map_err(TrainError::Invalid)?;
-                        (s.image, t)
-                    }
-                    (None, None) => unreachable!("one data source"),
-                };
-                image_to_chw(&img, size, &mut xs)
-                    .map_err(|e| TrainError::Invalid(e.to_string()))?;
-                layout.standardise(&mut t);
-                ys.extend(t);
-            }
-            let (m2, loss) = guarded("training step", || {
-                let x =
-                    Tensor::<4>::from_data(TensorData::new(xs, [cfg.batch, 3, size, size]), &dev);
-                let y = Tensor::<2>::from_data(TensorData::new(ys, [cfg.batch, p_out]), &dev);
-                let pred = model.clone().forward(x);
-                let loss = loss_fn.forward(pred, y, Reduction::Mean);
-                let lv = loss.clone().into_scalar::<f32>();
-                let grads = GradientsParams::from_grads(loss.backward(), &model);
-                (optim.step(lr, model.clone(), grads), lv)
-            })?;
-            model = m2;
-            if !loss.is_finite() {
-                return Err(TrainError::Invalid(format!(
-                    "the loss became {loss} at epoch {epoch}, step {step}: lower the learning rate"
-                )));
-            }
-            loss_sum += f64::from(loss);
-            done += 1;
-            progress(Progress::Step {
-                epoch,
-                step: step + 1,
-                steps,
-                loss,
-            });
-            if cfg
-                .time_limit_s
-                .is_some_and(|l| elapsed0 + t_start.elapsed().as_secs_f64() > l)
-            {
-                stopped = format!("time limit ({} s)", cfg.time_limit_s.unwrap_or(0.0));
-                timed_out = true;
-                break;
-            }
-        }
-        let m = evaluate(
+        let run = run_epoch(
+            cfg, epoch, steps, lr, &feeder, &dev, p_out, &mut model, &mut optim, &deadline,
+            progress,
+        )?;
+        batches_done += run.steps as u64;
+        let mut m = evaluate(
             &model,
-            &layout,
-            &val,
+            &prepared.rows.layout,
+            &prepared.val,
             size,
             epoch,
             lr,
-            loss_sum / done as f64,
-            done * cfg.batch,
+            run.loss_sum / run.steps.max(1) as f64,
+            run.steps * cfg.batch,
             t_epoch,
             elapsed0 + t_start.elapsed().as_secs_f64(),
         )?;
+        m.data_wait_s = run.data_wait_s;
+        let next = online.then(|| first_sample + batches_done * cfg.batch as u64);
         finish_epoch(
             &mut report,
             m,
@@ -827,13 +892,13 @@ pub fn train(
             &mut stale,
             &model,
             &optim,
-            out,
             &ckpt,
             &settings,
-            online.as_ref().map(|o| o.next),
+            next,
             progress,
         )?;
-        if timed_out {
+        if run.timed_out {
+            stopped = format!("time limit ({} s)", cfg.time_limit_s.unwrap_or(0.0));
             break;
         }
         // While a curriculum widens the rotations, the full-range validation cannot plateau.
@@ -843,22 +908,9 @@ pub fn train(
             break;
         }
     }
-    drop(online.take());
+    drop(feeder);
     report.stopped = stopped;
-    // Export the best epoch.
-    let best_path = out.join("checkpoint").join("best.bpk");
-    let best_model = guarded("loading the best epoch", || {
-        ResNet::new(&net, &Device::flex()).try_load_file(&best_path)
-    })?
-    .map_err(|e| io(&best_path, &e))?;
-    let onnx = guarded("ONNX export", || export::to_onnx(&best_model, size))??;
-    let onnx_path = out.join("model.onnx");
-    crate::fsio::write_atomic(&onnx_path, &onnx).map_err(|e| io(&onnx_path, &e))?;
-    let rp = out.join("train.json");
-    let text = serde_json::to_vec_pretty(&report).map_err(|e| io(&rp, &e))?;
-    crate::fsio::write_atomic(&rp, &text).map_err(|e| io(&rp, &e))?;
-    // Keep `model` alive until here so its checkpoint matches the report.
-    let _ = model.num_params();
+    export_best(&net, size, out, &report)?;
     Ok(report)
 }
 
@@ -870,7 +922,6 @@ fn finish_epoch(
     stale: &mut usize,
     model: &ResNet,
     optim: &ModuleOptimizer,
-    out: &Path,
     ckpt: &Path,
     settings: &serde_json::Value,
     next_sample: Option<u64>,
@@ -929,7 +980,6 @@ fn finish_epoch(
             let _ = std::fs::remove_file(e.path());
         }
     }
-    let _ = out;
     Ok(())
 }
 
@@ -982,11 +1032,13 @@ fn evaluate(
         rotation_p90_deg: q(0.9),
         lr,
         images_per_s,
+        data_wait_s: 0.0,
         elapsed_s,
     })
 }
 
-/// Runs the inference snapshot of `model` over `n` normalised images, in batches of 32.
+/// Runs the inference snapshot of `model` over `n` normalised images, in batches of 32, on the
+/// model's device.
 pub fn predict_batches(
     model: &ResNet,
     x: &[f32],
@@ -995,7 +1047,7 @@ pub fn predict_batches(
     outputs: usize,
 ) -> Result<Vec<f32>, TrainError> {
     let m = model.valid();
-    let d = Device::flex();
+    let d = m.devices().into_iter().next().unwrap_or_else(Device::flex);
     let per = 3 * size * size;
     let mut out = Vec::with_capacity(n * outputs);
     for start in (0..n).step_by(32) {
@@ -1058,20 +1110,21 @@ pub fn load_init(mut model: ResNet, path: &Path) -> Result<ResNet, TrainError> {
     Ok(model)
 }
 
-/// Training throughput of a network shape, images per second: `steps` optimiser steps of
-/// `batch` random images (after one warm-up step), on the global rayon pool. Returns the
-/// throughput and the untrained model (for export benchmarks).
+/// Training throughput of a network shape on `sel`, images per second: `steps` optimiser steps
+/// of `batch` random images (after one warm-up step, which also compiles a GPU's kernels), the
+/// data made beforehand (rendering is not counted). Returns the throughput and the untrained
+/// model (for export benchmarks).
 pub fn throughput(
     cfg: &TrainConfig,
     outputs: usize,
     steps: usize,
+    sel: &Selected,
 ) -> Result<(f64, ResNet), TrainError> {
     let mut net = cfg.net.clone();
     net.outputs = outputs;
     net.validate().map_err(TrainError::Invalid)?;
-    let dev = Device::flex().autodiff();
-    dev.seed(cfg.seed);
-    let mut model = ResNet::new(&net, &dev);
+    let dev = sel.device.clone().autodiff();
+    let mut model = initial_model(&net, cfg.seed, sel)?;
     let mut optim: ModuleOptimizer = AdamConfig::new().init();
     let s = net.input_size;
     let mut rng = crate::rng::Rng::new(cfg.seed, 0);
@@ -1087,6 +1140,8 @@ pub fn throughput(
             let x = Tensor::<4>::from_data(TensorData::new(xs, [cfg.batch, 3, s, s]), &dev);
             let y = Tensor::<2>::from_data(TensorData::new(ys, [cfg.batch, outputs]), &dev);
             let loss = loss_fn.forward(model.clone().forward(x), y, Reduction::Mean);
+            // Read back as training does: a GPU's queue is drained every step.
+            let _ = loss.clone().into_scalar::<f32>();
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             optim.step(1e-3, model.clone(), grads)
         })?;

@@ -83,6 +83,7 @@ int main(int argc, char **argv) {
     CHECK(vrp_source_desc_default(&desc) == VRP_STATUS_OK);
     CHECK(desc.kind == VRP_SOURCE_KIND_SYNTHETIC && desc.every == 1);
     CHECK(desc.depth_fit == -1 && desc.fit_points == 0);
+    CHECK(desc.execution_provider == VRP_EXECUTION_PROVIDER_CPU);
     VrpTracker *tr = NULL;
     CHECK(vrp_tracker_open(NULL, &desc, &tr) == VRP_STATUS_NULL_ARGUMENT && tr == NULL);
     CHECK(vrp_tracker_open(prop, NULL, &tr) == VRP_STATUS_NULL_ARGUMENT);
@@ -102,8 +103,34 @@ int main(int argc, char **argv) {
     CHECK(vrp_tracker_step(NULL) == VRP_STATUS_NULL_ARGUMENT);
     CHECK(vrp_tracker_run_state(NULL) == VRP_RUN_STATE_STOPPED);
 
-    /* --- the image folder: stepping on the caller's thread, no ground truth --- */
+    /* --- execution providers: an unknown number refused; CUDA, which the CPU-only ONNX
+     * Runtime library lacks, falls back to the CPU and says why --- */
     desc.path = argv[3];
+    desc.execution_provider = 7;
+    CHECK(vrp_tracker_open(prop, &desc, &tr) == VRP_STATUS_INVALID_ARGUMENT && tr == NULL);
+    desc.execution_provider = VRP_EXECUTION_PROVIDER_CUDA;
+    CHECK(vrp_tracker_open(prop, &desc, &tr) == VRP_STATUS_OK && tr != NULL);
+    if (tr != NULL) {
+        int32_t used = -1;
+        size_t note_len = 0;
+        char note[1024];
+        CHECK(vrp_tracker_execution_provider(tr, &used) == VRP_STATUS_OK);
+        CHECK(vrp_tracker_execution_provider(tr, NULL) == VRP_STATUS_NULL_ARGUMENT);
+        CHECK(vrp_tracker_provider_note(tr, note, sizeof note, &note_len) == VRP_STATUS_OK);
+        if (used == VRP_EXECUTION_PROVIDER_CPU) {
+            CHECK(strstr(note, "CUDAExecutionProvider") != NULL && note_len > 0);
+            printf("CUDA asked for, CPU used: %s\n", note);
+        } else {
+            CHECK(used == VRP_EXECUTION_PROVIDER_CUDA && note_len == 0);
+        }
+        CHECK(vrp_tracker_step(tr) == VRP_STATUS_OK);
+        vrp_tracker_free(tr);
+        tr = NULL;
+    }
+    CHECK(vrp_tracker_execution_provider(NULL, NULL) == VRP_STATUS_NULL_ARGUMENT);
+    desc.execution_provider = VRP_EXECUTION_PROVIDER_CPU;
+
+    /* --- the image folder: stepping on the caller's thread, no ground truth --- */
     CHECK(vrp_tracker_open(prop, &desc, &tr) == VRP_STATUS_OK && tr != NULL);
     if (tr != NULL) {
         VrpPose pose;

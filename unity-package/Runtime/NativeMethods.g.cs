@@ -213,6 +213,27 @@ namespace VrProps.Native
         internal static extern VrpStatus vrp_tracker_error_message(VrpTracker* tracker, byte* buf, System.UIntPtr len, System.UIntPtr* out_len);
 
         /// <summary>
+        ///  Writes where the tracker's network runs (a [`VrpExecutionProvider`] value) to
+        ///  `*out_provider`: the provider its desc asked for, or `VRP_EXECUTION_PROVIDER_CPU` after a
+        ///  fallback, whose reason [`vrp_tracker_provider_note`] gives. Thread-safe.
+        ///
+        ///  # Safety
+        ///  `tracker` NULL or live; `out_provider` NULL or writable.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_tracker_execution_provider", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_tracker_execution_provider(VrpTracker* tracker, int* out_provider);
+
+        /// <summary>
+        ///  Copies why the tracker's network does not run on the provider its desc asked for (empty if
+        ///  it does) like [`vrp_prop_blendshape_name`]. Thread-safe.
+        ///
+        ///  # Safety
+        ///  `tracker` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL or writable.
+        /// </summary>
+        [DllImport(__DllName, EntryPoint = "vrp_tracker_provider_note", CallingConvention = CallingConvention.Cdecl, ExactSpelling = true)]
+        internal static extern VrpStatus vrp_tracker_provider_note(VrpTracker* tracker, byte* buf, System.UIntPtr len, System.UIntPtr* out_len);
+
+        /// <summary>
         ///  The true pose and weights of frame `frame` for a synthetic source (for tests and demos);
         ///  `VRP_STATUS_NOT_AVAILABLE` for other sources. Arguments as [`vrp_tracker_latest`].
         ///
@@ -429,6 +450,12 @@ namespace VrProps.Native
         ///  setting; 16..=1000000).
         /// </summary>
         public uint fit_points;
+        /// <summary>
+        ///  A [`VrpExecutionProvider`] value: where ONNX Runtime runs the network. One the loaded
+        ///  ONNX Runtime library lacks, or that fails to start, falls back to the CPU; the tracker
+        ///  says so ([`vrp_tracker_execution_provider`]).
+        /// </summary>
+        public int execution_provider;
     }
 
     /// <summary>
@@ -665,6 +692,25 @@ namespace VrProps.Native
         ///  system; please report it if it repeats.
         /// </summary>
         Internal = 99,
+    }
+
+    /// <summary>
+    ///  Where ONNX Runtime runs the network ([`VrpSourceDesc::execution_provider`]). Fixed numbers.
+    /// </summary>
+    internal enum VrpExecutionProvider : int
+    {
+        /// <summary>
+        ///  ONNX Runtime's CPU provider (the default).
+        /// </summary>
+        Cpu = 0,
+        /// <summary>
+        ///  NVIDIA CUDA, device 0: needs the onnxruntime-gpu library with CUDA and cuDNN.
+        /// </summary>
+        Cuda = 1,
+        /// <summary>
+        ///  DirectML (Windows, any DirectX 12 GPU): needs the onnxruntime-directml library.
+        /// </summary>
+        Directml = 2,
     }
 
     /// <summary>

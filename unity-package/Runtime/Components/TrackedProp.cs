@@ -69,6 +69,9 @@ namespace VrProps.Unity
         [Range(0, 50000)]
         public int fitPoints = 0;
 
+        [Tooltip("Where ONNX Runtime runs the network: CPU, CUDA (the onnxruntime-gpu library) or DirectML (Windows, onnxruntime-directml). One the packaged ONNX Runtime lacks falls back to the CPU with a warning in the console.")]
+        public ExecutionProvider executionProvider = ExecutionProvider.Cpu;
+
         [Tooltip("Share one camera (one capture thread) with every other Tracked Prop of the same source: the same serial, file or synthetic seed. The first one's tracking settings apply to all.")]
         public bool shareCamera = true;
 
@@ -232,6 +235,7 @@ namespace VrProps.Unity
                 Every = (uint)Math.Max(1, predictEvery),
                 DepthFit = depthFit,
                 FitPoints = fitPoints > 0 ? (uint)Math.Max(16, fitPoints) : 0u,
+                Provider = executionProvider,
             };
             switch (source)
             {
@@ -356,6 +360,11 @@ namespace VrProps.Unity
             cameraKey = o.CameraKey;
             try
             {
+                string providerNote = tracker.ProviderNote;
+                if (providerNote.Length > 0)
+                {
+                    Debug.LogWarning("VR Props: " + providerNote, this);
+                }
                 state = tracker.CreateState();
                 if (o.Mesh != null && Renderer() == null)
                 {

@@ -17,6 +17,17 @@ namespace VrProps
         Synthetic = 3,
     }
 
+    /// <summary>Where ONNX Runtime runs the network (the C API's <c>VrpExecutionProvider</c>, same numbers).</summary>
+    public enum ExecutionProvider
+    {
+        /// <summary>ONNX Runtime's CPU provider.</summary>
+        Cpu = 0,
+        /// <summary>NVIDIA CUDA, device 0 (needs the onnxruntime-gpu library with CUDA and cuDNN).</summary>
+        Cuda = 1,
+        /// <summary>DirectML on Windows, any DirectX 12 GPU (needs the onnxruntime-directml library).</summary>
+        DirectML = 2,
+    }
+
     /// <summary>Tracking status of a frame (the C API's <c>VrpTrackStatus</c>).</summary>
     public enum TrackStatus
     {
@@ -137,6 +148,8 @@ namespace VrProps
         public bool? DepthFit;
         /// <summary>Most depth points the fit uses a frame (its point budget); 0: the prop's setting (16 to 1000000 otherwise).</summary>
         public uint FitPoints;
+        /// <summary>Where ONNX Runtime runs the network. One the loaded ONNX Runtime library lacks falls back to the CPU (see <see cref="VrPropTracker.ProviderNote"/>).</summary>
+        public ExecutionProvider Provider = ExecutionProvider.Cpu;
 
         /// <summary>Throws for settings no source accepts.</summary>
         /// <exception cref="ArgumentException">a recording or image source without a path; a path with a NUL.</exception>
@@ -172,6 +185,7 @@ namespace VrProps
             desc.threads = Threads;
             desc.depth_fit = DepthFit.HasValue ? (DepthFit.Value ? 1 : 0) : -1;
             desc.fit_points = FitPoints;
+            desc.execution_provider = (int)Provider;
             return desc;
         }
 
@@ -638,6 +652,48 @@ namespace VrProps
                 try
                 {
                     return (RunState)NativeMethods.vrp_tracker_run_state(t);
+                }
+                finally
+                {
+                    Release(added);
+                }
+            }
+        }
+
+        /// <summary>Where the network runs: the provider asked for, or <see cref="ExecutionProvider.Cpu"/> after a fallback.</summary>
+        public unsafe ExecutionProvider ExecutionProvider
+        {
+            get
+            {
+                bool added;
+                VrpTracker* t = Acquire(out added);
+                try
+                {
+                    int used;
+                    Interop.Check(NativeMethods.vrp_tracker_execution_provider(t, &used), "vrp_tracker_execution_provider");
+                    return (ExecutionProvider)used;
+                }
+                finally
+                {
+                    Release(added);
+                }
+            }
+        }
+
+        /// <summary>Why the network does not run on the provider asked for (empty if it does).</summary>
+        public unsafe string ProviderNote
+        {
+            get
+            {
+                bool added;
+                VrpTracker* t = Acquire(out added);
+                try
+                {
+                    IntPtr raw = (IntPtr)t;
+                    VrpStatus s;
+                    string m = Interop.CopyString((b, l, o) => NativeMethods.vrp_tracker_provider_note((VrpTracker*)raw, b, l, o), out s);
+                    Interop.Check(s, "reading the tracker's provider note");
+                    return m;
                 }
                 finally
                 {
