@@ -133,3 +133,76 @@ fn gpu_training_matches_the_cpu_exports_and_resumes_on_the_cpu() {
     assert_eq!(resumed.history[0], report.history[0]);
     assert!(resumed.device.starts_with("training on cpu"));
 }
+
+/// `vrprops train --device gpu` as a user runs it: the progress says where it trains, and
+/// `train.json` records it; `--device auto` on a machine with only a software adapter trains on
+/// the CPU and says why.
+#[test]
+fn the_cli_says_where_it_trains() {
+    if device::select(TrainDevice::Gpu).is_err()
+        && std::env::var_os("VRPROPS_REQUIRE_GPU").is_none()
+    {
+        eprintln!("SKIPPED: no wgpu adapter here");
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    let d = |n: &str| t.path().join(n).to_str().unwrap().to_string();
+    let run = |args: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_vrprops"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    run(&["demo-object", "box", "-o", &d("box.glb")]);
+    for (device, out) in [("gpu", "gpu"), ("auto", "auto")] {
+        let stdout = run(&[
+            "train",
+            "--online",
+            &d("box.glb"),
+            "--preset",
+            "tiny",
+            "--epochs",
+            "1",
+            "--epoch-samples",
+            "16",
+            "--test-samples",
+            "0",
+            "--device",
+            device,
+            "--progress",
+            "json",
+            "-o",
+            &d(out),
+        ]);
+        let said: Vec<String> = stdout
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter_map(|v| v["message"].as_str().map(str::to_string))
+            .filter(|m| m.starts_with("training on "))
+            .collect();
+        eprintln!("--device {device}: {said:?}");
+        assert_eq!(said.len(), 1, "{stdout}");
+        let report: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(t.path().join(out).join("train.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(report["device"].as_str().unwrap(), said[0]);
+        let hardware = device::adapters().iter().any(|a| a.is_hardware());
+        match device {
+            "gpu" => assert!(said[0].starts_with("training on wgpu: "), "{}", said[0]),
+            _ if !hardware => assert!(
+                said[0].starts_with("training on cpu: ") && said[0].contains("no GPU"),
+                "{}",
+                said[0]
+            ),
+            _ => assert!(said[0].starts_with("training on wgpu: "), "{}", said[0]),
+        }
+        assert!(t.path().join(out).join("model.onnx").is_file());
+    }
+}

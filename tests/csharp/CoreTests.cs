@@ -217,6 +217,32 @@ namespace VrProps.Tests
                 }
             });
 
+            t.Case("execution providers: CUDA on the CPU-only ONNX Runtime falls back to the CPU and says why", () =>
+            {
+                using (VrProp prop = VrProp.Load(propPath))
+                {
+                    TrackerSource cpu = TrackerSource.Images(images);
+                    using (VrPropTracker tr = VrPropTracker.Open(prop, cpu))
+                    {
+                        TestKit.True(tr.ExecutionProvider == ExecutionProvider.Cpu && tr.ProviderNote == "", "the default: the CPU, no note");
+                    }
+                    TrackerSource cuda = TrackerSource.Images(images);
+                    cuda.Provider = ExecutionProvider.Cuda;
+                    using (VrPropTracker tr = VrPropTracker.Open(prop, cuda))
+                    {
+                        if (tr.ExecutionProvider == ExecutionProvider.Cpu)
+                        {
+                            TestKit.True(tr.ProviderNote.Contains("CUDAExecutionProvider"), "the note names the provider: " + tr.ProviderNote);
+                        }
+                        else
+                        {
+                            TestKit.True(tr.ExecutionProvider == ExecutionProvider.Cuda && tr.ProviderNote == "", "CUDA used, no note");
+                        }
+                        TestKit.True(tr.Step(), "it tracks either way");
+                    }
+                }
+            });
+
             t.Case("synthetic source on the background thread: 100 frames against the truth", () =>
             {
                 VrProp prop = VrProp.Load(propPath);
