@@ -63,6 +63,7 @@ fn main() {
             );
         }
     }
+    render_feed();
     let cpu = device::Selected::cpu(None);
     for preset in ["compact", "paper"] {
         let cfg = TrainConfig::preset(preset).expect("preset");
@@ -101,6 +102,53 @@ fn main() {
                 "{}",
                 serde_json::json!({"bench": "predict", "preset": preset, "net": cfg.net.name(), "batch": 1,
                     "intra_threads": threads, "ms_per_frame": (ms * 100.0).round() / 100.0})
+            );
+        }
+    }
+}
+
+/// What the online feed can give a device: training samples of the committed test sponge
+/// rendered per second at the compact and paper input sizes, on 1 and on all rayon threads (the
+/// trainer's `--producers` threads render one sample each at a time).
+fn render_feed() {
+    use rayon::prelude::*;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/sponge.vrprop");
+    let prop = match vrprops::prop::load(&dir) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("skipping the rendering benchmark: {e}");
+            return;
+        }
+    };
+    for size in [96u32, 384] {
+        let dc = vrprops::dataset::DatasetConfig {
+            input_size: size,
+            ..prop.dataset_config()
+        };
+        let g = vrprops::dataset::Generator::new(&prop.mesh, &dc, 1).expect("generator");
+        let mut warm = vrprops::dataset::Scratch::default();
+        for i in 0..4 {
+            g.sample(i, &mut warm).expect("warm-up sample");
+        }
+        for threads in [1, rayon::current_num_threads()] {
+            let n = 16 * threads as u64;
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            let t0 = Instant::now();
+            pool.install(|| {
+                (0..n)
+                    .into_par_iter()
+                    .for_each_init(vrprops::dataset::Scratch::default, |s, i| {
+                        std::hint::black_box(g.sample(1000 + i, s).expect("sample"));
+                    })
+            });
+            let per_s = n as f64 / t0.elapsed().as_secs_f64();
+            println!(
+                "{}",
+                serde_json::json!({"bench": "render", "input_size": size, "threads": threads,
+                    "samples_per_s": (per_s * 10.0).round() / 10.0})
             );
         }
     }
