@@ -265,6 +265,9 @@ namespace VrProps.Tests
                 string[] got = File.ReadAllLines(Path.Combine(dir, "got.txt"));
                 string[] want = { "build", "--output=" + Path.Combine(req.OutputFolder, "my \"soft\" sponge.vrprop"), "--kind", "soft", "--preset", "compact", "--seed", "3", "--progress", "json", "--young", "25000", "--", mesh };
                 TestKit.True(string.Join("|", got) == string.Join("|", want), "arguments: " + string.Join("|", got));
+                req.Device = PropTrainDevice.Gpu;
+                TestKit.True(req.Arguments().Contains(" --device gpu "), "the training device is passed: " + req.Arguments());
+                req.Device = PropTrainDevice.Auto;
                 // The work folder outside Assets (Library/ is neither imported nor shipped).
                 req.WorkFolder = req.DefaultWorkFolder(dir);
                 TestKit.True(req.WorkFolder == Path.Combine(dir, "Library", "VrProps", "my \"soft\" sponge.build"), "work folder: " + req.WorkFolder);

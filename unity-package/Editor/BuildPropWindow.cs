@@ -89,6 +89,7 @@ namespace VrProps.EditorTools
                 request.YoungModulusPa = EditorGUILayout.FloatField("Stiffness (Young's modulus, Pa)", request.YoungModulusPa);
             }
             request.Preset = (PropPreset)EditorGUILayout.EnumPopup("Training preset", request.Preset);
+            request.Device = (PropTrainDevice)EditorGUILayout.EnumPopup("Training device", request.Device);
             EditorGUILayout.BeginHorizontal();
             request.OutputFolder = EditorGUILayout.TextField("Output folder", request.OutputFolder);
             if (GUILayout.Button("Browse"))

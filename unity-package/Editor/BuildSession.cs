@@ -59,6 +59,7 @@ namespace VrProps.EditorTools
             SessionState.SetInt(Form + "Kind", (int)r.Kind);
             SessionState.SetFloat(Form + "YoungModulusPa", r.YoungModulusPa);
             SessionState.SetInt(Form + "Preset", (int)r.Preset);
+            SessionState.SetInt(Form + "Device", (int)r.Device);
             SessionState.SetString(Form + "OutputFolder", r.OutputFolder);
             SessionState.SetString(Form + "Name", r.Name);
             SessionState.SetInt(Form + "Seed", r.Seed);
@@ -80,6 +81,7 @@ namespace VrProps.EditorTools
             r.Kind = (PropKind)SessionState.GetInt(Form + "Kind", (int)r.Kind);
             r.YoungModulusPa = SessionState.GetFloat(Form + "YoungModulusPa", r.YoungModulusPa);
             r.Preset = (PropPreset)SessionState.GetInt(Form + "Preset", (int)r.Preset);
+            r.Device = (PropTrainDevice)SessionState.GetInt(Form + "Device", (int)r.Device);
             r.OutputFolder = SessionState.GetString(Form + "OutputFolder", r.OutputFolder);
             r.Name = SessionState.GetString(Form + "Name", r.Name);
             r.Seed = SessionState.GetInt(Form + "Seed", r.Seed);

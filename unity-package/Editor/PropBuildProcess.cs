@@ -27,6 +27,17 @@ namespace VrProps.EditorTools
         Paper,
     }
 
+    /// <summary>Where <c>vrprops build</c> trains the network (its <c>--device</c>).</summary>
+    public enum PropTrainDevice
+    {
+        /// <summary>A hardware GPU when the vrprops binary was built with one (feature gpu or cuda) and one is usable, else the CPU.</summary>
+        Auto,
+        /// <summary>The CPU.</summary>
+        Cpu,
+        /// <summary>A GPU; the build fails when there is none.</summary>
+        Gpu,
+    }
+
     /// <summary>The length unit the scan's coordinates are in (scanners often write millimetres).</summary>
     public enum MeshUnits
     {
@@ -53,6 +64,8 @@ namespace VrProps.EditorTools
         public float YoungModulusPa = 30000f;
         /// <summary>The training preset.</summary>
         public PropPreset Preset = PropPreset.Compact;
+        /// <summary>Where to train (Auto passes no flag: the binary's default, auto).</summary>
+        public PropTrainDevice Device = PropTrainDevice.Auto;
         /// <summary>The folder that receives NAME.vrprop (StreamingAssets for use at run time).</summary>
         public string OutputFolder = "";
         /// <summary>The prop's name (empty: the mesh file's name).</summary>
@@ -185,6 +198,11 @@ namespace VrProps.EditorTools
             if (!string.IsNullOrEmpty(ProgressFile))
             {
                 a.Add("--progress-file=" + ProgressFile);
+            }
+            if (Device != PropTrainDevice.Auto)
+            {
+                a.Add("--device");
+                a.Add(Device == PropTrainDevice.Gpu ? "gpu" : "cpu");
             }
             if (Scale != 1f)
             {
