@@ -29,13 +29,20 @@ run pca bash scripts/bench-pca.sh "$out/pca"
 run render target/release/examples/bench_render
 run dataset target/release/examples/bench_dataset
 BENCH_PAPER_STEPS="${BENCH_PAPER_STEPS:-0}" run train target/release/examples/bench_train
+# On a machine with a GPU: BENCH_GPU=gpu (wgpu) or BENCH_GPU=cuda measures the GPU trainer too
+# (its own target folder: the GPU features change the whole dependency build).
+if [ -n "${BENCH_GPU:-}" ]; then
+    cargo build --release --locked --features "$BENCH_GPU" --example bench_train --target-dir target/gpu
+    BENCH_DEVICES=gpu BENCH_PAPER_STEPS="${BENCH_PAPER_STEPS_GPU:-10}" run train_gpu target/gpu/release/examples/bench_train
+fi
 run track target/release/examples/bench_track
 run depth_fit target/release/examples/bench_depth_fit
 run latency bash -c 'target/release/vrprops track tests/data/sponge.vrprop --source synthetic:1 --realtime --background --frames 300 --quiet 2>&1 | tail -1; target/release/vrprops track tests/data/sponge.vrprop tests/data/spot.vrprop --source synthetic:1 --realtime --frames 300 --quiet 2>&1 | tail -2'
 run eval target/release/vrprops eval tests/data/sponge.vrprop --count 300 --seed 7 -o "$out/eval"
 {
     echo "Machine: $(nproc) CPU threads, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(date -u +%Y-%m-%d)"
-    for f in simulate blendshapes pca render dataset train track depth_fit latency eval; do
+    for f in simulate blendshapes pca render dataset train train_gpu track depth_fit latency eval; do
+        [ -f "$out/$f.txt" ] || continue
         echo
         echo "### $f"
         echo
