@@ -9,6 +9,7 @@
 //! $ORT_DYLIB_PATH. `BENCH_PAPER_STEPS=0` skips training the paper preset (about a minute per
 //! step on 2 CPU cores); on a GPU the paper preset runs at its own batch of 16.
 
+use burn::module::Module;
 use std::time::Instant;
 use vrprops::track::{Predictor, PredictorOptions};
 use vrprops::train::{device, export, throughput, TrainConfig, TrainDevice};
@@ -69,7 +70,11 @@ fn main() {
         let cfg = TrainConfig::preset(preset).expect("preset");
         let mut net = cfg.net.clone();
         net.outputs = outputs;
-        let model = vrprops::train::ResNet::new(&net, &cpu.device);
+        // Weights drawn now (burn initialises lazily), so the export holds them as constants.
+        let drawn = vrprops::train::ResNet::new(&net, &cpu.device).into_record();
+        let model = vrprops::train::ResNet::new(&net, &cpu.device)
+            .try_load_record(drawn)
+            .expect("weights");
         let onnx = export::to_onnx(&model, cfg.net.input_size).expect("export");
         let path = dir.join(format!("{preset}.onnx"));
         std::fs::write(&path, onnx).expect("write");

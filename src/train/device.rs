@@ -15,9 +15,13 @@
 //! Threading: [`select`] may be called from any thread; the wgpu runtime is initialised once per
 //! process and shared by every later selection.
 
-use super::{guarded, TrainError};
+#[cfg(any(feature = "gpu", feature = "cuda"))]
+use super::guarded;
+use super::TrainError;
 pub use crate::stages::train::TrainDevice;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Device;
+#[cfg(any(feature = "gpu", feature = "cuda"))]
+use burn::tensor::Tensor;
 
 /// The backend a selected device runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -101,7 +105,8 @@ impl Adapter {
         matches!(self.kind.as_str(), "discrete" | "integrated" | "virtual")
     }
 
-    fn describe(&self) -> String {
+    /// `name (api, kind)`.
+    pub fn describe(&self) -> String {
         format!("{} ({}, {})", self.name, self.api, self.kind)
     }
 }
@@ -164,6 +169,7 @@ fn block_on<T: Default>(f: impl std::future::Future<Output = T>) -> T {
 
 /// Checks that `device` computes: a tiny sum, run and read back. A backend that cannot start
 /// (no driver, no adapter) fails here with burn's message instead of in the first step.
+#[cfg(any(feature = "gpu", feature = "cuda"))]
 fn probe(device: &Device, what: &str) -> Result<(), TrainError> {
     let v = guarded(what, || {
         Tensor::<1>::from_floats([1.0, 2.0, 3.5], device)
