@@ -909,28 +909,52 @@ pub unsafe extern "C" fn vrp_tracker_error_message(
     len: usize,
     out_len: *mut usize,
 ) -> VrpStatus {
-    let a = AssertUnwindSafe((tracker, buf, out_len));
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        copy_tracker_string(
+            tracker,
+            buf,
+            len,
+            out_len,
+            "vrp_tracker_error_message",
+            |t| t.reader.last_error().unwrap_or_default(),
+        )
+    }
+}
+
+/// The body of the tracker's string getters: null checks, then `text(tracker)` copied out like
+/// [`vrp_prop_blendshape_name`], inside the panic boundary.
+///
+/// # Safety
+/// As the getters: `tracker` NULL or live; `buf` NULL or `len` writable bytes; `out_len` NULL
+/// or writable.
+unsafe fn copy_tracker_string(
+    tracker: *const VrpTracker,
+    buf: *mut c_char,
+    len: usize,
+    out_len: *mut usize,
+    what: &str,
+    text: impl FnOnce(&VrpTracker) -> String,
+) -> VrpStatus {
+    let a = AssertUnwindSafe((tracker, buf, out_len, text));
     boundary(move || {
-        let (tracker, buf, out_len) = *a;
+        // The whole wrapper moves in (a closure would otherwise capture its fields one by one).
+        let a = a;
+        let AssertUnwindSafe((tracker, buf, out_len, text)) = a;
         // SAFETY: NULL or live by contract.
         let Some(t) = (unsafe { tracker.as_ref() }) else {
             return Err(err(
                 VrpStatus::NullArgument,
-                "vrp_tracker_error_message: tracker is NULL",
+                format!("{what}: tracker is NULL"),
             ));
         };
         if out_len.is_null() {
             return Err(err(
                 VrpStatus::NullArgument,
-                "vrp_tracker_error_message: out_len is NULL",
+                format!("{what}: out_len is NULL"),
             ));
         }
-        copy_out(
-            &t.reader.last_error().unwrap_or_default(),
-            buf,
-            len,
-            out_len,
-        )
+        copy_out(&text(t), buf, len, out_len)
     })
 }
 
@@ -979,24 +1003,17 @@ pub unsafe extern "C" fn vrp_tracker_provider_note(
     len: usize,
     out_len: *mut usize,
 ) -> VrpStatus {
-    let a = AssertUnwindSafe((tracker, buf, out_len));
-    boundary(move || {
-        let (tracker, buf, out_len) = *a;
-        // SAFETY: NULL or live by contract.
-        let Some(t) = (unsafe { tracker.as_ref() }) else {
-            return Err(err(
-                VrpStatus::NullArgument,
-                "vrp_tracker_provider_note: tracker is NULL",
-            ));
-        };
-        if out_len.is_null() {
-            return Err(err(
-                VrpStatus::NullArgument,
-                "vrp_tracker_provider_note: out_len is NULL",
-            ));
-        }
-        copy_out(&t.provider_note, buf, len, out_len)
-    })
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        copy_tracker_string(
+            tracker,
+            buf,
+            len,
+            out_len,
+            "vrp_tracker_provider_note",
+            |t| t.provider_note.clone(),
+        )
+    }
 }
 
 /// The true pose and weights of frame `frame` for a synthetic source (for tests and demos);

@@ -683,44 +683,33 @@ namespace VrProps
         /// <summary>Why the network does not run on the provider asked for (empty if it does).</summary>
         public unsafe string ProviderNote
         {
-            get
-            {
-                bool added;
-                VrpTracker* t = Acquire(out added);
-                try
-                {
-                    IntPtr raw = (IntPtr)t;
-                    VrpStatus s;
-                    string m = Interop.CopyString((b, l, o) => NativeMethods.vrp_tracker_provider_note((VrpTracker*)raw, b, l, o), out s);
-                    Interop.Check(s, "reading the tracker's provider note");
-                    return m;
-                }
-                finally
-                {
-                    Release(added);
-                }
-            }
+            get { return CopyString((t, b, l, o) => NativeMethods.vrp_tracker_provider_note(t, b, l, o), "reading the tracker's provider note"); }
         }
 
         /// <summary>The error that stopped the background threads (empty if none).</summary>
         public unsafe string ErrorMessage
         {
-            get
+            get { return CopyString((t, b, l, o) => NativeMethods.vrp_tracker_error_message(t, b, l, o), "reading the tracker's error"); }
+        }
+
+        unsafe delegate VrpStatus TrackerStringCall(VrpTracker* tracker, byte* buf, UIntPtr len, UIntPtr* outLen);
+
+        /// <summary>One of the tracker's strings, the handle held for the call.</summary>
+        unsafe string CopyString(TrackerStringCall call, string what)
+        {
+            bool added;
+            VrpTracker* t = Acquire(out added);
+            try
             {
-                bool added;
-                VrpTracker* t = Acquire(out added);
-                try
-                {
-                    IntPtr raw = (IntPtr)t;
-                    VrpStatus s;
-                    string m = Interop.CopyString((b, l, o) => NativeMethods.vrp_tracker_error_message((VrpTracker*)raw, b, l, o), out s);
-                    Interop.Check(s, "reading the tracker's error");
-                    return m;
-                }
-                finally
-                {
-                    Release(added);
-                }
+                IntPtr raw = (IntPtr)t;
+                VrpStatus s;
+                string m = Interop.CopyString((b, l, o) => call((VrpTracker*)raw, b, l, o), out s);
+                Interop.Check(s, what);
+                return m;
+            }
+            finally
+            {
+                Release(added);
             }
         }
 
