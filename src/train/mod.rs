@@ -651,9 +651,10 @@ fn start_or_resume(
         next_sample: cfg.val_samples as u64,
         stopped: String::new(),
     };
-    let mut model = initial_model(net, cfg.seed, sel)?;
     let optim = optimiser(cfg);
     if !(opts.resume && state_path.exists()) {
+        // Resuming loads the checkpoint instead: no weights drawn for nothing.
+        let mut model = initial_model(net, cfg.seed, sel)?;
         if let Some(init) = opts.init {
             model = load_init(model, init)?;
         }
