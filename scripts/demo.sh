@@ -7,7 +7,7 @@
 # built prop (demo/sponge.build/ keeps every finished stage). Within 15 minutes on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --demo
 export PATH="$HOME/.cargo/bin:$PATH"
 cargo build --release --locked --features train --bin vrprops
 target/release/vrprops demo -o demo "$@"

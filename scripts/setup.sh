@@ -1,9 +1,16 @@
 #!/usr/bin/env bash
 # Installs what a bare machine needs to build and test vrprops. Idempotent; safe to rerun.
-# The Rust toolchain with rustfmt and clippy (Rust >= 1.85), a C compiler, the glTF validator
-# (npm), Mono (apt mono-devel, for the C# tests), numpy, scikit-fem and onnx (PyPI), and ONNX Runtime's shared library taken from the PyPI wheel into
-# .tools/onnxruntime/ (the predictor's project-local fallback).
+# `setup.sh --demo` installs only what `scripts/demo.sh` needs: the Rust toolchain, a C compiler
+# and ONNX Runtime's shared library taken from the PyPI wheel into .tools/onnxruntime/ (the
+# predictor's project-local fallback). Without it, also what the tests need: rustfmt and clippy,
+# patchelf, Mesa's lavapipe, Mono (the C# tests), the glTF validator (npm), numpy, scikit-fem and
+# onnx (PyPI), and librealsense from the pyrealsense2 wheel. The test tools take minutes of apt
+# and pip on a bare machine, which the demo does not wait for.
 set -euo pipefail
+demo_only=false
+if [ "${1:-}" = "--demo" ]; then
+    demo_only=true
+fi
 
 if ! command -v cargo >/dev/null 2>&1; then
     if [ -x "$HOME/.cargo/bin/cargo" ]; then
@@ -12,6 +19,48 @@ if ! command -v cargo >/dev/null 2>&1; then
         echo "setup: cargo not found. Install Rust >= 1.85 (https://rustup.rs) and rerun." >&2
         exit 1
     fi
+fi
+
+# Native build tools for crates with C parts.
+if ! command -v cc >/dev/null 2>&1; then
+    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+        apt-get update -qq && apt-get install -y -qq build-essential pkg-config
+    else
+        echo "setup: a C compiler (cc) is needed; install build-essential" >&2
+        exit 1
+    fi
+fi
+
+# ONNX Runtime: the shared library from the PyPI wheel (no other download works here). The
+# predictor finds it by ORT_DYLIB_PATH, beside the executable/cdylib, then this project copy.
+ORT_VERSION=1.32.0
+root="$(cd "$(dirname "$0")/.." && pwd)"
+ort_lib="$root/.tools/onnxruntime/lib/libonnxruntime.so.$ORT_VERSION"
+if [ ! -f "$ort_lib" ] && command -v python3 >/dev/null 2>&1; then
+    tmp="$(mktemp -d)"
+    if python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+        "onnxruntime==$ORT_VERSION" -d "$tmp" >/dev/null 2>&1; then
+        mkdir -p "$root/.tools/onnxruntime/lib"
+        python3 - "$tmp" "$root/.tools/onnxruntime/lib" <<'PY'
+import sys, zipfile, glob, os
+src, dst = sys.argv[1], sys.argv[2]
+whl = glob.glob(os.path.join(src, "onnxruntime-*.whl"))[0]
+with zipfile.ZipFile(whl) as z:
+    for n in z.namelist():
+        if n.startswith("onnxruntime/capi/libonnxruntime"):
+            out = os.path.join(dst, os.path.basename(n))
+            with z.open(n) as f, open(out + ".part", "wb") as g:
+                g.write(f.read())
+            os.replace(out + ".part", out)
+PY
+    else
+        echo "setup: could not fetch onnxruntime==$ORT_VERSION from PyPI; predictor tests will skip" >&2
+    fi
+    rm -rf "$tmp"
+fi
+
+if [ "$demo_only" = true ]; then
+    exit 0
 fi
 
 need_component() {
@@ -27,16 +76,6 @@ need_component() {
 }
 need_component fmt rustfmt
 need_component clippy clippy
-
-# Native build tools for crates with C parts.
-if ! command -v cc >/dev/null 2>&1; then
-    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-        apt-get update -qq && apt-get install -y -qq build-essential pkg-config
-    else
-        echo "setup: a C compiler (cc) is needed; install build-essential" >&2
-        exit 1
-    fi
-fi
 
 # patchelf (Debian), used by scripts/unity-package.sh to give the packaged plugins a $ORIGIN run path.
 if ! command -v patchelf >/dev/null 2>&1; then
@@ -95,34 +134,6 @@ fi
 if command -v python3 >/dev/null 2>&1 && ! python3 -c "import skfem" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check scikit-fem \
         || echo "setup: could not install scikit-fem from PyPI; tests/fem_cli.rs's comparison will skip" >&2
-fi
-
-# ONNX Runtime: the shared library from the PyPI wheel (no other download works here). The
-# predictor finds it by ORT_DYLIB_PATH, beside the executable/cdylib, then this project copy.
-ORT_VERSION=1.32.0
-root="$(cd "$(dirname "$0")/.." && pwd)"
-ort_lib="$root/.tools/onnxruntime/lib/libonnxruntime.so.$ORT_VERSION"
-if [ ! -f "$ort_lib" ] && command -v python3 >/dev/null 2>&1; then
-    tmp="$(mktemp -d)"
-    if python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
-        "onnxruntime==$ORT_VERSION" -d "$tmp" >/dev/null 2>&1; then
-        mkdir -p "$root/.tools/onnxruntime/lib"
-        python3 - "$tmp" "$root/.tools/onnxruntime/lib" <<'PY'
-import sys, zipfile, glob, os
-src, dst = sys.argv[1], sys.argv[2]
-whl = glob.glob(os.path.join(src, "onnxruntime-*.whl"))[0]
-with zipfile.ZipFile(whl) as z:
-    for n in z.namelist():
-        if n.startswith("onnxruntime/capi/libonnxruntime"):
-            out = os.path.join(dst, os.path.basename(n))
-            with z.open(n) as f, open(out + ".part", "wb") as g:
-                g.write(f.read())
-            os.replace(out + ".part", out)
-PY
-    else
-        echo "setup: could not fetch onnxruntime==$ORT_VERSION from PyPI; predictor tests will skip" >&2
-    fi
-    rm -rf "$tmp"
 fi
 
 # onnx (PyPI), used by tests to run onnx.checker on the exported model.

@@ -55,12 +55,19 @@
 //! second hypothesis with the warm budget, 2 pose + 6 full iterations
 //! ([`DepthFit::fit_predicted_with`], about 2 ms): the next frames' fits from the state
 //! finish what it leaves unconverged. Only when the state is doubtful (it explains the points
-//! poorly) does the prediction get the full budget, its half turns screened first by 6 pose
-//! iterations on 4,000 points each, then 6 + 15 iterations from the best
-//! ([`DepthFit::fit_observed_with`], 7-12 ms), as do a first measurement and `vrprops eval`'s
-//! crops: cheaper screening or a warm budget there lost Spot's flips (rotation p90 of a
-//! sequence 1.3 -> 17.8 deg). Doubtful frames are rare, but where they are over 1% of a
-//! sequence its p99 exceeds 6 ms (2.7-7.5 ms measured, docs/performance.md).
+//! poorly) does the prediction get the full budget, 6 + 15 iterations
+//! ([`DepthFit::fit_observed_with`]), as do a first measurement and `vrprops eval`'s crops.
+//! When that fit explains the points to the depth noise (nine tenths paired, RMS within twice
+//! the noise) it is kept; otherwise the half turns are screened by 6 pose iterations on 4,000
+//! points each, and the best of them gets the full budget too and replaces the prediction's
+//! fit if it lowers the cost by a fifth. Full fit against full fit is the fair comparison
+//! (a screened prediction against screened half turns compared a pose on the wrong shape), and
+//! the screening is skipped on most doubtful frames: on the demo sponge's crops the fit went
+//! from 14.9 to 8.2 ms and the MSE per parameter from 0.225 to 0.195 (docs/performance.md).
+//! Cheaper screening or a warm budget there lost Spot's flips (rotation p90 of a sequence
+//! 1.3 -> 17.8 deg). Doubtful frames are rare, but they come in runs where the tracked pose
+//! goes wrong (an edge-on view), and where such runs are over 1% of a sequence its p99
+//! exceeds 6 ms (docs/performance.md).
 
 //! Threading: [`ShapeModel`], [`NearestField`] and [`DepthFit`] are immutable and `Sync`; the
 //! field path runs on the caller's thread; the k-d tree path ([`refine`]) spreads the per-point
@@ -1030,9 +1037,13 @@ impl DepthFit {
         }
     }
 
-    /// The field path of the fits: with `flips`, each start's pose alone first on a coarse
-    /// subset ([`RefineOptions::screen_points`], [`RefineOptions::screen_iterations`]), then
-    /// `budget` from the best of them; else `budget` from the one start.
+    /// The field path of the fits: `budget` from the start; with `flips`, unless that fit
+    /// explains the points to the depth noise ([`explained`]), the half turns are screened
+    /// (pose alone on a coarse subset, [`RefineOptions::screen_points`],
+    /// [`RefineOptions::screen_iterations`]) and `budget` runs again from the best of them if
+    /// it explains the points better than the start's fit; that fit replaces the start's only
+    /// when it lowers the cost by [`FLIP_MARGIN`]. A fit that explains the points needs no
+    /// half turn: a flipped pose cannot pair most points within the noise.
     #[allow(clippy::too_many_arguments)]
     fn fit_field(
         &self,
@@ -1051,56 +1062,94 @@ impl DepthFit {
         s.start_a.clear();
         s.start_a
             .extend(coefficients.iter().map(|&v| f64::from(v).clamp(-2.0, 2.0)));
-        let starts: &[Mat3] = if flips { &FLIPS } else { &FLIPS[..1] };
+        let Some(mut pose) = self.start_pose(obs, rotation, &s.start_a) else {
+            return Ok(None);
+        };
+        s.a.clone_from(&s.start_a);
+        let rep = field::run(&self.model, field, s, obs, o, &mut pose, budget);
+        let own = (rep.inliers > 0).then_some((pose, rep));
+        if !flips || own.as_ref().is_some_and(|(p, r)| explained(p, r)) {
+            return Ok(own.map(|(p, r)| estimate(&p, r, &s.a)));
+        }
+        s.kept_a.clone_from(&s.a);
+        let own_cost = own.as_ref().map_or(f32::INFINITY, |(_, r)| r.cost_m2);
+        if let Some((mut p, _)) = self.screen_flips(field, s, obs, rotation, own_cost) {
+            s.a.clone_from(&s.start_a);
+            let rep = field::run(&self.model, field, s, obs, o, &mut p, budget);
+            if rep.inliers > 0 && rep.cost_m2 < FLIP_MARGIN * own_cost {
+                return Ok(Some(estimate(&p, rep, &s.a)));
+            }
+        }
+        Ok(own.map(|(p, r)| estimate(&p, r, &s.kept_a)))
+    }
+
+    /// The half turns of `rotation`, each its pose alone on the coarse screening subset: the
+    /// best whose cost is below `below` (the start's full fit, which had more iterations and
+    /// the shape: a flip that cannot beat it pose-only on the start's shape is no better).
+    fn screen_flips(
+        &self,
+        field: &NearestField,
+        s: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        below: f32,
+    ) -> Option<(field::Pose, RefineReport)> {
+        let o = &self.options;
+        let screen = field::Budget {
+            rigid: o.screen_iterations,
+            full: 0,
+            fine: 0,
+            coarse_points: o.screen_points,
+        };
         let mut best: Option<(field::Pose, RefineReport)> = None;
-        for f in starts {
-            let r = rotation * f;
-            let Some(t) = self.model.initial_translation_with(obs, &r, &s.start_a) else {
-                return Ok(None);
-            };
-            let mut pose = field::Pose {
-                q: nalgebra::UnitQuaternion::from_matrix(&r.cast::<f64>()),
-                t: t.cast::<f64>(),
+        for f in &FLIPS[1..] {
+            let Some(mut pose) = self.start_pose(obs, &(rotation * f), &s.start_a) else {
+                continue;
             };
             s.a.clone_from(&s.start_a);
-            let b = if starts.len() > 1 {
-                field::Budget {
-                    rigid: o.screen_iterations,
-                    full: 0,
-                    fine: 0,
-                    coarse_points: o.screen_points,
-                }
-            } else {
-                budget
-            };
-            let rep = field::run(&self.model, field, s, obs, o, &mut pose, b);
-            let margin = if best.is_some() { FLIP_MARGIN } else { 1.0 };
-            if rep.inliers > 0
-                && best
-                    .as_ref()
-                    .is_none_or(|b| rep.cost_m2 < margin * b.1.cost_m2)
-            {
+            let rep = field::run(&self.model, field, s, obs, o, &mut pose, screen);
+            let bar = best.as_ref().map_or(below, |b| b.1.cost_m2);
+            if rep.inliers > 0 && rep.cost_m2 < bar {
                 best = Some((pose, rep));
             }
         }
-        if starts.len() > 1 {
-            if let Some((mut pose, _)) = best {
-                s.a.clone_from(&s.start_a);
-                let rep = field::run(&self.model, field, s, obs, o, &mut pose, budget);
-                best = (rep.inliers > 0).then_some((pose, rep));
-            }
-        }
-        Ok(best.map(|(pose, rep)| {
-            (
-                Estimate {
-                    rotation: pose.q.to_rotation_matrix().into_inner().cast::<f32>(),
-                    translation: pose.t.cast::<f32>(),
-                    coefficients: s.a.iter().map(|&v| v as f32).collect(),
-                },
-                rep,
-            )
-        }))
+        best
     }
+
+    /// The pose a fit from `rotation` starts at: the translation from
+    /// [`ShapeModel::initial_translation_with`] for the coefficients `a`.
+    fn start_pose(&self, obs: &Observed, rotation: &Mat3, a: &[f64]) -> Option<field::Pose> {
+        let t = self.model.initial_translation_with(obs, rotation, a)?;
+        Some(field::Pose {
+            q: nalgebra::UnitQuaternion::from_matrix(&rotation.cast::<f64>()),
+            t: t.cast::<f64>(),
+        })
+    }
+}
+
+/// A fit explains the points when nine tenths of them pair and its RMS residual is within
+/// [`EXPLAINED_NOISE_FACTOR`] of the D435's depth noise at the fit's distance.
+fn explained(pose: &field::Pose, rep: &RefineReport) -> bool {
+    let z = (pose.t.z as f32).max(0.1);
+    let noise_m = 0.001 * crate::camera::depth_sigma_mm(z);
+    rep.points > 0
+        && rep.inliers as f32 >= 0.9 * rep.points as f32
+        && rep.rms_m <= EXPLAINED_NOISE_FACTOR * noise_m
+}
+
+/// See [`explained`]: the tracker's "settled" state fit uses the same factor.
+const EXPLAINED_NOISE_FACTOR: f32 = 2.0;
+
+/// A field fit's result in the caller's types.
+fn estimate(pose: &field::Pose, rep: RefineReport, a: &[f64]) -> (Estimate, RefineReport) {
+    (
+        Estimate {
+            rotation: pose.q.to_rotation_matrix().into_inner().cast::<f32>(),
+            translation: pose.t.cast::<f32>(),
+            coefficients: a.iter().map(|&v| v as f32).collect(),
+        },
+        rep,
+    )
 }
 
 /// A start must be finite and have one coefficient per component.
