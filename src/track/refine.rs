@@ -911,7 +911,11 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                try_flips && o.flips,
+                if try_flips && o.flips {
+                    &FLIPS[1..]
+                } else {
+                    &[]
+                },
                 field::Budget {
                     rigid: o.rigid_iterations,
                     full: o.iterations,
@@ -992,7 +996,7 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                false,
+                &[],
                 field::Budget {
                     rigid: self.options.tracking_rigid_iterations,
                     full: self.options.tracking_iterations,
@@ -1025,7 +1029,11 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                try_flips && o.flips,
+                if try_flips && o.flips {
+                    &FLIPS[1..]
+                } else {
+                    &[]
+                },
                 field::Budget {
                     rigid: o.warm_rigid_iterations,
                     full: o.warm_iterations,
@@ -1034,6 +1042,42 @@ impl DepthFit {
                 },
             ),
             None => self.fit_observed_with(scratch, obs, rotation, coefficients, try_flips),
+        }
+    }
+
+    /// The fit of a frame started from the network's prediction while the filters hold a
+    /// doubtful state: [`DepthFit::fit_observed_with`]'s full budget, but of the half turns
+    /// only the one about object axis `axis % 3` (the tracker turns through the axes frame by
+    /// frame: a doubtful state lasts several frames, and three screenings a frame made those
+    /// frames the sequence's p99). The k-d tree path tries all three.
+    pub fn fit_doubtful_with(
+        &self,
+        scratch: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+        axis: usize,
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        let o = &self.options;
+        match &self.field {
+            Some(field) => {
+                let k = 1 + axis % 3;
+                self.fit_field(
+                    field,
+                    scratch,
+                    obs,
+                    rotation,
+                    coefficients,
+                    if o.flips { &FLIPS[k..=k] } else { &[] },
+                    field::Budget {
+                        rigid: o.rigid_iterations,
+                        full: o.iterations,
+                        fine: o.fine_iterations,
+                        coarse_points: o.coarse_points,
+                    },
+                )
+            }
+            None => self.fit_observed_with(scratch, obs, rotation, coefficients, true),
         }
     }
 
@@ -1052,7 +1096,7 @@ impl DepthFit {
         obs: &Observed,
         rotation: &Mat3,
         coefficients: &[f32],
-        flips: bool,
+        flips: &[Mat3],
         budget: field::Budget,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
         let o = &self.options;
@@ -1068,12 +1112,12 @@ impl DepthFit {
         s.a.clone_from(&s.start_a);
         let rep = field::run(&self.model, field, s, obs, o, &mut pose, budget);
         let own = (rep.inliers > 0).then_some((pose, rep));
-        if !flips || own.as_ref().is_some_and(|(p, r)| explained(p, r)) {
+        if flips.is_empty() || own.as_ref().is_some_and(|(p, r)| explained(p, r)) {
             return Ok(own.map(|(p, r)| estimate(&p, r, &s.a)));
         }
         s.kept_a.clone_from(&s.a);
         let own_cost = own.as_ref().map_or(f32::INFINITY, |(_, r)| r.cost_m2);
-        if let Some((mut p, _)) = self.screen_flips(field, s, obs, rotation, own_cost) {
+        if let Some((mut p, _)) = self.screen_flips(field, s, obs, rotation, flips, own_cost) {
             s.a.clone_from(&s.start_a);
             let rep = field::run(&self.model, field, s, obs, o, &mut p, budget);
             if rep.inliers > 0 && rep.cost_m2 < FLIP_MARGIN * own_cost {
@@ -1092,6 +1136,7 @@ impl DepthFit {
         s: &mut FitScratch,
         obs: &Observed,
         rotation: &Mat3,
+        flips: &[Mat3],
         below: f32,
     ) -> Option<(field::Pose, RefineReport)> {
         let o = &self.options;
@@ -1102,7 +1147,7 @@ impl DepthFit {
             coarse_points: o.screen_points,
         };
         let mut best: Option<(field::Pose, RefineReport)> = None;
-        for f in &FLIPS[1..] {
+        for f in flips {
             let Some(mut pose) = self.start_pose(obs, &(rotation * f), &s.start_a) else {
                 continue;
             };
@@ -1743,6 +1788,23 @@ mod tests {
                 .unwrap();
             let rot_n = crate::track::params::geodesic_deg(&n.rotation, &truth_r);
             assert!(rot_n > 90.0, "no flips, yet {rot_n} deg");
+            // A doubtful state's fit tries one half turn a frame: the one about x (axis 0)
+            // undoes this flip; the one about z (axis 2) does not, and the start's own fit is
+            // kept then (a flip must lower the cost by a fifth).
+            if fit.field().is_some() {
+                let (d, _) = fit
+                    .fit_doubtful_with(&mut s, &obs, &flipped, &[0.0, 0.0], 0)
+                    .unwrap()
+                    .unwrap();
+                let rot_d = crate::track::params::geodesic_deg(&d.rotation, &truth_r);
+                assert!(rot_d < 5.0, "doubtful fit, half turn about x: {rot_d} deg");
+                let (z, _) = fit
+                    .fit_doubtful_with(&mut s, &obs, &flipped, &[0.0, 0.0], 2)
+                    .unwrap()
+                    .unwrap();
+                let rot_z = crate::track::params::geodesic_deg(&z.rotation, &truth_r);
+                assert!(rot_z > 90.0, "doubtful fit, half turn about z: {rot_z} deg");
+            }
             // Errors, not panics.
             assert!(fit
                 .fit_observed_with(&mut s, &obs, &start, &[0.0], true)
