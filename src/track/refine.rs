@@ -55,19 +55,12 @@
 //! second hypothesis with the warm budget, 2 pose + 6 full iterations
 //! ([`DepthFit::fit_predicted_with`], about 2 ms): the next frames' fits from the state
 //! finish what it leaves unconverged. Only when the state is doubtful (it explains the points
-//! poorly) does the prediction get the full budget, 6 + 15 iterations
-//! ([`DepthFit::fit_observed_with`]), as do a first measurement and `vrprops eval`'s crops.
-//! When that fit explains the points to the depth noise (nine tenths paired, RMS within twice
-//! the noise) it is kept; otherwise the half turns are screened by 6 pose iterations on 4,000
-//! points each, and the best of them gets the full budget too and replaces the prediction's
-//! fit if it lowers the cost by a fifth. Full fit against full fit is the fair comparison
-//! (a screened prediction against screened half turns compared a pose on the wrong shape), and
-//! the screening is skipped on most doubtful frames: on the demo sponge's crops the fit went
-//! from 14.9 to 8.2 ms and the MSE per parameter from 0.225 to 0.195 (docs/performance.md).
-//! Cheaper screening or a warm budget there lost Spot's flips (rotation p90 of a sequence
-//! 1.3 -> 17.8 deg). Doubtful frames are rare, but they come in runs where the tracked pose
-//! goes wrong (an edge-on view), and where such runs are over 1% of a sequence its p99
-//! exceeds 6 ms (docs/performance.md).
+//! poorly) does the prediction get the full budget, its half turns screened first by 6 pose
+//! iterations on 4,000 points each, then 6 + 15 iterations from the best
+//! ([`DepthFit::fit_observed_with`], 7-12 ms), as do a first measurement and `vrprops eval`'s
+//! crops: cheaper screening or a warm budget there lost Spot's flips (rotation p90 of a
+//! sequence 1.3 -> 17.8 deg). Doubtful frames are rare, but where they are over 1% of a
+//! sequence its p99 exceeds 6 ms (2.7-7.5 ms measured, docs/performance.md).
 
 //! Threading: [`ShapeModel`], [`NearestField`] and [`DepthFit`] are immutable and `Sync`; the
 //! field path runs on the caller's thread; the k-d tree path ([`refine`]) spreads the per-point
@@ -911,11 +904,7 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                if try_flips && o.flips {
-                    &FLIPS[1..]
-                } else {
-                    &[]
-                },
+                try_flips && o.flips,
                 field::Budget {
                     rigid: o.rigid_iterations,
                     full: o.iterations,
@@ -996,7 +985,7 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                &[],
+                false,
                 field::Budget {
                     rigid: self.options.tracking_rigid_iterations,
                     full: self.options.tracking_iterations,
@@ -1029,11 +1018,7 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                if try_flips && o.flips {
-                    &FLIPS[1..]
-                } else {
-                    &[]
-                },
+                try_flips && o.flips,
                 field::Budget {
                     rigid: o.warm_rigid_iterations,
                     full: o.warm_iterations,
@@ -1045,49 +1030,9 @@ impl DepthFit {
         }
     }
 
-    /// The fit of a frame started from the network's prediction while the filters hold a
-    /// doubtful state: [`DepthFit::fit_observed_with`]'s full budget, but of the half turns
-    /// only the one about object axis `axis % 3` (the tracker turns through the axes frame by
-    /// frame: a doubtful state lasts several frames, and three screenings a frame made those
-    /// frames the sequence's p99). The k-d tree path tries all three.
-    pub fn fit_doubtful_with(
-        &self,
-        scratch: &mut FitScratch,
-        obs: &Observed,
-        rotation: &Mat3,
-        coefficients: &[f32],
-        axis: usize,
-    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
-        let o = &self.options;
-        match &self.field {
-            Some(field) => {
-                let k = 1 + axis % 3;
-                self.fit_field(
-                    field,
-                    scratch,
-                    obs,
-                    rotation,
-                    coefficients,
-                    if o.flips { &FLIPS[k..=k] } else { &[] },
-                    field::Budget {
-                        rigid: o.rigid_iterations,
-                        full: o.iterations,
-                        fine: o.fine_iterations,
-                        coarse_points: o.coarse_points,
-                    },
-                )
-            }
-            None => self.fit_observed_with(scratch, obs, rotation, coefficients, true),
-        }
-    }
-
-    /// The field path of the fits: `budget` from the start; with `flips`, unless that fit
-    /// explains the points to the depth noise ([`explained`]), the half turns are screened
-    /// (pose alone on a coarse subset, [`RefineOptions::screen_points`],
-    /// [`RefineOptions::screen_iterations`]) and `budget` runs again from the best of them if
-    /// it explains the points better than the start's fit; that fit replaces the start's only
-    /// when it lowers the cost by [`FLIP_MARGIN`]. A fit that explains the points needs no
-    /// half turn: a flipped pose cannot pair most points within the noise.
+    /// The field path of the fits: with `flips`, each start's pose alone first on a coarse
+    /// subset ([`RefineOptions::screen_points`], [`RefineOptions::screen_iterations`]), then
+    /// `budget` from the best of them; else `budget` from the one start.
     #[allow(clippy::too_many_arguments)]
     fn fit_field(
         &self,
@@ -1096,7 +1041,7 @@ impl DepthFit {
         obs: &Observed,
         rotation: &Mat3,
         coefficients: &[f32],
-        flips: &[Mat3],
+        flips: bool,
         budget: field::Budget,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
         let o = &self.options;
@@ -1106,95 +1051,56 @@ impl DepthFit {
         s.start_a.clear();
         s.start_a
             .extend(coefficients.iter().map(|&v| f64::from(v).clamp(-2.0, 2.0)));
-        let Some(mut pose) = self.start_pose(obs, rotation, &s.start_a) else {
-            return Ok(None);
-        };
-        s.a.clone_from(&s.start_a);
-        let rep = field::run(&self.model, field, s, obs, o, &mut pose, budget);
-        let own = (rep.inliers > 0).then_some((pose, rep));
-        if flips.is_empty() || own.as_ref().is_some_and(|(p, r)| explained(p, r)) {
-            return Ok(own.map(|(p, r)| estimate(&p, r, &s.a)));
-        }
-        s.kept_a.clone_from(&s.a);
-        let own_cost = own.as_ref().map_or(f32::INFINITY, |(_, r)| r.cost_m2);
-        if let Some((mut p, _)) = self.screen_flips(field, s, obs, rotation, flips, own_cost) {
-            s.a.clone_from(&s.start_a);
-            let rep = field::run(&self.model, field, s, obs, o, &mut p, budget);
-            if rep.inliers > 0 && rep.cost_m2 < FLIP_MARGIN * own_cost {
-                return Ok(Some(estimate(&p, rep, &s.a)));
-            }
-        }
-        Ok(own.map(|(p, r)| estimate(&p, r, &s.kept_a)))
-    }
-
-    /// The half turns of `rotation`, each its pose alone on the coarse screening subset: the
-    /// best whose cost is below `below` (the start's full fit, which had more iterations and
-    /// the shape: a flip that cannot beat it pose-only on the start's shape is no better).
-    fn screen_flips(
-        &self,
-        field: &NearestField,
-        s: &mut FitScratch,
-        obs: &Observed,
-        rotation: &Mat3,
-        flips: &[Mat3],
-        below: f32,
-    ) -> Option<(field::Pose, RefineReport)> {
-        let o = &self.options;
-        let screen = field::Budget {
-            rigid: o.screen_iterations,
-            full: 0,
-            fine: 0,
-            coarse_points: o.screen_points,
-        };
+        let starts: &[Mat3] = if flips { &FLIPS } else { &FLIPS[..1] };
         let mut best: Option<(field::Pose, RefineReport)> = None;
-        for f in flips {
-            let Some(mut pose) = self.start_pose(obs, &(rotation * f), &s.start_a) else {
-                continue;
+        for f in starts {
+            let r = rotation * f;
+            let Some(t) = self.model.initial_translation_with(obs, &r, &s.start_a) else {
+                return Ok(None);
+            };
+            let mut pose = field::Pose {
+                q: nalgebra::UnitQuaternion::from_matrix(&r.cast::<f64>()),
+                t: t.cast::<f64>(),
             };
             s.a.clone_from(&s.start_a);
-            let rep = field::run(&self.model, field, s, obs, o, &mut pose, screen);
-            let bar = best.as_ref().map_or(below, |b| b.1.cost_m2);
-            if rep.inliers > 0 && rep.cost_m2 < bar {
+            let b = if starts.len() > 1 {
+                field::Budget {
+                    rigid: o.screen_iterations,
+                    full: 0,
+                    fine: 0,
+                    coarse_points: o.screen_points,
+                }
+            } else {
+                budget
+            };
+            let rep = field::run(&self.model, field, s, obs, o, &mut pose, b);
+            let margin = if best.is_some() { FLIP_MARGIN } else { 1.0 };
+            if rep.inliers > 0
+                && best
+                    .as_ref()
+                    .is_none_or(|b| rep.cost_m2 < margin * b.1.cost_m2)
+            {
                 best = Some((pose, rep));
             }
         }
-        best
+        if starts.len() > 1 {
+            if let Some((mut pose, _)) = best {
+                s.a.clone_from(&s.start_a);
+                let rep = field::run(&self.model, field, s, obs, o, &mut pose, budget);
+                best = (rep.inliers > 0).then_some((pose, rep));
+            }
+        }
+        Ok(best.map(|(pose, rep)| {
+            (
+                Estimate {
+                    rotation: pose.q.to_rotation_matrix().into_inner().cast::<f32>(),
+                    translation: pose.t.cast::<f32>(),
+                    coefficients: s.a.iter().map(|&v| v as f32).collect(),
+                },
+                rep,
+            )
+        }))
     }
-
-    /// The pose a fit from `rotation` starts at: the translation from
-    /// [`ShapeModel::initial_translation_with`] for the coefficients `a`.
-    fn start_pose(&self, obs: &Observed, rotation: &Mat3, a: &[f64]) -> Option<field::Pose> {
-        let t = self.model.initial_translation_with(obs, rotation, a)?;
-        Some(field::Pose {
-            q: nalgebra::UnitQuaternion::from_matrix(&rotation.cast::<f64>()),
-            t: t.cast::<f64>(),
-        })
-    }
-}
-
-/// A fit explains the points when nine tenths of them pair and its RMS residual is within
-/// [`EXPLAINED_NOISE_FACTOR`] of the D435's depth noise at the fit's distance.
-fn explained(pose: &field::Pose, rep: &RefineReport) -> bool {
-    let z = (pose.t.z as f32).max(0.1);
-    let noise_m = 0.001 * crate::camera::depth_sigma_mm(z);
-    rep.points > 0
-        && rep.inliers as f32 >= 0.9 * rep.points as f32
-        && rep.rms_m <= EXPLAINED_NOISE_FACTOR * noise_m
-}
-
-/// See [`explained`]: the tracker's "settled" state fit uses the same factor.
-const EXPLAINED_NOISE_FACTOR: f32 = 2.0;
-
-/// A field fit's result in the caller's types.
-fn estimate(pose: &field::Pose, rep: RefineReport, a: &[f64]) -> (Estimate, RefineReport) {
-    (
-        Estimate {
-            rotation: pose.q.to_rotation_matrix().into_inner().cast::<f32>(),
-            translation: pose.t.cast::<f32>(),
-            coefficients: a.iter().map(|&v| v as f32).collect(),
-        },
-        rep,
-    )
 }
 
 /// A start must be finite and have one coefficient per component.
@@ -1788,23 +1694,6 @@ mod tests {
                 .unwrap();
             let rot_n = crate::track::params::geodesic_deg(&n.rotation, &truth_r);
             assert!(rot_n > 90.0, "no flips, yet {rot_n} deg");
-            // A doubtful state's fit tries one half turn a frame: the one about x (axis 0)
-            // undoes this flip; the one about z (axis 2) does not, and the start's own fit is
-            // kept then (a flip must lower the cost by a fifth).
-            if fit.field().is_some() {
-                let (d, _) = fit
-                    .fit_doubtful_with(&mut s, &obs, &flipped, &[0.0, 0.0], 0)
-                    .unwrap()
-                    .unwrap();
-                let rot_d = crate::track::params::geodesic_deg(&d.rotation, &truth_r);
-                assert!(rot_d < 5.0, "doubtful fit, half turn about x: {rot_d} deg");
-                let (z, _) = fit
-                    .fit_doubtful_with(&mut s, &obs, &flipped, &[0.0, 0.0], 2)
-                    .unwrap()
-                    .unwrap();
-                let rot_z = crate::track::params::geodesic_deg(&z.rotation, &truth_r);
-                assert!(rot_z > 90.0, "doubtful fit, half turn about z: {rot_z} deg");
-            }
             // Errors, not panics.
             assert!(fit
                 .fit_observed_with(&mut s, &obs, &start, &[0.0], true)

@@ -380,8 +380,6 @@ pub struct Pipeline {
     last_t: Option<f64>,
     found: u64,
     processed: u64,
-    /// Frames whose prediction was fitted beside a doubtful state (which half turn to try).
-    doubtful_frames: u64,
     chw: Vec<f32>,
     depth_scratch: Vec<u16>,
     fit: Option<DepthFit>,
@@ -458,7 +456,6 @@ impl Pipeline {
             last_t: None,
             found: 0,
             processed: 0,
-            doubtful_frames: 0,
             chw: Vec::new(),
             depth_scratch: Vec::new(),
             fit_scratch: FitScratch::default(),
@@ -593,14 +590,10 @@ impl Pipeline {
                 (Some(d), false) => {
                     let a = fit.start_shape(&d.coefficients);
                     let s = &mut self.fit_scratch;
-                    match (&from_state, doubtful) {
-                        (Some(_), false) => fit.fit_predicted_with(s, obs, &d.rotation, &a, false),
-                        (Some(_), true) => {
-                            self.doubtful_frames += 1;
-                            let axis = self.doubtful_frames as usize;
-                            fit.fit_doubtful_with(s, obs, &d.rotation, &a, axis)
-                        }
-                        (None, _) => fit.fit_observed_with(s, obs, &d.rotation, &a, true),
+                    if from_state.is_some() && !doubtful {
+                        fit.fit_predicted_with(s, obs, &d.rotation, &a, false)
+                    } else {
+                        fit.fit_observed_with(s, obs, &d.rotation, &a, doubtful)
                     }
                     .map_err(err)?
                 }

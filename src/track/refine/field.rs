@@ -163,10 +163,9 @@ pub struct FitScratch {
     jtj: Vec<f64>,
     jtr: Vec<f64>,
     row: Vec<f64>,
-    /// Coefficients: current, start, and those of a fit kept while others run.
+    /// Coefficients: current, start, best start.
     pub(super) a: Vec<f64>,
     pub(super) start_a: Vec<f64>,
-    pub(super) kept_a: Vec<f64>,
     /// Depth histogram of the observation (raw units from the nearest depth).
     pub(super) hist: Vec<u32>,
     pub(super) raw: Vec<u16>,
