@@ -178,7 +178,7 @@ impl Model {
                 u.fixed_rows_mut::<3>(3 * a)
                     .copy_from(&(rt * (x[n] - xc) - (rest[n] - rc)));
             }
-            let fl = self.k * u;
+            let fl = &self.k * u;
             for a in 0..8 {
                 f[el[a] as usize] -= r * fl.fixed_rows::<3>(3 * a);
             }
@@ -195,7 +195,7 @@ impl Model {
                 u.fixed_rows_mut::<3>(3 * a)
                     .copy_from(&(rt * v[el[a] as usize]));
             }
-            let y = self.k * u;
+            let y = &self.k * u;
             for a in 0..8 {
                 out[el[a] as usize] += r * y.fixed_rows::<3>(3 * a);
             }
