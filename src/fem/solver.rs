@@ -178,7 +178,9 @@ impl Model {
                 u.fixed_rows_mut::<3>(3 * a)
                     .copy_from(&(rt * (x[n] - xc) - (rest[n] - rc)));
             }
-            let fl = &self.k * u;
+            let mut fl = SVector::<f64, 24>::zeros();
+            // Into a buffer: `self.k * u` moves the 4.6 KB stiffness, a copy per element.
+            self.k.mul_to(&u, &mut fl);
             for a in 0..8 {
                 f[el[a] as usize] -= r * fl.fixed_rows::<3>(3 * a);
             }
@@ -195,7 +197,10 @@ impl Model {
                 u.fixed_rows_mut::<3>(3 * a)
                     .copy_from(&(rt * v[el[a] as usize]));
             }
-            let y = &self.k * u;
+            let mut y = SVector::<f64, 24>::zeros();
+            // Into a buffer: `self.k * u` moves the 4.6 KB stiffness, a copy per element per
+            // CG iteration (a third of the FEM's time in memmove).
+            self.k.mul_to(&u, &mut y);
             for a in 0..8 {
                 out[el[a] as usize] += r * y.fixed_rows::<3>(3 * a);
             }
