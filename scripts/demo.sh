@@ -4,7 +4,8 @@
 # with the compact preset, ONNX export, packaging), tracks a synthetic sequence with colour and
 # depth noise through the real tracker, and writes demo/report.html (frames with the prediction
 # re-rendered over them, errors over time, the blendshapes at +/-2 s.d.). A rerun reuses the
-# built prop (demo/sponge.build/ keeps every finished stage). Within 15 minutes on 2 cores.
+# built prop (demo/sponge.build/ keeps every finished stage). The target is 15 minutes on 2 cores;
+# a new machine takes about 18.4 (docs/performance.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh --demo
