@@ -1155,6 +1155,31 @@ pub fn throughput(
 mod tests {
     use super::*;
 
+    /// A resumed run compares its history with the one it wrote: `train.json` must give back
+    /// every f64 exactly (serde_json's `float_roundtrip`), not the nearest neighbour.
+    #[test]
+    fn the_report_round_trips_bit_exactly_through_train_json() {
+        let m = EpochMetrics {
+            epoch: 1,
+            train_loss: 1.472_030_3,
+            mse_per_param: 1.0,
+            mse: vec![1.0],
+            weight_mae: vec![0.1],
+            rotation_median_deg: 137.0,
+            rotation_p90_deg: 152.0,
+            lr: 1e-3,
+            images_per_s: 4.150_179_923_450_564_5,
+            data_wait_s: 0.093_616_109,
+            elapsed_s: 3.855_540_417_000_000_3,
+        };
+        let state = serde_json::json!({ "report": [m.clone()] });
+        let text = serde_json::to_vec(&state).unwrap();
+        let back: serde_json::Value = serde_json::from_slice(&text).unwrap();
+        let back: Vec<EpochMetrics> = serde_json::from_value(back["report"].clone()).unwrap();
+        assert_eq!(back[0].elapsed_s.to_bits(), m.elapsed_s.to_bits());
+        assert_eq!(back[0], m);
+    }
+
     #[test]
     fn the_curriculum_widens_linearly_to_the_full_range() {
         let mut cfg = TrainConfig::preset("compact").unwrap();
