@@ -483,7 +483,9 @@ impl Pipeline {
 
     /// Processes one frame; `capture_ms` is the time the caller spent getting it. The state's
     /// `latency.total_ms` is the time this call took; the tracker's threads and `step` make it
-    /// the time from the frame's arrival to its publication.
+    /// the time from the frame's arrival to its publication. The steps are the module doc's:
+    /// `segment_frame`, `predict_pose`, `depth_fit`, `position_from_depth`, `confirms` (a first
+    /// measurement only) and `update_filters`.
     pub fn process(
         &mut self,
         frame: &CaptureFrame,
@@ -493,9 +495,6 @@ impl Pipeline {
         frame.validate()?;
         self.check_time(frame)?;
         self.processed += 1;
-        let prop = Arc::clone(&self.prop);
-        let m = &prop.manifest;
-        let c = m.layout.components;
         let mut latency = Latency {
             capture_ms,
             ..Default::default()
@@ -506,9 +505,7 @@ impl Pipeline {
             latency.preprocess_ms = ms(t_start);
             return Ok(self.missed(frame, t, latency, t_start));
         };
-        let (w, h) = (frame.width as usize, frame.height as usize);
-        let border = (0..w).any(|x| pre.codes[x] != 0 || pre.codes[(h - 1) * w + x] != 0)
-            || (0..h).any(|y| pre.codes[y * w] != 0 || pre.codes[y * w + w - 1] != 0);
+        let border = touches_border(&pre.codes, frame.width as usize, frame.height as usize);
         let surface = if frame.depth.is_empty() {
             None
         } else {
@@ -520,117 +517,165 @@ impl Pipeline {
             )
         };
         latency.preprocess_ms = ms(t_start);
-        let fresh = self.filters.is_none();
-        let predict = fresh || self.found % u64::from(self.opt.every) == 0;
+        let predict = self.filters.is_none() || self.found % u64::from(self.opt.every) == 0;
         self.found += 1;
         let mut measured = None;
         if predict {
             let t0 = Instant::now();
-            self.chw.clear();
-            // The normalisation the prop was trained with, as prop.json records it.
-            image_to_chw_with(
-                &pre.image,
-                m.input_size as usize,
-                &m.image_mean,
-                &m.image_std,
-                &mut self.chw,
-            )?;
-            let out = self.predictor.predict(&self.chw, 1)?;
+            measured = Some(self.predict_pose(frame, &pre)?);
             latency.inference_ms = ms(t0);
-            let ray = ray_rotation(&frame.intrinsics, pre.centroid);
-            let d = m.layout.decode(&out, &ray).map_err(TrackError::Invalid)?;
-            measured = Some(d);
         }
         let t1 = Instant::now();
-        // The depth fit, from the filters' state (the temporally consistent start, few
-        // iterations) and, unless that fit explains the points, from the prediction; the half
-        // turns only when the state is doubtful (none yet, or its fit explains the points
-        // poorly). The prediction's fit must explain the points clearly better to win.
-        let mut fitted_t = None;
-        if let (Some(fit), false) = (&self.fit, frame.depth.is_empty()) {
-            // The fit's inputs are the tracker's own (validated at load): its errors are ours.
-            let err = |e: super::refine::RefineError| TrackError::Internal(e.to_string());
-            fit.observe_into(
-                &frame.depth,
-                frame.depth_scale,
-                &pre.codes,
-                frame.width,
-                frame.height,
-                &frame.intrinsics,
-                &mut self.fit_scratch,
-                &mut self.observed,
-            )
-            .map_err(err)?;
-            let obs = &self.observed;
-            let from_state = match &self.filters {
-                Some(f) => {
-                    let dt = (t - f.t).max(0.0) as f32;
-                    let r = f.rot.at(t).to_rotation_matrix().into_inner();
-                    let a: Vec<f32> = f.shape.iter().map(|k| k.x + k.v * dt).collect();
-                    fit.fit_tracked_with(&mut self.fit_scratch, obs, &r, &a)
-                        .map_err(err)?
-                }
-                None => None,
-            };
-            // A state fit that explains the points to the depth noise needs no second start.
-            let explains = |factor: f32, share: f32| {
-                from_state.as_ref().is_some_and(|(e, rep)| {
-                    let z = e.translation.z.max(0.1);
-                    let noise_m = 0.001 * crate::camera::depth_sigma_mm(z);
-                    rep.points > 0
-                        && rep.inliers as f32 >= share * rep.points as f32
-                        && rep.rms_m <= factor * noise_m
-                })
-            };
-            let settled = explains(SETTLED_NOISE_FACTOR, 0.9);
-            let doubtful = !explains(DOUBTFUL_NOISE_FACTOR, 0.7);
-            // Beside a fair state the prediction is a second hypothesis (the warm budget);
-            // with a doubtful state or none it gets the full budget and the half turns.
-            let from_net = match (&measured, settled) {
-                (Some(d), false) => {
-                    let a = fit.start_shape(&d.coefficients);
-                    let s = &mut self.fit_scratch;
-                    if from_state.is_some() && !doubtful {
-                        fit.fit_predicted_with(s, obs, &d.rotation, &a, false)
-                    } else {
-                        fit.fit_observed_with(s, obs, &d.rotation, &a, doubtful)
-                    }
-                    .map_err(err)?
-                }
-                _ => None,
-            };
-            // A fair state fit is not given up for a start that jumps far from it: at camera
-            // rate a held prop turns a few degrees a frame, and an occluded or edge-on view can
-            // let a wrong pose explain the points about as well.
-            let fair = explains(FAIR_NOISE_FACTOR, FAIR_INLIERS);
-            let best = match (from_state, from_net) {
-                (Some(s), Some(n)) => {
-                    let jump = super::params::geodesic_deg(&n.0.rotation, &s.0.rotation);
-                    let keep_state = fair && jump > MAX_JUMP_DEG;
-                    Some(if n.1.cost_m2 < STATE_MARGIN * s.1.cost_m2 && !keep_state {
-                        n
-                    } else {
-                        s
-                    })
-                }
-                (s, n) => s.or(n),
-            };
-            if let Some((e, _)) = best {
-                let weights = crate::blendshape::weights_of(&e.coefficients);
-                measured = Some(super::params::Decoded {
-                    coefficients: e.coefficients,
-                    weights,
-                    rotation: e.rotation,
-                });
-                fitted_t = Some(e.translation);
-            }
-        }
+        let fitted = self.depth_fit(frame, &pre.codes, measured.as_ref(), t)?;
         if self.fit.is_some() {
             latency.fit_ms = ms(t1);
         }
         let t1 = Instant::now();
+        let fitted_t = fitted.map(|(d, translation)| {
+            measured = Some(d);
+            translation
+        });
+        let pos_meas = fitted_t
+            .or_else(|| self.position_from_depth(frame, &pre, surface, measured.as_ref(), t));
+        if self.filters.is_none() {
+            if let (Some(d), Some(p)) = (&measured, &pos_meas) {
+                if !self.confirms(frame, &pre.codes, d, p)? {
+                    self.codes = pre.codes;
+                    return Ok(self.missed(frame, t, latency, t_start));
+                }
+            }
+        }
+        let (pos_innov, rot_innov) = self.update_filters(t, measured.as_ref(), pos_meas, || {
+            frame.intrinsics.unproject(&pre.centroid, 0.5)
+        })?;
+        self.misses = 0;
+        let mut st = self.publish(frame, TrackStatus::Tracking, t);
+        debug_assert_eq!(st.coefficients.len(), self.prop.manifest.layout.components);
+        st.predicted = predict;
+        st.mask_pixels = u32::try_from(pre.object_pixels).unwrap_or(u32::MAX);
+        st.in_view = !border;
+        st.has_depth = surface.is_some();
+        st.clutter_pixels = u32::try_from(clutter).unwrap_or(u32::MAX);
+        st.position_innovation = pos_innov;
+        st.rotation_innovation_deg = rot_innov;
+        latency.filter_ms = ms(t1);
+        latency.total_ms = ms(t_start);
+        st.latency = latency;
+        self.codes = pre.codes;
+        Ok(st)
+    }
+
+    /// The network's shape coefficients and rotation for the crop `pre`: the normalisation the
+    /// prop was trained with (as prop.json records it), ONNX Runtime, then the decoding in the
+    /// frame of the viewing ray through the mask centroid.
+    fn predict_pose(
+        &mut self,
+        frame: &CaptureFrame,
+        pre: &vision::Preprocessed,
+    ) -> Result<super::params::Decoded, TrackError> {
+        let m = &self.prop.manifest;
+        self.chw.clear();
+        image_to_chw_with(
+            &pre.image,
+            m.input_size as usize,
+            &m.image_mean,
+            &m.image_std,
+            &mut self.chw,
+        )?;
+        let out = self.predictor.predict(&self.chw, 1)?;
+        let ray = ray_rotation(&frame.intrinsics, pre.centroid);
+        m.layout.decode(&out, &ray).map_err(TrackError::Invalid)
+    }
+
+    /// The depth fit ([`super::refine`]) of the masked depth pixels: its rotation, shape and
+    /// centroid (camera frame, metres), or `None` without a fit, without depth or when no start
+    /// fits. It starts from the filters' state (the temporally consistent start, few
+    /// iterations) and, unless that fit explains the points, from the network's `measured`
+    /// pose; the half turns only when the state is doubtful (none yet, or its fit explains the
+    /// points poorly). The prediction's fit must explain the points clearly better to win.
+    fn depth_fit(
+        &mut self,
+        frame: &CaptureFrame,
+        codes: &[u8],
+        measured: Option<&super::params::Decoded>,
+        t: f64,
+    ) -> Result<Option<(super::params::Decoded, Vec3)>, TrackError> {
+        let (Some(fit), false) = (&self.fit, frame.depth.is_empty()) else {
+            return Ok(None);
+        };
+        // The fit's inputs are the tracker's own (validated at load): its errors are ours.
+        let err = |e: super::refine::RefineError| TrackError::Internal(e.to_string());
+        fit.observe_into(
+            &frame.depth,
+            frame.depth_scale,
+            codes,
+            frame.width,
+            frame.height,
+            &frame.intrinsics,
+            &mut self.fit_scratch,
+            &mut self.observed,
+        )
+        .map_err(err)?;
+        let obs = &self.observed;
+        let from_state = match &self.filters {
+            Some(f) => {
+                let dt = (t - f.t).max(0.0) as f32;
+                let r = f.rot.at(t).to_rotation_matrix().into_inner();
+                let a: Vec<f32> = f.shape.iter().map(|k| k.x + k.v * dt).collect();
+                fit.fit_tracked_with(&mut self.fit_scratch, obs, &r, &a)
+                    .map_err(err)?
+            }
+            None => None,
+        };
+        let explains = |factor: f32, share: f32| {
+            from_state
+                .as_ref()
+                .is_some_and(|(e, rep)| explains_points(e, rep, factor, share))
+        };
+        // A state fit that explains the points to the depth noise needs no second start.
+        let settled = explains(SETTLED_NOISE_FACTOR, 0.9);
+        let doubtful = !explains(DOUBTFUL_NOISE_FACTOR, 0.7);
+        let fair = explains(FAIR_NOISE_FACTOR, FAIR_INLIERS);
+        // Beside a fair state the prediction is a second hypothesis (the warm budget); with a
+        // doubtful state or none it gets the full budget and the half turns.
+        let from_net = match (measured, settled) {
+            (Some(d), false) => {
+                let a = fit.start_shape(&d.coefficients);
+                let s = &mut self.fit_scratch;
+                if from_state.is_some() && !doubtful {
+                    fit.fit_predicted_with(s, obs, &d.rotation, &a, false)
+                } else {
+                    fit.fit_observed_with(s, obs, &d.rotation, &a, doubtful)
+                }
+                .map_err(err)?
+            }
+            _ => None,
+        };
+        Ok(prefer(from_state, from_net, fair).map(|(e, _)| {
+            let weights = crate::blendshape::weights_of(&e.coefficients);
+            let d = super::params::Decoded {
+                coefficients: e.coefficients,
+                weights,
+                rotation: e.rotation,
+            };
+            (d, e.translation)
+        }))
+    }
+
+    /// The position without a depth fit (the paper's Eq. 7): the robust depth of the mask
+    /// (`surface`, metres) plus the prop's surface-to-centroid offset for the current rotation,
+    /// along the ray through the mask centroid; without depth, the filters' depth; camera
+    /// frame, metres.
+    fn position_from_depth(
+        &self,
+        frame: &CaptureFrame,
+        pre: &vision::Preprocessed,
+        surface: Option<f32>,
+        measured: Option<&super::params::Decoded>,
+        t: f64,
+    ) -> Option<Vec3> {
         // The centroid lies behind the visible surface by an offset that depends on the view.
-        let rot_now = measured.as_ref().map(|d| d.rotation).or_else(|| {
+        let rot_now = measured.map(|d| d.rotation).or_else(|| {
             self.filters
                 .as_ref()
                 .map(|f| f.rot.at(t).to_rotation_matrix().into_inner())
@@ -642,27 +687,31 @@ impl Pipeline {
             .unwrap_or_else(Vec3::z);
         let offset = match &rot_now {
             Some(r) => self.prop.centroid_offset(r, &dir) * dir.z,
-            None => m.centroid_offset_m,
+            None => self.prop.manifest.centroid_offset_m,
         };
         let z = match (surface, &self.filters) {
             (Some(s), _) => Some(s + offset),
             (None, Some(f)) => Some(f.pos[2].x),
             (None, None) => None,
         };
-        let pos_meas = fitted_t.or_else(|| z.map(|z| frame.intrinsics.unproject(&pre.centroid, z)));
-        if self.filters.is_none() {
-            if let (Some(d), Some(p)) = (&measured, &pos_meas) {
-                if !self.confirms(frame, &pre.codes, d, p)? {
-                    self.codes = pre.codes;
-                    return Ok(self.missed(frame, t, latency, t_start));
-                }
-            }
-        }
+        z.map(|z| frame.intrinsics.unproject(&pre.centroid, z))
+    }
+
+    /// Starts the filters at the first measurement (at `fallback` without a position) or
+    /// predicts them to `t` and updates them with this frame's measurements; returns the
+    /// normalised position innovation and the rotation innovation in degrees.
+    fn update_filters(
+        &mut self,
+        t: f64,
+        measured: Option<&super::params::Decoded>,
+        pos_meas: Option<Vec3>,
+        fallback: impl FnOnce() -> Vec3,
+    ) -> Result<(f32, f32), TrackError> {
         let mut pos_innov = 0.0;
         let mut rot_innov = 0.0;
-        match (&mut self.filters, &measured) {
+        match (&mut self.filters, measured) {
             (None, Some(d)) => {
-                let p = pos_meas.unwrap_or_else(|| frame.intrinsics.unproject(&pre.centroid, 0.5));
+                let p = pos_meas.unwrap_or_else(fallback);
                 self.filters = Some(Filters {
                     pos: std::array::from_fn(|i| {
                         Kalman1::new(p[i], self.opt.position_q, self.opt.position_r)
@@ -688,7 +737,7 @@ impl Pipeline {
                 if let Some(p) = pos_meas {
                     pos_innov = (0..3).map(|i| f.pos[i].update(p[i])).sum::<f32>() / 3.0;
                 }
-                if let Some(d) = &measured {
+                if let Some(d) = measured {
                     for (k, &a) in f.shape.iter_mut().zip(&d.coefficients) {
                         k.update(a);
                     }
@@ -698,21 +747,7 @@ impl Pipeline {
             }
             (None, None) => return Err(TrackError::Internal("no filter and no prediction".into())),
         }
-        self.misses = 0;
-        let mut st = self.publish(frame, TrackStatus::Tracking, t);
-        debug_assert_eq!(st.coefficients.len(), c);
-        st.predicted = predict;
-        st.mask_pixels = u32::try_from(pre.object_pixels).unwrap_or(u32::MAX);
-        st.in_view = !border;
-        st.has_depth = surface.is_some();
-        st.clutter_pixels = u32::try_from(clutter).unwrap_or(u32::MAX);
-        st.position_innovation = pos_innov;
-        st.rotation_innovation_deg = rot_innov;
-        latency.filter_ms = ms(t1);
-        latency.total_ms = ms(t_start);
-        st.latency = latency;
-        self.codes = pre.codes;
-        Ok(st)
+        Ok((pos_innov, rot_innov))
     }
 
     /// Refuses a frame older than the last one (a source whose clock ran back: every
@@ -1053,6 +1088,48 @@ const STATE_MARGIN: f32 = 0.8;
 /// prop and of the same class (a thing of one of the prop's colours does not pass for the
 /// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
 /// hand) are left out of the union.
+/// Whether a mask's pixels touch the border of a `w x h` frame (the prop partly out of view).
+fn touches_border(codes: &[u8], w: usize, h: usize) -> bool {
+    (0..w).any(|x| codes[x] != 0 || codes[(h - 1) * w + x] != 0)
+        || (0..h).any(|y| codes[y * w] != 0 || codes[y * w + w - 1] != 0)
+}
+
+/// Whether a fit explains its points: at least `share` of them inliers and an RMS within
+/// `factor` times the D435's depth noise at the fit's depth.
+fn explains_points(
+    e: &super::refine::Estimate,
+    rep: &super::refine::RefineReport,
+    factor: f32,
+    share: f32,
+) -> bool {
+    let z = e.translation.z.max(0.1);
+    let noise_m = 0.001 * crate::camera::depth_sigma_mm(z);
+    rep.points > 0
+        && rep.inliers as f32 >= share * rep.points as f32
+        && rep.rms_m <= factor * noise_m
+}
+
+type Fitted = (super::refine::Estimate, super::refine::RefineReport);
+
+/// The state's fit or the prediction's: the prediction's wins when its cost is clearly lower
+/// ([`STATE_MARGIN`]), unless the state's fit is `fair` and the prediction's jumps more than
+/// [`MAX_JUMP_DEG`] from it (at camera rate a held prop turns a few degrees a frame, and an
+/// occluded or edge-on view can let a wrong pose explain the points about as well).
+fn prefer(from_state: Option<Fitted>, from_net: Option<Fitted>, fair: bool) -> Option<Fitted> {
+    match (from_state, from_net) {
+        (Some(s), Some(n)) => {
+            let jump = super::params::geodesic_deg(&n.0.rotation, &s.0.rotation);
+            let keep_state = fair && jump > MAX_JUMP_DEG;
+            Some(if n.1.cost_m2 < STATE_MARGIN * s.1.cost_m2 && !keep_state {
+                n
+            } else {
+                s
+            })
+        }
+        (s, n) => s.or(n),
+    }
+}
+
 fn overlap(
     model: &Check,
     codes: &[u8],
