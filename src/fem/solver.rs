@@ -18,7 +18,7 @@
 use super::element::{lame, rotation, stiffness, Ke};
 use super::grid::Grid;
 use super::FemError;
-use nalgebra::{Matrix3, SVector, Vector3};
+use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -140,6 +140,30 @@ pub struct Model {
 
 type V3 = Vector3<f64>;
 
+/// The per-element vectors of one product with the element stiffness, `24 x E` column-major
+/// (column `e`: element `e`'s eight nodes, x y z each, in its rotated frame). Every element of
+/// the regular grid has the same stiffness `K`, so the `E` products are one matrix product
+/// (`Y = K U`, matrixmultiply's blocked kernel), about twice as fast as `E` matrix-vector
+/// products. Allocated once per solve: 384 bytes per element.
+struct ElementBuffers {
+    u: DMatrix<f64>,
+    y: DMatrix<f64>,
+}
+
+impl ElementBuffers {
+    fn new(elements: usize) -> ElementBuffers {
+        ElementBuffers {
+            u: DMatrix::zeros(24, elements),
+            y: DMatrix::zeros(24, elements),
+        }
+    }
+
+    /// `y = k u`.
+    fn multiply(&mut self, k: &Ke) {
+        self.y.gemm(1.0, k, &self.u, 0.0);
+    }
+}
+
 impl Model {
     /// A model of `grid` made of `material`.
     pub fn new(grid: Grid, material: Material) -> Result<Model, FemError> {
@@ -160,27 +184,29 @@ impl Model {
     /// Internal elastic force at positions `x` (newtons, per node): `-sum R K (R^T x - X)`.
     pub fn internal_forces(&self, x: &[V3]) -> Vec<V3> {
         let rots = self.rotations(x);
-        self.forces_with(x, &rots)
+        let mut buf = ElementBuffers::new(self.grid.elements.len());
+        self.forces_with(x, &rots, &mut buf)
     }
 
-    fn forces_with(&self, x: &[V3], rots: &[Matrix3<f64>]) -> Vec<V3> {
-        let mut f = vec![V3::zeros(); x.len()];
+    fn forces_with(&self, x: &[V3], rots: &[Matrix3<f64>], buf: &mut ElementBuffers) -> Vec<V3> {
         let rest = &self.grid.nodes;
-        for (el, r) in self.grid.elements.iter().zip(rots) {
+        let elements = self.grid.elements.iter().zip(rots);
+        for ((el, r), mut u) in elements.zip(buf.u.column_iter_mut()) {
             // Displacements in the element's rotated frame, about its centroid: measuring from
             // the origin instead would leave a spurious second-order stretch |X| theta^2 / 2.
             let rt = r.transpose();
             let xc = el.iter().map(|&n| x[n as usize]).sum::<V3>() / 8.0;
             let rc = el.iter().map(|&n| rest[n as usize]).sum::<V3>() / 8.0;
-            let mut u = SVector::<f64, 24>::zeros();
             for (a, &n) in el.iter().enumerate() {
                 let n = n as usize;
                 u.fixed_rows_mut::<3>(3 * a)
                     .copy_from(&(rt * (x[n] - xc) - (rest[n] - rc)));
             }
-            let mut fl = SVector::<f64, 24>::zeros();
-            // Into a buffer: `self.k * u` moves the 4.6 KB stiffness, a copy per element.
-            self.k.mul_to(&u, &mut fl);
+        }
+        buf.multiply(&self.k);
+        let mut f = vec![V3::zeros(); x.len()];
+        let elements = self.grid.elements.iter().zip(rots);
+        for ((el, r), fl) in elements.zip(buf.y.column_iter()) {
             for a in 0..8 {
                 f[el[a] as usize] -= r * fl.fixed_rows::<3>(3 * a);
             }
@@ -188,19 +214,25 @@ impl Model {
         f
     }
 
-    fn apply_tangent(&self, v: &[V3], rots: &[Matrix3<f64>], out: &mut [V3]) {
-        out.iter_mut().for_each(|o| *o = V3::zeros());
-        for (el, r) in self.grid.elements.iter().zip(rots) {
+    fn apply_tangent(
+        &self,
+        v: &[V3],
+        rots: &[Matrix3<f64>],
+        out: &mut [V3],
+        buf: &mut ElementBuffers,
+    ) {
+        let elements = self.grid.elements.iter().zip(rots);
+        for ((el, r), mut u) in elements.zip(buf.u.column_iter_mut()) {
             let rt = r.transpose();
-            let mut u = SVector::<f64, 24>::zeros();
             for a in 0..8 {
                 u.fixed_rows_mut::<3>(3 * a)
                     .copy_from(&(rt * v[el[a] as usize]));
             }
-            let mut y = SVector::<f64, 24>::zeros();
-            // Into a buffer: `self.k * u` moves the 4.6 KB stiffness, a copy per element per
-            // CG iteration (a third of the FEM's time in memmove).
-            self.k.mul_to(&u, &mut y);
+        }
+        buf.multiply(&self.k);
+        out.iter_mut().for_each(|o| *o = V3::zeros());
+        let elements = self.grid.elements.iter().zip(rots);
+        for ((el, r), y) in elements.zip(buf.y.column_iter()) {
             for a in 0..8 {
                 out[el[a] as usize] += r * y.fixed_rows::<3>(3 * a);
             }
@@ -228,6 +260,7 @@ impl Model {
         free: &[V3],
         opt: &SolveOptions,
         x: &mut [V3],
+        buf: &mut ElementBuffers,
     ) -> Result<usize, FemError> {
         let n = b.len();
         let pinv = self.block_jacobi(rots, n);
@@ -252,7 +285,7 @@ impl Model {
         let mut rz = dot(&r, &z);
         let mut ap = vec![V3::zeros(); n];
         for it in 1..=opt.max_cg {
-            self.apply_tangent(&p, rots, &mut ap);
+            self.apply_tangent(&p, rots, &mut ap, buf);
             for (v, f) in ap.iter_mut().zip(free) {
                 v.component_mul_assign(f);
             }
@@ -426,6 +459,7 @@ impl Model {
             .sqrt();
         let mut reference = total_force;
         let mut dx = vec![V3::zeros(); n];
+        let mut buf = ElementBuffers::new(self.grid.elements.len());
         let steps = opt.load_steps.max(1);
         for step in 1..=steps {
             let alpha = step as f64 / steps as f64;
@@ -433,8 +467,8 @@ impl Model {
                 let i = i as usize;
                 x[i] = rest[i] + (target - rest[i]) * alpha;
             }
-            let residual = |x: &[V3], rots: &[Matrix3<f64>]| -> (Vec<V3>, f64) {
-                let mut r = self.forces_with(x, rots);
+            let residual = |x: &[V3], rots: &[Matrix3<f64>], buf: &mut ElementBuffers| {
+                let mut r = self.forces_with(x, rots, buf);
                 for (i, ri) in r.iter_mut().enumerate() {
                     if let Some(f) = loads.forces.get(i) {
                         *ri += f * alpha;
@@ -446,7 +480,7 @@ impl Model {
             };
             let t0 = Instant::now();
             let mut rots = self.rotations(&x);
-            let (mut r, mut norm) = residual(&x, &rots);
+            let (mut r, mut norm) = residual(&x, &rots, &mut buf);
             stats.assembly_seconds += t0.elapsed().as_secs_f64();
             reference = reference.max(norm).max(f64::MIN_POSITIVE);
             let mut converged = norm <= opt.tolerance * reference;
@@ -462,7 +496,7 @@ impl Model {
                 it += 1;
                 stats.newton_iterations += 1;
                 let t1 = Instant::now();
-                stats.cg_iterations += self.cg(&rots, &r, &free, opt, &mut dx)?;
+                stats.cg_iterations += self.cg(&rots, &r, &free, opt, &mut dx, &mut buf)?;
                 stats.solve_seconds += t1.elapsed().as_secs_f64();
                 // Full steps: a residual-norm line search would reject the right step, because
                 // the first linear step leaves a second-order stretch (theta^2 h) whose force is
@@ -472,7 +506,7 @@ impl Model {
                     *a += d;
                 }
                 rots = self.rotations(&x);
-                (r, norm) = residual(&x, &rots);
+                (r, norm) = residual(&x, &rots, &mut buf);
                 stats.assembly_seconds += t2.elapsed().as_secs_f64();
                 if std::env::var_os("VRP_FEM_TRACE").is_some() {
                     eprintln!("step {step} it {it} residual {:.3e}", norm / reference);
@@ -516,7 +550,11 @@ mod tests {
             .collect();
         let f_co = model.internal_forces(&x);
         let ident = vec![Matrix3::identity(); model.grid.elements.len()];
-        let f_lin = model.forces_with(&x, &ident);
+        let f_lin = model.forces_with(
+            &x,
+            &ident,
+            &mut ElementBuffers::new(model.grid.elements.len()),
+        );
         let rots = model.rotations(&x);
         let max_angle = rots
             .iter()
