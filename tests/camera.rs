@@ -1,13 +1,15 @@
 //! One camera, several props: two trackers (the sponge and Spot, tests/data) on one synthetic
 //! camera, each with its own inference thread, against the same props tracked alone on the
-//! same paths; the scene's rules (props before the start, no step) and stopping one tracker
+//! same paths, in the studio and in the room; the scene's rules (props before the start, no step) and stopping one tracker
 //! while the other runs.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use vrprops::capture::scene::Scene;
 use vrprops::capture::synthetic::{SyntheticOptions, SyntheticSource};
+use vrprops::capture::FrameSource;
 use vrprops::capture::SourceSpec;
 use vrprops::prop::Prop;
 use vrprops::track::tracker::truth_errors;
@@ -34,14 +36,25 @@ fn synthetic(seed: u64, frames: u64) -> SyntheticOptions {
     }
 }
 
+fn room(seed: u64, frames: u64) -> SyntheticOptions {
+    SyntheticOptions {
+        scene: Scene::Room,
+        ..synthetic(seed, frames)
+    }
+}
+
 fn scene(props: &[Arc<Prop>], seed: u64, frames: u64) -> SyntheticSource {
+    scene_with(props, synthetic(seed, frames))
+}
+
+fn scene_with(props: &[Arc<Prop>], opt: SyntheticOptions) -> SyntheticSource {
     let configs: Vec<_> = props.iter().map(|p| p.dataset_config()).collect();
     let pairs: Vec<_> = props
         .iter()
         .zip(&configs)
         .map(|(p, c)| (&p.mesh, c))
         .collect();
-    SyntheticSource::scene(&pairs, synthetic(seed, frames)).expect("the scene")
+    SyntheticSource::scene(&pairs, opt).expect("the scene")
 }
 
 /// A tracker's states against the truth of their frames.
@@ -82,8 +95,9 @@ impl Errors {
 }
 
 /// Prop `index` of the scene alone on its path, stepped frame by frame.
-fn alone(props: &[Arc<Prop>], index: usize, seed: u64, frames: u64) -> Errors {
-    let source = scene(props, seed, frames).keep_only(index).unwrap();
+fn alone(props: &[Arc<Prop>], index: usize, opt: SyntheticOptions) -> Errors {
+    let frames = opt.frames.unwrap_or(0);
+    let source = scene_with(props, opt).keep_only(index).unwrap();
     let p = Arc::clone(&props[index]);
     let mut t = Tracker::new(Arc::clone(&p), Box::new(source), options(&p)).unwrap();
     let mut e = Errors::default();
@@ -146,7 +160,7 @@ fn two_props_on_one_synthetic_camera_track_as_well_as_each_alone() {
         .collect();
     let together = run_together(&mut trackers, Duration::from_secs(300));
     for (k, e) in together.iter().enumerate() {
-        let single = alone(&props, k, seed, frames);
+        let single = alone(&props, k, synthetic(seed, frames));
         let (valid1, rot1, pos1) = single.summary();
         let (valid2, rot2, pos2) = e.summary();
         eprintln!(
@@ -163,6 +177,56 @@ fn two_props_on_one_synthetic_camera_track_as_well_as_each_alone() {
         assert!(rot2 <= 1.2 * rot1 + 0.1, "rotation {rot2} vs {rot1}");
         assert!(pos2 <= 1.2 * pos1 + 0.1, "position {pos2} vs {pos1}");
     }
+}
+
+/// Two props in one room (clutter, hands, light, D435 artefacts): each is held (the first by
+/// the room's hands, the second by one of them), and the sponge, tracked on the shared camera
+/// beside Spot and its hand, does as well as alone in the same room on the same path.
+#[test]
+fn two_props_in_one_room_are_each_held_and_the_sponge_tracks_as_well_as_alone() {
+    let props = [load("sponge"), load("spot")];
+    let (seed, frames) = (31, 60);
+    // Both props in view, each with a hand on it, and the hands hide some of their pixels.
+    let mut both = scene_with(&props, room(seed, 4));
+    let mut first = scene_with(&props, room(seed, 4)).keep_only(0).unwrap();
+    for _ in 0..4 {
+        both.next_frame(Duration::from_secs(5)).unwrap();
+        first.next_frame(Duration::from_secs(5)).unwrap();
+        let (b, f) = (
+            both.last_room_stats().unwrap(),
+            first.last_room_stats().unwrap(),
+        );
+        assert_eq!((b.props_held, f.props_held), (2, 1), "{b:?} {f:?}");
+        assert!(b.hand_cover > 0.02 && f.hand_cover > 0.02, "{b:?} {f:?}");
+    }
+
+    let camera = Camera::open(
+        &SourceSpec::Synthetic(room(seed, frames)),
+        Duration::from_secs(2),
+    )
+    .unwrap();
+    let mut trackers: Vec<Tracker> = props
+        .iter()
+        .map(|p| Tracker::on_camera(Arc::clone(p), &camera, options(p)).unwrap())
+        .collect();
+    let together = run_together(&mut trackers, Duration::from_secs(300));
+    let single = alone(&props, 0, room(seed, frames));
+    let (valid1, rot1, pos1) = single.summary();
+    let (valid2, rot2, pos2) = together[0].summary();
+    eprintln!(
+        "sponge in the room: alone {:.0}% valid, rotation median {rot1:.3} deg, position \
+         {pos1:.3} mm; beside Spot {:.0}% of {} states, {rot2:.3} deg, {pos2:.3} mm; Spot {:.0}% \
+         valid",
+        100.0 * valid1,
+        100.0 * valid2,
+        together[0].frames,
+        100.0 * together[1].summary().0
+    );
+    assert!(together[0].frames as u64 >= frames * 8 / 10);
+    assert!(valid1 >= 0.8, "the sponge alone in the room: {valid1}");
+    assert!(valid2 >= valid1 - 0.05, "{valid2} vs {valid1}");
+    assert!(rot2 <= 1.2 * rot1 + 0.1, "rotation {rot2} vs {rot1}");
+    assert!(pos2 <= 1.2 * pos1 + 0.1, "position {pos2} vs {pos1}");
 }
 
 #[test]

@@ -233,13 +233,28 @@ pub struct RoomLight {
     pub specular: f32,
 }
 
+/// One prop of a room frame ([`Room::compose_held`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Held {
+    /// Which prop of the scene (0: the first, held by all of the room's hands).
+    pub prop: usize,
+    /// Inclusive box `[x0, y0, x1, y1]` of its visible pixels.
+    pub bbox: [usize; 4],
+    /// Its visible pixels.
+    pub pixels: usize,
+    /// Its image motion over one frame, pixels.
+    pub motion_px: Vec2,
+}
+
 /// What the room did to one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct RoomFrameStats {
-    /// Fraction of the prop's rendered pixels the hands cover.
+    /// Fraction of the props' rendered pixels the hands cover.
     pub hand_cover: f32,
-    /// Motion blur length, pixels.
+    /// Motion blur length, pixels (the longest of the props').
     pub blur_px: f32,
+    /// Props in view with a hand drawn on them (in front of some of their pixels or not).
+    pub props_held: usize,
 }
 
 /// A seeded room (module doc). Immutable, `Sync`.
@@ -450,6 +465,31 @@ impl Room {
         motion_px: Vec2,
         rng: &mut Rng,
     ) -> Result<(Vec<u8>, Vec<u16>, RoomFrameStats), CaptureError> {
+        let w = (frame.width as usize).max(1);
+        let held: Vec<Held> = mask_box(&frame.mask, w)
+            .map(|bbox| Held {
+                prop: 0,
+                bbox,
+                pixels: frame.mask.iter().filter(|&&m| m != 0).count(),
+                motion_px,
+            })
+            .into_iter()
+            .collect();
+        self.compose_held(frame, t, &held, rng)
+    }
+
+    /// [`Room::compose`] for a frame of several props composited by depth, `held` their visible
+    /// boxes and image motions ([`held_props`]): the first prop is held by all of the room's
+    /// hands, each other prop by one of them (prop `k` by hand `k mod hands`, its sway out of
+    /// phase), and each prop's box is blurred along its own motion. The stats are over all
+    /// props: the hidden share of their pixels, the longest blur.
+    pub fn compose_held(
+        &self,
+        frame: &mut Frame,
+        t: f32,
+        held: &[Held],
+        rng: &mut Rng,
+    ) -> Result<(Vec<u8>, Vec<u16>, RoomFrameStats), CaptureError> {
         let (w, h) = (frame.width as usize, frame.height as usize);
         if w != self.camera.width as usize || h != self.camera.height as usize {
             return Err(CaptureError::Invalid(format!(
@@ -457,16 +497,26 @@ impl Room {
                 self.camera.width, self.camera.height
             )));
         }
+        if let Some(b) = held.iter().find(|p| p.bbox[2] >= w || p.bbox[3] >= h) {
+            return Err(CaptureError::Invalid(format!(
+                "a prop's box {:?} outside the {w}x{h} frame",
+                b.bbox
+            )));
+        }
         let light = self.light_at(t);
         self.fill_background(frame, &light);
         let mut stats = RoomFrameStats::default();
-        let object_px = frame.mask.iter().filter(|&&m| m != 0).count();
-        if let Some(obj) = mask_box(&frame.mask, w) {
-            let hidden = self.draw_hands(frame, obj, t);
+        let mut hidden = 0;
+        for p in held {
+            hidden += self.draw_hands(frame, p.bbox, t, p.prop);
+            stats.props_held += usize::from(!self.hands.is_empty());
+            let blur = p.motion_px * EXPOSURE_FRACTION;
+            stats.blur_px = stats.blur_px.max(blur.norm());
+            motion_blur(frame, p.bbox, blur);
+        }
+        let object_px: usize = held.iter().map(|p| p.pixels).sum();
+        if !held.is_empty() {
             stats.hand_cover = hidden as f32 / object_px.max(1) as f32;
-            let blur = motion_px * EXPOSURE_FRACTION;
-            stats.blur_px = blur.norm();
-            motion_blur(frame, obj, blur);
         }
         camera_gains(&mut frame.rgb, &light);
         sensor_noise(&mut frame.rgb, w, rng);
@@ -494,13 +544,18 @@ impl Room {
         }
     }
 
-    /// The hands over the prop's box `obj` at time `t`; returns the prop pixels hidden.
-    fn draw_hands(&self, frame: &mut Frame, obj: [usize; 4], t: f32) -> usize {
+    /// The hands over prop `prop`'s box `obj` at time `t` (all of them for the first prop, one
+    /// for each other); returns the prop pixels hidden.
+    fn draw_hands(&self, frame: &mut Frame, obj: [usize; 4], t: f32, prop: usize) -> usize {
         let roi = [0, 0, frame.width as usize - 1, frame.height as usize - 1];
+        let n = self.hands.len().max(1);
         self.hands
             .iter()
-            .map(|ht| {
-                let sway = 0.3 * (std::f32::consts::TAU * ht.sway_hz * t + ht.sway_phase).sin();
+            .enumerate()
+            .filter(|&(i, _)| prop == 0 || i == prop % n)
+            .map(|(_, ht)| {
+                let phase = ht.sway_phase + prop as f32;
+                let sway = 0.3 * (std::f32::consts::TAU * ht.sway_hz * t + phase).sin();
                 Hand {
                     angle: ht.hand.angle + sway,
                     ..ht.hand
@@ -521,6 +576,34 @@ fn grip(rng: &mut Rng) -> Hand {
     hand.reach = rng.range(1.0, 1.4);
     hand.gap_mm = 15 + rng.index(20) as u16;
     hand
+}
+
+/// The props of a composited room frame: `owner` holds `k + 1` where prop `k` is the visible
+/// surface (0: none; row width `w`), `motions[k]` prop `k`'s image motion. Props with no
+/// visible pixel are left out.
+pub fn held_props(owner: &[u8], w: usize, motions: &[Vec2]) -> Vec<Held> {
+    let n = motions.len();
+    let mut boxes = vec![[usize::MAX, usize::MAX, 0, 0]; n];
+    let mut pixels = vec![0usize; n];
+    for (y, row) in owner.chunks_exact(w.max(1)).enumerate() {
+        for (x, &o) in row.iter().enumerate() {
+            let Some(k) = (o as usize).checked_sub(1).filter(|&k| k < n) else {
+                continue;
+            };
+            let b = &mut boxes[k];
+            *b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
+            pixels[k] += 1;
+        }
+    }
+    (0..n)
+        .filter(|&k| pixels[k] > 0)
+        .map(|k| Held {
+            prop: k,
+            bbox: boxes[k],
+            pixels: pixels[k],
+            motion_px: motions[k],
+        })
+        .collect()
 }
 
 /// Inclusive box `[x0, y0, x1, y1]` of the non-zero pixels of `mask` (row width `w`).
@@ -709,6 +792,30 @@ fn flying_pixels(z: &mut [f32], truth: &[u16], w: usize, h: usize, rng: &mut Rng
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn held_props_are_boxed_by_owner_and_unseen_ones_left_out() {
+        // 4 x 3 frame: prop 0 at (0..=1, 0), prop 2 at (3, 1..=2), prop 1 unseen.
+        let owner = [1, 1, 0, 0, 0, 0, 0, 3, 0, 0, 0, 3];
+        let m = [
+            Vec2::new(1.0, 0.0),
+            Vec2::new(2.0, 0.0),
+            Vec2::new(0.0, 3.0),
+        ];
+        let held = held_props(&owner, 4, &m);
+        assert_eq!(held.len(), 2);
+        assert_eq!(
+            (held[0].prop, held[0].bbox, held[0].pixels),
+            (0, [0, 0, 1, 0], 2)
+        );
+        assert_eq!(
+            (held[1].prop, held[1].bbox, held[1].pixels),
+            (2, [3, 1, 3, 2], 2)
+        );
+        assert_eq!(held[1].motion_px, m[2]);
+        // Owner numbers past the props given are nobody's.
+        assert!(held_props(&[5, 5], 2, &m).is_empty());
+    }
 
     #[test]
     fn scenes_parse_and_print() {

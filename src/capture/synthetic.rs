@@ -16,11 +16,13 @@
 //! prop out of view for a while (it slides 0.8 m sideways in 0.2 s, stays away, and comes back
 //! in 0.2 s).
 //!
-//! Several props ([`SyntheticSource::scene`], the studio only): prop `k` of `n` follows its own
-//! trajectory (phases from the seed and `k`) in a lane `LANE_M` apart from its neighbours
-//! across the view, swept at most `SCENE_SWEEP_M` either side, so that two props of a hand's
-//! size stay apart; the frame composites them by depth (the nearer surface wins) before the
-//! depth noise. One prop is exactly the single-prop source.
+//! Several props ([`SyntheticSource::scene`]): prop `k` of `n` follows its own trajectory
+//! (phases from the seed and `k`) in a lane `LANE_M` apart from its neighbours across the view,
+//! swept at most `SCENE_SWEEP_M` either side, so that two props of a hand's size stay apart
+//! (in the room too: its wide sweep is for one prop); the frame composites them by depth (the
+//! nearer surface wins) before the depth noise, and in the room before the clutter, the hands
+//! (all of the room's on the first prop, one on each other) and the camera. The room's clutter
+//! takes the first prop's colours. One prop is exactly the single-prop source.
 
 use super::scene::{Room, RoomFrameStats, Scene};
 use super::{CaptureError, CaptureFrame, FrameSource, GroundTruth};
@@ -238,9 +240,9 @@ impl SyntheticSource {
     }
 
     /// A source rendering every prop of `props` (each a mesh and its dataset config, as in
-    /// [`SyntheticSource::new`]) in one studio scene, each along its own trajectory (module
+    /// [`SyntheticSource::new`]) in one scene, each along its own trajectory (module
     /// doc); the first prop's config gives the camera and the background. 1 to
-    /// [`MAX_SCENE_PROPS`] props, all with the same camera; the room films one.
+    /// [`MAX_SCENE_PROPS`] props, all with the same camera.
     pub fn scene(
         props: &[(&Mesh, &DatasetConfig)],
         opt: SyntheticOptions,
@@ -250,12 +252,6 @@ impl SyntheticSource {
         if n == 0 || n > MAX_SCENE_PROPS {
             return Err(CaptureError::Invalid(format!(
                 "a synthetic scene renders 1 to {MAX_SCENE_PROPS} props, not {n}"
-            )));
-        }
-        if n > 1 && opt.scene == Scene::Room {
-            return Err(CaptureError::Invalid(format!(
-                "the room scene films one prop, not {n}: use the studio (or a plain wall) for \
-                 several props on one camera"
             )));
         }
         let away = opt.away.map(Away::validated).transpose()?;
@@ -287,7 +283,7 @@ impl SyntheticSource {
                 components: generator.components(),
                 fps: opt.fps,
                 phases,
-                wide: opt.scene == Scene::Room,
+                wide: opt.scene == Scene::Room && n == 1,
                 away,
                 lane_m,
                 sweep_m,
@@ -380,7 +376,7 @@ impl SyntheticSource {
                 .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
             match &mut out {
                 None => out = Some((f.rgb.clone(), f.depth.clone(), f.mask.clone())),
-                Some((rgb, depth, mask)) => composite(f, rgb, depth, mask),
+                Some((rgb, depth, mask)) => composite(f, rgb, depth, mask, None),
             }
         }
         let (rgb, mut depth, mask) =
@@ -389,42 +385,56 @@ impl SyntheticSource {
         Ok((rgb, depth))
     }
 
-    /// The room frame of `number` (one prop): lit, then the room's clutter, hands, light and
-    /// camera ([`Room::compose`]).
+    /// The room frame of `number`: every prop lit and rendered at its state, composited by
+    /// depth into the first prop's frame (the nearer surface wins), then the room's clutter,
+    /// hands, light and camera ([`Room::compose_held`]).
     fn room_frame(
         &mut self,
         number: u64,
         rng: &mut Rng,
     ) -> Result<(Vec<u8>, Vec<u16>), CaptureError> {
-        let (Some(room), Some(actor)) = (&self.room, self.actors.first_mut()) else {
+        let Some(room) = &self.room else {
             return Err(CaptureError::Invalid("the room scene has no room".into()));
         };
-        let gt = actor.trajectory.state(number);
-        let pose = Pose {
-            rotation: gt.rotation,
-            translation: gt.translation,
-        };
         let t = number as f32 / self.opt.fps;
-        let cam = *actor.generator.camera();
-        actor
-            .generator
-            .render_lit(
-                &gt.coefficients,
-                &pose,
-                &room.render_options(t),
-                &mut actor.scratch,
-            )
-            .map_err(|e| CaptureError::Invalid(e.to_string()))?;
-        let before = actor.trajectory.state(number.saturating_sub(1)).translation;
-        let motion = match (cam.project(&gt.translation), cam.project(&before)) {
-            (Some(a), Some(b)) => a - b,
-            _ => crate::math::Vec2::zeros(),
-        };
-        let f = actor
-            .scratch
-            .frame_mut()
-            .ok_or_else(|| CaptureError::Invalid("no frame rendered".into()))?;
-        let (rgb, depth, stats) = room.compose(f, t, motion, rng)?;
+        let options = room.render_options(t);
+        let mut motions = Vec::with_capacity(self.actors.len());
+        for actor in &mut self.actors {
+            let gt = actor.trajectory.state(number);
+            let pose = Pose {
+                rotation: gt.rotation,
+                translation: gt.translation,
+            };
+            let cam = *actor.generator.camera();
+            actor
+                .generator
+                .render_lit(&gt.coefficients, &pose, &options, &mut actor.scratch)
+                .map_err(|e| CaptureError::Invalid(e.to_string()))?;
+            let before = actor.trajectory.state(number.saturating_sub(1)).translation;
+            motions.push(match (cam.project(&gt.translation), cam.project(&before)) {
+                (Some(a), Some(b)) => a - b,
+                _ => crate::math::Vec2::zeros(),
+            });
+        }
+        let no_frame = || CaptureError::Invalid("no frame rendered".into());
+        let (first, others) = self.actors.split_first_mut().ok_or_else(no_frame)?;
+        let f = first.scratch.frame_mut().ok_or_else(no_frame)?;
+        let w = f.width as usize;
+        let mut owner: Vec<u8> = f.mask.iter().map(|&m| u8::from(m != 0)).collect();
+        for (k, actor) in others.iter().enumerate() {
+            let g = actor.scratch.frame().ok_or_else(no_frame)?;
+            // Prop numbers fit a byte: a scene has at most MAX_SCENE_PROPS.
+            let id = u8::try_from(k + 2).map_err(|_| no_frame())?;
+            composite(
+                g,
+                &mut f.rgb,
+                &mut f.depth,
+                &mut f.mask,
+                Some((&mut owner, id)),
+            );
+        }
+        let held = super::scene::held_props(&owner, w, &motions);
+        let (rgb, depth, stats) = room.compose_held(f, t, &held, rng)?;
         self.room_stats = Some(stats);
         Ok((rgb, depth))
     }
@@ -469,7 +479,13 @@ fn studio_config(config: &DatasetConfig, opt: &SyntheticOptions) -> DatasetConfi
 
 /// Puts the object pixels of `f` that are nearer than what `rgb`/`depth`/`mask` hold (or where
 /// they hold no object) over them.
-fn composite(f: &crate::render::Frame, rgb: &mut [u8], depth: &mut [u16], mask: &mut [u8]) {
+fn composite(
+    f: &crate::render::Frame,
+    rgb: &mut [u8],
+    depth: &mut [u16],
+    mask: &mut [u8],
+    mut owner: Option<(&mut [u8], u8)>,
+) {
     for (i, (&m, &d)) in f.mask.iter().zip(&f.depth).enumerate() {
         let Some(here) = depth.get(i).copied() else {
             break;
@@ -478,6 +494,11 @@ fn composite(f: &crate::render::Frame, rgb: &mut [u8], depth: &mut [u16], mask: 
             depth[i] = d;
             if let Some(x) = mask.get_mut(i) {
                 *x = m;
+            }
+            if let Some((o, id)) = owner.as_mut() {
+                if let Some(x) = o.get_mut(i) {
+                    *x = *id;
+                }
             }
             if let (Some(dst), Some(src)) =
                 (rgb.get_mut(3 * i..3 * i + 3), f.rgb.get(3 * i..3 * i + 3))
