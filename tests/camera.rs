@@ -1,7 +1,7 @@
 //! One camera, several props: two trackers (the sponge and Spot, tests/data) on one synthetic
 //! camera, each with its own inference thread, against the same props tracked alone on the
-//! same paths, in the studio and in the room; the scene's rules (props before the start, no step) and stopping one tracker
-//! while the other runs.
+//! same paths, in the studio and in the room; the scene's rules (props before the start, no
+//! step) and stopping one tracker while the other runs.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
