@@ -143,8 +143,9 @@ type V3 = Vector3<f64>;
 /// The per-element vectors of one product with the element stiffness, `24 x E` column-major
 /// (column `e`: element `e`'s eight nodes, x y z each, in its rotated frame). Every element of
 /// the regular grid has the same stiffness `K`, so the `E` products are one matrix product
-/// (`Y = K U`, matrixmultiply's blocked kernel), about twice as fast as `E` matrix-vector
-/// products. Allocated once per solve: 384 bytes per element.
+/// (`Y = K U`, matrixmultiply's blocked kernel): the demo sponge's FEM ran 1.38x faster than
+/// with `E` matrix-vector products (docs/performance.md). Allocated once per solve: 384 bytes
+/// per element.
 struct ElementBuffers {
     u: DMatrix<f64>,
     y: DMatrix<f64>,
