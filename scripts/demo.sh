@@ -5,7 +5,7 @@
 # depth noise through the real tracker, and writes demo/report.html (frames with the prediction
 # re-rendered over them, errors over time, the blendshapes at +/-2 s.d.). A rerun reuses the
 # built prop (demo/sponge.build/ keeps every finished stage). The target is 15 minutes on 2 cores;
-# a new machine takes about 18.2, measured in parts (docs/performance.md).
+# a new machine takes about 18.1, measured in parts (docs/performance.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh --demo
