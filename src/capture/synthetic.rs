@@ -424,7 +424,8 @@ impl SyntheticSource {
         for (k, actor) in others.iter().enumerate() {
             let g = actor.scratch.frame().ok_or_else(no_frame)?;
             // Prop numbers fit a byte: a scene has at most MAX_SCENE_PROPS.
-            let id = u8::try_from(k + 2).map_err(|_| no_frame())?;
+            let id = u8::try_from(k + 2)
+                .map_err(|_| CaptureError::Invalid(format!("a room of {} props", k + 2)))?;
             composite(
                 g,
                 &mut f.rgb,
