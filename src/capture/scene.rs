@@ -233,7 +233,7 @@ pub struct RoomLight {
     pub specular: f32,
 }
 
-/// One prop of a room frame ([`Room::compose_held`]).
+/// One prop of a room frame ([`Room::compose`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Held {
     /// Which prop of the scene (0: the first, held by all of the room's hands).
@@ -453,37 +453,16 @@ impl Room {
         }
     }
 
-    /// Turns `frame` (the prop rendered with [`Room::render_options`] at time `t`, its mask and
-    /// depth) into what the D435 delivers: the room behind, the hands, the camera's gains,
-    /// motion blur of `motion_px` (the prop's image motion over one frame, pixels), sensor
-    /// noise, JPEG; returns the colour image and the D435 depth (u16 mm) with its artefacts.
-    /// Deterministic in `rng`'s state.
+    /// Turns `frame` (the props rendered with [`Room::render_options`] at time `t` and
+    /// composited by depth: colour, mask and depth) into what the D435 delivers: the room
+    /// behind, the hands, the camera's gains, motion blur, sensor noise, JPEG; returns the
+    /// colour image and the D435 depth (u16 mm) with its artefacts. `held` gives each prop's
+    /// visible box and image motion over one frame, pixels ([`held_props`]): the first prop is
+    /// held by all of the room's hands, each other prop by one of them (prop `k` by hand
+    /// `k mod hands`, its sway out of phase), and each prop's box is blurred along its own
+    /// motion. The stats are over all props: the hidden share of their pixels, the longest
+    /// blur. Deterministic in `rng`'s state.
     pub fn compose(
-        &self,
-        frame: &mut Frame,
-        t: f32,
-        motion_px: Vec2,
-        rng: &mut Rng,
-    ) -> Result<(Vec<u8>, Vec<u16>, RoomFrameStats), CaptureError> {
-        let w = (frame.width as usize).max(1);
-        let held: Vec<Held> = mask_box(&frame.mask, w)
-            .map(|bbox| Held {
-                prop: 0,
-                bbox,
-                pixels: frame.mask.iter().filter(|&&m| m != 0).count(),
-                motion_px,
-            })
-            .into_iter()
-            .collect();
-        self.compose_held(frame, t, &held, rng)
-    }
-
-    /// [`Room::compose`] for a frame of several props composited by depth, `held` their visible
-    /// boxes and image motions ([`held_props`]): the first prop is held by all of the room's
-    /// hands, each other prop by one of them (prop `k` by hand `k mod hands`, its sway out of
-    /// phase), and each prop's box is blurred along its own motion. The stats are over all
-    /// props: the hidden share of their pixels, the longest blur.
-    pub fn compose_held(
         &self,
         frame: &mut Frame,
         t: f32,
@@ -604,19 +583,6 @@ pub fn held_props(owner: &[u8], w: usize, motions: &[Vec2]) -> Vec<Held> {
             motion_px: motions[k],
         })
         .collect()
-}
-
-/// Inclusive box `[x0, y0, x1, y1]` of the non-zero pixels of `mask` (row width `w`).
-fn mask_box(mask: &[u8], w: usize) -> Option<[usize; 4]> {
-    let mut b = [usize::MAX, usize::MAX, 0, 0];
-    for (y, row) in mask.chunks_exact(w).enumerate() {
-        for (x, &m) in row.iter().enumerate() {
-            if m != 0 {
-                b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
-            }
-        }
-    }
-    (b[0] != usize::MAX).then_some(b)
 }
 
 /// Averages the region around `obj` (grown by the blur and a hand's reach) along `blur`

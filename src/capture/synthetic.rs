@@ -387,7 +387,7 @@ impl SyntheticSource {
 
     /// The room frame of `number`: every prop lit and rendered at its state, composited by
     /// depth into the first prop's frame (the nearer surface wins), then the room's clutter,
-    /// hands, light and camera ([`Room::compose_held`]).
+    /// hands, light and camera ([`Room::compose`]).
     fn room_frame(
         &mut self,
         number: u64,
@@ -435,7 +435,7 @@ impl SyntheticSource {
             );
         }
         let held = super::scene::held_props(&owner, w, &motions);
-        let (rgb, depth, stats) = room.compose_held(f, t, &held, rng)?;
+        let (rgb, depth, stats) = room.compose(f, t, &held, rng)?;
         self.room_stats = Some(stats);
         Ok((rgb, depth))
     }
