@@ -145,20 +145,37 @@ fn run_together(trackers: &mut [Tracker], limit: Duration) -> Vec<Errors> {
         .collect()
 }
 
-#[test]
-fn two_props_on_one_synthetic_camera_track_as_well_as_each_alone() {
-    let props = [load("sponge"), load("spot")];
-    let (seed, frames) = (3, 90);
-    let camera = Camera::open(
-        &SourceSpec::Synthetic(synthetic(seed, frames)),
-        Duration::from_secs(2),
-    )
-    .unwrap();
+/// Every prop of `props` tracked by its own tracker on one synthetic camera of `opt`.
+fn track_on_one_camera(props: &[Arc<Prop>], opt: SyntheticOptions) -> Vec<Errors> {
+    let camera = Camera::open(&SourceSpec::Synthetic(opt), Duration::from_secs(2)).unwrap();
     let mut trackers: Vec<Tracker> = props
         .iter()
         .map(|p| Tracker::on_camera(Arc::clone(p), &camera, options(p)).unwrap())
         .collect();
-    let together = run_together(&mut trackers, Duration::from_secs(300));
+    run_together(&mut trackers, Duration::from_secs(300))
+}
+
+/// A prop tracked beside others (`together`) as well as alone on its path (`single`): at least
+/// 80% of the `frames` published, valid within 5 points, medians within 20% (and a floor at
+/// the noise of a median).
+fn assert_as_well_as_alone(together: &Errors, single: &Errors, frames: u64) {
+    let (valid1, rot1, pos1) = single.summary();
+    let (valid2, rot2, pos2) = together.summary();
+    assert!(
+        together.frames as u64 >= frames * 8 / 10,
+        "{} states",
+        together.frames
+    );
+    assert!(valid2 >= valid1 - 0.05, "{valid2} vs {valid1}");
+    assert!(rot2 <= 1.2 * rot1 + 0.1, "rotation {rot2} vs {rot1}");
+    assert!(pos2 <= 1.2 * pos1 + 0.1, "position {pos2} vs {pos1}");
+}
+
+#[test]
+fn two_props_on_one_synthetic_camera_track_as_well_as_each_alone() {
+    let props = [load("sponge"), load("spot")];
+    let (seed, frames) = (3, 90);
+    let together = track_on_one_camera(&props, synthetic(seed, frames));
     for (k, e) in together.iter().enumerate() {
         let single = alone(&props, k, synthetic(seed, frames));
         let (valid1, rot1, pos1) = single.summary();
@@ -171,11 +188,7 @@ fn two_props_on_one_synthetic_camera_track_as_well_as_each_alone() {
             100.0 * valid2,
             e.frames
         );
-        assert!(e.frames as u64 >= frames * 8 / 10, "{} states", e.frames);
-        assert!(valid2 >= valid1 - 0.05, "{valid2} vs {valid1}");
-        // Within 20% of the single-prop run (and a floor at the noise of a median).
-        assert!(rot2 <= 1.2 * rot1 + 0.1, "rotation {rot2} vs {rot1}");
-        assert!(pos2 <= 1.2 * pos1 + 0.1, "position {pos2} vs {pos1}");
+        assert_as_well_as_alone(e, &single, frames);
     }
 }
 
@@ -200,16 +213,7 @@ fn two_props_in_one_room_are_each_held_and_the_sponge_tracks_as_well_as_alone() 
         assert!(b.hand_cover > 0.02 && f.hand_cover > 0.02, "{b:?} {f:?}");
     }
 
-    let camera = Camera::open(
-        &SourceSpec::Synthetic(room(seed, frames)),
-        Duration::from_secs(2),
-    )
-    .unwrap();
-    let mut trackers: Vec<Tracker> = props
-        .iter()
-        .map(|p| Tracker::on_camera(Arc::clone(p), &camera, options(p)).unwrap())
-        .collect();
-    let together = run_together(&mut trackers, Duration::from_secs(300));
+    let together = track_on_one_camera(&props, room(seed, frames));
     let single = alone(&props, 0, room(seed, frames));
     let (valid1, rot1, pos1) = single.summary();
     let (valid2, rot2, pos2) = together[0].summary();
@@ -222,11 +226,8 @@ fn two_props_in_one_room_are_each_held_and_the_sponge_tracks_as_well_as_alone() 
         together[0].frames,
         100.0 * together[1].summary().0
     );
-    assert!(together[0].frames as u64 >= frames * 8 / 10);
     assert!(valid1 >= 0.8, "the sponge alone in the room: {valid1}");
-    assert!(valid2 >= valid1 - 0.05, "{valid2} vs {valid1}");
-    assert!(rot2 <= 1.2 * rot1 + 0.1, "rotation {rot2} vs {rot1}");
-    assert!(pos2 <= 1.2 * pos1 + 0.1, "position {pos2} vs {pos1}");
+    assert_as_well_as_alone(&together[0], &single, frames);
 }
 
 #[test]
