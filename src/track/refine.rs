@@ -75,6 +75,7 @@ use kiddo::{KdTree, SquaredEuclidean};
 use rayon::prelude::*;
 
 mod field;
+mod silhouette;
 pub use field::{FitScratch, NearestField};
 
 /// Errors of the refinement.
@@ -148,6 +149,12 @@ pub struct RefineOptions {
     /// start that explains the points best ([`RefineReport::cost_m2`]): the network's typical
     /// gross error on box-like props is such a flip between similar faces.
     pub flips: bool,
+    /// Model points (an even subset of all) tested against the mask's free space each
+    /// iteration (the silhouette term, field path; `silhouette.rs` in this module).
+    pub silhouette_points: usize,
+    /// Weight of the silhouette term: all the tested points sticking out count as much as all
+    /// the observed points' depth residuals at this weight; 0 turns the term off.
+    pub silhouette_weight: f32,
 }
 
 impl Default for RefineOptions {
@@ -176,6 +183,8 @@ impl Default for RefineOptions {
             prior_m2: 2e-6,
             network_shape: false,
             flips: t.flips,
+            silhouette_points: 600,
+            silhouette_weight: 1.0,
         }
     }
 }
@@ -216,6 +225,12 @@ impl RefineOptions {
                 self.screen_points
             )));
         }
+        if self.silhouette_points < 16 || self.silhouette_points > 1_000_000 {
+            return Err(RefineError::Invalid(format!(
+                "silhouette_points = {} must be in 16..=1000000",
+                self.silhouette_points
+            )));
+        }
         if self.iterations == 0 || self.iterations > 1000 {
             return Err(RefineError::Invalid(format!(
                 "iterations = {} must be in 1..=1000",
@@ -240,7 +255,9 @@ impl RefineOptions {
             && self.point_weight.is_finite()
             && self.point_weight >= 0.0
             && self.prior_m2.is_finite()
-            && self.prior_m2 >= 0.0)
+            && self.prior_m2 >= 0.0
+            && self.silhouette_weight.is_finite()
+            && self.silhouette_weight >= 0.0)
         {
             return Err(RefineError::Invalid(
                 "gates and Huber threshold must be positive, weights non-negative, all finite"
@@ -539,6 +556,8 @@ impl ShapeModel {
 pub struct Observed {
     points: Vec<Vec3>,
     class: Vec<u8>,
+    /// Where the model must not be: the mask's distance transform and the depth around it.
+    silhouette: silhouette::Silhouette,
 }
 
 impl Observed {
@@ -590,6 +609,7 @@ impl Observed {
         let (w, h) = (width as usize, height as usize);
         self.points.clear();
         self.class.clear();
+        self.silhouette.clear();
         if depth.len() != w * h || codes.len() != w * h {
             return Err(RefineError::Invalid(format!(
                 "{} depth values and {} codes for a {width}x{height} frame",
@@ -627,6 +647,8 @@ impl Observed {
         if n == 0 {
             return Ok(());
         }
+        self.silhouette
+            .fill(codes, depth, w, h, (x0, x1, y0, y1), scale, intrinsics);
         let stride = ((n as f64 / max_points.max(1) as f64).sqrt().ceil() as usize).max(1);
         // The same grid as a scan of the whole frame from (0, 0).
         let (gy0, gx0) = (y0.div_ceil(stride) * stride, x0.div_ceil(stride) * stride);
@@ -760,8 +782,13 @@ pub struct RefineReport {
     /// RMS point-to-plane residual of the paired points in the last iteration, metres.
     pub rms_m: f32,
     /// Mean over all observed points of the squared point-to-plane residual, capped at the
-    /// final gate squared (an unpaired point costs the cap), m^2: lower explains more.
+    /// final gate squared (an unpaired point costs the cap), m^2: lower explains more. The
+    /// field path adds the silhouette term's mean capped square over the tested model points,
+    /// times its weight.
     pub cost_m2: f32,
+    /// Share of the tested model points that stick out of the mask into free space by more than
+    /// the Huber threshold in the last iteration (field path; 0 without the term).
+    pub outside: f32,
 }
 
 /// A prop's refinement: its shape model, the fit's settings and, for

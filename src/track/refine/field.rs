@@ -412,6 +412,16 @@ pub(super) fn run(
             swd[j] = [0.0; 3];
         }
         touched.clear();
+        let (sil_cost, outside) = silhouette_rows(
+            model,
+            &obs.silhouette,
+            opt,
+            (&rot, &pose.t, shape, used),
+            (stamp, x, n, facing, epoch, eye),
+            (jtj, jtr, row, a),
+        );
+        report.cost_m2 += sil_cost as f32;
+        report.outside = outside;
         if pairs < min_pairs {
             break;
         }
@@ -466,6 +476,94 @@ pub(super) fn run(
         inliers: 0,
         ..report
     })
+}
+
+/// Adds the silhouette term's rows to the normal equations `jtj`, `jtr` (dimension `6 + C`,
+/// the shape's columns when `shape`): every `k`-th model point for about
+/// `opt.silhouette_points`, deformed by `a` (and cached in the scratch's per-point arrays for
+/// this `epoch`), facing the camera at `eye` (object frame), that sticks out of the mask into
+/// free space ([`super::silhouette::Silhouette::violation`]), Huber-weighted, all of them
+/// together weighing `opt.silhouette_weight` times the `used` observed points. Returns its cost
+/// (weight times the mean capped square over the tested points, m^2) and the share of the tested
+/// points past the Huber threshold.
+#[allow(clippy::type_complexity)]
+fn silhouette_rows(
+    model: &ShapeModel,
+    sil: &super::silhouette::Silhouette,
+    opt: &RefineOptions,
+    (rot, t, shape, used): (
+        &nalgebra::Matrix3<f64>,
+        &nalgebra::Vector3<f64>,
+        bool,
+        usize,
+    ),
+    (stamp, x, n, facing, epoch, eye): (
+        &mut [u32],
+        &mut [Vec3],
+        &mut [Vec3],
+        &mut [bool],
+        u32,
+        Vec3,
+    ),
+    (jtj, jtr, row, a): (&mut [f64], &mut [f64], &mut [f64], &[f64]),
+) -> (f64, f32) {
+    let weight = f64::from(opt.silhouette_weight);
+    if weight <= 0.0 {
+        return (0.0, 0.0);
+    }
+    let c = model.components;
+    let dim = 6 + c;
+    let n_eff = if shape { dim } else { 6 };
+    let huber = f64::from(opt.huber_m);
+    let cap = f64::from(opt.final_gate_m).powi(2);
+    let step = model.points().div_ceil(opt.silhouette_points.max(1)).max(1);
+    let (r32, t32) = (rot.cast::<f32>(), t.cast::<f32>());
+    // Two passes: the tested count normalises the weights, so count first (cheap: the points
+    // are deformed once and cached for the epoch).
+    let (mut tested, mut out, mut sq) = (0usize, 0usize, 0f64);
+    for j in (0..model.points()).step_by(step) {
+        if stamp[j] != epoch {
+            stamp[j] = epoch;
+            let (xj, nj) = model.deformed_point(j, a);
+            x[j] = xj;
+            n[j] = nj;
+            let v = xj - eye;
+            facing[j] = nj != Vec3::zeros() && nj.dot(&v) <= 0.1 * v.norm();
+        }
+        if facing[j] {
+            tested += 1;
+        }
+    }
+    if tested == 0 {
+        return (0.0, 0.0);
+    }
+    let w_point = weight * used as f64 / tested as f64;
+    for j in (0..model.points()).step_by(step) {
+        if !facing[j] {
+            continue;
+        }
+        let p = r32 * x[j] + t32;
+        let Some(v) = sil.violation(&p) else {
+            continue;
+        };
+        let r = f64::from(v.r);
+        if r > huber {
+            out += 1;
+        }
+        sq += (r * r).min(cap);
+        let w = if r <= huber { 1.0 } else { huber / r };
+        let g = v.g.cast::<f64>();
+        let rx = rot * x[j].cast::<f64>();
+        row[..3].copy_from_slice(rx.cross(&g).as_slice());
+        row[3..6].copy_from_slice(g.as_slice());
+        if shape {
+            for (k, b) in model.centroid_basis(j).iter().enumerate() {
+                row[6 + k] = g.dot(&(rot * b.cast::<f64>()));
+            }
+        }
+        add_outer(jtj, jtr, dim, &row[..n_eff], w_point * w, w_point * w * r);
+    }
+    (weight * sq / tested as f64, out as f32 / tested as f32)
 }
 
 /// Converged: the last update turned less than this (radians), moved less than this (metres)
