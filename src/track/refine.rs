@@ -44,6 +44,20 @@
 //! - residuals: point-to-plane (Huber, `huber_m`) plus `point_weight` times point-to-point,
 //!   and a Gaussian prior on the coefficients, `prior_m2 * |a|^2` (a coefficient is N(0, 1) in
 //!   s.d.; `prior_m2` is the depth noise variance that one s.d. of prior is worth);
+//! - the silhouette term (field path, `silhouette_weight`): every `k`-th facing model point
+//!   (about `silhouette_points`) that projects outside the mask where the measured depth is
+//!   further than it (free space) costs its image distance to the mask (a chamfer distance
+//!   transform of 2 px cells over the mask's box widened by 40 px, computed once per frame),
+//!   past a 2 px dead zone, in metres at its depth; Huber-weighted, all the tested points
+//!   together weigh `silhouette_weight` (0.05) times the observed points. The data term alone
+//!   pairs observed points with the model and says nothing of model that sticks out: seen
+//!   edge-on, the state fit slid to poses 20-140 deg off that explained one thin face's points
+//!   as well (studio seed 23, frames 690-720 and 1083-1105). At weight 1 the largest rotation
+//!   error of that sequence is 10 deg (142 without), but the crops' coefficient MSE goes from
+//!   0.175 to 0.304 and room seed 7's rotation p90 from 14 to 48 deg; at 0.05 the slides shrink
+//!   (largest error 99 deg) and ten room and studio sequences gain a little (docs/results.md).
+//!   Pixels nearer than the model point (hands, occluders) or without depth add nothing, so
+//!   the term does not see a hand as free space;
 //! - unknowns: a rotation increment about the object's centroid (3), the translation (3) and the
 //!   coefficients (C), solved by Cholesky on the `(6 + C)^2` normal equations; the coefficients
 //!   stay in [-2, 2], where the blendshape pairs are linear.
@@ -153,7 +167,9 @@ pub struct RefineOptions {
     /// iteration (the silhouette term, field path; `silhouette.rs` in this module).
     pub silhouette_points: usize,
     /// Weight of the silhouette term: all the tested points sticking out count as much as all
-    /// the observed points' depth residuals at this weight; 0 turns the term off.
+    /// the observed points' depth residuals at weight 1; 0 turns the term off. At 1 it ends the
+    /// edge-on slides of studio seed 23 but costs accuracy elsewhere (docs/results.md); 0.05
+    /// measured best over ten sequences.
     pub silhouette_weight: f32,
 }
 
@@ -184,7 +200,7 @@ impl Default for RefineOptions {
             network_shape: false,
             flips: t.flips,
             silhouette_points: 600,
-            silhouette_weight: 1.0,
+            silhouette_weight: 0.05,
         }
     }
 }
