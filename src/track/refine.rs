@@ -55,7 +55,8 @@
 //!   as well (studio seed 23, frames 690-720 and 1083-1105). At weight 1 the largest rotation
 //!   error of that sequence is 10 deg (142 without), but the crops' coefficient MSE goes from
 //!   0.175 to 0.304 and room seed 7's rotation p90 from 14 to 48 deg; at 0.05 the slides shrink
-//!   (largest error 99 deg) and ten room and studio sequences gain a little (docs/results.md).
+//!   (largest error 100 deg), the crops keep 0.175, room seed 7's p90 goes from 14.1 to 6.8
+//!   deg and ten more room and studio sequences gain a little (docs/results.md).
 //!   Pixels nearer than the model point (hands, occluders) or without depth add nothing, so
 //!   the term does not see a hand as free space;
 //! - unknowns: a rotation increment about the object's centroid (3), the translation (3) and the
