@@ -803,9 +803,6 @@ pub struct RefineReport {
     /// field path adds the silhouette term's mean capped square over the tested model points,
     /// times its weight.
     pub cost_m2: f32,
-    /// Share of the tested model points that stick out of the mask into free space by more than
-    /// the Huber threshold in the last iteration (field path; 0 without the term).
-    pub outside: f32,
 }
 
 /// A prop's refinement: its shape model, the fit's settings and, for

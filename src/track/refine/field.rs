@@ -300,22 +300,7 @@ pub(super) fn run(
             let Some(j0) = field.lookup(&q, obs.class[i]) else {
                 continue;
             };
-            macro_rules! ensure {
-                ($j:expr) => {{
-                    let jj: usize = $j;
-                    if stamp[jj] != epoch {
-                        stamp[jj] = epoch;
-                        let (xj, nj) = model.deformed_point(jj, a);
-                        x[jj] = xj;
-                        n[jj] = nj;
-                        // Facing the camera, a little past grazing counting (as the k-d tree
-                        // path).
-                        let v = xj - eye;
-                        facing[jj] = nj != Vec3::zeros() && nj.dot(&v) <= 0.1 * v.norm();
-                    }
-                }};
-            }
-            ensure!(j0);
+            cache_point(model, a, eye, epoch, j0, stamp, x, n, facing);
             let mut j = j0;
             let mut best = if facing[j] {
                 (x[j] - q).norm_squared()
@@ -328,7 +313,7 @@ pub(super) fn run(
             let q2 = q - (x[j0] - model.centroids[j0]);
             if let Some(j2) = field.lookup(&q2, obs.class[i]) {
                 if j2 != j0 {
-                    ensure!(j2);
+                    cache_point(model, a, eye, epoch, j2, stamp, x, n, facing);
                     let d2 = (x[j2] - q).norm_squared();
                     if facing[j2] && d2 < best {
                         best = d2;
@@ -412,7 +397,7 @@ pub(super) fn run(
             swd[j] = [0.0; 3];
         }
         touched.clear();
-        let (sil_cost, outside) = silhouette_rows(
+        let sil_cost = silhouette_rows(
             model,
             &obs.silhouette,
             opt,
@@ -421,7 +406,6 @@ pub(super) fn run(
             (jtj, jtr, row, a),
         );
         report.cost_m2 += sil_cost as f32;
-        report.outside = outside;
         if pairs < min_pairs {
             break;
         }
@@ -484,8 +468,7 @@ pub(super) fn run(
 /// this `epoch`), facing the camera at `eye` (object frame), that sticks out of the mask into
 /// free space ([`super::silhouette::Silhouette::violation`]), Huber-weighted, all of them
 /// together weighing `opt.silhouette_weight` times the `used` observed points. Returns its cost
-/// (weight times the mean capped square over the tested points, m^2) and the share of the tested
-/// points past the Huber threshold.
+/// (weight times the mean capped square over the tested points, m^2).
 #[allow(clippy::type_complexity)]
 fn silhouette_rows(
     model: &ShapeModel,
@@ -506,10 +489,10 @@ fn silhouette_rows(
         Vec3,
     ),
     (jtj, jtr, row, a): (&mut [f64], &mut [f64], &mut [f64], &[f64]),
-) -> (f64, f32) {
+) -> f64 {
     let weight = f64::from(opt.silhouette_weight);
     if weight <= 0.0 {
-        return (0.0, 0.0);
+        return 0.0;
     }
     let c = model.components;
     let dim = 6 + c;
@@ -520,22 +503,15 @@ fn silhouette_rows(
     let (r32, t32) = (rot.cast::<f32>(), t.cast::<f32>());
     // Two passes: the tested count normalises the weights, so count first (cheap: the points
     // are deformed once and cached for the epoch).
-    let (mut tested, mut out, mut sq) = (0usize, 0usize, 0f64);
+    let (mut tested, mut sq) = (0usize, 0f64);
     for j in (0..model.points()).step_by(step) {
-        if stamp[j] != epoch {
-            stamp[j] = epoch;
-            let (xj, nj) = model.deformed_point(j, a);
-            x[j] = xj;
-            n[j] = nj;
-            let v = xj - eye;
-            facing[j] = nj != Vec3::zeros() && nj.dot(&v) <= 0.1 * v.norm();
-        }
+        cache_point(model, a, eye, epoch, j, stamp, x, n, facing);
         if facing[j] {
             tested += 1;
         }
     }
     if tested == 0 {
-        return (0.0, 0.0);
+        return 0.0;
     }
     let w_point = weight * used as f64 / tested as f64;
     for j in (0..model.points()).step_by(step) {
@@ -547,9 +523,6 @@ fn silhouette_rows(
             continue;
         };
         let r = f64::from(v.r);
-        if r > huber {
-            out += 1;
-        }
         sq += (r * r).min(cap);
         let w = if r <= huber { 1.0 } else { huber / r };
         let g = v.g.cast::<f64>();
@@ -563,7 +536,34 @@ fn silhouette_rows(
         }
         add_outer(jtj, jtr, dim, &row[..n_eff], w_point * w, w_point * w * r);
     }
-    (weight * sq / tested as f64, out as f32 / tested as f32)
+    weight * sq / tested as f64
+}
+
+/// Deforms model point `j` by the coefficients `a` into the per-point cache of this `epoch`
+/// (once per iteration, whichever term asks first), with whether it faces the camera at `eye`
+/// (object frame), a little past grazing counting (as the k-d tree path).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn cache_point(
+    model: &ShapeModel,
+    a: &[f64],
+    eye: Vec3,
+    epoch: u32,
+    j: usize,
+    stamp: &mut [u32],
+    x: &mut [Vec3],
+    n: &mut [Vec3],
+    facing: &mut [bool],
+) {
+    if stamp[j] == epoch {
+        return;
+    }
+    stamp[j] = epoch;
+    let (xj, nj) = model.deformed_point(j, a);
+    x[j] = xj;
+    n[j] = nj;
+    let v = xj - eye;
+    facing[j] = nj != Vec3::zeros() && nj.dot(&v) <= 0.1 * v.norm();
 }
 
 /// Converged: the last update turned less than this (radians), moved less than this (metres)
