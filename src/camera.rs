@@ -6,6 +6,7 @@
 
 use crate::math::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
+use std::ops::Range;
 
 /// Depth unit of the D435's Z16 stream, metres per count.
 pub const D435_DEPTH_SCALE: f32 = 0.001;
@@ -193,6 +194,76 @@ impl Intrinsics {
     pub fn fov_x(&self) -> f32 {
         2.0 * (self.width as f32 / (2.0 * self.fx)).atan()
     }
+
+    /// The window of the image that a ball of `radius` metres about `centre` (camera frame)
+    /// can cover, plus `pad` pixels, clipped to the image: `Some([0, 0, 0, 0])` when it is
+    /// wholly outside, `None` when it reaches the camera plane (it may then cover any pixel).
+    /// The ball's `x/z` and `y/z` ranges are exact (its tangents in the xz and yz planes); the
+    /// distortion is applied to the corners and edge midpoints of that range.
+    pub fn ball_window(&self, centre: &Vec3, radius: f32, pad: u32) -> Option<Window> {
+        let tangents = |a: f32| -> Option<(f32, f32)> {
+            let d = (a * a + centre.z * centre.z).sqrt();
+            if !(centre.z > radius && d > radius && radius >= 0.0) {
+                return None;
+            }
+            let (c, s) = (a.atan2(centre.z), (radius / d).asin());
+            let (lo, hi) = (c - s, c + s);
+            let limit = std::f32::consts::FRAC_PI_2 - 1e-3;
+            (lo > -limit && hi < limit).then(|| (lo.tan(), hi.tan()))
+        };
+        let (xs, ys) = (tangents(centre.x)?, tangents(centre.y)?);
+        let (mut lo, mut hi) = (Vec2::repeat(f32::INFINITY), Vec2::repeat(f32::NEG_INFINITY));
+        let xm = 0.5 * (xs.0 + xs.1);
+        let ym = 0.5 * (ys.0 + ys.1);
+        for (x, y) in [
+            (xs.0, ys.0),
+            (xs.1, ys.0),
+            (xs.0, ys.1),
+            (xs.1, ys.1),
+            (xm, ys.0),
+            (xm, ys.1),
+            (xs.0, ym),
+            (xs.1, ym),
+        ] {
+            let n = self.distortion.apply(Vec2::new(x, y));
+            let q = Vec2::new(self.fx * n.x + self.cx, self.fy * n.y + self.cy);
+            lo = lo.inf(&q);
+            hi = hi.sup(&q);
+        }
+        let (w, h) = (self.width as f32, self.height as f32);
+        let x0 = (lo.x.floor() - pad as f32).max(0.0);
+        let y0 = (lo.y.floor() - pad as f32).max(0.0);
+        let x1 = (hi.x.ceil() + pad as f32).min(w - 1.0);
+        let y1 = (hi.y.ceil() + pad as f32).min(h - 1.0);
+        if !(x0 <= x1 && y0 <= y1) {
+            return Some([0; 4]);
+        }
+        Some([
+            x0 as u32,
+            y0 as u32,
+            (x1 - x0) as u32 + 1,
+            (y1 - y0) as u32 + 1,
+        ])
+    }
+}
+
+/// A rectangle of an image, `[x0, y0, width, height]` pixels, `(x0, y0)` its top-left pixel
+/// (the convention of [`crate::render::covered_window`]).
+pub type Window = [u32; 4];
+
+/// The whole of a `width x height` image as a [`Window`].
+pub fn full_window(width: u32, height: u32) -> Window {
+    [0, 0, width, height]
+}
+
+/// Row by row, the index ranges that `win` (clipped to a `w x h` image) covers in a
+/// row-major buffer of that image.
+pub fn window_rows(win: Window, w: usize, h: usize) -> impl Iterator<Item = Range<usize>> {
+    let x0 = (win[0] as usize).min(w);
+    let x1 = x0.saturating_add(win[2] as usize).min(w);
+    let y0 = (win[1] as usize).min(h);
+    let y1 = y0.saturating_add(win[3] as usize).min(h);
+    (y0..y1).map(move |y| y * w + x0..y * w + x1)
 }
 
 /// The median depth (metres) of valid pixels (`depth > 0`) where `mask != 0`, using `scratch`;
@@ -211,6 +282,36 @@ pub fn robust_depth_with(
             .filter(|(&d, &m)| d > 0 && m != 0)
             .map(|(&d, _)| d),
     );
+    median_of(scratch, scale)
+}
+
+/// [`robust_depth_with`] over the pixels of `win` only (`depth` and `mask` row-major
+/// `w x h`): the same value when the mask is empty outside `win`, at the window's cost.
+pub fn robust_depth_in(
+    depth: &[u16],
+    mask: &[u8],
+    (w, h, win): (usize, usize, Window),
+    scale: f32,
+    scratch: &mut Vec<u16>,
+) -> Option<f32> {
+    scratch.clear();
+    if depth.len() != w * h || mask.len() != w * h {
+        return None;
+    }
+    for r in window_rows(win, w, h) {
+        scratch.extend(
+            depth[r.clone()]
+                .iter()
+                .zip(&mask[r])
+                .filter(|(&d, &m)| d > 0 && m != 0)
+                .map(|(&d, _)| d),
+        );
+    }
+    median_of(scratch, scale)
+}
+
+/// The median of `scratch`'s raw depths in metres; `None` with fewer than 16.
+fn median_of(scratch: &mut [u16], scale: f32) -> Option<f32> {
     if scratch.len() < 16 {
         return None;
     }
@@ -240,6 +341,73 @@ pub fn depth_to_metres(raw: u16, scale: f32) -> Option<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_ball_window_holds_the_ball_and_little_more() {
+        let mut k = Intrinsics::d435_colour();
+        // Tight without distortion; with it, the corners of the range make it larger.
+        for (k1, c, r) in [
+            (0.0, Vec3::new(0.0, 0.0, 0.5), 0.15),
+            (0.0, Vec3::new(0.3, -0.2, 0.6), 0.1),
+            (0.0, Vec3::new(-0.25, 0.1, 0.45), 0.2),
+            (0.05, Vec3::new(0.3, -0.2, 0.6), 0.1),
+            (-0.05, Vec3::new(-0.25, 0.1, 0.45), 0.2),
+        ] {
+            k.distortion.k1 = k1;
+            let win = k.ball_window(&c, r, 0).unwrap();
+            let (mut lo, mut hi) = (Vec2::repeat(f32::INFINITY), Vec2::repeat(f32::NEG_INFINITY));
+            // Points on the sphere, 2,000 of them (a Fibonacci lattice).
+            for i in 0..2000 {
+                let zc = 1.0 - 2.0 * (i as f32 + 0.5) / 2000.0;
+                let a = i as f32 * 2.399_963;
+                let s = (1.0 - zc * zc).sqrt();
+                let p = c + r * Vec3::new(s * a.cos(), s * a.sin(), zc);
+                let q = k.project(&p).unwrap();
+                lo = lo.inf(&q);
+                hi = hi.sup(&q);
+            }
+            let clip = |v: f32, m: u32| v.clamp(0.0, m as f32 - 1.0);
+            let (x0, x1) = (clip(lo.x, k.width), clip(hi.x, k.width));
+            let (y0, y1) = (clip(lo.y, k.height), clip(hi.y, k.height));
+            let (wx0, wy0) = (win[0] as f32, win[1] as f32);
+            let (wx1, wy1) = (wx0 + win[2] as f32 - 1.0, wy0 + win[3] as f32 - 1.0);
+            assert!(
+                wx0 <= x0 && wy0 <= y0 && wx1 >= x1 && wy1 >= y1,
+                "{win:?} {lo} {hi}"
+            );
+            let slack = if k1 == 0.0 { 2.0 } else { 40.0 };
+            let most = (x0 - wx0).max(wx1 - x1).max(y0 - wy0).max(wy1 - y1);
+            assert!(most < slack, "{most} px more than the ball");
+        }
+        // Reaching the camera plane: any pixel; wholly outside the image: none.
+        assert!(k.ball_window(&Vec3::new(0.0, 0.0, 0.1), 0.15, 2).is_none());
+        assert_eq!(
+            k.ball_window(&Vec3::new(3.0, 0.0, 0.5), 0.1, 2),
+            Some([0; 4])
+        );
+    }
+
+    #[test]
+    fn window_rows_are_clipped_to_the_image() {
+        let rows: Vec<_> = window_rows([2, 1, 10, 2], 6, 4).collect();
+        assert_eq!(rows, vec![8..12, 14..18]);
+        assert_eq!(
+            window_rows([7, 0, 3, 3], 6, 4)
+                .filter(|r| !r.is_empty())
+                .count(),
+            0
+        );
+        let (d, m) = (vec![500u16; 24 * 24], vec![1u8; 24 * 24]);
+        let all = robust_depth_m(&d, &m, 0.001);
+        assert_eq!(
+            robust_depth_in(&d, &m, (24, 24, [4, 4, 8, 8]), 0.001, &mut Vec::new()),
+            all
+        );
+        assert_eq!(
+            robust_depth_in(&d, &m, (24, 24, [4, 4, 2, 2]), 0.001, &mut Vec::new()),
+            None
+        );
+    }
 
     #[test]
     fn a_window_sees_the_same_points_shifted() {

@@ -43,6 +43,7 @@ use super::predict::{
     image_to_chw_with, ExecutionProvider, PredictError, Predictor, PredictorOptions,
 };
 use super::refine::{DepthFit, FitScratch, Observed, RefineOptions};
+use crate::camera::{full_window, robust_depth_in, window_rows, Window};
 use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
@@ -385,6 +386,9 @@ pub struct Pipeline {
     fit: Option<DepthFit>,
     extent: PropExtent,
     codes: Vec<u8>,
+    /// The window of this frame that preprocessing looked at (the prior's gate, or the whole
+    /// frame): `codes` is 0 outside it.
+    window: Window,
     seg_scratch: SegmentScratch,
     check: Check,
     /// The fit's buffers, reused frame to frame.
@@ -445,6 +449,7 @@ impl Pipeline {
             fit,
             extent,
             codes: Vec::new(),
+            window: [0; 4],
             seg_scratch: SegmentScratch::default(),
             peers: None,
             check: Check::default(),
@@ -509,9 +514,10 @@ impl Pipeline {
         let surface = if frame.depth.is_empty() {
             None
         } else {
-            robust_depth_with(
+            robust_depth_in(
                 &frame.depth,
                 &pre.codes,
+                (frame.width as usize, frame.height as usize, self.window),
                 frame.depth_scale,
                 &mut self.depth_scratch,
             )
@@ -785,13 +791,6 @@ impl Pipeline {
         let prop = Arc::clone(&self.prop);
         let m = &prop.manifest;
         let mut codes = std::mem::take(&mut self.codes);
-        vision::classify(
-            &frame.rgb,
-            frame.width,
-            frame.height,
-            &self.prop.classifier,
-            &mut codes,
-        )?;
         let prior = self.filters.as_ref().map(|f| {
             let motion = f.velocity().norm() * f.dt(frame.timestamp_s);
             Prior {
@@ -799,6 +798,16 @@ impl Pipeline {
                 gate_m: 1.2 * self.extent.radius_m + 0.05 + motion.min(MAX_GATE_MOTION_M),
             }
         });
+        // Where segmentation will look: pixels outside cannot be chosen, so are not classified.
+        self.window = prior.map_or(full_window(frame.width, frame.height), |p| {
+            p.window(&frame.intrinsics)
+        });
+        vision::classify_in(
+            &frame.rgb,
+            (frame.width, frame.height, self.window),
+            &self.prop.classifier,
+            &mut codes,
+        )?;
         // Acquiring on a shared camera: not where the camera's other props are tracked.
         let exclude = match (&prior, &self.peers) {
             (None, Some(p)) => p.tracked_elsewhere(),
@@ -888,10 +897,13 @@ impl Pipeline {
                 }
         };
         let (mut cleared, mut total) = (0usize, 0usize);
-        for (i, (&k, &d)) in codes.iter().zip(&frame.depth).enumerate() {
-            if k != 0 {
-                total += 1;
-                cleared += usize::from(in_front(i, d));
+        let rows = || window_rows(self.window, w, frame.height as usize);
+        for r in rows() {
+            for (i, (&k, &d)) in r.clone().zip(codes[r.clone()].iter().zip(&frame.depth[r])) {
+                if k != 0 {
+                    total += 1;
+                    cleared += usize::from(in_front(i, d));
+                }
             }
         }
         // More than hands hide means the prediction is off (the prop is in front of where the
@@ -899,9 +911,14 @@ impl Pipeline {
         if cleared as f32 > MAX_OCCLUDED * total as f32 {
             return Ok(0);
         }
-        for (i, (k, &d)) in codes.iter_mut().zip(&frame.depth).enumerate() {
-            if *k != 0 && in_front(i, d) {
-                *k = 0;
+        for r in rows() {
+            for (i, (k, &d)) in r
+                .clone()
+                .zip(codes[r.clone()].iter_mut().zip(&frame.depth[r]))
+            {
+                if *k != 0 && in_front(i, d) {
+                    *k = 0;
+                }
             }
         }
         Ok(cleared)

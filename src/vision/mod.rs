@@ -13,6 +13,7 @@ pub mod segment;
 pub use calibrate::{calibrate_from_frame, calibrate_from_mesh, swatch, CalibrateOptions};
 pub use palette::{Classifier, ColourClass, Palette};
 
+use crate::camera::{window_rows, Window};
 use crate::math::Vec2;
 use serde::{Deserialize, Serialize};
 
@@ -167,6 +168,34 @@ pub fn classify(
     Ok(codes.iter().filter(|&&k| k != 0).count())
 }
 
+/// [`classify`] of the pixels of `win` only; the codes of the rest are 0 (the tracker looks
+/// only where its prior's gate can reach). Returns the object pixels.
+pub fn classify_in(
+    rgb: &[u8],
+    (width, height, win): (u32, u32, Window),
+    classifier: &Classifier,
+    codes: &mut Vec<u8>,
+) -> Result<usize, VisionError> {
+    let (w, h) = (width as usize, height as usize);
+    if w == 0 || h == 0 || rgb.len() != 3 * w * h {
+        return Err(VisionError::Invalid(format!(
+            "{} bytes are not a {width}x{height} RGB8 image",
+            rgb.len()
+        )));
+    }
+    codes.clear();
+    codes.resize(w * h, 0);
+    let mut n = 0;
+    for r in window_rows(win, w, h) {
+        let px = &rgb[3 * r.start..3 * r.end];
+        for (k, p) in codes[r].iter_mut().zip(px.chunks_exact(3)) {
+            *k = classifier.code([p[0], p[1], p[2]]);
+            n += usize::from(*k != 0);
+        }
+    }
+    Ok(n)
+}
+
 /// Flattens, crops and resizes the object pixels of `codes` (class code per pixel of the
 /// `width x height` frame `rgb`, 0: not the object; from [`classify`], possibly narrowed by
 /// [`segment`]'s depth test): the second half of [`preprocess`], which owns the codes.
@@ -318,6 +347,27 @@ mod tests {
         )
         .is_err());
         assert!(preprocess(&[0; 12], 2, 2, &c, CropRule::Fixed(4), Paint::Flat, 0).is_err());
+    }
+
+    #[test]
+    fn classify_in_a_window_is_classify_there_and_nothing_elsewhere() {
+        let c = Classifier::new(&Palette::demo()).unwrap();
+        let (w, h) = (40u32, 30u32);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect();
+        let (mut all, mut part) = (Vec::new(), Vec::new());
+        let n = classify(&rgb, w, h, &c, &mut all).unwrap();
+        assert!(n > 0);
+        let full = crate::camera::full_window(w, h);
+        assert_eq!(classify_in(&rgb, (w, h, full), &c, &mut part).unwrap(), n);
+        assert_eq!(part, all);
+        let win = [5, 7, 20, 10];
+        let m = classify_in(&rgb, (w, h, win), &c, &mut part).unwrap();
+        for (i, (&a, &b)) in all.iter().zip(&part).enumerate() {
+            let (x, y) = (i as u32 % w, i as u32 / w);
+            let inside = (5..25).contains(&x) && (7..17).contains(&y);
+            assert_eq!(b, if inside { a } else { 0 }, "pixel {x},{y}");
+        }
+        assert_eq!(m, part.iter().filter(|&&k| k != 0).count());
     }
 
     #[test]

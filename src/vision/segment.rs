@@ -10,7 +10,8 @@
 //! 2. **Components**: on blocks with a depth join their 8 neighbours whose depth is within
 //!    [`JOIN_M`] + [`JOIN_PER_M`] z (3.2 cm at 0.4 m); blocks without depth (IR shadow, dark patches) never join two components.
 //! 3. **Choice**: with a prior (the filters' position), every component whose 3-D centroid lies
-//!    within the prior's gate (the prop split by a finger stays whole); without one (the first
+//!    within the prior's gate (the prop split by a finger stays whole; only the image of the
+//!    gate's ball is searched, as the prop's surface lies within it); without one (the first
 //!    frame, or after a loss), the largest component of plausible size (its metric area between
 //!    an eighth and three times the prop's mean projected area, the mesh's surface over 4 for a
 //!    convex body) within `max_range_m`, plus the components within the prop's radius of it;
@@ -25,7 +26,7 @@
 //! Frames without depth keep the colour mask. Threading: pure functions over the caller's
 //! buffers; [`SegmentScratch`] is reused across frames so nothing is allocated per frame.
 
-use crate::camera::Intrinsics;
+use crate::camera::{full_window, window_rows, Intrinsics, Window};
 use crate::math::Vec3;
 
 /// Side of a block, pixels.
@@ -58,6 +59,20 @@ pub struct Prior {
     pub position: Vec3,
     /// Components whose centroid is farther than this are not the prop, metres.
     pub gate_m: f32,
+}
+
+/// Pixels added around a prior's [`Prior::window`].
+pub const WINDOW_PAD: u32 = 2;
+
+impl Prior {
+    /// The window of a `k` image that this prior's gate can reach: the image of the ball of
+    /// `gate_m` about `position` (the prop's visible surface lies within it when the prior is
+    /// right), or the whole image when the ball reaches the camera plane. With a prior,
+    /// [`segment_excluding`] looks only there, and the tracker classifies only there.
+    pub fn window(&self, k: &Intrinsics) -> Window {
+        k.ball_window(&self.position, self.gate_m, WINDOW_PAD)
+            .unwrap_or_else(|| full_window(k.width, k.height))
+    }
 }
 
 /// What the segmentation found.
@@ -110,7 +125,9 @@ fn find(parent: &mut [u32], mut i: u32) -> u32 {
 
 /// Narrows `codes` (class code per pixel of a `width x height` frame, 0: not the prop) to the
 /// prop's depth component (module doc), with `depth` (same size, `scale` metres per unit, 0: no
-/// measurement). Returns what it found; with no depth (`depth` empty) `codes` is unchanged.
+/// measurement). With a prior, only its [`Prior::window`] is looked at and the codes outside
+/// it are cleared (its counts, `dropped` included, are of that window). Returns what it found;
+/// with no depth (`depth` empty) `codes` is unchanged.
 #[allow(clippy::too_many_arguments)]
 pub fn segment(
     codes: &mut [u8],
@@ -138,8 +155,8 @@ pub fn segment_excluding(
     scratch: &mut SegmentScratch,
 ) -> Segmented {
     let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
-    let accepted = codes.iter().filter(|&&k| k != 0).count();
     if depth.len() != w * h || codes.len() != w * h || scale.is_nan() || scale <= 0.0 {
+        let accepted = codes.iter().filter(|&&k| k != 0).count();
         return Segmented {
             pixels: accepted,
             components: usize::from(accepted > 0),
@@ -147,12 +164,19 @@ pub fn segment_excluding(
             ..Default::default()
         };
     }
+    let win = prior.map_or(full_window(intrinsics.width, intrinsics.height), |p| {
+        p.window(intrinsics)
+    });
+    clear_outside(codes, w, h, win);
+    let accepted: usize = window_rows(win, w, h)
+        .map(|r| codes[r].iter().filter(|&&k| k != 0).count())
+        .sum();
     let (bw, bh) = (w.div_ceil(BLOCK), h.div_ceil(BLOCK));
-    block_stats(codes, depth, w, bw, bh, scratch);
+    block_stats(codes, depth, (w, h, win), bw, bh, scratch);
     let n = label_components(bw, bh, scale, scratch);
     measure_components(bw, n, scale, intrinsics, scratch);
     let chosen = choose(prop, prior, exclude, scratch);
-    let keep = mask_of_chosen(codes, depth, w, bw, bh, &chosen, scratch);
+    let keep = mask_of_chosen(codes, depth, (w, h, win), bw, bh, &chosen, scratch);
     let mut seg = Segmented {
         pixels: keep,
         components: n,
@@ -172,11 +196,28 @@ pub fn segment_excluding(
     seg
 }
 
-/// Per block: accepted pixels and the nearest accepted depth (0: none).
+/// Zeroes the codes of a row-major `w x h` image outside `win`.
+fn clear_outside(codes: &mut [u8], w: usize, h: usize, win: Window) {
+    let x0 = (win[0] as usize).min(w);
+    let x1 = x0.saturating_add(win[2] as usize).min(w);
+    let y0 = (win[1] as usize).min(h);
+    let y1 = y0.saturating_add(win[3] as usize).min(h);
+    for (y, row) in codes.chunks_exact_mut(w).enumerate() {
+        if y < y0 || y >= y1 || x0 >= x1 {
+            row.fill(0);
+        } else {
+            row[..x0].fill(0);
+            row[x1..].fill(0);
+        }
+    }
+}
+
+/// Per block: accepted pixels and the nearest accepted depth (0: none), over the pixels of
+/// `win` (the codes are 0 outside it).
 fn block_stats(
     codes: &[u8],
     depth: &[u16],
-    w: usize,
+    (w, h, win): (usize, usize, Window),
     bw: usize,
     bh: usize,
     s: &mut SegmentScratch,
@@ -185,13 +226,14 @@ fn block_stats(
     s.count.resize(bw * bh, 0);
     s.zmin.clear();
     s.zmin.resize(bw * bh, 0);
-    for (y, (crow, drow)) in codes.chunks_exact(w).zip(depth.chunks_exact(w)).enumerate() {
+    for r in window_rows(win, w, h) {
+        let (y, x0) = (r.start / w, r.start % w);
         let by = y / BLOCK;
-        for (x, (&k, &d)) in crow.iter().zip(drow).enumerate() {
+        for (dx, (&k, &d)) in codes[r.clone()].iter().zip(&depth[r]).enumerate() {
             if k == 0 {
                 continue;
             }
-            let b = by * bw + x / BLOCK;
+            let b = by * bw + (x0 + dx) / BLOCK;
             s.count[b] += 1;
             if d != 0 && (s.zmin[b] == 0 || d < s.zmin[b]) {
                 s.zmin[b] = d;
@@ -345,7 +387,7 @@ fn choose(
 fn mask_of_chosen(
     codes: &mut [u8],
     depth: &[u16],
-    w: usize,
+    (w, h, win): (usize, usize, Window),
     bw: usize,
     bh: usize,
     chosen: &[u32],
@@ -387,17 +429,14 @@ fn mask_of_chosen(
     let lo = zlo.saturating_sub(20);
     let hi = zhi.saturating_add(40);
     let mut kept = 0;
-    for (y, (crow, drow)) in codes
-        .chunks_exact_mut(w)
-        .zip(depth.chunks_exact(w))
-        .enumerate()
-    {
+    for r in window_rows(win, w, h) {
+        let (y, x0) = (r.start / w, r.start % w);
         let by = y / BLOCK;
-        for (x, (k, &d)) in crow.iter_mut().zip(drow).enumerate() {
+        for (dx, (k, &d)) in codes[r.clone()].iter_mut().zip(&depth[r]).enumerate() {
             if *k == 0 {
                 continue;
             }
-            let keep = match s.keep[by * bw + x / BLOCK] {
+            let keep = match s.keep[by * bw + (x0 + dx) / BLOCK] {
                 1 => d == 0 || (lo..=hi).contains(&d),
                 2 => true,
                 _ => false,
@@ -477,8 +516,26 @@ mod tests {
         let (codes0, depth) = scene();
         let k = camera();
         let mut s = SegmentScratch::default();
-        // Near the wall patch: the wall patch is kept, however large.
+        // Near the wall patch: the wall patch is kept, however large, but only where the gate's
+        // ball can reach in the image.
         let wall = k.unproject(&crate::math::Vec2::new(600.0, 150.0), 2.5);
+        let prior = Prior {
+            position: wall,
+            gate_m: 0.2,
+        };
+        let win = prior.window(&k);
+        assert!(
+            win[2] > 50 && win[2] < 200 && win[3] > 50 && win[3] < 200,
+            "{win:?}"
+        );
+        let w = k.width as usize;
+        let inside = |i: usize| {
+            let (x, y) = ((i % w) as u32, (i / w) as u32);
+            x >= win[0] && x < win[0] + win[2] && y >= win[1] && y < win[1] + win[3]
+        };
+        let expected = (0..codes0.len())
+            .filter(|&i| codes0[i] != 0 && inside(i) && depth[i] > 2000)
+            .count();
         let mut codes = codes0.clone();
         let seg = segment(
             &mut codes,
@@ -486,13 +543,12 @@ mod tests {
             0.001,
             &k,
             &extent(),
-            Some(&Prior {
-                position: wall,
-                gate_m: 0.2,
-            }),
+            Some(&prior),
             &mut s,
         );
-        assert_eq!(seg.pixels, 200 * 200);
+        assert_eq!(seg.pixels, expected);
+        assert!(expected > 50 * 50);
+        assert!((0..codes.len()).all(|i| codes[i] == 0 || inside(i)));
         // Far from both: nothing.
         let mut codes = codes0.clone();
         let seg = segment(
