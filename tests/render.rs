@@ -401,3 +401,36 @@ fn the_covered_window_renders_the_same_pixels_as_the_full_frame() {
     };
     assert!(covered_window(&m.positions, &away, &k, 1).is_none());
 }
+
+#[test]
+fn the_depth_only_render_has_the_colour_render_s_depth_and_mask() {
+    use vrprops::render::{render_depth_into, render_into, Frame};
+    let bob = mesh::load(
+        &common::bob_obj(),
+        &ImportOptions {
+            scale: 0.08,
+            recentre: true,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .mesh;
+    let k = Intrinsics::d435_colour();
+    let opt = RenderOptions::default();
+    let (mut a, mut b, mut za, mut zb) = (Frame::default(), Frame::default(), vec![], vec![]);
+    for (m, turn) in [(DemoObject::Sponge.mesh(), 0.7f32), (bob, 2.1)] {
+        let pose = Pose {
+            rotation: Quat::from_euler_angles(turn, 0.4, -0.3),
+            translation: Vec3::new(0.03, -0.02, 0.5),
+        };
+        render_into(&m, None, &pose, &k, &opt, &mut a, &mut za).unwrap();
+        // Reused buffers: a frame of another prop first.
+        render_depth_into(&m, None, &pose, &k.scaled(424, 240), &mut b, &mut zb).unwrap();
+        render_depth_into(&m, None, &pose, &k, &mut b, &mut zb).unwrap();
+        assert!(a.mask.iter().filter(|&&v| v != 0).count() > 2000);
+        assert_eq!(a.mask, b.mask);
+        assert_eq!(a.depth, b.depth);
+        assert!(b.rgb.is_empty());
+        assert_eq!((b.width, b.height), (k.width, k.height));
+    }
+}

@@ -251,30 +251,13 @@ pub fn render_into(
     frame: &mut Frame,
     zbuf: &mut Vec<f32>,
 ) -> Result<(), RenderError> {
-    camera
-        .validate()
-        .map_err(|e| RenderError::Invalid(e.to_string()))?;
-    let pos = positions.unwrap_or(&mesh.positions);
-    if pos.len() != mesh.positions.len() {
-        return Err(RenderError::Invalid(format!(
-            "{} positions for a mesh of {}",
-            pos.len(),
-            mesh.positions.len()
-        )));
-    }
+    let pos = checked_positions(mesh, positions, camera)?;
     let (w, h) = (camera.width as usize, camera.height as usize);
-    frame.width = camera.width;
-    frame.height = camera.height;
+    clear_target(frame, zbuf, camera);
     frame.rgb.resize(3 * w * h, 0);
     for px in frame.rgb.chunks_exact_mut(3) {
         px.copy_from_slice(&opt.background);
     }
-    frame.depth.clear();
-    frame.depth.resize(w * h, 0);
-    frame.mask.clear();
-    frame.mask.resize(w * h, 0);
-    zbuf.clear();
-    zbuf.resize(w * h, f32::INFINITY);
     let r = pose.rotation;
     let cam: Vec<Vec3> = pos.iter().map(|p| r * p + pose.translation).collect();
     let proj: Vec<Option<Vec2>> = cam
@@ -312,6 +295,148 @@ pub fn render_into(
         })
     };
     let lc = opt.light_colour;
+    let rgb = &mut frame.rgb;
+    rasterise(mesh, &cam, &proj, (w, h), zbuf, |f: &Fragment| {
+        let (vi, pi, fnorm, (x, y)) = (f.vi, f.pi, f.normal, f.pixel);
+        let (b0, b1, b2) = f.bary;
+        let albedo: [f32; 3] = if let Some((tex, uv)) = texture {
+            let u = uv[vi[0]][0] * b0 + uv[vi[1]][0] * b1 + uv[vi[2]][0] * b2;
+            let v = uv[vi[0]][1] * b0 + uv[vi[1]][1] * b1 + uv[vi[2]][1] * b2;
+            tex.sample_bilinear(u, v)
+                .map(|c| lin[((c * 255.0 + 0.5) as usize).min(255)])
+        } else if let Some(col) = &colours {
+            let (c0, c1, c2) = (col[vi[0]], col[vi[1]], col[vi[2]]);
+            std::array::from_fn(|k| c0[k] * b0 + c1[k] * b1 + c2[k] * b2)
+        } else {
+            [0.5; 3]
+        };
+        let n = if flat {
+            fnorm
+        } else {
+            (smooth[pi[0]] * b0 + smooth[pi[1]] * b1 + smooth[pi[2]] * b2)
+                .try_normalize(1e-12)
+                .unwrap_or(fnorm)
+        };
+        let ndl = n.dot(&light);
+        let shade = opt.ambient + opt.diffuse * ndl.max(0.0);
+        // The half vector between the light and the view direction (towards the camera).
+        let highlight = if opt.specular > 0.0 && ndl > 0.0 {
+            let view = -Vec3::new(
+                (x as f32 - camera.cx) / camera.fx,
+                (y as f32 - camera.cy) / camera.fy,
+                1.0,
+            )
+            .normalize();
+            let half = (view + light).try_normalize(1e-12).unwrap_or(view);
+            opt.specular * n.dot(&half).max(0.0).powf(opt.shininess)
+        } else {
+            0.0
+        };
+        for k in 0..3 {
+            rgb[3 * f.index + k] = to_srgb8(out_table, (albedo[k] * shade + highlight) * lc[k]);
+        }
+    });
+    write_depth(frame, zbuf);
+    Ok(())
+}
+
+/// [`render_into`] without colour: only `frame.depth` and `frame.mask` (the same values), with
+/// `frame.rgb` left empty; for tests that need the prop's surface, not its look (the
+/// tracker's occluder test), at a fraction of the cost.
+pub fn render_depth_into(
+    mesh: &Mesh,
+    positions: Option<&[Vec3]>,
+    pose: &Pose,
+    camera: &Intrinsics,
+    frame: &mut Frame,
+    zbuf: &mut Vec<f32>,
+) -> Result<(), RenderError> {
+    let pos = checked_positions(mesh, positions, camera)?;
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    clear_target(frame, zbuf, camera);
+    frame.rgb.clear();
+    let r = pose.rotation;
+    let cam: Vec<Vec3> = pos.iter().map(|p| r * p + pose.translation).collect();
+    let proj: Vec<Option<Vec2>> = cam
+        .iter()
+        .map(|p| if p.z > 1e-3 { camera.project(p) } else { None })
+        .collect();
+    rasterise(mesh, &cam, &proj, (w, h), zbuf, |_| {});
+    write_depth(frame, zbuf);
+    Ok(())
+}
+
+/// The positions to draw (`positions`, or the mesh's own), checked against the mesh and the
+/// camera.
+fn checked_positions<'a>(
+    mesh: &'a Mesh,
+    positions: Option<&'a [Vec3]>,
+    camera: &Intrinsics,
+) -> Result<&'a [Vec3], RenderError> {
+    camera
+        .validate()
+        .map_err(|e| RenderError::Invalid(e.to_string()))?;
+    let pos = positions.unwrap_or(&mesh.positions);
+    if pos.len() != mesh.positions.len() {
+        return Err(RenderError::Invalid(format!(
+            "{} positions for a mesh of {}",
+            pos.len(),
+            mesh.positions.len()
+        )));
+    }
+    Ok(pos)
+}
+
+/// Sizes `frame` to the camera's image and clears its depth, mask and the z-buffer.
+fn clear_target(frame: &mut Frame, zbuf: &mut Vec<f32>, camera: &Intrinsics) {
+    let n = camera.width as usize * camera.height as usize;
+    frame.width = camera.width;
+    frame.height = camera.height;
+    frame.depth.clear();
+    frame.depth.resize(n, 0);
+    frame.mask.clear();
+    frame.mask.resize(n, 0);
+    zbuf.clear();
+    zbuf.resize(n, f32::INFINITY);
+}
+
+/// The depth (millimetres, at least 1) and mask of every pixel the z-buffer holds a surface at.
+fn write_depth(frame: &mut Frame, zbuf: &[f32]) {
+    for ((d, m), &z) in frame.depth.iter_mut().zip(&mut frame.mask).zip(zbuf) {
+        if z.is_finite() {
+            *d = (z * 1000.0).round().clamp(1.0, 65535.0) as u16;
+            *m = 255;
+        }
+    }
+}
+
+/// A pixel that a front face wins in the z-buffer.
+struct Fragment {
+    /// The triangle's corners (indices into the mesh's attributes).
+    vi: [usize; 3],
+    /// Their positions' indices.
+    pi: [usize; 3],
+    /// The face's unit normal, camera frame.
+    normal: Vec3,
+    /// Perspective-correct barycentric weights.
+    bary: (f32, f32, f32),
+    /// Pixel coordinates.
+    pixel: (i64, i64),
+    /// Index of the pixel in the image.
+    index: usize,
+}
+
+/// Scan-converts the front faces of `mesh` (vertices `cam` in the camera frame, projected to
+/// `proj`) into the `w x h` z-buffer `zbuf` (metres), calling `shade` for every fragment that
+/// is nearer than what the pixel holds (a later nearer fragment overwrites it).
+fn rasterise(
+    mesh: &Mesh,
+    cam: &[Vec3],
+    proj: &[Option<Vec2>],
+    (w, h): (usize, usize),
+    zbuf: &mut [f32],
+    mut shade: impl FnMut(&Fragment),
+) {
     for t in &mesh.triangles {
         let vi = t.map(|v| v as usize);
         let pi = vi.map(|v| mesh.vertex_position[v] as usize);
@@ -334,7 +459,7 @@ pub fn render_into(
         if x0 > x1 || y0 > y1 {
             continue;
         }
-        let fnorm = face_n.normalize();
+        let normal = face_n.normalize();
         let iz = [1.0 / ca.z, 1.0 / cb.z, 1.0 / cc.z];
         let inv_area = 1.0 / area;
         for y in y0..=y1 {
@@ -350,55 +475,22 @@ pub fn render_into(
                 let (q0, q1, q2) = (l0 * iz[0], l1 * iz[1], l2 * iz[2]);
                 let s = q0 + q1 + q2;
                 let z = 1.0 / s;
-                let idx = y as usize * w + x as usize;
-                if z >= zbuf[idx] {
+                let index = y as usize * w + x as usize;
+                if z >= zbuf[index] {
                     continue;
                 }
-                zbuf[idx] = z;
-                let (b0, b1, b2) = (q0 / s, q1 / s, q2 / s);
-                let albedo: [f32; 3] = if let Some((tex, uv)) = texture {
-                    let u = uv[vi[0]][0] * b0 + uv[vi[1]][0] * b1 + uv[vi[2]][0] * b2;
-                    let v = uv[vi[0]][1] * b0 + uv[vi[1]][1] * b1 + uv[vi[2]][1] * b2;
-                    tex.sample_bilinear(u, v)
-                        .map(|c| lin[((c * 255.0 + 0.5) as usize).min(255)])
-                } else if let Some(col) = &colours {
-                    let (c0, c1, c2) = (col[vi[0]], col[vi[1]], col[vi[2]]);
-                    std::array::from_fn(|k| c0[k] * b0 + c1[k] * b1 + c2[k] * b2)
-                } else {
-                    [0.5; 3]
-                };
-                let n = if flat {
-                    fnorm
-                } else {
-                    (smooth[pi[0]] * b0 + smooth[pi[1]] * b1 + smooth[pi[2]] * b2)
-                        .try_normalize(1e-12)
-                        .unwrap_or(fnorm)
-                };
-                let ndl = n.dot(&light);
-                let shade = opt.ambient + opt.diffuse * ndl.max(0.0);
-                // The half vector between the light and the view direction (towards the camera).
-                let highlight = if opt.specular > 0.0 && ndl > 0.0 {
-                    let view = -Vec3::new(
-                        (x as f32 - camera.cx) / camera.fx,
-                        (y as f32 - camera.cy) / camera.fy,
-                        1.0,
-                    )
-                    .normalize();
-                    let half = (view + light).try_normalize(1e-12).unwrap_or(view);
-                    opt.specular * n.dot(&half).max(0.0).powf(opt.shininess)
-                } else {
-                    0.0
-                };
-                for k in 0..3 {
-                    frame.rgb[3 * idx + k] =
-                        to_srgb8(out_table, (albedo[k] * shade + highlight) * lc[k]);
-                }
-                frame.depth[idx] = (z * 1000.0).round().clamp(1.0, 65535.0) as u16;
-                frame.mask[idx] = 255;
+                zbuf[index] = z;
+                shade(&Fragment {
+                    vi,
+                    pi,
+                    normal,
+                    bary: (q0 / s, q1 / s, q2 / s),
+                    pixel: (x, y),
+                    index,
+                });
             }
         }
     }
-    Ok(())
 }
 
 /// One frame to render in a batch.

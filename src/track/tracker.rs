@@ -872,7 +872,7 @@ impl Pipeline {
             .iter()
             .map(|k| (k.x + k.v * dt).clamp(-2.0, 2.0))
             .collect();
-        if !self.render_check(frame, &pose, &crate::blendshape::weights_of(&a))? {
+        if !self.render_check(frame, &pose, &crate::blendshape::weights_of(&a), false)? {
             return Ok(0);
         }
         let model = &self.check;
@@ -925,12 +925,14 @@ impl Pipeline {
     }
 
     /// Renders the prop at `pose` with blend `weights` into the check (only the window of the
-    /// image it covers), reusing its buffers; `false` when none of it is in view.
+    /// image it covers), reusing its buffers, its colour too with `colour` (else the check's
+    /// `rgb` is empty); `false` when none of it is in view.
     fn render_check(
         &mut self,
         frame: &CaptureFrame,
         pose: &crate::render::Pose,
         weights: &[f32],
+        colour: bool,
     ) -> Result<bool, TrackError> {
         let err = |e: crate::render::RenderError| {
             TrackError::Internal(format!("re-rendering the prop: {e}"))
@@ -943,15 +945,29 @@ impl Pipeline {
             return Ok(false);
         };
         ch.window = win;
-        crate::render::render_into(
-            &self.prop.mesh,
-            Some(&ch.positions),
-            pose,
-            &frame.intrinsics.window(win[0], win[1], win[2], win[3]),
-            &crate::render::RenderOptions::default(),
-            &mut ch.frame,
-            &mut ch.zbuf,
-        )
+        let camera = frame.intrinsics.window(win[0], win[1], win[2], win[3]);
+        let (mesh, positions) = (&self.prop.mesh, Some(ch.positions.as_slice()));
+        if colour {
+            let opt = crate::render::RenderOptions::default();
+            crate::render::render_into(
+                mesh,
+                positions,
+                pose,
+                &camera,
+                &opt,
+                &mut ch.frame,
+                &mut ch.zbuf,
+            )
+        } else {
+            crate::render::render_depth_into(
+                mesh,
+                positions,
+                pose,
+                &camera,
+                &mut ch.frame,
+                &mut ch.zbuf,
+            )
+        }
         .map_err(err)?;
         Ok(true)
     }
@@ -1001,7 +1017,7 @@ impl Pipeline {
             rotation: Quat::from_matrix(&d.rotation),
             translation: *position,
         };
-        if !self.render_check(frame, &pose, &d.weights)? {
+        if !self.render_check(frame, &pose, &d.weights, true)? {
             return Ok(false);
         }
         let iou = overlap(
