@@ -603,14 +603,16 @@ impl Observed {
             width,
             height,
             intrinsics,
-            (max_points, window_m),
+            (max_points, window_m, true),
             &mut FitScratch::default(),
         )?;
         Ok(o)
     }
 
     /// [`Observed::from_frame`] into `self`, reusing its buffers and `scratch`'s (no
-    /// allocation once they have grown): `(max_points, window_m)`.
+    /// allocation once they have grown): `(max_points, window_m, silhouette)`, the mask's
+    /// distance transform for the silhouette term computed only with `silhouette` (it costs
+    /// a tenth of a millisecond a frame that a fit without the term would waste).
     #[allow(clippy::too_many_arguments)]
     pub fn fill(
         &mut self,
@@ -620,7 +622,7 @@ impl Observed {
         width: u32,
         height: u32,
         intrinsics: &Intrinsics,
-        (max_points, window_m): (usize, f32),
+        (max_points, window_m, silhouette): (usize, f32, bool),
         scratch: &mut FitScratch,
     ) -> Result<(), RefineError> {
         let (w, h) = (width as usize, height as usize);
@@ -664,8 +666,10 @@ impl Observed {
         if n == 0 {
             return Ok(());
         }
-        self.silhouette
-            .fill(codes, depth, w, h, (x0, x1, y0, y1), scale, intrinsics);
+        if silhouette {
+            self.silhouette
+                .fill(codes, depth, w, h, (x0, x1, y0, y1), scale, intrinsics);
+        }
         let stride = ((n as f64 / max_points.max(1) as f64).sqrt().ceil() as usize).max(1);
         // The same grid as a scan of the whole frame from (0, 0).
         let (gy0, gx0) = (y0.div_ceil(stride) * stride, x0.div_ceil(stride) * stride);
@@ -862,7 +866,11 @@ impl DepthFit {
             width,
             height,
             intrinsics,
-            (self.options.max_points, self.model.depth_window_m()),
+            (
+                self.options.max_points,
+                self.model.depth_window_m(),
+                self.field.is_some() && self.options.silhouette_weight > 0.0,
+            ),
             scratch,
         )
     }

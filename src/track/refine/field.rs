@@ -294,13 +294,22 @@ pub(super) fn run(
             a,
             ..
         } = s;
+        let mut cache = PointCache {
+            epoch,
+            eye,
+            stamp,
+            x,
+            n,
+            facing,
+        };
         for i in (0..obs.len()).step_by(step) {
             let p = obs.points[i];
             let q = rt * (p - t32);
             let Some(j0) = field.lookup(&q, obs.class[i]) else {
                 continue;
             };
-            cache_point(model, a, eye, epoch, j0, stamp, x, n, facing);
+            cache.fill(model, a, j0);
+            let (x, facing) = (&*cache.x, &*cache.facing);
             let mut j = j0;
             let mut best = if facing[j] {
                 (x[j] - q).norm_squared()
@@ -313,7 +322,8 @@ pub(super) fn run(
             let q2 = q - (x[j0] - model.centroids[j0]);
             if let Some(j2) = field.lookup(&q2, obs.class[i]) {
                 if j2 != j0 {
-                    cache_point(model, a, eye, epoch, j2, stamp, x, n, facing);
+                    cache.fill(model, a, j2);
+                    let (x, facing) = (&*cache.x, &*cache.facing);
                     let d2 = (x[j2] - q).norm_squared();
                     if facing[j2] && d2 < best {
                         best = d2;
@@ -324,6 +334,7 @@ pub(super) fn run(
             if !best.is_finite() {
                 continue;
             }
+            let (x, n) = (&*cache.x, &*cache.n);
             let d = x[j] - q;
             if d.norm_squared() > gate2 {
                 continue;
@@ -360,8 +371,8 @@ pub(super) fn run(
         jtr[..dim].fill(0.0);
         for &j in touched.iter() {
             let j = j as usize;
-            let xj = x[j].cast::<f64>();
-            let nj = n[j].cast::<f64>();
+            let xj = cache.x[j].cast::<f64>();
+            let nj = cache.n[j].cast::<f64>();
             let u = rot * xj.cross(&nj);
             let nc = rot * nj;
             row[..3].copy_from_slice(u.as_slice());
@@ -397,14 +408,23 @@ pub(super) fn run(
             swd[j] = [0.0; 3];
         }
         touched.clear();
+        let mut normal = Normal {
+            dim,
+            n_eff,
+            jtj,
+            jtr,
+            row,
+        };
         let sil_cost = silhouette_rows(
             model,
             &obs.silhouette,
             opt,
-            (&rot, &pose.t, shape, used),
-            (stamp, x, n, facing, epoch, eye),
-            (jtj, jtr, row, a),
+            (&rot, &pose.t, used),
+            &mut cache,
+            &mut normal,
+            a,
         );
+        let Normal { jtj, jtr, .. } = normal;
         report.cost_m2 += sil_cost as f32;
         if pairs < min_pairs {
             break;
@@ -462,41 +482,28 @@ pub(super) fn run(
     })
 }
 
-/// Adds the silhouette term's rows to the normal equations `jtj`, `jtr` (dimension `6 + C`,
-/// the shape's columns when `shape`): every `k`-th model point for about
-/// `opt.silhouette_points`, deformed by `a` (and cached in the scratch's per-point arrays for
-/// this `epoch`), facing the camera at `eye` (object frame), that sticks out of the mask into
-/// free space ([`super::silhouette::Silhouette::violation`]), Huber-weighted, all of them
-/// together weighing `opt.silhouette_weight` times the `used` observed points. Returns its cost
-/// (weight times the mean capped square over the tested points, m^2).
-#[allow(clippy::type_complexity)]
+/// Adds the silhouette term's rows to the normal equations `eq` (the shape's columns when
+/// `eq.n_eff` holds them): every `k`-th model point for about `opt.silhouette_points`, deformed
+/// by `a` (through `cache`), facing the camera, that sticks out of the mask into free space
+/// ([`super::silhouette::Silhouette::violation`]) at the pose `(rot, t)` (object to camera),
+/// Huber-weighted, all of them together weighing `opt.silhouette_weight` times the `used`
+/// observed points. Returns its cost (weight times the mean capped square over the tested
+/// points, m^2).
 fn silhouette_rows(
     model: &ShapeModel,
     sil: &super::silhouette::Silhouette,
     opt: &RefineOptions,
-    (rot, t, shape, used): (
-        &nalgebra::Matrix3<f64>,
-        &nalgebra::Vector3<f64>,
-        bool,
-        usize,
-    ),
-    (stamp, x, n, facing, epoch, eye): (
-        &mut [u32],
-        &mut [Vec3],
-        &mut [Vec3],
-        &mut [bool],
-        u32,
-        Vec3,
-    ),
-    (jtj, jtr, row, a): (&mut [f64], &mut [f64], &mut [f64], &[f64]),
+    (rot, t, used): (&nalgebra::Matrix3<f64>, &nalgebra::Vector3<f64>, usize),
+    cache: &mut PointCache<'_>,
+    eq: &mut Normal<'_>,
+    a: &[f64],
 ) -> f64 {
     let weight = f64::from(opt.silhouette_weight);
     if weight <= 0.0 {
         return 0.0;
     }
-    let c = model.components;
-    let dim = 6 + c;
-    let n_eff = if shape { dim } else { 6 };
+    let (dim, n_eff) = (eq.dim, eq.n_eff);
+    let shape = n_eff > 6;
     let huber = f64::from(opt.huber_m);
     let cap = f64::from(opt.final_gate_m).powi(2);
     let step = model.points().div_ceil(opt.silhouette_points.max(1)).max(1);
@@ -505,8 +512,8 @@ fn silhouette_rows(
     // are deformed once and cached for the epoch).
     let (mut tested, mut sq) = (0usize, 0f64);
     for j in (0..model.points()).step_by(step) {
-        cache_point(model, a, eye, epoch, j, stamp, x, n, facing);
-        if facing[j] {
+        cache.fill(model, a, j);
+        if cache.facing[j] {
             tested += 1;
         }
     }
@@ -514,6 +521,8 @@ fn silhouette_rows(
         return 0.0;
     }
     let w_point = weight * used as f64 / tested as f64;
+    let (x, facing) = (&*cache.x, &*cache.facing);
+    let Normal { jtj, jtr, row, .. } = eq;
     for j in (0..model.points()).step_by(step) {
         if !facing[j] {
             continue;
@@ -539,31 +548,45 @@ fn silhouette_rows(
     weight * sq / tested as f64
 }
 
-/// Deforms model point `j` by the coefficients `a` into the per-point cache of this `epoch`
-/// (once per iteration, whichever term asks first), with whether it faces the camera at `eye`
-/// (object frame), a little past grazing counting (as the k-d tree path).
-#[inline]
-#[allow(clippy::too_many_arguments)]
-fn cache_point(
-    model: &ShapeModel,
-    a: &[f64],
-    eye: Vec3,
+/// The model points of one iteration, deformed on demand: borrowed from the [`FitScratch`]
+/// for the iteration `epoch`, with the camera centre `eye` in the object frame.
+struct PointCache<'a> {
     epoch: u32,
-    j: usize,
-    stamp: &mut [u32],
-    x: &mut [Vec3],
-    n: &mut [Vec3],
-    facing: &mut [bool],
-) {
-    if stamp[j] == epoch {
-        return;
+    eye: Vec3,
+    /// Per model point: the epoch its entries are of.
+    stamp: &'a mut [u32],
+    /// Deformed centroid and unit normal, object frame; `facing`: seen from the camera.
+    x: &'a mut [Vec3],
+    n: &'a mut [Vec3],
+    facing: &'a mut [bool],
+}
+
+impl PointCache<'_> {
+    /// Deforms model point `j` by the coefficients `a` into the cache (once per iteration,
+    /// whichever term asks first), with whether it faces the camera, a little past grazing
+    /// counting (as the k-d tree path).
+    #[inline]
+    fn fill(&mut self, model: &ShapeModel, a: &[f64], j: usize) {
+        if self.stamp[j] == self.epoch {
+            return;
+        }
+        self.stamp[j] = self.epoch;
+        let (xj, nj) = model.deformed_point(j, a);
+        self.x[j] = xj;
+        self.n[j] = nj;
+        let v = xj - self.eye;
+        self.facing[j] = nj != Vec3::zeros() && nj.dot(&v) <= 0.1 * v.norm();
     }
-    stamp[j] = epoch;
-    let (xj, nj) = model.deformed_point(j, a);
-    x[j] = xj;
-    n[j] = nj;
-    let v = xj - eye;
-    facing[j] = nj != Vec3::zeros() && nj.dot(&v) <= 0.1 * v.norm();
+}
+
+/// The normal equations of one iteration (dimension `dim = 6 + C`, the leading `n_eff` block
+/// in use) with the row buffer they are built with, borrowed from the [`FitScratch`].
+struct Normal<'a> {
+    dim: usize,
+    n_eff: usize,
+    jtj: &'a mut [f64],
+    jtr: &'a mut [f64],
+    row: &'a mut [f64],
 }
 
 /// Converged: the last update turned less than this (radians), moved less than this (metres)
