@@ -21,7 +21,8 @@
 //!
 //! Run: `cargo run --release --example bench_depth_fit [PROP_DIR]` (default: the test prop
 //! tests/data/sponge.vrprop). Environment: `N SEED ANGLE`, the options `POINTS COARSE
-//! TRACK_RIGID TRACK_ITERS TRACK_FINE` ([`RefineOptions`]), `ONLY=field|kdtree`.
+//! TRACK_RIGID TRACK_ITERS TRACK_FINE` ([`RefineOptions`]), `ONLY=field|kdtree`,
+//! `MODES=tracking,cold` (either or both).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -170,7 +171,11 @@ fn main() {
         })
         .expect("the fit");
         let build_s = t0.elapsed().as_secs_f64();
-        for mode in ["tracking", "cold"] {
+        let modes = std::env::var("MODES").unwrap_or_else(|_| "tracking,cold".into());
+        for mode in modes
+            .split(',')
+            .filter(|m| ["tracking", "cold"].contains(m))
+        {
             let st = pool.install(|| run(&fit, &prop.mesh, &frames, mode, angle));
             print(&st, corr, mode, &fit, build_s, c);
         }

@@ -325,11 +325,14 @@ pub struct ShapeModel {
     class: Vec<u8>,
     classes: usize,
     /// Per model point, mean shape, object frame: the triangle's centroid and its edges
-    /// `p1 - p0`, `p2 - p0`, with the edges' component deltas (`j * C + k`) for the deformed
-    /// normal (the field path deforms only the points it pairs).
+    /// `p1 - p0`, `p2 - p0` (the deformed normal is their cross product; the field path
+    /// deforms only the points it pairs).
     centroids: Vec<Vec3>,
     edges: Vec<[Vec3; 2]>,
-    edge_basis: Vec<[Vec3; 2]>,
+    /// Per model point and component (`j * C + k`): the deltas of the centroid and of the two
+    /// edges, packed `[c.x, c.y, c.z, e1.x, .., e2.z, 0, 0, 0]`, so that deforming a point is a
+    /// 12-lane multiply-add per component (it vectorises; three `Vec3`s apart did not).
+    deform_basis: Vec<[f32; 12]>,
 }
 
 impl ShapeModel {
@@ -417,25 +420,30 @@ impl ShapeModel {
             }
         }
         let radius = mesh.positions.iter().map(|p| p.norm()).fold(0.0, f32::max);
-        let mut edge_basis = Vec::new();
-        edge_basis
+        let mut deform_basis = Vec::new();
+        deform_basis
             .try_reserve_exact(triangles.len().saturating_mul(components))
             .map_err(|e| RefineError::Model(format!("{} triangles: {e}", triangles.len())))?;
         let mut centroids = Vec::with_capacity(triangles.len());
         let mut edges = Vec::with_capacity(triangles.len());
-        for tri in &triangles {
+        for (j, tri) in triangles.iter().enumerate() {
             let [p0, p1, p2] = tri.map(|q| mesh.positions[q as usize]);
             centroids.push((p0 + p1 + p2) / 3.0);
             edges.push([p1 - p0, p2 - p0]);
             for k in 0..components {
                 let [b0, b1, b2] = tri.map(|q| position_basis[q as usize * components + k]);
-                edge_basis.push([b1 - b0, b2 - b0]);
+                let (c, d1, d2) = (point_basis[j * components + k], b1 - b0, b2 - b0);
+                let mut packed = [0f32; 12];
+                for (i, v) in [c, d1, d2].iter().enumerate() {
+                    packed[3 * i..3 * i + 3].copy_from_slice(v.as_slice());
+                }
+                deform_basis.push(packed);
             }
         }
         Ok(ShapeModel {
             centroids,
             edges,
-            edge_basis,
+            deform_basis,
             radius,
             components,
             positions: mesh.positions.clone(),
@@ -494,22 +502,36 @@ impl ShapeModel {
     /// triangle), object frame, coefficients `a` (s.d., `components` of them).
     #[inline]
     fn deformed_point(&self, j: usize, a: &[f64]) -> (Vec3, Vec3) {
-        let c = self.components;
-        let mut x = self.centroids[j];
-        let [mut e1, mut e2] = self.edges[j];
-        let pb = &self.point_basis[j * c..(j + 1) * c];
-        let eb = &self.edge_basis[j * c..(j + 1) * c];
-        for ((&ak, b), [d1, d2]) in a.iter().zip(pb).zip(eb) {
-            let ak = ak as f32;
-            x += b * ak;
-            e1 += d1 * ak;
-            e2 += d2 * ak;
-        }
+        let (x, e1, e2) = self.deformed_parts(j, a, false);
         let n = e1
             .cross(&e2)
             .try_normalize(1e-12)
             .unwrap_or_else(Vec3::zeros);
         (x, n)
+    }
+
+    /// The centroid and the two edges of model point `j` deformed by `a` (each coefficient
+    /// clamped to +/-2 s.d. with `clamp`), object frame.
+    #[inline]
+    fn deformed_parts(&self, j: usize, a: &[f64], clamp: bool) -> (Vec3, Vec3, Vec3) {
+        let c = self.components;
+        let (x, [e1, e2]) = (self.centroids[j], self.edges[j]);
+        let mut acc = [0f32; 12];
+        for (i, v) in [x, e1, e2].iter().enumerate() {
+            acc[3 * i..3 * i + 3].copy_from_slice(v.as_slice());
+        }
+        for (&ak, b) in a.iter().zip(&self.deform_basis[j * c..(j + 1) * c]) {
+            let ak = if clamp {
+                (ak as f32).clamp(-2.0, 2.0)
+            } else {
+                ak as f32
+            };
+            for (s, &d) in acc.iter_mut().zip(b) {
+                *s += d * ak;
+            }
+        }
+        let v = |i: usize| Vec3::new(acc[i], acc[i + 1], acc[i + 2]);
+        (v(0), v(3), v(6))
     }
 
     /// The component deltas of model point `j` (per s.d., object frame).
@@ -532,19 +554,9 @@ impl ShapeModel {
         }
         let mean_obs = obs.points.iter().sum::<Vec3>() / obs.len() as f32;
         let dir = rotation.transpose() * mean_obs.try_normalize(1e-9)?;
-        let c = self.components;
         let (mut acc, mut total) = (Vec3::zeros(), 0f32);
         for j in 0..self.points() {
-            let mut x = self.centroids[j];
-            let [mut e1, mut e2] = self.edges[j];
-            let pb = &self.point_basis[j * c..(j + 1) * c];
-            let eb = &self.edge_basis[j * c..(j + 1) * c];
-            for ((&ak, b), [d1, d2]) in a.iter().zip(pb).zip(eb) {
-                let ak = (ak as f32).clamp(-2.0, 2.0);
-                x += b * ak;
-                e1 += d1 * ak;
-                e2 += d2 * ak;
-            }
+            let (x, e1, e2) = self.deformed_parts(j, a, true);
             // Twice the triangle's area times its cosine to the view, facing the camera only.
             let w = -e1.cross(&e2).dot(&dir);
             if w > 0.0 {
