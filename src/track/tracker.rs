@@ -828,10 +828,9 @@ impl Pipeline {
             self.codes = codes;
             return Ok((None, seg.dropped));
         }
-        match vision::crop_codes(
+        match vision::crop_codes_in(
             &frame.rgb,
-            frame.width,
-            frame.height,
+            (frame.width, frame.height, self.window),
             codes,
             &self.prop.classifier,
             m.crop,

@@ -210,6 +210,29 @@ pub fn crop_codes(
     paint: Paint,
     size: u32,
 ) -> Result<Preprocessed, VisionError> {
+    let full = crate::camera::full_window(width, height);
+    crop_codes_in(
+        rgb,
+        (width, height, full),
+        codes,
+        classifier,
+        rule,
+        paint,
+        size,
+    )
+}
+
+/// [`crop_codes`] of codes that are 0 outside `win` (from [`classify_in`]): the mask's
+/// centroid and extent are taken over `win` alone, at its cost.
+pub fn crop_codes_in(
+    rgb: &[u8],
+    (width, height, win): (u32, u32, Window),
+    codes: Vec<u8>,
+    classifier: &Classifier,
+    rule: CropRule,
+    paint: Paint,
+    size: u32,
+) -> Result<Preprocessed, VisionError> {
     check_crop(rule, size)?;
     let (w, h) = (width as usize, height as usize);
     if w == 0 || h == 0 || rgb.len() != 3 * w * h || codes.len() != w * h {
@@ -222,9 +245,10 @@ pub fn crop_codes(
     let mut cols = vec![0u32; w];
     let mut rows = vec![0u32; h];
     let (mut sx, mut sy, mut n) = (0u64, 0u64, 0usize);
-    for (y, line) in codes.chunks_exact(w).enumerate() {
+    for r in window_rows(win, w, h) {
+        let (y, x0) = (r.start / w, r.start % w);
         let mut row_n = 0u32;
-        for (x, &k) in line.iter().enumerate() {
+        for (x, &k) in (x0..).zip(&codes[r]) {
             if k != 0 {
                 sx += x as u64;
                 cols[x] += 1;
