@@ -224,21 +224,23 @@ fn block_stats(
 ) {
     s.count.clear();
     s.count.resize(bw * bh, 0);
+    // Branch-free (in a cluttered room half the pixels are accepted, at random to a branch
+    // predictor): the nearest depth less one, u16::MAX for none, then back.
     s.zmin.clear();
-    s.zmin.resize(bw * bh, 0);
+    s.zmin.resize(bw * bh, u16::MAX);
     for r in window_rows(win, w, h) {
         let (y, x0) = (r.start / w, r.start % w);
         let by = y / BLOCK;
         for (dx, (&k, &d)) in codes[r.clone()].iter().zip(&depth[r]).enumerate() {
-            if k == 0 {
-                continue;
-            }
             let b = by * bw + (x0 + dx) / BLOCK;
-            s.count[b] += 1;
-            if d != 0 && (s.zmin[b] == 0 || d < s.zmin[b]) {
-                s.zmin[b] = d;
-            }
+            let on = k != 0;
+            s.count[b] += u32::from(on);
+            let z = if on && d != 0 { d - 1 } else { u16::MAX };
+            s.zmin[b] = s.zmin[b].min(z);
         }
+    }
+    for z in &mut s.zmin {
+        *z = if *z == u16::MAX { 0 } else { *z + 1 };
     }
 }
 
@@ -433,19 +435,15 @@ fn mask_of_chosen(
         let (y, x0) = (r.start / w, r.start % w);
         let by = y / BLOCK;
         for (dx, (k, &d)) in codes[r.clone()].iter_mut().zip(&depth[r]).enumerate() {
-            if *k == 0 {
-                continue;
-            }
-            let keep = match s.keep[by * bw + (x0 + dx) / BLOCK] {
-                1 => d == 0 || (lo..=hi).contains(&d),
-                2 => true,
-                _ => false,
-            };
-            if keep {
-                kept += 1;
-            } else {
-                *k = 0;
-            }
+            // Branch-free, as in `block_stats`.
+            let keep = *k != 0
+                && match s.keep[by * bw + (x0 + dx) / BLOCK] {
+                    1 => d == 0 || (lo..=hi).contains(&d),
+                    2 => true,
+                    _ => false,
+                };
+            kept += usize::from(keep);
+            *k = if keep { *k } else { 0 };
         }
     }
     kept
