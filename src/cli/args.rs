@@ -528,9 +528,10 @@ pub struct DemoArgs {
     /// Output folder (the prop, its work folder, report.html).
     #[arg(short, long, default_value = "demo")]
     pub output: PathBuf,
-    /// Training time limit, minutes: with the release build of a fresh clone `scripts/demo.sh`
-    /// stays within 15 minutes on 2 cores.
-    #[arg(long, default_value_t = 4.0)]
+    /// Training time limit, minutes: 2, so that `scripts/demo.sh` on a fresh clone (its release
+    /// build about 11 minutes of it) stays within 15 minutes on 2 cores; the depth fit does most
+    /// of the tracking's accuracy (docs/results.md: the 2- and 4-minute networks side by side).
+    #[arg(long, default_value_t = 2.0)]
     pub minutes: f64,
     /// Frames of each tracked sequence.
     #[arg(long, default_value_t = 300)]
