@@ -168,11 +168,9 @@ pub fn segment_excluding(
         p.window(intrinsics)
     });
     clear_outside(codes, w, h, win);
-    let accepted: usize = window_rows(win, w, h)
-        .map(|r| codes[r].iter().filter(|&&k| k != 0).count())
-        .sum();
     let (bw, bh) = (w.div_ceil(BLOCK), h.div_ceil(BLOCK));
     block_stats(codes, depth, (w, h, win), bw, bh, scratch);
+    let accepted: usize = scratch.count.iter().map(|&c| c as usize).sum();
     let n = label_components(bw, bh, scale, scratch);
     measure_components(bw, n, scale, intrinsics, scratch);
     let chosen = choose(prop, prior, exclude, scratch);
