@@ -1186,8 +1186,8 @@ fn overlap(
             continue;
         }
         model_px += 1;
-        if k != 0 {
-            let p = &model.frame.rgb[3 * j..3 * j + 3];
+        // A check rendered without colour (the occluder test's) has no rgb: nothing matches.
+        if let (true, Some(p)) = (k != 0, model.frame.rgb.get(3 * j..3 * j + 3)) {
             if classifier.code([p[0], p[1], p[2]]) == k {
                 inter += 1;
             }

@@ -228,18 +228,62 @@ fn block_stats(
     s.zmin.resize(bw * bh, u16::MAX);
     for r in window_rows(win, w, h) {
         let (y, x0) = (r.start / w, r.start % w);
-        let by = y / BLOCK;
-        for (dx, (&k, &d)) in codes[r.clone()].iter().zip(&depth[r]).enumerate() {
-            let b = by * bw + (x0 + dx) / BLOCK;
-            let on = k != 0;
-            s.count[b] += u32::from(on);
-            let z = if on && d != 0 { d - 1 } else { u16::MAX };
-            s.zmin[b] = s.zmin[b].min(z);
+        let row = y / BLOCK * bw;
+        // A block's pixels of this row at a time: one update of its sums, not one a pixel.
+        for (b, (cs, ds)) in block_runs(x0, &codes[r.clone()], &depth[r]) {
+            let (mut n, mut z) = (0u32, u16::MAX);
+            for (&k, &d) in cs.iter().zip(ds) {
+                let on = k != 0;
+                n += u32::from(on);
+                z = z.min(if on && d != 0 { d - 1 } else { u16::MAX });
+            }
+            s.count[row + b] += n;
+            s.zmin[row + b] = s.zmin[row + b].min(z);
         }
     }
     for z in &mut s.zmin {
         *z = if *z == u16::MAX { 0 } else { *z + 1 };
     }
+}
+
+/// The pixels of a row segment starting at column `x0` (`codes` and `depth` of equal length),
+/// block by block: `(block column, its codes, its depths)`.
+fn block_runs<'a>(
+    x0: usize,
+    codes: &'a [u8],
+    depth: &'a [u16],
+) -> impl Iterator<Item = (usize, (&'a [u8], &'a [u16]))> {
+    let head = ((BLOCK - x0 % BLOCK) % BLOCK).min(codes.len());
+    let (ch, ct) = codes.split_at(head);
+    let (dh, dt) = depth.split_at(head.min(depth.len()));
+    let first = (!ch.is_empty()).then_some((x0 / BLOCK, (ch, dh)));
+    let start = x0.div_ceil(BLOCK);
+    first.into_iter().chain(
+        ct.chunks(BLOCK)
+            .zip(dt.chunks(BLOCK))
+            .enumerate()
+            .map(move |(i, cd)| (start + i, cd)),
+    )
+}
+
+/// The mutable codes of a row segment starting at column `x0`, block by block, with their
+/// depths: `(block column, its codes, its depths)`.
+fn block_runs_mut<'a>(
+    x0: usize,
+    codes: &'a mut [u8],
+    depth: &'a [u16],
+) -> impl Iterator<Item = (usize, (&'a mut [u8], &'a [u16]))> {
+    let head = ((BLOCK - x0 % BLOCK) % BLOCK).min(codes.len());
+    let (ch, ct) = codes.split_at_mut(head);
+    let (dh, dt) = depth.split_at(head.min(depth.len()));
+    let first = (!ch.is_empty()).then_some((x0 / BLOCK, (ch, dh)));
+    let start = x0.div_ceil(BLOCK);
+    first.into_iter().chain(
+        ct.chunks_mut(BLOCK)
+            .zip(dt.chunks(BLOCK))
+            .enumerate()
+            .map(move |(i, cd)| (start + i, cd)),
+    )
 }
 
 /// Union-find over the on blocks with depth; `label` gets a component index per block
@@ -431,17 +475,20 @@ fn mask_of_chosen(
     let mut kept = 0;
     for r in window_rows(win, w, h) {
         let (y, x0) = (r.start / w, r.start % w);
-        let by = y / BLOCK;
-        for (dx, (k, &d)) in codes[r.clone()].iter_mut().zip(&depth[r]).enumerate() {
+        let row = y / BLOCK * bw;
+        for (b, (cs, ds)) in block_runs_mut(x0, &mut codes[r.clone()], &depth[r]) {
+            let mode = s.keep[row + b];
             // Branch-free, as in `block_stats`.
-            let keep = *k != 0
-                && match s.keep[by * bw + (x0 + dx) / BLOCK] {
-                    1 => d == 0 || (lo..=hi).contains(&d),
-                    2 => true,
-                    _ => false,
-                };
-            kept += usize::from(keep);
-            *k = if keep { *k } else { 0 };
+            for (k, &d) in cs.iter_mut().zip(ds) {
+                let keep = *k != 0
+                    && match mode {
+                        1 => d == 0 || (lo..=hi).contains(&d),
+                        2 => true,
+                        _ => false,
+                    };
+                kept += usize::from(keep);
+                *k = if keep { *k } else { 0 };
+            }
         }
     }
     kept
@@ -505,6 +552,34 @@ mod tests {
         let c = seg.centroid.unwrap();
         assert!((c.z - 0.5).abs() < 0.01, "{c:?}");
         assert!(codes.iter().all(|&k| k != 1));
+    }
+
+    #[test]
+    fn block_runs_split_a_row_at_the_block_boundaries() {
+        let codes: Vec<u8> = (0..11).collect();
+        let depth: Vec<u16> = (100..111).collect();
+        let runs: Vec<_> = block_runs(2, &codes, &depth)
+            .map(|(b, (c, d))| (b, c.to_vec(), d.len()))
+            .collect();
+        assert_eq!(
+            runs,
+            vec![
+                (0, vec![0, 1], 2),
+                (1, vec![2, 3, 4, 5], 4),
+                (2, vec![6, 7, 8, 9], 4),
+                (3, vec![10], 1)
+            ]
+        );
+        let aligned: Vec<_> = block_runs(4, &codes[..5], &depth[..5])
+            .map(|(b, (c, _))| (b, c.len()))
+            .collect();
+        assert_eq!(aligned, vec![(1, 4), (2, 1)]);
+        let mut m = codes.clone();
+        let cols: Vec<_> = block_runs_mut(7, &mut m, &depth)
+            .map(|(b, (c, _))| (b, c.len()))
+            .collect();
+        assert_eq!(cols, vec![(1, 1), (2, 4), (3, 4), (4, 2)]);
+        assert_eq!(block_runs(3, &[], &[]).count(), 0);
     }
 
     #[test]
