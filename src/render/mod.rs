@@ -258,12 +258,7 @@ pub fn render_into(
     for px in frame.rgb.chunks_exact_mut(3) {
         px.copy_from_slice(&opt.background);
     }
-    let r = pose.rotation;
-    let cam: Vec<Vec3> = pos.iter().map(|p| r * p + pose.translation).collect();
-    let proj: Vec<Option<Vec2>> = cam
-        .iter()
-        .map(|p| if p.z > 1e-3 { camera.project(p) } else { None })
-        .collect();
+    let (cam, proj) = camera_space(pos, pose, camera);
     let flat = has_hard_edges(mesh);
     let smooth: Vec<Vec3> = if flat {
         Vec::new()
@@ -355,12 +350,7 @@ pub fn render_depth_into(
     let (w, h) = (camera.width as usize, camera.height as usize);
     clear_target(frame, zbuf, camera);
     frame.rgb.clear();
-    let r = pose.rotation;
-    let cam: Vec<Vec3> = pos.iter().map(|p| r * p + pose.translation).collect();
-    let proj: Vec<Option<Vec2>> = cam
-        .iter()
-        .map(|p| if p.z > 1e-3 { camera.project(p) } else { None })
-        .collect();
+    let (cam, proj) = camera_space(pos, pose, camera);
     rasterise(mesh, &cam, &proj, (w, h), zbuf, |_| {});
     write_depth(frame, zbuf);
     Ok(())
@@ -385,6 +375,17 @@ fn checked_positions<'a>(
         )));
     }
     Ok(pos)
+}
+
+/// `pos` in the camera frame at `pose`, and projected (`None` for a vertex too near to draw).
+fn camera_space(pos: &[Vec3], pose: &Pose, camera: &Intrinsics) -> (Vec<Vec3>, Vec<Option<Vec2>>) {
+    let r = pose.rotation;
+    let cam: Vec<Vec3> = pos.iter().map(|p| r * p + pose.translation).collect();
+    let proj = cam
+        .iter()
+        .map(|p| if p.z > 1e-3 { camera.project(p) } else { None })
+        .collect();
+    (cam, proj)
 }
 
 /// Sizes `frame` to the camera's image and clears its depth, mask and the z-buffer.

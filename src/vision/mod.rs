@@ -153,19 +153,8 @@ pub fn classify(
     classifier: &Classifier,
     codes: &mut Vec<u8>,
 ) -> Result<usize, VisionError> {
-    let (w, h) = (width as usize, height as usize);
-    if w == 0 || h == 0 || rgb.len() != 3 * w * h {
-        return Err(VisionError::Invalid(format!(
-            "{} bytes are not a {width}x{height} RGB8 image",
-            rgb.len()
-        )));
-    }
-    codes.clear();
-    codes.extend(
-        rgb.chunks_exact(3)
-            .map(|px| classifier.code([px[0], px[1], px[2]])),
-    );
-    Ok(codes.iter().filter(|&&k| k != 0).count())
+    let full = crate::camera::full_window(width, height);
+    classify_in(rgb, (width, height, full), classifier, codes)
 }
 
 /// [`classify`] of the pixels of `win` only; the codes of the rest are 0 (the tracker looks
