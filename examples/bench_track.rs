@@ -1,17 +1,20 @@
-//! Benchmark: the tracker's per-frame latency split into capture, preprocessing, inference and
-//! filtering, and frames per second, on 848x480 RGB-D frames of the synthetic source rendered
-//! beforehand (so capture is a memory read, as when a camera's frame is waiting), with the
-//! network on every frame (`every` 1) and on every second frame (the paper's interpolation).
-//! With `--features train` it also measures the `paper` network (ResNet-34, 384 px, untrained
-//! weights: the speed does not depend on them) in the same prop.
+//! Benchmark: the tracker's per-frame latency split into capture, preprocessing, inference,
+//! depth fit and filtering, the fit's median and p99, the process CPU time per frame and frames
+//! per second, on 848x480 RGB-D frames of the synthetic source rendered beforehand (so capture
+//! is a memory read, as when a camera's frame is waiting), with the network on every frame
+//! (`every` 1) and on every second frame (the paper's interpolation), in the studio and in the
+//! room scene. With `--features train` it also measures the `paper` network (ResNet-34, 384 px,
+//! untrained weights: the speed does not depend on them) in the same prop, studio only.
 //!
 //! Run: `cargo run --release --example bench_track [PROP_DIR]` (default: the test prop
-//! tests/data/sponge.vrprop); `--features train` adds the paper model. One JSON line per
-//! measurement.
+//! tests/data/sponge.vrprop); `--features train` adds the paper model. Environment: `SCENES`
+//! (default `studio,room`), `FRAMES` (default 123), `SEED` (default 1), `THREADS` (ONNX
+//! Runtime threads, default `1,2`), `EVERY` (default `1,2`). One JSON line per measurement.
 
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use vrprops::capture::scene::Scene;
 use vrprops::capture::synthetic::{SyntheticOptions, SyntheticSource};
 use vrprops::capture::{CaptureError, CaptureFrame, FrameSource};
 use vrprops::track::{Tracker, TrackerOptions};
@@ -39,9 +42,33 @@ impl FrameSource for Replay {
     }
 }
 
-fn bench(label: &str, prop: &Arc<vrprops::prop::Prop>, frames: &[CaptureFrame]) {
-    for threads in [1usize, 2] {
-        for every in [1u32, 2] {
+/// A comma-separated list from the environment variable `name`, or `default`.
+fn list<T: std::str::FromStr>(name: &str, default: &str) -> Vec<T> {
+    std::env::var(name)
+        .unwrap_or_else(|_| default.into())
+        .split(',')
+        .map(|v| v.trim().parse().unwrap_or_else(|_| panic!("{name}: bad value '{v}'")))
+        .collect()
+}
+
+/// Process CPU time (all threads), seconds.
+fn cpu_s() -> f64 {
+    cpu_time::ProcessTime::now().as_duration().as_secs_f64()
+}
+
+/// The `q` quantile of `v` (nearest rank), milliseconds rounded to 0.01.
+fn quantile(v: &mut [f32], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f32::total_cmp);
+    let i = ((v.len() - 1) as f64 * q).round() as usize;
+    (f64::from(v[i]) * 100.0).round() / 100.0
+}
+
+fn bench(label: &str, scene: &str, prop: &Arc<vrprops::prop::Prop>, frames: &[CaptureFrame]) {
+    for threads in list::<usize>("THREADS", "1,2") {
+        for every in list::<u32>("EVERY", "1,2") {
             let src = Replay {
                 frames: frames.to_vec(),
                 next: 0,
@@ -56,29 +83,38 @@ fn bench(label: &str, prop: &Arc<vrprops::prop::Prop>, frames: &[CaptureFrame]) 
             for _ in 0..3 {
                 t.step().expect("warm-up");
             }
-            let mut sum = [0f64; 5];
+            let mut sum = [0f64; 6];
+            let mut fit = Vec::with_capacity(frames.len());
+            let mut valid = 0usize;
             let mut n = 0usize;
-            let t0 = Instant::now();
+            let (t0, cpu0) = (Instant::now(), cpu_s());
             while let Ok(s) = t.step() {
                 let l = s.latency;
                 for (a, v) in sum.iter_mut().zip([
                     l.capture_ms,
                     l.preprocess_ms,
                     l.inference_ms,
+                    l.fit_ms,
                     l.filter_ms,
                     l.total_ms,
                 ]) {
                     *a += f64::from(v);
                 }
+                fit.push(l.fit_ms);
+                valid += usize::from(s.valid);
                 n += 1;
             }
-            let wall = t0.elapsed().as_secs_f64();
+            let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_s() - cpu0);
             let m = |i: usize| (sum[i] / n.max(1) as f64 * 1000.0).round() / 1000.0;
             println!(
                 "{}",
-                serde_json::json!({"bench": "track", "model": label, "input": prop.manifest.input_size,
-                    "ort_threads": threads, "every": every, "frames": n,
-                    "ms": {"capture": m(0), "preprocess": m(1), "inference": m(2), "filter": m(3), "total": m(4)},
+                serde_json::json!({"bench": "track", "model": label, "scene": scene,
+                    "input": prop.manifest.input_size,
+                    "ort_threads": threads, "every": every, "frames": n, "valid": valid,
+                    "ms": {"capture": m(0), "preprocess": m(1), "inference": m(2), "fit": m(3),
+                        "filter": m(4), "total": m(5)},
+                    "fit_ms": {"median": quantile(&mut fit, 0.5), "p99": quantile(&mut fit, 0.99)},
+                    "cpu_ms_per_frame": (cpu * 1000.0 / n.max(1) as f64 * 100.0).round() / 100.0,
                     "fps": ((n as f64 / wall) * 10.0).round() / 10.0})
             );
         }
@@ -93,12 +129,28 @@ fn main() {
             PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/sponge.vrprop")
         });
     let prop = Arc::new(vrprops::prop::load(&dir).expect("load the prop"));
+    let count = list::<u64>("FRAMES", "123")[0];
+    let seed = list::<u64>("SEED", "1")[0];
+    for name in list::<String>("SCENES", "studio,room") {
+        let scene: Scene = name.parse().expect("SCENES: studio, room or a wall");
+        let frames = rendered(&prop, scene, seed, count);
+        bench(&prop.manifest.preset, &name, &prop, &frames);
+        #[cfg(feature = "train")]
+        if scene == Scene::Studio {
+            paper(&dir, &frames);
+        }
+    }
+}
+
+/// `count` frames of the synthetic source in `scene`, rendered now (the time printed).
+fn rendered(prop: &vrprops::prop::Prop, scene: Scene, seed: u64, count: u64) -> Vec<CaptureFrame> {
     let mut src = SyntheticSource::new(
         &prop.mesh,
         &prop.dataset_config(),
         SyntheticOptions {
-            seed: 1,
-            frames: Some(123),
+            seed,
+            frames: Some(count),
+            scene,
             ..Default::default()
         },
     )
@@ -108,12 +160,11 @@ fn main() {
         std::iter::from_fn(|| src.next_frame(Duration::from_secs(1)).ok()).collect();
     println!(
         "{}",
-        serde_json::json!({"bench": "synthetic_source", "frames": frames.len(),
+        serde_json::json!({"bench": "synthetic_source", "scene": format!("{scene:?}"),
+            "frames": frames.len(),
             "ms_per_frame": (t0.elapsed().as_secs_f64() * 1000.0 / frames.len() as f64 * 100.0).round() / 100.0})
     );
-    bench(&prop.manifest.preset, &prop, &frames);
-    #[cfg(feature = "train")]
-    paper(&dir, &frames);
+    frames
 }
 
 /// The same prop with the paper's network: ResNet-34, width 64, 384x384 input (fixed 384 px
