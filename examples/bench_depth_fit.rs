@@ -21,7 +21,8 @@
 //!
 //! Run: `cargo run --release --example bench_depth_fit [PROP_DIR]` (default: the test prop
 //! tests/data/sponge.vrprop). Environment: `N SEED ANGLE`, the options `POINTS COARSE
-//! TRACK_RIGID TRACK_ITERS TRACK_FINE` ([`RefineOptions`]), `ONLY=field|kdtree`,
+//! TRACK_RIGID TRACK_ITERS TRACK_FINE SCREEN_POINTS SCREEN_ITERS RIGID ITERS FINE`
+//! ([`RefineOptions`]), `ONLY=field|kdtree`,
 //! `MODES=tracking,cold` (either or both).
 
 use std::path::PathBuf;
@@ -166,6 +167,11 @@ fn main() {
                 tracking_rigid_iterations: env("TRACK_RIGID", d.tracking_rigid_iterations),
                 tracking_iterations: env("TRACK_ITERS", d.tracking_iterations),
                 tracking_fine_iterations: env("TRACK_FINE", d.tracking_fine_iterations),
+                screen_points: env("SCREEN_POINTS", d.screen_points),
+                screen_iterations: env("SCREEN_ITERS", d.screen_iterations),
+                rigid_iterations: env("RIGID", d.rigid_iterations),
+                iterations: env("ITERS", d.iterations),
+                fine_iterations: env("FINE", d.fine_iterations),
                 ..d
             }
         })

@@ -149,8 +149,13 @@ impl NearestField {
 #[derive(Debug, Clone, Default)]
 pub struct FitScratch {
     epoch: u32,
-    /// Per model point: the iteration (`epoch`) its deformed centroid and normal are of.
+    /// Per model point: the iteration (`epoch`) its `facing` is of.
     stamp: Vec<u32>,
+    /// The coefficients' version: it changes whenever the coefficients may have (a fit's start,
+    /// each shape update), so the pose-only iterations deform the model once, not once each.
+    shape_epoch: u32,
+    /// Per model point: the `shape_epoch` its deformed centroid and normal are of.
+    shape_stamp: Vec<u32>,
     /// Deformed centroid and unit normal, object frame; `facing`: seen from the camera.
     x: Vec<Vec3>,
     n: Vec<Vec3>,
@@ -183,6 +188,9 @@ impl FitScratch {
             self.stamp.clear();
             self.stamp.resize(points, 0);
             self.epoch = 0;
+            self.shape_stamp.clear();
+            self.shape_stamp.resize(points, 0);
+            self.shape_epoch = 0;
         }
         self.x.resize(points, Vec3::zeros());
         self.n.resize(points, Vec3::zeros());
@@ -193,11 +201,21 @@ impl FitScratch {
         self.touched.clear();
     }
 
+    /// A new iteration: every point's `facing` is stale.
     fn next_epoch(&mut self) {
         self.epoch = self.epoch.wrapping_add(1);
         if self.epoch == 0 {
             self.stamp.fill(0);
             self.epoch = 1;
+        }
+    }
+
+    /// New coefficients: every point's deformation is stale too.
+    fn next_shape(&mut self) {
+        self.shape_epoch = self.shape_epoch.wrapping_add(1);
+        if self.shape_epoch == 0 {
+            self.shape_stamp.fill(0);
+            self.shape_epoch = 1;
         }
     }
 }
@@ -254,6 +272,8 @@ pub(super) fn run(
         return report;
     }
     s.prepare(model.points(), dim);
+    // The caller may have set `s.a`: the cached deformations are of other coefficients.
+    s.next_shape();
     let iters = rigid + full;
     let huber = f64::from(opt.huber_m);
     let cap = f64::from(opt.final_gate_m).powi(2);
@@ -277,10 +297,11 @@ pub(super) fn run(
         let t32 = pose.t.cast::<f32>();
         // The camera centre in the object frame: facing tests without rotating normals.
         let eye = -(rt * t32);
-        let epoch = s.epoch;
+        let (epoch, shape_epoch) = (s.epoch, s.shape_epoch);
         let (mut pairs, mut sq, mut capped) = (0usize, 0f64, 0f64);
         let FitScratch {
             stamp,
+            shape_stamp,
             x,
             n,
             facing,
@@ -296,8 +317,10 @@ pub(super) fn run(
         } = s;
         let mut cache = PointCache {
             epoch,
+            shape_epoch,
             eye,
             stamp,
+            shape_stamp,
             x,
             n,
             facing,
@@ -470,6 +493,7 @@ pub(super) fn run(
                 da_max = da_max.max((v - a[k]).abs());
                 a[k] = v;
             }
+            s.next_shape();
         }
         last = Some(report);
         if shape && step == 1 && omega.norm() < STOP_RAD && dt.norm() < STOP_M && da_max < STOP_SD {
@@ -549,12 +573,16 @@ fn silhouette_rows(
 }
 
 /// The model points of one iteration, deformed on demand: borrowed from the [`FitScratch`]
-/// for the iteration `epoch`, with the camera centre `eye` in the object frame.
+/// for the iteration `epoch` and the coefficients `shape_epoch`, with the camera centre `eye`
+/// in the object frame.
 struct PointCache<'a> {
     epoch: u32,
+    shape_epoch: u32,
     eye: Vec3,
-    /// Per model point: the epoch its entries are of.
+    /// Per model point: the epoch its `facing` is of.
     stamp: &'a mut [u32],
+    /// Per model point: the coefficients' epoch its `x` and `n` are of.
+    shape_stamp: &'a mut [u32],
     /// Deformed centroid and unit normal, object frame; `facing`: seen from the camera.
     x: &'a mut [Vec3],
     n: &'a mut [Vec3],
@@ -562,18 +590,20 @@ struct PointCache<'a> {
 }
 
 impl PointCache<'_> {
-    /// Deforms model point `j` by the coefficients `a` into the cache (once per iteration,
-    /// whichever term asks first), with whether it faces the camera, a little past grazing
-    /// counting (as the k-d tree path).
+    /// Deforms model point `j` by the coefficients `a` into the cache (once per coefficients,
+    /// whichever term asks first) and tests whether it faces the camera (once per iteration),
+    /// a little past grazing counting (as the k-d tree path).
     #[inline]
     fn fill(&mut self, model: &ShapeModel, a: &[f64], j: usize) {
         if self.stamp[j] == self.epoch {
             return;
         }
         self.stamp[j] = self.epoch;
-        let (xj, nj) = model.deformed_point(j, a);
-        self.x[j] = xj;
-        self.n[j] = nj;
+        if self.shape_stamp[j] != self.shape_epoch {
+            self.shape_stamp[j] = self.shape_epoch;
+            (self.x[j], self.n[j]) = model.deformed_point(j, a);
+        }
+        let (xj, nj) = (self.x[j], self.n[j]);
         let v = xj - self.eye;
         self.facing[j] = nj != Vec3::zeros() && nj.dot(&v) <= 0.1 * v.norm();
     }
