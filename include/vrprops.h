@@ -182,7 +182,8 @@ typedef struct VrpSourceDesc {
   int32_t realtime;
   // Run the network on every `every`-th frame (0 or 1: every frame; the paper used 2).
   uint32_t every;
-  // ONNX Runtime intra-op threads (0: its default).
+  // ONNX Runtime intra-op threads (0: its default, all cores; the default descriptor's 1 is
+  // fastest for the compact network and leaves the other cores to the engine).
   uint32_t threads;
   // The depth fit on every tracked frame: -1 the prop's setting (`prop.json` `track`, on
   // unless its `build.toml` said otherwise), 0 off, 1 on.
@@ -338,7 +339,7 @@ VrpStatus vrp_prop_blendshape_name(const struct VrpProp *prop,
 VrpStatus vrp_prop_name(const struct VrpProp *prop, char *buf, size_t len, size_t *out_len);
 
 // Fills `*out` with the defaults: the synthetic source, seed 0, endless, 30 fps, not paced,
-// the network on every frame, ONNX Runtime's default threads, the prop's depth-fit settings.
+// the network on every frame, one ONNX Runtime thread, the prop's depth-fit settings.
 //
 // # Safety
 // `out` NULL or writable.

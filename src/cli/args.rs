@@ -369,8 +369,9 @@ pub struct TrackArgs {
     /// Stop after this many frames (the synthetic source is endless otherwise).
     #[arg(long)]
     pub frames: Option<u64>,
-    /// ONNX Runtime threads (0: its default).
-    #[arg(long, default_value_t = 0)]
+    /// ONNX Runtime threads (0: its default, all cores; 1, the default, is fastest for the
+    /// compact network and leaves the other cores to the application).
+    #[arg(long, default_value_t = vrprops::track::predict::DEFAULT_THREADS)]
     pub threads: usize,
     /// Where ONNX Runtime runs the network: cpu, cuda or directml (one the loaded ONNX Runtime
     /// library lacks falls back to the CPU, saying why on stderr).
@@ -499,8 +500,9 @@ pub struct EvalArgs {
     /// Run the network every K-th tracked frame.
     #[arg(long, default_value_t = 1)]
     pub every: u32,
-    /// ONNX Runtime threads (0: its default).
-    #[arg(long, default_value_t = 0)]
+    /// ONNX Runtime threads (0: its default, all cores; 1, the default, is fastest for the
+    /// compact network and leaves the other cores to the application).
+    #[arg(long, default_value_t = vrprops::track::predict::DEFAULT_THREADS)]
     pub threads: usize,
     /// Frames to save as images with an HTML page (0: none).
     #[arg(long, default_value_t = 0)]

@@ -93,7 +93,8 @@ pub struct VrpSourceDesc {
     pub realtime: i32,
     /// Run the network on every `every`-th frame (0 or 1: every frame; the paper used 2).
     pub every: u32,
-    /// ONNX Runtime intra-op threads (0: its default).
+    /// ONNX Runtime intra-op threads (0: its default, all cores; the default descriptor's 1 is
+    /// fastest for the compact network and leaves the other cores to the engine).
     pub threads: u32,
     /// The depth fit on every tracked frame: -1 the prop's setting (`prop.json` `track`, on
     /// unless its `build.toml` said otherwise), 0 off, 1 on.
@@ -427,7 +428,7 @@ pub unsafe extern "C" fn vrp_prop_name(
 }
 
 /// Fills `*out` with the defaults: the synthetic source, seed 0, endless, 30 fps, not paced,
-/// the network on every frame, ONNX Runtime's default threads, the prop's depth-fit settings.
+/// the network on every frame, one ONNX Runtime thread, the prop's depth-fit settings.
 ///
 /// # Safety
 /// `out` NULL or writable.
@@ -451,7 +452,7 @@ pub unsafe extern "C" fn vrp_source_desc_default(out: *mut VrpSourceDesc) -> Vrp
             fps: 30.0,
             realtime: 0,
             every: 1,
-            threads: 0,
+            threads: crate::track::predict::DEFAULT_THREADS as u32,
             depth_fit: -1,
             fit_points: 0,
             execution_provider: VrpExecutionProvider::Cpu as i32,

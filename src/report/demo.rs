@@ -50,17 +50,14 @@ pub fn run(
     };
     let built = crate::stages::build(&req, build_progress).map_err(|e| failed("build", &e))?;
     let prop = crate::prop::load(&built.prop).map_err(|e| failed("the prop", &e))?;
+    // `vrprops eval`'s defaults, with the report's images and the demo's sequences.
     let eval = EvalOptions {
-        count: 500,
         frames: opt.frames,
-        seed: 7,
-        every: 1,
-        threads: 0,
         images: 6,
-        depth_fit: Some(crate::track::refine::RefineOptions::default()),
         scenes: opt.scenes.clone(),
         away: opt.away,
         deformations: Some(built.work.join("simulate.json")).filter(|p| p.is_file()),
+        ..EvalOptions::default()
     };
     let report = evaluate(std::sync::Arc::new(prop), &eval, &opt.output, eval_progress)?;
     Ok((built, report))

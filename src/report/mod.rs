@@ -77,7 +77,7 @@ pub struct EvalOptions {
     pub seed: u64,
     /// Network every n-th frame while tracking (1: every frame).
     pub every: u32,
-    /// ONNX Runtime threads (0: its default).
+    /// ONNX Runtime threads (0: its default, all cores; default 1).
     pub threads: usize,
     /// Frames to save as images for the HTML report (0: no images, no HTML).
     pub images: usize,
@@ -101,7 +101,7 @@ impl Default for EvalOptions {
             frames: 300,
             seed: 7,
             every: 1,
-            threads: 0,
+            threads: crate::track::predict::DEFAULT_THREADS,
             images: 0,
             depth_fit: Some(crate::track::refine::RefineOptions::default()),
             scenes: vec![Scene::Room, Scene::Studio],

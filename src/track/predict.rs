@@ -217,10 +217,17 @@ impl ExecutionProvider {
     }
 }
 
+/// ONNX Runtime intra-op threads by default: one. The compact network runs fastest on one
+/// (bench_track, room: 0.45 ms a frame against 0.52 ms on two, and 4.5 against 5.0 ms of CPU a
+/// tracked frame), and a tracker then never takes more than the inference thread's core from
+/// the game; a large network (the `paper` preset) gains from more (0: all cores).
+pub const DEFAULT_THREADS: usize = 1;
+
 /// Settings of a [`Predictor`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PredictorOptions {
-    /// ONNX Runtime intra-op threads (0: ONNX Runtime's default, all cores).
+    /// ONNX Runtime intra-op threads (0: ONNX Runtime's default, all cores). Default 1
+    /// ([`DEFAULT_THREADS`]).
     pub threads: usize,
     /// Where the network runs (falling back to the CPU, see [`ExecutionProvider`]).
     pub provider: ExecutionProvider,
@@ -229,7 +236,7 @@ pub struct PredictorOptions {
 impl Default for PredictorOptions {
     fn default() -> Self {
         PredictorOptions {
-            threads: 2,
+            threads: DEFAULT_THREADS,
             provider: ExecutionProvider::Cpu,
         }
     }

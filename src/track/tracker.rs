@@ -85,7 +85,8 @@ pub enum TrackError {
 pub struct TrackerOptions {
     /// Run the network on every `every`-th found frame (1: all; the paper used 2).
     pub every: u32,
-    /// ONNX Runtime intra-op threads (0: its default).
+    /// ONNX Runtime intra-op threads (0: its default, all cores); default
+    /// [`super::predict::DEFAULT_THREADS`] (1).
     pub threads: usize,
     /// Where ONNX Runtime runs the network (a provider it lacks falls back to the CPU, see
     /// [`Tracker::provider_note`]).
@@ -128,7 +129,7 @@ impl Default for TrackerOptions {
     fn default() -> Self {
         TrackerOptions {
             every: 1,
-            threads: 0,
+            threads: super::predict::DEFAULT_THREADS,
             provider: ExecutionProvider::Cpu,
             rotation_alpha: 0.6,
             position_q: 0.5,

@@ -82,6 +82,8 @@ int main(int argc, char **argv) {
     CHECK(vrp_source_desc_default(NULL) == VRP_STATUS_NULL_ARGUMENT);
     CHECK(vrp_source_desc_default(&desc) == VRP_STATUS_OK);
     CHECK(desc.kind == VRP_SOURCE_KIND_SYNTHETIC && desc.every == 1);
+    /* One ONNX Runtime thread: the tracker leaves the engine's other cores alone. */
+    CHECK(desc.threads == 1);
     CHECK(desc.depth_fit == -1 && desc.fit_points == 0);
     CHECK(desc.execution_provider == VRP_EXECUTION_PROVIDER_CPU);
     VrpTracker *tr = NULL;

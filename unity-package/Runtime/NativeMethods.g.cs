@@ -105,7 +105,7 @@ namespace VrProps.Native
 
         /// <summary>
         ///  Fills `*out` with the defaults: the synthetic source, seed 0, endless, 30 fps, not paced,
-        ///  the network on every frame, ONNX Runtime's default threads, the prop's depth-fit settings.
+        ///  the network on every frame, one ONNX Runtime thread, the prop's depth-fit settings.
         ///
         ///  # Safety
         ///  `out` NULL or writable.
@@ -437,7 +437,8 @@ namespace VrProps.Native
         /// </summary>
         public uint every;
         /// <summary>
-        ///  ONNX Runtime intra-op threads (0: its default).
+        ///  ONNX Runtime intra-op threads (0: its default, all cores; the default descriptor's 1 is
+        ///  fastest for the compact network and leaves the other cores to the engine).
         /// </summary>
         public uint threads;
         /// <summary>

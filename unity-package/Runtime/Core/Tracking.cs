@@ -142,8 +142,8 @@ namespace VrProps
         public bool Realtime;
         /// <summary>Run the network on every n-th frame (1: every frame; the paper used 2).</summary>
         public uint Every = 1;
-        /// <summary>ONNX Runtime intra-op threads (0: its default).</summary>
-        public uint Threads;
+        /// <summary>ONNX Runtime intra-op threads (0: its default, all cores; 1, the default, is fastest for the compact network and leaves the other cores to the game).</summary>
+        public uint Threads = 1;
         /// <summary>The depth fit on every tracked frame: null the prop's setting (on unless its build.toml said otherwise), true on, false off.</summary>
         public bool? DepthFit;
         /// <summary>Most depth points the fit uses a frame (its point budget); 0: the prop's setting (16 to 1000000 otherwise).</summary>
