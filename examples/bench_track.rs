@@ -47,7 +47,11 @@ fn list<T: std::str::FromStr>(name: &str, default: &str) -> Vec<T> {
     std::env::var(name)
         .unwrap_or_else(|_| default.into())
         .split(',')
-        .map(|v| v.trim().parse().unwrap_or_else(|_| panic!("{name}: bad value '{v}'")))
+        .map(|v| {
+            v.trim()
+                .parse()
+                .unwrap_or_else(|_| panic!("{name}: bad value '{v}'"))
+        })
         .collect()
 }
 

@@ -819,6 +819,10 @@ pub struct RefineReport {
     /// field path adds the silhouette term's mean capped square over the tested model points,
     /// times its weight.
     pub cost_m2: f32,
+    /// Share of the silhouette term's tested model points (facing the camera) that stick out
+    /// of the mask into free space in the last iteration: a wrong pose that explains the
+    /// visible points shows here. Field path; 0 without the term and on the k-d tree path.
+    pub outside: f32,
 }
 
 /// A prop's refinement: its shape model, the fit's settings and, for
@@ -1768,6 +1772,84 @@ mod tests {
                 .unwrap();
             assert!(none.is_none());
         }
+    }
+
+    #[test]
+    fn a_pose_off_the_outline_sticks_out_of_the_mask_and_the_true_one_does_not() {
+        let mesh = bent_sponge();
+        let classifier = Classifier::new(&Palette::demo()).unwrap();
+        let k = Intrinsics::default();
+        let q = Quat::from_euler_angles(-0.5, 0.7, 0.2);
+        let pose = Pose {
+            rotation: q,
+            translation: Vec3::new(-0.01, 0.02, 0.5),
+        };
+        let f = render::render(&mesh, None, &pose, &k, &RenderOptions::default()).unwrap();
+        let codes: Vec<u8> = f
+            .rgb
+            .chunks_exact(3)
+            .zip(&f.mask)
+            .map(|(p, &m)| {
+                if m != 0 {
+                    classifier.code([p[0], p[1], p[2]])
+                } else {
+                    0
+                }
+            })
+            .collect();
+        // A wall 0.5 m behind the prop: free space around its outline.
+        let depth: Vec<u16> = f
+            .depth
+            .iter()
+            .map(|&d| if d == 0 { 1000 } else { d })
+            .collect();
+        let fit = DepthFit::new(&mesh, &classifier, 2, RefineOptions::default()).unwrap();
+        let (mut s, mut obs) = (FitScratch::default(), Observed::default());
+        fit.observe_into(
+            &depth, 0.001, &codes, f.width, f.height, &k, &mut s, &mut obs,
+        )
+        .unwrap();
+        let truth = q.to_rotation_matrix().into_inner();
+        let (_, near) = fit
+            .fit_tracked_with(&mut s, &obs, &truth, &[0.0, 0.0])
+            .unwrap()
+            .unwrap();
+        // A quarter turn about the camera's axis, pose only: the long side where the short was.
+        let turned = Quat::from_axis_angle(&Vec3::z_axis(), 90f32.to_radians()) * q;
+        let (_, off) = fit
+            .fit_predicted_with(
+                &mut s,
+                &obs,
+                &turned.to_rotation_matrix().into_inner(),
+                &[0.0, 0.0],
+                false,
+            )
+            .unwrap()
+            .unwrap();
+        eprintln!(
+            "outside: true pose {:.3}, turned {:.3}",
+            near.outside, off.outside
+        );
+        assert!(near.outside < 0.05, "{near:?}");
+        // Over the tracker's limit for a settled state (0.15).
+        assert!(off.outside > 0.15, "{off:?}");
+        // Without free space around it (no depth there) nothing is evidence.
+        let bare = DepthFit::new(&mesh, &classifier, 2, RefineOptions::default()).unwrap();
+        bare.observe_into(
+            &f.depth, 0.001, &codes, f.width, f.height, &k, &mut s, &mut obs,
+        )
+        .unwrap();
+        let (_, blind) = bare
+            .fit_predicted_with(
+                &mut s,
+                &obs,
+                &turned.to_rotation_matrix().into_inner(),
+                &[0.0, 0.0],
+                false,
+            )
+            .unwrap()
+            .unwrap();
+        assert_eq!(blind.outside, 0.0, "{blind:?}");
     }
 
     #[test]

@@ -634,15 +634,15 @@ impl Pipeline {
             }
             None => None,
         };
-        let explains = |factor: f32, share: f32| {
+        let explains = |test: (f32, f32, f32)| {
             from_state
                 .as_ref()
-                .is_some_and(|(e, rep)| explains_points(e, rep, factor, share))
+                .is_some_and(|(e, rep)| explains_points(e, rep, test))
         };
         // A state fit that explains the points to the depth noise needs no second start.
-        let settled = explains(SETTLED_NOISE_FACTOR, 0.9);
-        let doubtful = !explains(DOUBTFUL_NOISE_FACTOR, 0.7);
-        let fair = explains(FAIR_NOISE_FACTOR, FAIR_INLIERS);
+        let settled = explains((SETTLED_NOISE_FACTOR, 0.9, SETTLED_OUTSIDE));
+        let doubtful = !explains((DOUBTFUL_NOISE_FACTOR, 0.7, DOUBTFUL_OUTSIDE));
+        let fair = explains((FAIR_NOISE_FACTOR, FAIR_INLIERS, FAIR_OUTSIDE));
         // Beside a fair state the prediction is a second hypothesis (the warm budget); with a
         // doubtful state or none it gets the full budget and the half turns.
         let from_net = match (measured, settled) {
@@ -1109,8 +1109,18 @@ const FAIR_NOISE_FACTOR: f32 = 4.0;
 /// A fair state fit is kept against a start whose fit turns more than this, degrees.
 const MAX_JUMP_DEG: f32 = 30.0;
 /// The state is doubtful (the prediction's fit tries the half turns) unless its fit's RMS
-/// residual is within this factor of the depth noise with seven tenths of the points paired.
+/// residual is within this factor of the depth noise with seven tenths of the points paired...
 const DOUBTFUL_NOISE_FACTOR: f32 = 3.0;
+/// ...and at most this share of its silhouette's tested points out of the mask over free space.
+/// A pose that slid to a wrong face can explain the visible points to the noise (an edge-on
+/// sponge half under a hand) while its outline sticks out: on room seed 7 (the sequence these
+/// three limits were read from) the tracked frames within 20 deg had a median share of 0.011
+/// (p99 0.22, largest 0.29), the slid ones 0.29-0.42 (median 0.36).
+const DOUBTFUL_OUTSIDE: f32 = 0.25;
+/// The share of silhouette points outside the mask a settled state fit may have.
+const SETTLED_OUTSIDE: f32 = 0.15;
+/// The share of silhouette points outside the mask a fair state fit may have.
+const FAIR_OUTSIDE: f32 = 0.2;
 
 /// The fit from the network's prediction replaces the one from the filters' state when its
 /// cost is below this fraction of it.
@@ -1127,19 +1137,20 @@ fn touches_border(codes: &[u8], w: usize, h: usize) -> bool {
         || (0..h).any(|y| codes[y * w] != 0 || codes[y * w + w - 1] != 0)
 }
 
-/// Whether a fit explains its points: at least `share` of them inliers and an RMS within
-/// `factor` times the D435's depth noise at the fit's depth.
+/// Whether a fit explains its points: at least `share` of them inliers, an RMS within
+/// `factor` times the D435's depth noise at the fit's depth, and at most `outside` of its
+/// silhouette's tested points sticking out of the mask into free space.
 fn explains_points(
     e: &super::refine::Estimate,
     rep: &super::refine::RefineReport,
-    factor: f32,
-    share: f32,
+    (factor, share, outside): (f32, f32, f32),
 ) -> bool {
     let z = e.translation.z.max(0.1);
     let noise_m = 0.001 * crate::camera::depth_sigma_mm(z);
     rep.points > 0
         && rep.inliers as f32 >= share * rep.points as f32
         && rep.rms_m <= factor * noise_m
+        && rep.outside <= outside
 }
 
 type Fitted = (super::refine::Estimate, super::refine::RefineReport);

@@ -438,7 +438,7 @@ pub(super) fn run(
             jtr,
             row,
         };
-        let sil_cost = silhouette_rows(
+        let (sil_cost, outside) = silhouette_rows(
             model,
             &obs.silhouette,
             opt,
@@ -449,6 +449,7 @@ pub(super) fn run(
         );
         let Normal { jtj, jtr, .. } = normal;
         report.cost_m2 += sil_cost as f32;
+        report.outside = outside;
         if pairs < min_pairs {
             break;
         }
@@ -521,10 +522,10 @@ fn silhouette_rows(
     cache: &mut PointCache<'_>,
     eq: &mut Normal<'_>,
     a: &[f64],
-) -> f64 {
+) -> (f64, f32) {
     let weight = f64::from(opt.silhouette_weight);
     if weight <= 0.0 {
-        return 0.0;
+        return (0.0, 0.0);
     }
     let (dim, n_eff) = (eq.dim, eq.n_eff);
     let shape = n_eff > 6;
@@ -542,8 +543,9 @@ fn silhouette_rows(
         }
     }
     if tested == 0 {
-        return 0.0;
+        return (0.0, 0.0);
     }
+    let mut outside = 0usize;
     let w_point = weight * used as f64 / tested as f64;
     let (x, facing) = (&*cache.x, &*cache.facing);
     let Normal { jtj, jtr, row, .. } = eq;
@@ -556,6 +558,7 @@ fn silhouette_rows(
             continue;
         };
         let r = f64::from(v.r);
+        outside += 1;
         sq += (r * r).min(cap);
         let w = if r <= huber { 1.0 } else { huber / r };
         let g = v.g.cast::<f64>();
@@ -569,7 +572,7 @@ fn silhouette_rows(
         }
         add_outer(jtj, jtr, dim, &row[..n_eff], w_point * w, w_point * w * r);
     }
-    weight * sq / tested as f64
+    (weight * sq / tested as f64, outside as f32 / tested as f32)
 }
 
 /// The model points of one iteration, deformed on demand: borrowed from the [`FitScratch`]
