@@ -197,6 +197,6 @@ fn paper(dir: &std::path::Path, frames: &[CaptureFrame]) {
     j["layout"]["std"] = serde_json::json!(vec![1.0; c + 9]);
     std::fs::write(tmp.join("prop.json"), j.to_string()).expect("write");
     let prop = Arc::new(vrprops::prop::load(&tmp).expect("the paper prop"));
-    bench("paper", &prop, &frames[..23]);
+    bench("paper", "studio", &prop, &frames[..23]);
     let _ = std::fs::remove_dir_all(&tmp);
 }
