@@ -10,14 +10,45 @@
 //! tests/data/sponge.vrprop); `--features train` adds the paper model. Environment: `SCENES`
 //! (default `studio,room`), `FRAMES` (default 123), `SEED` (default 1), `THREADS` (ONNX
 //! Runtime threads, default `1,2`), `EVERY` (default `1,2`). One JSON line per measurement.
+//! `allocs_per_frame` counts the heap allocations (and reallocations) made through Rust's
+//! allocator while tracking, on all threads, divided by the frames: the replayed frame's copy
+//! is among them, ONNX Runtime's own (C++) allocations are not.
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use vrprops::capture::scene::Scene;
 use vrprops::capture::synthetic::{SyntheticOptions, SyntheticSource};
 use vrprops::capture::{CaptureError, CaptureFrame, FrameSource};
 use vrprops::track::{Tracker, TrackerOptions};
+
+/// The system allocator, counting allocations and reallocations.
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: every call is forwarded unchanged to the system allocator.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: the caller's contract is the system allocator's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: as above.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: as above.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
 
 struct Replay {
     frames: Vec<CaptureFrame>,
@@ -92,6 +123,7 @@ fn bench(label: &str, scene: &str, prop: &Arc<vrprops::prop::Prop>, frames: &[Ca
             let mut valid = 0usize;
             let mut n = 0usize;
             let (t0, cpu0) = (Instant::now(), cpu_s());
+            let allocs0 = ALLOCATIONS.load(Ordering::Relaxed);
             while let Ok(s) = t.step() {
                 let l = s.latency;
                 for (a, v) in sum.iter_mut().zip([
@@ -109,6 +141,7 @@ fn bench(label: &str, scene: &str, prop: &Arc<vrprops::prop::Prop>, frames: &[Ca
                 n += 1;
             }
             let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_s() - cpu0);
+            let allocs = ALLOCATIONS.load(Ordering::Relaxed) - allocs0;
             let m = |i: usize| (sum[i] / n.max(1) as f64 * 1000.0).round() / 1000.0;
             println!(
                 "{}",
@@ -119,6 +152,7 @@ fn bench(label: &str, scene: &str, prop: &Arc<vrprops::prop::Prop>, frames: &[Ca
                         "filter": m(4), "total": m(5)},
                     "fit_ms": {"median": quantile(&mut fit, 0.5), "p99": quantile(&mut fit, 0.99)},
                     "cpu_ms_per_frame": (cpu * 1000.0 / n.max(1) as f64 * 100.0).round() / 100.0,
+                    "allocs_per_frame": (allocs as f64 / n.max(1) as f64 * 10.0).round() / 10.0,
                     "fps": ((n as f64 / wall) * 10.0).round() / 10.0})
             );
         }
