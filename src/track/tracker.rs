@@ -624,14 +624,17 @@ impl Pipeline {
         )
         .map_err(err)?;
         let obs = &self.observed;
-        let from_state = match &self.filters {
-            Some(f) => {
-                let dt = (t - f.t).max(0.0) as f32;
-                let r = f.rot.at(t).to_rotation_matrix().into_inner();
-                let a: Vec<f32> = f.shape.iter().map(|k| k.x + k.v * dt).collect();
-                fit.fit_tracked_with(&mut self.fit_scratch, obs, &r, &a)
-                    .map_err(err)?
-            }
+        // The filters' prediction for this frame: rotation and shape.
+        let start = self.filters.as_ref().map(|f| {
+            let dt = (t - f.t).max(0.0) as f32;
+            let r = f.rot.at(t).to_rotation_matrix().into_inner();
+            let a: Vec<f32> = f.shape.iter().map(|k| k.x + k.v * dt).collect();
+            (r, a)
+        });
+        let mut from_state = match &start {
+            Some((r, a)) => fit
+                .fit_tracked_with(&mut self.fit_scratch, obs, r, a)
+                .map_err(err)?,
             None => None,
         };
         let explains = |test: (f32, f32, f32)| {
@@ -643,6 +646,18 @@ impl Pipeline {
         let settled = explains((SETTLED_NOISE_FACTOR, 0.9, SETTLED_OUTSIDE));
         let doubtful = !explains((DOUBTFUL_NOISE_FACTOR, 0.7, DOUBTFUL_OUTSIDE));
         let fair = explains((FAIR_NOISE_FACTOR, FAIR_INLIERS, FAIR_OUTSIDE));
+        // A doubtful state also gets the warm budget from the same start: its few tracking
+        // iterations cannot follow a fast turn (an edge-on sponge), and the network's start
+        // is often further off there (docs/results.md, the outline test).
+        if let (true, Some((r, a))) = (doubtful, &start) {
+            let longer = fit
+                .fit_predicted_with(&mut self.fit_scratch, obs, r, a, false)
+                .map_err(err)?;
+            from_state = match (from_state, longer) {
+                (Some(s), Some(l)) => Some(if l.1.cost_m2 < s.1.cost_m2 { l } else { s }),
+                (s, l) => s.or(l),
+            };
+        }
         // Beside a fair state the prediction is a second hypothesis (the warm budget); with a
         // doubtful state or none it gets the full budget and the half turns.
         let from_net = match (measured, settled) {
