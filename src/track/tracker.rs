@@ -597,9 +597,11 @@ impl Pipeline {
     /// The depth fit ([`super::refine`]) of the masked depth pixels: its rotation, shape and
     /// centroid (camera frame, metres), or `None` without a fit, without depth or when no start
     /// fits. It starts from the filters' state (the temporally consistent start, few
-    /// iterations) and, unless that fit explains the points, from the network's `measured`
-    /// pose; the half turns only when the state is doubtful (none yet, or its fit explains the
-    /// points poorly). The prediction's fit must explain the points clearly better to win.
+    /// iterations; a doubtful state, one that explains the points poorly or whose outline
+    /// leaves the mask, again with the warm budget) and, unless a state fit explains the
+    /// points, from the network's `measured` pose, with the half turns when the state is
+    /// doubtful or there is none. The prediction's fit must explain the points clearly better
+    /// to win.
     fn depth_fit(
         &mut self,
         frame: &CaptureFrame,
@@ -660,7 +662,12 @@ impl Pipeline {
         }
         // Beside a fair state the prediction is a second hypothesis (the warm budget); with a
         // doubtful state or none it gets the full budget and the half turns.
-        let from_net = match (measured, settled) {
+        // A doubtful state that the longer fit settled needs no start from the network.
+        let resettled = doubtful
+            && from_state.as_ref().is_some_and(|(e, rep)| {
+                explains_points(e, rep, (SETTLED_NOISE_FACTOR, 0.9, SETTLED_OUTSIDE))
+            });
+        let from_net = match (measured, settled || resettled) {
             (Some(d), false) => {
                 let a = fit.start_shape(&d.coefficients);
                 let s = &mut self.fit_scratch;
