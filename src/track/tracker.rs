@@ -645,7 +645,8 @@ impl Pipeline {
                 .is_some_and(|(e, rep)| explains_points(e, rep, test))
         };
         // A state fit that explains the points to the depth noise needs no second start.
-        let settled = explains((SETTLED_NOISE_FACTOR, 0.9, SETTLED_OUTSIDE));
+        let settled_test = (SETTLED_NOISE_FACTOR, 0.9, SETTLED_OUTSIDE);
+        let settled = explains(settled_test);
         let doubtful = !explains((DOUBTFUL_NOISE_FACTOR, 0.7, DOUBTFUL_OUTSIDE));
         let fair = explains((FAIR_NOISE_FACTOR, FAIR_INLIERS, FAIR_OUTSIDE));
         // A doubtful state also gets the warm budget from the same start: its few tracking
@@ -660,13 +661,13 @@ impl Pipeline {
                 (s, l) => s.or(l),
             };
         }
-        // Beside a fair state the prediction is a second hypothesis (the warm budget); with a
-        // doubtful state or none it gets the full budget and the half turns.
         // A doubtful state that the longer fit settled needs no start from the network.
         let resettled = doubtful
-            && from_state.as_ref().is_some_and(|(e, rep)| {
-                explains_points(e, rep, (SETTLED_NOISE_FACTOR, 0.9, SETTLED_OUTSIDE))
-            });
+            && from_state
+                .as_ref()
+                .is_some_and(|(e, rep)| explains_points(e, rep, settled_test));
+        // Beside a fair state the prediction is a second hypothesis (the warm budget); with a
+        // doubtful state or none it gets the full budget and the half turns.
         let from_net = match (measured, settled || resettled) {
             (Some(d), false) => {
                 let a = fit.start_shape(&d.coefficients);
