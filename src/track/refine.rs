@@ -1550,6 +1550,21 @@ mod tests {
     use crate::render::{self, Pose, RenderOptions};
     use crate::vision::Palette;
 
+    /// The class code of every pixel of the render `f` (0 off the prop), as segmentation gives.
+    fn codes_of(f: &render::Frame, classifier: &Classifier) -> Vec<u8> {
+        f.rgb
+            .chunks_exact(3)
+            .zip(&f.mask)
+            .map(|(p, &m)| {
+                if m != 0 {
+                    classifier.code([p[0], p[1], p[2]])
+                } else {
+                    0
+                }
+            })
+            .collect()
+    }
+
     /// The demo sponge with two made-up components: a bend along x and a twist about x
     /// (`pcK+` at +2 s.d., `pcK-` its negative).
     fn bent_sponge() -> Mesh {
@@ -1596,18 +1611,7 @@ mod tests {
         };
         let pos = render::deform(&mesh, &weights).unwrap();
         let f = render::render(&mesh, Some(&pos), &pose, &k, &RenderOptions::default()).unwrap();
-        let codes: Vec<u8> = f
-            .rgb
-            .chunks_exact(3)
-            .zip(&f.mask)
-            .map(|(p, &m)| {
-                if m != 0 {
-                    classifier.code([p[0], p[1], p[2]])
-                } else {
-                    0
-                }
-            })
-            .collect();
+        let codes = codes_of(&f, &classifier);
         let obs = Observed::from_frame(&f.depth, 0.001, &codes, f.width, f.height, &k, 1500, 0.2)
             .unwrap();
         assert!(obs.len() > 500, "{}", obs.len());
@@ -1676,18 +1680,7 @@ mod tests {
         };
         let pos = render::deform(&mesh, &crate::blendshape::weights_of(&truth_a)).unwrap();
         let f = render::render(&mesh, Some(&pos), &pose, &k, &RenderOptions::default()).unwrap();
-        let codes: Vec<u8> = f
-            .rgb
-            .chunks_exact(3)
-            .zip(&f.mask)
-            .map(|(p, &m)| {
-                if m != 0 {
-                    classifier.code([p[0], p[1], p[2]])
-                } else {
-                    0
-                }
-            })
-            .collect();
+        let codes = codes_of(&f, &classifier);
         let truth_r = q.to_rotation_matrix().into_inner();
         let off = Quat::from_axis_angle(&Vec3::x_axis(), 15f32.to_radians());
         let start = (off * q).to_rotation_matrix().into_inner();
@@ -1785,18 +1778,7 @@ mod tests {
             translation: Vec3::new(-0.01, 0.02, 0.5),
         };
         let f = render::render(&mesh, None, &pose, &k, &RenderOptions::default()).unwrap();
-        let codes: Vec<u8> = f
-            .rgb
-            .chunks_exact(3)
-            .zip(&f.mask)
-            .map(|(p, &m)| {
-                if m != 0 {
-                    classifier.code([p[0], p[1], p[2]])
-                } else {
-                    0
-                }
-            })
-            .collect();
+        let codes = codes_of(&f, &classifier);
         // A wall 0.5 m behind the prop: free space around its outline.
         let depth: Vec<u16> = f
             .depth
@@ -1815,15 +1797,11 @@ mod tests {
             .unwrap()
             .unwrap();
         // A quarter turn about the camera's axis, pose only: the long side where the short was.
-        let turned = Quat::from_axis_angle(&Vec3::z_axis(), 90f32.to_radians()) * q;
+        let turned = (Quat::from_axis_angle(&Vec3::z_axis(), 90f32.to_radians()) * q)
+            .to_rotation_matrix()
+            .into_inner();
         let (_, off) = fit
-            .fit_predicted_with(
-                &mut s,
-                &obs,
-                &turned.to_rotation_matrix().into_inner(),
-                &[0.0, 0.0],
-                false,
-            )
+            .fit_predicted_with(&mut s, &obs, &turned, &[0.0, 0.0], false)
             .unwrap()
             .unwrap();
         eprintln!(
@@ -1834,19 +1812,12 @@ mod tests {
         // Over the tracker's limit for a settled state (0.15).
         assert!(off.outside > 0.15, "{off:?}");
         // Without free space around it (no depth there) nothing is evidence.
-        let bare = DepthFit::new(&mesh, &classifier, 2, RefineOptions::default()).unwrap();
-        bare.observe_into(
+        fit.observe_into(
             &f.depth, 0.001, &codes, f.width, f.height, &k, &mut s, &mut obs,
         )
         .unwrap();
-        let (_, blind) = bare
-            .fit_predicted_with(
-                &mut s,
-                &obs,
-                &turned.to_rotation_matrix().into_inner(),
-                &[0.0, 0.0],
-                false,
-            )
+        let (_, blind) = fit
+            .fit_predicted_with(&mut s, &obs, &turned, &[0.0, 0.0], false)
             .unwrap()
             .unwrap();
         assert_eq!(blind.outside, 0.0, "{blind:?}");
