@@ -203,20 +203,22 @@ impl FitScratch {
 
     /// A new iteration: every point's `facing` is stale.
     fn next_epoch(&mut self) {
-        self.epoch = self.epoch.wrapping_add(1);
-        if self.epoch == 0 {
-            self.stamp.fill(0);
-            self.epoch = 1;
-        }
+        advance(&mut self.epoch, &mut self.stamp);
     }
 
     /// New coefficients: every point's deformation is stale too.
     fn next_shape(&mut self) {
-        self.shape_epoch = self.shape_epoch.wrapping_add(1);
-        if self.shape_epoch == 0 {
-            self.shape_stamp.fill(0);
-            self.shape_epoch = 1;
-        }
+        advance(&mut self.shape_epoch, &mut self.shape_stamp);
+    }
+}
+
+/// The next value of the counter `epoch`, never 0 (the stamps' "never"): on wrapping, every
+/// stamp is reset to 0 first, so no old stamp can match a new epoch.
+fn advance(epoch: &mut u32, stamps: &mut [u32]) {
+    *epoch = epoch.wrapping_add(1);
+    if *epoch == 0 {
+        stamps.fill(0);
+        *epoch = 1;
     }
 }
 
