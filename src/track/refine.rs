@@ -969,7 +969,11 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                try_flips && o.flips,
+                if try_flips && o.flips {
+                    &TURNS[..4]
+                } else {
+                    &TURNS[..1]
+                },
                 field::Budget {
                     rigid: o.rigid_iterations,
                     full: o.iterations,
@@ -979,9 +983,9 @@ impl DepthFit {
             );
         }
         let flips: &[Mat3] = if self.options.flips && try_flips {
-            &FLIPS
+            &TURNS[..4]
         } else {
-            &FLIPS[..1]
+            &TURNS[..1]
         };
         // Each start's pose alone first; the full fit from the best of them.
         let mut best: Option<(Estimate, RefineReport)> = None;
@@ -1032,6 +1036,40 @@ impl DepthFit {
 }
 
 impl DepthFit {
+    /// The fit of a frame with nothing to go on but the network's `rotation` (acquiring: no
+    /// filter state): on the field path from all 24 turns of a cube about it (object frame),
+    /// each screened alone, the full budget ([`RefineOptions::rigid_iterations`] and the next
+    /// two) from the best. A network that has only seen part of a prop (a hand across it, the
+    /// frame's border) can be a quarter turn off, which the half turns alone do not reach.
+    /// Without
+    /// [`RefineOptions::flips`], and on the k-d tree path, [`DepthFit::fit_observed_with`].
+    pub fn fit_searched_with(
+        &self,
+        scratch: &mut FitScratch,
+        obs: &Observed,
+        rotation: &Mat3,
+        coefficients: &[f32],
+    ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
+        let o = &self.options;
+        match (&self.field, o.flips) {
+            (Some(field), true) => self.fit_field(
+                field,
+                scratch,
+                obs,
+                rotation,
+                coefficients,
+                &TURNS,
+                field::Budget {
+                    rigid: o.rigid_iterations,
+                    full: o.iterations,
+                    fine: o.fine_iterations,
+                    coarse_points: o.coarse_points,
+                },
+            ),
+            _ => self.fit_observed_with(scratch, obs, rotation, coefficients, true),
+        }
+    }
+
     /// The fit of a frame started from the filters' state (rotation, coefficients): one start,
     /// [`RefineOptions::tracking_rigid_iterations`] and
     /// [`RefineOptions::tracking_iterations`] on the field path (the k-d tree path: as
@@ -1050,7 +1088,7 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                false,
+                &TURNS[..1],
                 field::Budget {
                     rigid: self.options.tracking_rigid_iterations,
                     full: self.options.tracking_iterations,
@@ -1083,7 +1121,11 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                try_flips && o.flips,
+                if try_flips && o.flips {
+                    &TURNS[..4]
+                } else {
+                    &TURNS[..1]
+                },
                 field::Budget {
                     rigid: o.warm_rigid_iterations,
                     full: o.warm_iterations,
@@ -1095,9 +1137,12 @@ impl DepthFit {
         }
     }
 
-    /// The field path of the fits: with `flips`, each start's pose alone first on a coarse
-    /// subset ([`RefineOptions::screen_points`], [`RefineOptions::screen_iterations`]), then
-    /// `budget` from the best of them; else `budget` from the one start.
+    /// The field path of the fits from `rotation` turned by each of `starts` (object frame):
+    /// with several, each start's pose alone first on a coarse subset
+    /// ([`RefineOptions::screen_points`], [`RefineOptions::screen_iterations`]; for more than
+    /// the four flips [`SEARCH_POINTS`] and [`SEARCH_ITERATIONS`]), then `budget`
+    /// from the best of them (the first start, the prediction itself, wins unless another's
+    /// cost is below [`FLIP_MARGIN`] of the best); with one, `budget` from it.
     #[allow(clippy::too_many_arguments)]
     fn fit_field(
         &self,
@@ -1106,7 +1151,7 @@ impl DepthFit {
         obs: &Observed,
         rotation: &Mat3,
         coefficients: &[f32],
-        flips: bool,
+        starts: &[Mat3],
         budget: field::Budget,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
         let o = &self.options;
@@ -1116,7 +1161,6 @@ impl DepthFit {
         s.start_a.clear();
         s.start_a
             .extend(coefficients.iter().map(|&v| f64::from(v).clamp(-2.0, 2.0)));
-        let starts: &[Mat3] = if flips { &FLIPS } else { &FLIPS[..1] };
         let mut best: Option<(field::Pose, RefineReport)> = None;
         for f in starts {
             let r = rotation * f;
@@ -1128,7 +1172,14 @@ impl DepthFit {
                 t: t.cast::<f64>(),
             };
             s.a.clone_from(&s.start_a);
-            let b = if starts.len() > 1 {
+            let b = if starts.len() > TURNS[..4].len() {
+                field::Budget {
+                    rigid: SEARCH_ITERATIONS,
+                    full: 0,
+                    fine: 0,
+                    coarse_points: SEARCH_POINTS.min(o.screen_points),
+                }
+            } else if starts.len() > 1 {
                 field::Budget {
                     rigid: o.screen_iterations,
                     full: 0,
@@ -1204,15 +1255,45 @@ fn gate_at(opt: &RefineOptions, it: u32, iters: u32) -> f64 {
     f64::from(opt.gate_m) * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac)
 }
 
+/// Points of the acquisition search's screening of each of the 24 turns (at most
+/// [`RefineOptions::screen_points`]): on room sequences (seeds 11, 101, 505, 707, 1102, 1203)
+/// as good a choice as 4,000 points and 6 iterations, at under half the time (room 707's
+/// acquiring frames, up to three candidates each: 28-42 ms of fit instead of 59-93 ms).
+pub const SEARCH_POINTS: usize = 1000;
+
+/// Rigid iterations of the acquisition search's screening of each turn.
+pub const SEARCH_ITERATIONS: u32 = 4;
+
 /// A half turn replaces the prediction's own fit when its cost is below this fraction of it.
 const FLIP_MARGIN: f32 = 0.8;
 
-/// The identity and the half turns about the object's x, y and z axes.
-const FLIPS: [Mat3; 4] = [
+/// The 24 rotations of a cube, object frame: the identity, the half turns about the x, y and
+/// z axes (the flips), then the quarter turns and the turns about the diagonals.
+const TURNS: [Mat3; 24] = [
     Mat3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
     Mat3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0),
     Mat3::new(-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0),
     Mat3::new(-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0),
+    Mat3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0),
+    Mat3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0),
+    Mat3::new(-1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0),
+    Mat3::new(-1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, -1.0, 0.0),
+    Mat3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0),
+    Mat3::new(0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+    Mat3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+    Mat3::new(0.0, -1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0),
+    Mat3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0),
+    Mat3::new(0.0, 1.0, 0.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0),
+    Mat3::new(0.0, -1.0, 0.0, 0.0, 0.0, 1.0, -1.0, 0.0, 0.0),
+    Mat3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0),
+    Mat3::new(0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+    Mat3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0),
+    Mat3::new(0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0),
+    Mat3::new(0.0, 0.0, -1.0, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+    Mat3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0),
+    Mat3::new(0.0, 0.0, 1.0, 0.0, -1.0, 0.0, 1.0, 0.0, 0.0),
+    Mat3::new(0.0, 0.0, -1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0),
+    Mat3::new(0.0, 0.0, -1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 0.0),
 ];
 
 type Mat = nalgebra::DMatrix<f64>;

@@ -18,7 +18,9 @@
 //!    whether or not the network runs; with the depth fit ([`super::refine`]), its pose and
 //!    shape instead;
 //! 4. a first measurement (at the start or after a loss) is taken only when the prop
-//!    re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]);
+//!    re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]); one refused is
+//!    searched for again from all turns of a cube, when the mask shows enough of the prop
+//!    ([`SEARCH_MIN_AREA`]);
 //! 5. filtering: a constant-velocity Kalman filter per position axis and per shape coefficient,
 //!    slerp for the rotation; frames without a prediction take the filters' extrapolation.
 //!
@@ -48,7 +50,7 @@ use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
 use crate::prop::Prop;
-use crate::vision::segment::{segment_excluding, Prior, PropExtent, SegmentScratch};
+use crate::vision::segment::{segment_excluding, Prior, PropExtent, SegmentScratch, Segmented};
 use crate::vision::{self, VisionError};
 use serde::Serialize;
 use std::sync::Arc;
@@ -490,8 +492,9 @@ impl Pipeline {
     /// Processes one frame; `capture_ms` is the time the caller spent getting it. The state's
     /// `latency.total_ms` is the time this call took; the tracker's threads and `step` make it
     /// the time from the frame's arrival to its publication. The steps are the module doc's:
-    /// `segment_frame`, `predict_pose`, `depth_fit`, `position_from_depth`, `confirms` (a first
-    /// measurement only) and `update_filters`.
+    /// `classify_frame`, then `measure` (`segment_frame`, `predict_pose`, `depth_fit`,
+    /// `position_from_depth`, and `confirms` on a first measurement) and `track`
+    /// (`update_filters`, `publish`).
     pub fn process(
         &mut self,
         frame: &CaptureFrame,
@@ -506,10 +509,50 @@ impl Pipeline {
             ..Default::default()
         };
         let t = frame.timestamp_s;
-        let (pre, clutter) = self.segment_frame(frame)?;
+        let prior = self.prior(frame);
+        self.classify_frame(frame, prior.as_ref())?;
+        latency.preprocess_ms = ms(t_start);
+        // Acquiring on a shared camera: not where the camera's other props are tracked.
+        let exclude = match (&prior, &self.peers) {
+            (None, Some(p)) => p.tracked_elsewhere(),
+            _ => Vec::new(),
+        };
+        match self.measure(frame, prior.as_ref(), &exclude, &mut latency)? {
+            Some(m) => self.track(frame, *m, latency, t_start),
+            None => Ok(self.missed(frame, t, latency, t_start)),
+        }
+    }
+
+    /// Where the filters put the prop in this frame, with the gate of its segmentation.
+    fn prior(&self, frame: &CaptureFrame) -> Option<Prior> {
+        self.filters.as_ref().map(|f| {
+            let motion = f.velocity().norm() * f.dt(frame.timestamp_s);
+            Prior {
+                position: f.position_at(frame.timestamp_s),
+                gate_m: 1.2 * self.extent.radius_m + 0.05 + motion.min(MAX_GATE_MOTION_M),
+            }
+        })
+    }
+
+    /// The frame measured (the codes classified, `exclude` left out of the
+    /// segmentation): its mask and crop, the network's prediction every `every`-th found frame,
+    /// the depth fit and the position; without a filter state it must be confirmed, a refused
+    /// fit of a mask of at least [`SEARCH_MIN_AREA`] of the prop's area searched for again
+    /// from all turns of a cube (`searched`). `None`: not found. Adds the times to `latency`.
+    fn measure(
+        &mut self,
+        frame: &CaptureFrame,
+        prior: Option<&Prior>,
+        exclude: &[Prior],
+        latency: &mut Latency,
+    ) -> Result<Option<Box<Measurement>>, TrackError> {
+        let t_seg = Instant::now();
+        let t = frame.timestamp_s;
+        let (pre, seg) = self.segment_frame(frame, prior, exclude)?;
+        let search = seg.area_m2 >= SEARCH_MIN_AREA * self.extent.mean_area_m2;
         let Some(pre) = pre else {
-            latency.preprocess_ms = ms(t_start);
-            return Ok(self.missed(frame, t, latency, t_start));
+            latency.preprocess_ms += ms(t_seg);
+            return Ok(None);
         };
         let border = touches_border(&pre.codes, frame.width as usize, frame.height as usize);
         let surface = if frame.depth.is_empty() {
@@ -523,52 +566,85 @@ impl Pipeline {
                 &mut self.depth_scratch,
             )
         };
-        latency.preprocess_ms = ms(t_start);
+        latency.preprocess_ms += ms(t_seg);
         let predict = self.filters.is_none() || self.found % u64::from(self.opt.every) == 0;
         self.found += 1;
         let mut measured = None;
         if predict {
             let t0 = Instant::now();
             measured = Some(self.predict_pose(frame, &pre)?);
-            latency.inference_ms = ms(t0);
+            latency.inference_ms += ms(t0);
         }
         let t1 = Instant::now();
-        let fitted = self.depth_fit(frame, &pre.codes, measured.as_ref(), t)?;
+        let network = measured.clone();
+        let fitted = self.depth_fit(frame, &pre.codes, measured.as_ref(), t, false)?;
         if self.fit.is_some() {
-            latency.fit_ms = ms(t1);
+            latency.fit_ms += ms(t1);
         }
-        let t1 = Instant::now();
         let fitted_t = fitted.map(|(d, translation)| {
             measured = Some(d);
             translation
         });
-        let pos_meas = fitted_t
+        let mut position = fitted_t
             .or_else(|| self.position_from_depth(frame, &pre, surface, measured.as_ref(), t));
         if self.filters.is_none() {
-            if let (Some(d), Some(p)) = (&measured, &pos_meas) {
+            if let (Some(d), Some(p)) = (&measured, &position) {
                 if !self.confirms(frame, &pre.codes, d, p)? {
-                    self.codes = pre.codes;
-                    return Ok(self.missed(frame, t, latency, t_start));
+                    let t2 = Instant::now();
+                    let searched = match (search, network) {
+                        (true, Some(n)) => self.searched(frame, &pre.codes, &n, t)?,
+                        _ => None,
+                    };
+                    latency.fit_ms += ms(t2);
+                    let Some((d, p)) = searched else {
+                        self.codes = pre.codes;
+                        return Ok(None);
+                    };
+                    measured = Some(d);
+                    position = Some(p);
                 }
             }
         }
-        let (pos_innov, rot_innov) = self.update_filters(t, measured.as_ref(), pos_meas, || {
-            frame.intrinsics.unproject(&pre.centroid, 0.5)
-        })?;
+        Ok(Some(Box::new(Measurement {
+            pre,
+            clutter: seg.dropped,
+            border,
+            has_depth: surface.is_some(),
+            predicted: predict,
+            measured,
+            position,
+        })))
+    }
+
+    /// The filters updated with a found frame's measurement, and the state published.
+    fn track(
+        &mut self,
+        frame: &CaptureFrame,
+        m: Measurement,
+        mut latency: Latency,
+        t_start: Instant,
+    ) -> Result<TrackState, TrackError> {
+        let t1 = Instant::now();
+        let t = frame.timestamp_s;
+        let centroid = m.pre.centroid;
+        let (pos_innov, rot_innov) =
+            self.update_filters(t, m.measured.as_ref(), m.position, || {
+                frame.intrinsics.unproject(&centroid, 0.5)
+            })?;
         self.misses = 0;
         let mut st = self.publish(frame, TrackStatus::Tracking, t);
         debug_assert_eq!(st.coefficients.len(), self.prop.manifest.layout.components);
-        st.predicted = predict;
-        st.mask_pixels = u32::try_from(pre.object_pixels).unwrap_or(u32::MAX);
-        st.in_view = !border;
-        st.has_depth = surface.is_some();
-        st.clutter_pixels = u32::try_from(clutter).unwrap_or(u32::MAX);
+        st.predicted = m.predicted;
+        st.mask_pixels = u32::try_from(m.pre.object_pixels).unwrap_or(u32::MAX);
+        st.in_view = !m.border;
+        st.has_depth = m.has_depth;
+        st.clutter_pixels = u32::try_from(m.clutter).unwrap_or(u32::MAX);
         st.position_innovation = pos_innov;
         st.rotation_innovation_deg = rot_innov;
         latency.filter_ms = ms(t1);
         latency.total_ms = ms(t_start);
         st.latency = latency;
-        self.codes = pre.codes;
+        self.codes = m.pre.codes;
         Ok(st)
     }
 
@@ -594,20 +670,41 @@ impl Pipeline {
         m.layout.decode(&out, &ray).map_err(TrackError::Invalid)
     }
 
+    /// A first measurement that the acquisition test refused, searched for again: the depth
+    /// fit from all turns of a cube about the `network`'s rotation, its pose and centroid if
+    /// the test confirms it. The network's flips come first because the sponge's and the
+    /// box's shapes are nearly symmetric and only the colours (the test) tell their turns
+    /// apart; the search is for the views the network gets a quarter turn wrong (a hand over
+    /// the prop, the frame's border cutting it).
+    fn searched(
+        &mut self,
+        frame: &CaptureFrame,
+        codes: &[u8],
+        network: &super::params::Decoded,
+        t: f64,
+    ) -> Result<Option<(super::params::Decoded, Vec3)>, TrackError> {
+        let Some((d, p)) = self.depth_fit(frame, codes, Some(network), t, true)? else {
+            return Ok(None);
+        };
+        Ok(self.confirms(frame, codes, &d, &p)?.then_some((d, p)))
+    }
+
     /// The depth fit ([`super::refine`]) of the masked depth pixels: its rotation, shape and
     /// centroid (camera frame, metres), or `None` without a fit, without depth or when no start
     /// fits. It starts from the filters' state (the temporally consistent start, few
     /// iterations; a doubtful state, one that explains the points poorly or whose outline
     /// leaves the mask, again with the warm budget) and, unless a state fit explains the
-    /// points, from the network's `measured` pose, with the half turns when the state is
-    /// doubtful or there is none. The prediction's fit must explain the points clearly better
-    /// to win.
+    /// points, from the network's `measured` pose: with the half turns when the state is
+    /// doubtful or there is none, with `search` and no state from all turns of a cube
+    /// ([`DepthFit::fit_searched_with`]). The prediction's fit must explain the points clearly
+    /// better to win.
     fn depth_fit(
         &mut self,
         frame: &CaptureFrame,
         codes: &[u8],
         measured: Option<&super::params::Decoded>,
         t: f64,
+        search: bool,
     ) -> Result<Option<(super::params::Decoded, Vec3)>, TrackError> {
         let (Some(fit), false) = (&self.fit, frame.depth.is_empty()) else {
             return Ok(None);
@@ -672,10 +769,12 @@ impl Pipeline {
             (Some(d), false) => {
                 let a = fit.start_shape(&d.coefficients);
                 let s = &mut self.fit_scratch;
-                if from_state.is_some() && !doubtful {
+                if from_state.is_none() && search {
+                    fit.fit_searched_with(s, obs, &d.rotation, &a)
+                } else if !doubtful {
                     fit.fit_predicted_with(s, obs, &d.rotation, &a, false)
                 } else {
-                    fit.fit_observed_with(s, obs, &d.rotation, &a, doubtful)
+                    fit.fit_observed_with(s, obs, &d.rotation, &a, true)
                 }
                 .map_err(err)?
             }
@@ -804,25 +903,14 @@ impl Pipeline {
         Ok(())
     }
 
-    /// The colour classes of the frame narrowed to the prop by depth
-    /// ([`crate::vision::segment`], with the filters' prediction as the prior), flattened and
-    /// cropped; `None` when too few pixels are left. Also returns the prop-coloured pixels the
-    /// depth test dropped.
-    fn segment_frame(
+    /// The frame's colour classes ([`vision::classify_in`]) into the tracker's codes, only in
+    /// the window that the prior's gate can reach (pixels outside cannot be chosen), which
+    /// becomes the frame's window.
+    fn classify_frame(
         &mut self,
         frame: &CaptureFrame,
-    ) -> Result<(Option<vision::Preprocessed>, usize), TrackError> {
-        let prop = Arc::clone(&self.prop);
-        let m = &prop.manifest;
-        let mut codes = std::mem::take(&mut self.codes);
-        let prior = self.filters.as_ref().map(|f| {
-            let motion = f.velocity().norm() * f.dt(frame.timestamp_s);
-            Prior {
-                position: f.position_at(frame.timestamp_s),
-                gate_m: 1.2 * self.extent.radius_m + 0.05 + motion.min(MAX_GATE_MOTION_M),
-            }
-        });
-        // Where segmentation will look: pixels outside cannot be chosen, so are not classified.
+        prior: Option<&Prior>,
+    ) -> Result<(), TrackError> {
         self.window = prior.map_or(full_window(frame.width, frame.height), |p| {
             p.window(&frame.intrinsics)
         });
@@ -830,27 +918,38 @@ impl Pipeline {
             &frame.rgb,
             (frame.width, frame.height, self.window),
             &self.prop.classifier,
-            &mut codes,
+            &mut self.codes,
         )?;
-        // Acquiring on a shared camera: not where the camera's other props are tracked.
-        let exclude = match (&prior, &self.peers) {
-            (None, Some(p)) => p.tracked_elsewhere(),
-            _ => Vec::new(),
-        };
+        Ok(())
+    }
+
+    /// The classified codes narrowed to the prop by depth ([`crate::vision::segment`], with
+    /// the filters' prediction as the prior, the components within `exclude`'s gates left out
+    /// without one), the occluders dropped, flattened and cropped; `None` when too few pixels
+    /// are left. Also returns what the segmentation found.
+    fn segment_frame(
+        &mut self,
+        frame: &CaptureFrame,
+        prior: Option<&Prior>,
+        exclude: &[Prior],
+    ) -> Result<(Option<vision::Preprocessed>, Segmented), TrackError> {
+        let prop = Arc::clone(&self.prop);
+        let m = &prop.manifest;
+        let mut codes = std::mem::take(&mut self.codes);
         let seg = segment_excluding(
             &mut codes,
             &frame.depth,
             frame.depth_scale,
             &frame.intrinsics,
             &self.extent,
-            prior.as_ref(),
-            &exclude,
+            prior,
+            exclude,
             &mut self.seg_scratch,
         );
         let hidden = self.drop_occluders(frame, &mut codes)?;
         if seg.pixels.saturating_sub(hidden) < self.opt.min_mask_pixels {
             self.codes = codes;
-            return Ok((None, seg.dropped));
+            return Ok((None, seg));
         }
         match vision::crop_codes_in(
             &frame.rgb,
@@ -861,8 +960,8 @@ impl Pipeline {
             m.paint,
             m.input_size,
         ) {
-            Ok(p) => Ok((Some(p), seg.dropped)),
-            Err(VisionError::NotFound) => Ok((None, seg.dropped)),
+            Ok(p) => Ok((Some(p), seg)),
+            Err(VisionError::NotFound) => Ok((None, seg)),
             Err(e) => Err(e.into()),
         }
     }
@@ -1117,6 +1216,14 @@ pub const MAX_THREADS: usize = 1024;
 /// extrapolated; after a longer one the prop is acquired afresh.
 const MAX_GAP_S: f64 = 0.5;
 
+/// Least share of the prop's mean projected area that a candidate must show for the
+/// acquisition search (`Pipeline::searched`): a small patch of one of the prop's colours has
+/// too little shape to tell an edge-on prop from a panel, and the search, free to turn the
+/// prop any way, finds a view that matches it (a patch of 760 pixels at 0.94 m was taken in
+/// tests/room.rs while the prop was away). The views it is for show more: the demo sponge
+/// under a hand in room 1102, 0.61, and cut by the frame's border in room 404, 0.48.
+pub const SEARCH_MIN_AREA: f32 = 0.35;
+
 /// Largest share of the mask the occlusion test clears (hands hide 10-40% of a held prop).
 const MAX_OCCLUDED: f32 = 0.45;
 
@@ -1155,6 +1262,21 @@ const STATE_MARGIN: f32 = 0.8;
 /// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
 /// hand) are left out of the union.
 /// Whether a mask's pixels touch the border of a `w x h` frame (the prop partly out of view).
+/// A found frame's measurement.
+struct Measurement {
+    pre: vision::Preprocessed,
+    /// Prop-coloured pixels the segmentation dropped.
+    clutter: usize,
+    /// The mask touches the frame's border.
+    border: bool,
+    has_depth: bool,
+    /// The network ran on this frame.
+    predicted: bool,
+    measured: Option<super::params::Decoded>,
+    /// Centroid, camera frame, metres.
+    position: Option<Vec3>,
+}
+
 fn touches_border(codes: &[u8], w: usize, h: usize) -> bool {
     (0..w).any(|x| codes[x] != 0 || codes[(h - 1) * w + x] != 0)
         || (0..h).any(|y| codes[y * w] != 0 || codes[y * w + w - 1] != 0)

@@ -12,9 +12,10 @@
 //! 3. **Choice**: with a prior (the filters' position), every component whose 3-D centroid lies
 //!    within the prior's gate (the prop split by a finger stays whole; only the image of the
 //!    gate's ball is searched, as the prop's surface lies within it); without one (the first
-//!    frame, or after a loss), the largest component of plausible size (its metric area between
-//!    an eighth and three times the prop's mean projected area, the mesh's surface over 4 for a
-//!    convex body) within `max_range_m`, plus the components within the prop's radius of it;
+//!    frame, or after a loss), a component of plausible size (its metric area between an eighth
+//!    and three times the prop's mean projected area, the mesh's surface over 4 for a convex
+//!    body) within `max_range_m` with the smaller components within the prop's diameter of it
+//!    (pieces a finger split off), the candidate of the largest component;
 //!    [`segment_excluding`] leaves out the components within given gates first (the other
 //!    props tracked from the same camera: a prop of similar colours and size is not taken for
 //!    this one).
@@ -88,6 +89,8 @@ pub struct Segmented {
     pub dropped: usize,
     /// Centroid of the kept components, camera frame, metres (`None`: nothing kept).
     pub centroid: Option<Vec3>,
+    /// Metric area of the kept components' blocks, m^2 (0 without depth).
+    pub area_m2: f32,
 }
 
 /// Buffers reused across frames.
@@ -181,12 +184,14 @@ pub fn segment_excluding(
         chosen: chosen.len(),
         dropped: accepted - keep,
         centroid: None,
+        area_m2: 0.0,
     };
     let (mut acc, mut total) = (Vec3::zeros(), 0f64);
     for &c in &chosen {
         let comp = &scratch.comps[c as usize];
         acc += comp.centroid * comp.pixels as f32;
         total += comp.pixels as f64;
+        seg.area_m2 += comp.area_m2 as f32;
     }
     if total > 0.0 {
         seg.centroid = Some(acc / total as f32);
@@ -410,19 +415,24 @@ fn choose(
             && c.centroid.z <= prop.max_range_m
             && elsewhere(c)
     };
+    // A candidate is a plausible component with the smaller ones whose centroids lie within
+    // the prop's diameter of it: pieces of the prop that a finger or its IR shadow split off
+    // (a part's centroid is within the radius of the prop's centroid).
+    let near = |best: usize, i: usize| {
+        i == best
+            || ((comps[i].centroid - comps[best].centroid).norm() <= 2.0 * prop.radius_m
+                && comps[i].area_m2 as f32 <= prop.mean_area_m2
+                && elsewhere(&comps[i]))
+    };
     let Some(best) = (0..comps.len())
         .filter(|&i| plausible(&comps[i]))
         .max_by_key(|&i| comps[i].pixels)
     else {
         return Vec::new();
     };
-    let at = comps[best].centroid;
-    (0..comps.len() as u32)
-        .filter(|&i| {
-            i as usize == best
-                || ((comps[i as usize].centroid - at).norm() <= prop.radius_m
-                    && comps[i as usize].area_m2 as f32 <= prop.mean_area_m2)
-        })
+    (0..comps.len())
+        .filter(|&i| near(best, i))
+        .map(|i| i as u32)
         .collect()
 }
 
@@ -552,6 +562,39 @@ mod tests {
         let c = seg.centroid.unwrap();
         assert!((c.z - 0.5).abs() < 0.01, "{c:?}");
         assert!(codes.iter().all(|&k| k != 1));
+    }
+
+    #[test]
+    fn a_piece_that_a_finger_split_off_stays_with_the_prop() {
+        // The prop at 0.5 m, a finger's IR shadow (no depth) across it, the far piece of a
+        // steeply turned prop at 0.56 m: its centroid is 7 cm from the near piece's, beyond
+        // the prop's 5 cm radius but within its diameter.
+        let (w, h) = (848usize, 480usize);
+        let mut codes = vec![0u8; w * h];
+        let mut depth = vec![2500u16; w * h];
+        for y in 200..260 {
+            for x in 200..312 {
+                codes[y * w + x] = 2;
+                depth[y * w + x] = match x {
+                    ..260 => 500,
+                    260..272 => 0,
+                    _ => 560,
+                };
+            }
+        }
+        let mut s = SegmentScratch::default();
+        let seg = segment(
+            &mut codes,
+            &depth,
+            0.001,
+            &camera(),
+            &extent(),
+            None,
+            &mut s,
+        );
+        assert_eq!(seg.chosen, 2, "{seg:?}");
+        assert_ne!(codes[230 * w + 290], 0, "the far piece was dropped");
+        assert_ne!(codes[230 * w + 230], 0);
     }
 
     #[test]
