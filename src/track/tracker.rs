@@ -1216,12 +1216,12 @@ pub const MAX_THREADS: usize = 1024;
 /// extrapolated; after a longer one the prop is acquired afresh.
 const MAX_GAP_S: f64 = 0.5;
 
-/// Least share of the prop's mean projected area that a candidate must show for the
-/// acquisition search (`Pipeline::searched`): a small patch of one of the prop's colours has
-/// too little shape to tell an edge-on prop from a panel, and the search, free to turn the
-/// prop any way, finds a view that matches it (a patch of 760 pixels at 0.94 m was taken in
-/// tests/room.rs while the prop was away). The views it is for show more: the demo sponge
-/// under a hand in room 1102, 0.61, and cut by the frame's border in room 404, 0.48.
+/// Least share of the prop's mean projected area that a mask must show for the acquisition
+/// search (`Pipeline::searched`): a small patch of one of the prop's colours has too little
+/// shape to tell an edge-on prop from a panel, and a search free to turn the prop any way is
+/// the likeliest to find a view that matches one. The views the search is for show more: the
+/// demo sponge under a hand in room 1102, 0.61, and cut by the frame's border in room 404,
+/// 0.48. (A guard: its effect has not been measured apart from the search's.)
 pub const SEARCH_MIN_AREA: f32 = 0.35;
 
 /// Largest share of the mask the occlusion test clears (hands hide 10-40% of a held prop).
