@@ -1849,6 +1849,65 @@ mod tests {
     }
 
     #[test]
+    fn the_search_finds_a_pose_a_quarter_turn_off_that_the_half_turns_miss() {
+        let mesh = bent_sponge();
+        let classifier = Classifier::new(&Palette::demo()).unwrap();
+        let k = Intrinsics::default();
+        let q = Quat::from_euler_angles(-0.5, 0.7, 0.2);
+        let pose = Pose {
+            rotation: q,
+            translation: Vec3::new(-0.01, 0.02, 0.5),
+        };
+        let f = render::render(&mesh, None, &pose, &k, &RenderOptions::default()).unwrap();
+        let codes = codes_of(&f, &classifier);
+        let truth = q.to_rotation_matrix().into_inner();
+        let fit = DepthFit::new(&mesh, &classifier, 2, RefineOptions::default()).unwrap();
+        let mut s = FitScratch::default();
+        let obs = fit
+            .observe(&f.depth, 0.001, &codes, f.width, f.height, &k)
+            .unwrap();
+        // The network's rotation a quarter turn about the object's y axis off.
+        let quarter = Quat::from_axis_angle(&Vec3::y_axis(), 90f32.to_radians());
+        let start = (q * quarter).to_rotation_matrix().into_inner();
+        let (flips, _) = fit
+            .fit_observed_with(&mut s, &obs, &start, &[0.0, 0.0], true)
+            .unwrap()
+            .unwrap();
+        let (found, rep) = fit
+            .fit_searched_with(&mut s, &obs, &start, &[0.0, 0.0])
+            .unwrap()
+            .unwrap();
+        let off_flips = crate::track::params::geodesic_deg(&flips.rotation, &truth);
+        let off = crate::track::params::geodesic_deg(&found.rotation, &truth);
+        eprintln!("half turns: {off_flips:.1} deg off; search: {off:.2} deg, {rep:?}");
+        assert!(off_flips > 20.0, "the half turns reach it: {off_flips} deg");
+        assert!(off < 3.0, "search: {off} deg");
+        // Without flips, the search is the one-start fit.
+        let one = DepthFit::new(
+            &mesh,
+            &classifier,
+            2,
+            RefineOptions {
+                flips: false,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (a, _) = one
+            .fit_searched_with(&mut s, &obs, &start, &[0.0, 0.0])
+            .unwrap()
+            .unwrap();
+        let (b, _) = one
+            .fit_observed_with(&mut s, &obs, &start, &[0.0, 0.0], false)
+            .unwrap()
+            .unwrap();
+        assert_eq!(a, b);
+        assert!(fit
+            .fit_searched_with(&mut s, &obs, &Mat3::from_element(f32::NAN), &[0.0, 0.0])
+            .is_err());
+    }
+
+    #[test]
     fn a_pose_off_the_outline_sticks_out_of_the_mask_and_the_true_one_does_not() {
         let mesh = bent_sponge();
         let classifier = Classifier::new(&Palette::demo()).unwrap();
