@@ -576,7 +576,12 @@ impl Pipeline {
             latency.inference_ms += ms(t0);
         }
         let t1 = Instant::now();
-        let network = measured.clone();
+        // Kept for the acquisition search only: tracked frames allocate nothing for it.
+        let network = if self.filters.is_none() {
+            measured.clone()
+        } else {
+            None
+        };
         let fitted = self.depth_fit(frame, &pre.codes, measured.as_ref(), t, false)?;
         if self.fit.is_some() {
             latency.fit_ms += ms(t1);
