@@ -969,11 +969,7 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                if try_flips && o.flips {
-                    &TURNS[..4]
-                } else {
-                    &TURNS[..1]
-                },
+                flips(try_flips && o.flips),
                 field::Budget {
                     rigid: o.rigid_iterations,
                     full: o.iterations,
@@ -982,11 +978,7 @@ impl DepthFit {
                 },
             );
         }
-        let flips: &[Mat3] = if self.options.flips && try_flips {
-            &TURNS[..4]
-        } else {
-            &TURNS[..1]
-        };
+        let flips = flips(self.options.flips && try_flips);
         // Each start's pose alone first; the full fit from the best of them.
         let mut best: Option<(Estimate, RefineReport)> = None;
         for f in flips {
@@ -1088,7 +1080,7 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                &TURNS[..1],
+                flips(false),
                 field::Budget {
                     rigid: self.options.tracking_rigid_iterations,
                     full: self.options.tracking_iterations,
@@ -1121,11 +1113,7 @@ impl DepthFit {
                 obs,
                 rotation,
                 coefficients,
-                if try_flips && o.flips {
-                    &TURNS[..4]
-                } else {
-                    &TURNS[..1]
-                },
+                flips(try_flips && o.flips),
                 field::Budget {
                     rigid: o.warm_rigid_iterations,
                     full: o.warm_iterations,
@@ -1172,7 +1160,7 @@ impl DepthFit {
                 t: t.cast::<f64>(),
             };
             s.a.clone_from(&s.start_a);
-            let b = if starts.len() > TURNS[..4].len() {
+            let b = if starts.len() > flips(true).len() {
                 field::Budget {
                     rigid: SEARCH_ITERATIONS,
                     full: 0,
@@ -1253,6 +1241,16 @@ fn gate_at(opt: &RefineOptions, it: u32, iters: u32) -> f64 {
         1.0
     };
     f64::from(opt.gate_m) * (f64::from(opt.final_gate_m) / f64::from(opt.gate_m)).powf(frac)
+}
+
+/// The starts of a fit as turns of its rotation: the identity and, with `on`, the three half
+/// turns.
+fn flips(on: bool) -> &'static [Mat3] {
+    if on {
+        &TURNS[..4]
+    } else {
+        &TURNS[..1]
+    }
 }
 
 /// Points of the acquisition search's screening of each of the 24 turns (at most
@@ -1676,6 +1674,37 @@ mod tests {
         m
     }
 
+    /// The bent sponge at its mean shape, rendered at a fixed pose, and its class codes.
+    struct Seen {
+        mesh: Mesh,
+        classifier: Classifier,
+        k: Intrinsics,
+        q: Quat,
+        f: render::Frame,
+        codes: Vec<u8>,
+    }
+
+    fn sponge_seen() -> Seen {
+        let mesh = bent_sponge();
+        let classifier = Classifier::new(&Palette::demo()).unwrap();
+        let k = Intrinsics::default();
+        let q = Quat::from_euler_angles(-0.5, 0.7, 0.2);
+        let pose = Pose {
+            rotation: q,
+            translation: Vec3::new(-0.01, 0.02, 0.5),
+        };
+        let f = render::render(&mesh, None, &pose, &k, &RenderOptions::default()).unwrap();
+        let codes = codes_of(&f, &classifier);
+        Seen {
+            mesh,
+            classifier,
+            k,
+            q,
+            f,
+            codes,
+        }
+    }
+
     #[test]
     fn the_fit_recovers_the_pose_and_the_shape_from_depth() {
         let mesh = bent_sponge();
@@ -1850,16 +1879,14 @@ mod tests {
 
     #[test]
     fn the_search_finds_a_pose_a_quarter_turn_off_that_the_half_turns_miss() {
-        let mesh = bent_sponge();
-        let classifier = Classifier::new(&Palette::demo()).unwrap();
-        let k = Intrinsics::default();
-        let q = Quat::from_euler_angles(-0.5, 0.7, 0.2);
-        let pose = Pose {
-            rotation: q,
-            translation: Vec3::new(-0.01, 0.02, 0.5),
-        };
-        let f = render::render(&mesh, None, &pose, &k, &RenderOptions::default()).unwrap();
-        let codes = codes_of(&f, &classifier);
+        let Seen {
+            mesh,
+            classifier,
+            k,
+            q,
+            f,
+            codes,
+        } = sponge_seen();
         let truth = q.to_rotation_matrix().into_inner();
         let fit = DepthFit::new(&mesh, &classifier, 2, RefineOptions::default()).unwrap();
         let mut s = FitScratch::default();
@@ -1909,16 +1936,14 @@ mod tests {
 
     #[test]
     fn a_pose_off_the_outline_sticks_out_of_the_mask_and_the_true_one_does_not() {
-        let mesh = bent_sponge();
-        let classifier = Classifier::new(&Palette::demo()).unwrap();
-        let k = Intrinsics::default();
-        let q = Quat::from_euler_angles(-0.5, 0.7, 0.2);
-        let pose = Pose {
-            rotation: q,
-            translation: Vec3::new(-0.01, 0.02, 0.5),
-        };
-        let f = render::render(&mesh, None, &pose, &k, &RenderOptions::default()).unwrap();
-        let codes = codes_of(&f, &classifier);
+        let Seen {
+            mesh,
+            classifier,
+            k,
+            q,
+            f,
+            codes,
+        } = sponge_seen();
         // A wall 0.5 m behind the prop: free space around its outline.
         let depth: Vec<u16> = f
             .depth

@@ -542,19 +542,17 @@ mod tests {
         }
     }
 
+    /// [`segment`] of a frame of [`camera`] (depth in millimetres) without a prior, for the
+    /// prop of [`extent`].
+    fn acquire(codes: &mut [u8], depth: &[u16]) -> Segmented {
+        let mut s = SegmentScratch::default();
+        segment(codes, depth, 0.001, &camera(), &extent(), None, &mut s)
+    }
+
     #[test]
     fn the_prop_sized_near_component_is_kept_and_the_wall_dropped() {
         let (mut codes, depth) = scene();
-        let mut s = SegmentScratch::default();
-        let seg = segment(
-            &mut codes,
-            &depth,
-            0.001,
-            &camera(),
-            &extent(),
-            None,
-            &mut s,
-        );
+        let seg = acquire(&mut codes, &depth);
         assert_eq!(seg.components, 2);
         assert_eq!(seg.chosen, 1);
         assert_eq!(seg.pixels, 80 * 60);
@@ -582,16 +580,7 @@ mod tests {
                 };
             }
         }
-        let mut s = SegmentScratch::default();
-        let seg = segment(
-            &mut codes,
-            &depth,
-            0.001,
-            &camera(),
-            &extent(),
-            None,
-            &mut s,
-        );
+        let seg = acquire(&mut codes, &depth);
         assert_eq!(seg.chosen, 2, "{seg:?}");
         assert_ne!(codes[230 * w + 290], 0, "the far piece was dropped");
         assert_ne!(codes[230 * w + 230], 0);
@@ -697,16 +686,7 @@ mod tests {
                 depth[y * w + x] = 480;
             }
         }
-        let mut s = SegmentScratch::default();
-        let seg = segment(
-            &mut codes,
-            &depth,
-            0.001,
-            &camera(),
-            &extent(),
-            None,
-            &mut s,
-        );
+        let seg = acquire(&mut codes, &depth);
         assert_eq!(seg.pixels, 80 * 60 - 60 * 6, "{seg:?}");
         assert_eq!(codes[223 * w + 233], 2);
     }
