@@ -176,6 +176,19 @@ fn a_prop_taken_out_of_view_is_lost_quickly_and_found_again() {
         .position(|x| x.err.is_some())
         .expect("found again");
     assert!(again <= 10, "valid again {again} frames after coming back");
+    // Found again means the prop, not a panel of its colours (which this sequence has, 0.7 m
+    // behind it): every valid pose after its return is within 5 cm of the truth.
+    let back_err: Vec<f32> = f[back..]
+        .iter()
+        .filter_map(|x| x.err.map(|e| e.1))
+        .collect();
+    let worst = back_err.iter().copied().fold(0.0f32, f32::max);
+    eprintln!(
+        "away: lost {lost} frames after leaving, valid again {again} frames after coming back, \
+         position error after it up to {worst:.0} mm (median {:.0} mm)",
+        median(back_err.clone())
+    );
+    assert!(worst < 50.0, "a valid pose {worst} mm off after the return");
 }
 
 #[test]

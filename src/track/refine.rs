@@ -1029,37 +1029,51 @@ impl DepthFit {
 
 impl DepthFit {
     /// The fit of a frame with nothing to go on but the network's `rotation` (acquiring: no
-    /// filter state): on the field path from all 24 turns of a cube about it (object frame),
-    /// each screened alone, the full budget ([`RefineOptions::rigid_iterations`] and the next
-    /// two) from the best. A network that has only seen part of a prop (a hand across it, the
-    /// frame's border) can be a quarter turn off, which the half turns alone do not reach.
-    /// Without
-    /// [`RefineOptions::flips`], and on the k-d tree path, [`DepthFit::fit_observed_with`].
-    pub fn fit_searched_with(
+    /// filter state): the pose alone, the shape held at `coefficients`, for
+    /// [`RefineOptions::rigid_iterations`] + [`RefineOptions::iterations`] iterations (the last
+    /// [`RefineOptions::fine_iterations`] on every point), from the prediction and its half
+    /// turns ([`RefineOptions::flips`]) or, with `search`, from all 24 turns of a cube about it
+    /// (object frame); several starts are screened alone and the fit runs from the best.
+    ///
+    /// The shape is held because acquisition asks whether the prop is there at all: its
+    /// deformations move the surface by millimetres, which do not decide that, but with the
+    /// shape free a wrong pose bends the model over whatever it lies on (a panel of the
+    /// prop's colours, a hand) until the re-rendering test passes (docs/results.md). The
+    /// filters' fits free it from the next frame. `search` is for the views the network gets a
+    /// quarter turn wrong (a hand across the prop, the frame's border cutting it), which the
+    /// half turns do not reach. On the k-d tree path: [`DepthFit::fit_observed_with`] with
+    /// flips (shape free).
+    pub fn fit_acquired_with(
         &self,
         scratch: &mut FitScratch,
         obs: &Observed,
         rotation: &Mat3,
         coefficients: &[f32],
+        search: bool,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
         let o = &self.options;
-        match (&self.field, o.flips) {
-            (Some(field), true) => self.fit_field(
-                field,
-                scratch,
-                obs,
-                rotation,
-                coefficients,
-                &TURNS,
-                field::Budget {
-                    rigid: o.rigid_iterations,
-                    full: o.iterations,
-                    fine: o.fine_iterations,
-                    coarse_points: o.coarse_points,
-                },
-            ),
-            _ => self.fit_observed_with(scratch, obs, rotation, coefficients, true),
-        }
+        let Some(field) = &self.field else {
+            return self.fit_observed_with(scratch, obs, rotation, coefficients, true);
+        };
+        let starts = if search && o.flips {
+            &TURNS[..]
+        } else {
+            flips(o.flips)
+        };
+        self.fit_field(
+            field,
+            scratch,
+            obs,
+            rotation,
+            coefficients,
+            starts,
+            field::Budget {
+                rigid: o.rigid_iterations + o.iterations,
+                full: 0,
+                fine: o.fine_iterations,
+                coarse_points: o.coarse_points,
+            },
+        )
     }
 
     /// The fit of a frame started from the filters' state (rotation, coefficients): one start,
@@ -1897,11 +1911,11 @@ mod tests {
         let quarter = Quat::from_axis_angle(&Vec3::y_axis(), 90f32.to_radians());
         let start = (q * quarter).to_rotation_matrix().into_inner();
         let (flips, _) = fit
-            .fit_observed_with(&mut s, &obs, &start, &[0.0, 0.0], true)
+            .fit_acquired_with(&mut s, &obs, &start, &[0.0, 0.0], false)
             .unwrap()
             .unwrap();
         let (found, rep) = fit
-            .fit_searched_with(&mut s, &obs, &start, &[0.0, 0.0])
+            .fit_acquired_with(&mut s, &obs, &start, &[0.0, 0.0], true)
             .unwrap()
             .unwrap();
         let off_flips = crate::track::params::geodesic_deg(&flips.rotation, &truth);
@@ -1921,17 +1935,65 @@ mod tests {
         )
         .unwrap();
         let (a, _) = one
-            .fit_searched_with(&mut s, &obs, &start, &[0.0, 0.0])
+            .fit_acquired_with(&mut s, &obs, &start, &[0.0, 0.0], true)
             .unwrap()
             .unwrap();
         let (b, _) = one
-            .fit_observed_with(&mut s, &obs, &start, &[0.0, 0.0], false)
+            .fit_acquired_with(&mut s, &obs, &start, &[0.0, 0.0], false)
             .unwrap()
             .unwrap();
         assert_eq!(a, b);
         assert!(fit
-            .fit_searched_with(&mut s, &obs, &Mat3::from_element(f32::NAN), &[0.0, 0.0])
+            .fit_acquired_with(
+                &mut s,
+                &obs,
+                &Mat3::from_element(f32::NAN),
+                &[0.0, 0.0],
+                true
+            )
             .is_err());
+    }
+
+    #[test]
+    fn an_acquisition_fit_holds_the_shape_and_the_tracking_fit_frees_it() {
+        let Seen {
+            mesh,
+            classifier,
+            k,
+            q,
+            f,
+            codes,
+        } = sponge_seen();
+        let truth = q.to_rotation_matrix().into_inner();
+        let fit = DepthFit::new(&mesh, &classifier, 2, RefineOptions::default()).unwrap();
+        let mut s = FitScratch::default();
+        let obs = fit
+            .observe(&f.depth, 0.001, &codes, f.width, f.height, &k)
+            .unwrap();
+        // Started 10 deg off with a shape 1.5 s.d. off in both components.
+        let tilt = Quat::from_axis_angle(&Vec3::x_axis(), 10f32.to_radians());
+        let start = (q * tilt).to_rotation_matrix().into_inner();
+        let a0 = [1.5, -1.5];
+        let (held, _) = fit
+            .fit_acquired_with(&mut s, &obs, &start, &a0, false)
+            .unwrap()
+            .unwrap();
+        assert_eq!(held.coefficients, a0.to_vec(), "the shape moved");
+        let off = crate::track::params::geodesic_deg(&held.rotation, &truth);
+        let (freed, _) = fit
+            .fit_observed_with(&mut s, &obs, &start, &a0, false)
+            .unwrap()
+            .unwrap();
+        eprintln!(
+            "held shape: {off:.2} deg off; freed: {:?}",
+            freed.coefficients
+        );
+        assert!(off < 10.0, "the held-shape pose is {off} deg off");
+        assert_ne!(
+            freed.coefficients,
+            a0.to_vec(),
+            "the free fit kept the shape"
+        );
     }
 
     #[test]

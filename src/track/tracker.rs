@@ -17,10 +17,12 @@
 //!    prop's surface-to-centroid offset, along the ray through the mask centroid; every frame,
 //!    whether or not the network runs; with the depth fit ([`super::refine`]), its pose and
 //!    shape instead;
-//! 4. a first measurement (at the start or after a loss) is taken only when the prop
-//!    re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]); one refused is
-//!    searched for again from all turns of a cube, when the mask shows enough of the prop
-//!    ([`SEARCH_MIN_AREA`]);
+//! 4. a first measurement (at the start or after a loss) fits the pose alone, the shape held
+//!    at the mean ([`super::refine::DepthFit::fit_acquired_with`]), and is taken only when the
+//!    prop re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]); one refused
+//!    is searched for again from all turns of a cube, when the mask shows enough of the prop
+//!    ([`SEARCH_MIN_AREA`]); a candidate still refused hands over to the largest one more
+//!    than the prop's diameter in front of it ([`CANDIDATES_PER_FRAME`]);
 //! 5. filtering: a constant-velocity Kalman filter per position axis and per shape coefficient,
 //!    slerp for the rotation; frames without a prediction take the filters' extrapolation.
 //!
@@ -493,8 +495,9 @@ impl Pipeline {
     /// `latency.total_ms` is the time this call took; the tracker's threads and `step` make it
     /// the time from the frame's arrival to its publication. The steps are the module doc's:
     /// `classify_frame`, then `measure` (`segment_frame`, `predict_pose`, `depth_fit`,
-    /// `position_from_depth`, and `confirms` on a first measurement) and `track`
-    /// (`update_filters`, `publish`).
+    /// `position_from_depth`, and `confirms` on a first measurement), both again for a second
+    /// candidate while acquiring ([`CANDIDATES_PER_FRAME`]), and `track` (`update_filters`,
+    /// `publish`) or `missed`.
     pub fn process(
         &mut self,
         frame: &CaptureFrame,
@@ -510,17 +513,29 @@ impl Pipeline {
         };
         let t = frame.timestamp_s;
         let prior = self.prior(frame);
-        self.classify_frame(frame, prior.as_ref())?;
-        latency.preprocess_ms = ms(t_start);
         // Acquiring on a shared camera: not where the camera's other props are tracked.
         let exclude = match (&prior, &self.peers) {
             (None, Some(p)) => p.tracked_elsewhere(),
             _ => Vec::new(),
         };
-        match self.measure(frame, prior.as_ref(), &exclude, &mut latency)? {
-            Some(m) => self.track(frame, *m, latency, t_start),
-            None => Ok(self.missed(frame, t, latency, t_start)),
+        let candidates = if prior.is_none() {
+            CANDIDATES_PER_FRAME
+        } else {
+            1
+        };
+        let mut extent = self.extent;
+        for _ in 0..candidates {
+            let t0 = Instant::now();
+            self.classify_frame(frame, prior.as_ref())?;
+            latency.preprocess_ms += ms(t0);
+            match self.measure(frame, prior.as_ref(), &exclude, &extent, &mut latency)? {
+                Outcome::Found(m) => return self.track(frame, *m, latency, t_start),
+                // The next candidate only in front of the refused one (module doc, step 4).
+                Outcome::Refused(c) => extent.max_range_m = c.z - 2.0 * self.extent.radius_m,
+                Outcome::NotFound => break,
+            }
         }
+        Ok(self.missed(frame, t, latency, t_start))
     }
 
     /// Where the filters put the prop in this frame, with the gate of its segmentation.
@@ -534,25 +549,27 @@ impl Pipeline {
         })
     }
 
-    /// The frame measured (the codes classified, `exclude` left out of the
-    /// segmentation): its mask and crop, the network's prediction every `every`-th found frame,
-    /// the depth fit and the position; without a filter state it must be confirmed, a refused
-    /// fit of a mask of at least [`SEARCH_MIN_AREA`] of the prop's area searched for again
-    /// from all turns of a cube (`searched`). `None`: not found. Adds the times to `latency`.
+    /// The frame measured (the codes classified; `exclude` left out of the segmentation and
+    /// candidates looked for within `extent`): its mask and crop, the network's prediction
+    /// every `every`-th found frame, the depth fit and the position; without a filter state it
+    /// must be confirmed, a refused fit of a mask of at least [`SEARCH_MIN_AREA`] of the
+    /// prop's area searched for again from all turns of a cube (`searched`), and a candidate
+    /// still refused is [`Outcome::Refused`]. Adds the times to `latency`.
     fn measure(
         &mut self,
         frame: &CaptureFrame,
         prior: Option<&Prior>,
         exclude: &[Prior],
+        extent: &PropExtent,
         latency: &mut Latency,
-    ) -> Result<Option<Box<Measurement>>, TrackError> {
+    ) -> Result<Outcome, TrackError> {
         let t_seg = Instant::now();
         let t = frame.timestamp_s;
-        let (pre, seg) = self.segment_frame(frame, prior, exclude)?;
+        let (pre, seg) = self.segment_frame(frame, prior, exclude, extent)?;
         let search = seg.area_m2 >= SEARCH_MIN_AREA * self.extent.mean_area_m2;
         let Some(pre) = pre else {
             latency.preprocess_ms += ms(t_seg);
-            return Ok(None);
+            return Ok(Outcome::NotFound);
         };
         let border = touches_border(&pre.codes, frame.width as usize, frame.height as usize);
         let surface = if frame.depth.is_empty() {
@@ -603,14 +620,17 @@ impl Pipeline {
                     latency.fit_ms += ms(t2);
                     let Some((d, p)) = searched else {
                         self.codes = pre.codes;
-                        return Ok(None);
+                        return Ok(match seg.centroid {
+                            Some(c) => Outcome::Refused(c),
+                            None => Outcome::NotFound,
+                        });
                     };
                     measured = Some(d);
                     position = Some(p);
                 }
             }
         }
-        Ok(Some(Box::new(Measurement {
+        Ok(Outcome::Found(Box::new(Measurement {
             pre,
             clutter: seg.dropped,
             border,
@@ -700,9 +720,9 @@ impl Pipeline {
     /// iterations; a doubtful state, one that explains the points poorly or whose outline
     /// leaves the mask, again with the warm budget) and, unless a state fit explains the
     /// points, from the network's `measured` pose: with the half turns when the state is
-    /// doubtful or there is none, with `search` and no state from all turns of a cube
-    /// ([`DepthFit::fit_searched_with`]). The prediction's fit must explain the points clearly
-    /// better to win.
+    /// doubtful; without a state, the pose alone, from the half turns or, with `search`, from
+    /// all turns of a cube ([`DepthFit::fit_acquired_with`]). The prediction's fit must explain
+    /// the points clearly better to win.
     fn depth_fit(
         &mut self,
         frame: &CaptureFrame,
@@ -774,8 +794,8 @@ impl Pipeline {
             (Some(d), false) => {
                 let a = fit.start_shape(&d.coefficients);
                 let s = &mut self.fit_scratch;
-                if from_state.is_none() && search {
-                    fit.fit_searched_with(s, obs, &d.rotation, &a)
+                if start.is_none() {
+                    fit.fit_acquired_with(s, obs, &d.rotation, &a, search)
                 } else if !doubtful {
                     fit.fit_predicted_with(s, obs, &d.rotation, &a, false)
                 } else {
@@ -937,6 +957,7 @@ impl Pipeline {
         frame: &CaptureFrame,
         prior: Option<&Prior>,
         exclude: &[Prior],
+        extent: &PropExtent,
     ) -> Result<(Option<vision::Preprocessed>, Segmented), TrackError> {
         let prop = Arc::clone(&self.prop);
         let m = &prop.manifest;
@@ -946,7 +967,7 @@ impl Pipeline {
             &frame.depth,
             frame.depth_scale,
             &frame.intrinsics,
-            &self.extent,
+            extent,
             prior,
             exclude,
             &mut self.seg_scratch,
@@ -1261,12 +1282,27 @@ const FAIR_OUTSIDE: f32 = 0.2;
 /// cost is below this fraction of it.
 const STATE_MARGIN: f32 = 0.8;
 
-/// Intersection over union of the re-rendered prop `model` (its mask, depth and colours) and
-/// the observed class codes `codes`: a pixel counts for the intersection when both are the
-/// prop and of the same class (a thing of one of the prop's colours does not pass for the
-/// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
-/// hand) are left out of the union.
-/// Whether a mask's pixels touch the border of a `w x h` frame (the prop partly out of view).
+/// Candidates measured per frame while acquiring (no filter state): the segmentation's
+/// largest plausible one and, when the acquisition test refuses it, the largest of those more
+/// than the prop's diameter nearer the camera. The prop is held in front of the room, so a
+/// refused panel of its colours must not hide a prop before it (room 1102: a panel of 8,500 px
+/// at 0.93 m, the sponge at 0.5 m in three pieces of 7,100 px in all); one behind or beside
+/// the refused thing is no likelier the prop (a second candidate from anywhere took a 775 px
+/// patch at 1.34 m for the prop while it was out of view, and a panel at 1.41 m for the whole
+/// of room 23). Each costs a classification, a segmentation, the network and a fit, on
+/// refused frames only.
+const CANDIDATES_PER_FRAME: usize = 2;
+
+/// What `Pipeline::measure` made of a frame.
+enum Outcome {
+    /// The prop, measured.
+    Found(Box<Measurement>),
+    /// A candidate that the acquisition test refused, at this centroid (camera frame, metres).
+    Refused(Vec3),
+    /// Nothing of the prop's colours and size.
+    NotFound,
+}
+
 /// A found frame's measurement.
 struct Measurement {
     pre: vision::Preprocessed,
@@ -1282,6 +1318,7 @@ struct Measurement {
     position: Option<Vec3>,
 }
 
+/// Whether a mask's pixels touch the border of a `w x h` frame (the prop partly out of view).
 fn touches_border(codes: &[u8], w: usize, h: usize) -> bool {
     (0..w).any(|x| codes[x] != 0 || codes[(h - 1) * w + x] != 0)
         || (0..h).any(|y| codes[y * w] != 0 || codes[y * w + w - 1] != 0)
@@ -1324,6 +1361,11 @@ fn prefer(from_state: Option<Fitted>, from_net: Option<Fitted>, fair: bool) -> O
     }
 }
 
+/// Intersection over union of the re-rendered prop `model` (its mask, depth and colours) and
+/// the observed class codes `codes`: a pixel counts for the intersection when both are the
+/// prop and of the same class (a thing of one of the prop's colours does not pass for the
+/// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
+/// hand) are left out of the union.
 fn overlap(
     model: &Check,
     codes: &[u8],

@@ -15,7 +15,8 @@
 //!    frame, or after a loss), a component of plausible size (its metric area between an eighth
 //!    and three times the prop's mean projected area, the mesh's surface over 4 for a convex
 //!    body) within `max_range_m` with the smaller components within the prop's diameter of it
-//!    (pieces a finger split off), the candidate of the largest component;
+//!    (pieces a finger split off) that do not lie wholly in front of it (over
+//!    [`FRONT_MARGIN_M`] nearer: fingers over the prop), the candidate of the largest component;
 //!    [`segment_excluding`] leaves out the components within given gates first (the other
 //!    props tracked from the same camera: a prop of similar colours and size is not taken for
 //!    this one).
@@ -41,6 +42,10 @@ pub const MIN_BLOCK_PIXELS: u32 = 3;
 pub const JOIN_M: f32 = 0.02;
 /// See [`JOIN_M`] (per metre of depth).
 pub const JOIN_PER_M: f32 = 0.03;
+
+/// A smaller component whose farthest block lies over this much nearer than the chosen
+/// component's nearest is in front of the prop (a hand's fingers), not a piece of it, metres.
+pub const FRONT_MARGIN_M: f32 = 0.01;
 
 /// What the prop is known to be.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -176,7 +181,7 @@ pub fn segment_excluding(
     let accepted: usize = scratch.count.iter().map(|&c| c as usize).sum();
     let n = label_components(bw, bh, scale, scratch);
     measure_components(bw, n, scale, intrinsics, scratch);
-    let chosen = choose(prop, prior, exclude, scratch);
+    let chosen = choose(prop, prior, exclude, scale, scratch);
     let keep = mask_of_chosen(codes, depth, (w, h, win), bw, bh, &chosen, scratch);
     let mut seg = Segmented {
         pixels: keep,
@@ -395,6 +400,7 @@ fn choose(
     prop: &PropExtent,
     prior: Option<&Prior>,
     exclude: &[Prior],
+    scale: f32,
     s: &SegmentScratch,
 ) -> Vec<u32> {
     let comps = &s.comps;
@@ -417,11 +423,18 @@ fn choose(
     };
     // A candidate is a plausible component with the smaller ones whose centroids lie within
     // the prop's diameter of it: pieces of the prop that a finger or its IR shadow split off
-    // (a part's centroid is within the radius of the prop's centroid).
+    // (a part's centroid is within the radius of the prop's centroid). A piece wholly in
+    // front of it is not one: fingers over the prop, in the prop's hue after the JPEG's chroma
+    // subsampling, lie over its surface (room 8 after the prop's return: 1,390 px of them
+    // 5 cm before a 3,900 px sponge pulled its first fits off).
+    // Depth units (the scale is positive and finite: `segment_excluding` checks it).
+    let front = (FRONT_MARGIN_M / scale).min(f32::from(u16::MAX)) as u16;
+    let in_front = |i: usize, best: usize| comps[i].zmax.saturating_add(front) < comps[best].zmin;
     let near = |best: usize, i: usize| {
         i == best
             || ((comps[i].centroid - comps[best].centroid).norm() <= 2.0 * prop.radius_m
                 && comps[i].area_m2 as f32 <= prop.mean_area_m2
+                && !in_front(i, best)
                 && elsewhere(&comps[i]))
     };
     let Some(best) = (0..comps.len())
@@ -584,6 +597,45 @@ mod tests {
         assert_eq!(seg.chosen, 2, "{seg:?}");
         assert_ne!(codes[230 * w + 290], 0, "the far piece was dropped");
         assert_ne!(codes[230 * w + 230], 0);
+    }
+
+    #[test]
+    fn fingers_in_front_of_the_prop_are_not_a_piece_of_it() {
+        // The prop at 0.5 m and, 5 cm before it (beyond the join distance: a component of
+        // their own, within the prop's diameter), three fingers of its hue.
+        let (w, h) = (848usize, 480usize);
+        let mut codes = vec![0u8; w * h];
+        let mut depth = vec![2500u16; w * h];
+        for y in 200..260 {
+            for x in 200..300 {
+                codes[y * w + x] = 2;
+                depth[y * w + x] = 500;
+            }
+        }
+        for y in 180..280 {
+            for x in (240..300).filter(|x| x % 20 < 12) {
+                depth[y * w + x] = 450;
+                codes[y * w + x] = 2;
+            }
+        }
+        let mut behind = depth.clone();
+        let mut kept = codes.clone();
+        let seg = acquire(&mut kept, &depth);
+        let on = |m: &[u8], d: u16| (0..w * h).filter(|&i| m[i] != 0 && depth[i] == d).count();
+        assert_eq!(
+            on(&kept, 450),
+            0,
+            "finger pixels stayed in the mask: {seg:?}"
+        );
+        // The strips of the prop between the fingers stay with it.
+        assert_eq!(on(&kept, 500), on(&codes, 500), "{seg:?}");
+        // The same pieces 5 cm behind the prop's surface are the prop's (a turned prop).
+        for v in behind.iter_mut().filter(|v| **v == 450) {
+            *v = 550;
+        }
+        let mut kept = codes.clone();
+        acquire(&mut kept, &behind);
+        assert_eq!(kept, codes, "a piece behind was dropped");
     }
 
     #[test]
