@@ -1719,6 +1719,17 @@ mod tests {
         }
     }
 
+    /// [`sponge_seen`] with the default fit of two components and its observed points.
+    fn sponge_observed() -> (Seen, DepthFit, Observed) {
+        let seen = sponge_seen();
+        let fit = DepthFit::new(&seen.mesh, &seen.classifier, 2, RefineOptions::default()).unwrap();
+        let f = &seen.f;
+        let obs = fit
+            .observe(&f.depth, 0.001, &seen.codes, f.width, f.height, &seen.k)
+            .unwrap();
+        (seen, fit, obs)
+    }
+
     #[test]
     fn the_fit_recovers_the_pose_and_the_shape_from_depth() {
         let mesh = bent_sponge();
@@ -1893,20 +1904,10 @@ mod tests {
 
     #[test]
     fn the_search_finds_a_pose_a_quarter_turn_off_that_the_half_turns_miss() {
-        let Seen {
-            mesh,
-            classifier,
-            k,
-            q,
-            f,
-            codes,
-        } = sponge_seen();
+        let (seen, fit, obs) = sponge_observed();
+        let q = seen.q;
         let truth = q.to_rotation_matrix().into_inner();
-        let fit = DepthFit::new(&mesh, &classifier, 2, RefineOptions::default()).unwrap();
         let mut s = FitScratch::default();
-        let obs = fit
-            .observe(&f.depth, 0.001, &codes, f.width, f.height, &k)
-            .unwrap();
         // The network's rotation a quarter turn about the object's y axis off.
         let quarter = Quat::from_axis_angle(&Vec3::y_axis(), 90f32.to_radians());
         let start = (q * quarter).to_rotation_matrix().into_inner();
@@ -1925,8 +1926,8 @@ mod tests {
         assert!(off < 3.0, "search: {off} deg");
         // Without flips, the search is the one-start fit.
         let one = DepthFit::new(
-            &mesh,
-            &classifier,
+            &seen.mesh,
+            &seen.classifier,
             2,
             RefineOptions {
                 flips: false,
@@ -1956,20 +1957,10 @@ mod tests {
 
     #[test]
     fn an_acquisition_fit_holds_the_shape_and_the_tracking_fit_frees_it() {
-        let Seen {
-            mesh,
-            classifier,
-            k,
-            q,
-            f,
-            codes,
-        } = sponge_seen();
+        let (seen, fit, obs) = sponge_observed();
+        let q = seen.q;
         let truth = q.to_rotation_matrix().into_inner();
-        let fit = DepthFit::new(&mesh, &classifier, 2, RefineOptions::default()).unwrap();
         let mut s = FitScratch::default();
-        let obs = fit
-            .observe(&f.depth, 0.001, &codes, f.width, f.height, &k)
-            .unwrap();
         // Started 10 deg off with a shape 1.5 s.d. off in both components.
         let tilt = Quat::from_axis_angle(&Vec3::x_axis(), 10f32.to_radians());
         let start = (q * tilt).to_rotation_matrix().into_inner();

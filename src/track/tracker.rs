@@ -391,6 +391,9 @@ pub struct Pipeline {
     fit: Option<DepthFit>,
     extent: PropExtent,
     codes: Vec<u8>,
+    /// The frame's class codes before segmentation, kept while acquiring for a second
+    /// candidate ([`CANDIDATES_PER_FRAME`]).
+    classified: Vec<u8>,
     /// The window of this frame that preprocessing looked at (the prior's gate, or the whole
     /// frame): `codes` is 0 outside it.
     window: Window,
@@ -454,6 +457,7 @@ impl Pipeline {
             fit,
             extent,
             codes: Vec::new(),
+            classified: Vec::new(),
             window: [0; 4],
             seg_scratch: SegmentScratch::default(),
             peers: None,
@@ -495,8 +499,9 @@ impl Pipeline {
     /// `latency.total_ms` is the time this call took; the tracker's threads and `step` make it
     /// the time from the frame's arrival to its publication. The steps are the module doc's:
     /// `classify_frame`, then `measure` (`segment_frame`, `predict_pose`, `depth_fit`,
-    /// `position_from_depth`, and `confirms` on a first measurement), both again for a second
-    /// candidate while acquiring ([`CANDIDATES_PER_FRAME`]), and `track` (`update_filters`,
+    /// `position_from_depth`, and `confirms` on a first measurement), `measure` again from the
+    /// same classification for a second candidate while acquiring ([`CANDIDATES_PER_FRAME`]),
+    /// and `track` (`update_filters`,
     /// `publish`) or `missed`.
     pub fn process(
         &mut self,
@@ -524,9 +529,18 @@ impl Pipeline {
             1
         };
         let mut extent = self.extent;
-        for _ in 0..candidates {
+        for candidate in 0..candidates {
             let t0 = Instant::now();
-            self.classify_frame(frame, prior.as_ref())?;
+            // The segmentation clears the codes it does not keep: a later candidate starts
+            // from the frame's classification, kept, not classified again.
+            if candidate == 0 {
+                self.classify_frame(frame, prior.as_ref())?;
+                if candidates > 1 {
+                    self.classified.clone_from(&self.codes);
+                }
+            } else {
+                self.codes.clone_from(&self.classified);
+            }
             latency.preprocess_ms += ms(t0);
             match self.measure(frame, prior.as_ref(), &exclude, &extent, &mut latency)? {
                 Outcome::Found(m) => return self.track(frame, *m, latency, t_start),
@@ -1289,7 +1303,7 @@ const STATE_MARGIN: f32 = 0.8;
 /// at 0.93 m, the sponge at 0.5 m in three pieces of 7,100 px in all); one behind or beside
 /// the refused thing is no likelier the prop (a second candidate from anywhere took a 775 px
 /// patch at 1.34 m for the prop while it was out of view, and a panel at 1.41 m for the whole
-/// of room 23). Each costs a classification, a segmentation, the network and a fit, on
+/// of room 23). Each costs a copy of the frame's classes, a segmentation, the network and a fit, on
 /// refused frames only.
 const CANDIDATES_PER_FRAME: usize = 2;
 
