@@ -469,6 +469,7 @@ fn track_options(
             Some(OnOff::On) => Some(RefineOptions::default().with_settings(&settings)),
             Some(OnOff::Off) => None,
         },
+        white_balance: a.white_balance == OnOff::On,
         ..Default::default()
     }
 }

@@ -15,7 +15,11 @@ fn test_prop() -> PathBuf {
 }
 
 fn prop() -> Arc<vrprops::prop::Prop> {
-    Arc::new(vrprops::prop::load(&test_prop()).expect("the test prop loads"))
+    load(&test_prop())
+}
+
+fn load(path: &std::path::Path) -> Arc<vrprops::prop::Prop> {
+    Arc::new(vrprops::prop::load(path).expect("the test prop loads"))
 }
 
 /// One tracked frame.
@@ -35,7 +39,16 @@ struct Run {
 }
 
 fn track(scene: Scene, seed: u64, frames: u64, away: Option<Away>) -> Run {
-    let p = prop();
+    track_prop(prop(), scene, seed, frames, away)
+}
+
+fn track_prop(
+    p: Arc<vrprops::prop::Prop>,
+    scene: Scene,
+    seed: u64,
+    frames: u64,
+    away: Option<Away>,
+) -> Run {
     let mut src = SyntheticSource::new(
         &p.mesh,
         &p.dataset_config(),
@@ -120,6 +133,33 @@ fn the_prop_is_tracked_in_a_cluttered_room_with_hands_on_it() {
     assert!(cover > 0.08 && cover < 0.45, "hand cover {cover}");
     // Before depth segmentation the room's walls took over: errors of 100 deg and a metre.
     assert!(tracked >= 0.85, "{tracked}");
+    assert!(rot < 5.0, "rotation median {rot}");
+    assert!(pos < 8.0, "position median {pos}");
+}
+
+#[test]
+fn spot_held_under_a_warm_lamp_is_acquired_and_tracked() {
+    // Room seed 23 lights the scene at 3,270 K, and hands of Spot's own orange hold it: before
+    // the white balance and the acquisition's refit without occluders, none of 300 frames
+    // was acquired (Spot's white and grey were classified orange and brown).
+    let spot = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/spot.vrprop");
+    let run = track_prop(load(&spot), Scene::Room, 23, 40, None);
+    let first = run.frames.iter().position(|x| x.err.is_some());
+    assert!(
+        first.is_some_and(|f| f <= 20),
+        "first valid frame {first:?}"
+    );
+    let (tracked, rot, pos) = (
+        run.tracked_in_view(),
+        run.rotation_median(),
+        run.position_median(),
+    );
+    eprintln!(
+        "Spot, warm room: first valid frame {first:?}, {:.0}% of in-view frames tracked, \
+         rotation median {rot:.2} deg, position median {pos:.2} mm",
+        100.0 * tracked
+    );
+    assert!(tracked >= 0.5, "{tracked}");
     assert!(rot < 5.0, "rotation median {rot}");
     assert!(pos < 8.0, "position median {pos}");
 }

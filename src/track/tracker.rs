@@ -2,8 +2,10 @@
 //! depth and the temporal filter; on a background thread or step by step.
 //!
 //! Per frame ([`Pipeline::process`]):
-//! 1. segmentation (`segment_frame`): [`crate::vision::classify`] with the prop's
-//!    palette, then [`crate::vision::segment`]: the accepted pixels narrowed to the prop's depth
+//! 1. segmentation (`classify_frame`, `segment_frame`): the frame white-balanced
+//!    ([`crate::vision::Balance`], every [`BALANCE_EVERY`] frames while tracked and every
+//!    acquiring frame; [`TrackerOptions::white_balance`]), [`crate::vision::classify`] with the
+//!    prop's palette, then [`crate::vision::segment`]: the accepted pixels narrowed to the prop's depth
 //!    component (near the filters' prediction when there is one, else the one of the prop's
 //!    size), so that things of the prop's colours elsewhere in a room are not the prop; then the
 //!    occlusion test (`drop_occluders`): pixels in front of the prop rendered at the prediction
@@ -20,9 +22,11 @@
 //! 4. a first measurement (at the start or after a loss) fits the pose alone, the shape held
 //!    at the mean ([`super::refine::DepthFit::fit_acquired_with`]), and is taken only when the
 //!    prop re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]); one refused
-//!    is searched for again from all turns of a cube, when the mask shows enough of the prop
-//!    ([`SEARCH_MIN_AREA`]); a candidate still refused hands over to the largest one more
-//!    than the prop's diameter in front of it ([`CANDIDATES_PER_FRAME`]);
+//!    with over [`MIN_OCCLUDER`] of its mask in front of the fit (a hand) is fitted again
+//!    without those pixels (`unoccluded`); one still refused is searched for again from all
+//!    turns of a cube, when the mask shows enough of the prop ([`SEARCH_MIN_AREA`]), and that
+//!    fit tested the same two ways; a candidate still refused hands over to the largest one
+//!    more than the prop's diameter in front of it ([`CANDIDATES_PER_FRAME`]);
 //! 5. filtering: a constant-velocity Kalman filter per position axis and per shape coefficient,
 //!    slerp for the rotation; frames without a prediction take the filters' extrapolation.
 //!
@@ -122,6 +126,9 @@ pub struct TrackerOptions {
     pub lossless: bool,
     /// How long capture waits for a frame.
     pub timeout: Duration,
+    /// Divide the light's colour cast out of each frame before its pixels are classified
+    /// ([`vision::Balance`]): off for a camera whose white balance is set by hand.
+    pub white_balance: bool,
     /// Refine each frame's rotation, position and shape by fitting the prop's shape model to
     /// the depth under the mask ([`super::refine`]), started from the network's prediction (or,
     /// on frames without one, the filters' state); `None`: the network and the depth median
@@ -146,6 +153,7 @@ impl Default for TrackerOptions {
             acquire_iou: 0.5,
             lossless: false,
             timeout: Duration::from_secs(2),
+            white_balance: true,
             depth_fit: Some(RefineOptions::default()),
         }
     }
@@ -394,6 +402,13 @@ pub struct Pipeline {
     /// The frame's class codes before segmentation, kept while acquiring for a second
     /// candidate ([`CANDIDATES_PER_FRAME`]).
     classified: Vec<u8>,
+    /// The mask as segmented, kept while an acquisition clears occluders from it.
+    kept: Vec<u8>,
+    /// This frame's white balance ([`vision::Balance`]).
+    balance: vision::Balance,
+    /// This frame's RGB8 white-balanced within `window` (0 outside): what is classified and
+    /// cropped.
+    balanced: Vec<u8>,
     /// The window of this frame that preprocessing looked at (the prior's gate, or the whole
     /// frame): `codes` is 0 outside it.
     window: Window,
@@ -458,6 +473,9 @@ impl Pipeline {
             extent,
             codes: Vec::new(),
             classified: Vec::new(),
+            kept: Vec::new(),
+            balance: vision::Balance::default(),
+            balanced: Vec::new(),
             window: [0; 4],
             seg_scratch: SegmentScratch::default(),
             peers: None,
@@ -581,7 +599,7 @@ impl Pipeline {
         let t = frame.timestamp_s;
         let (pre, seg) = self.segment_frame(frame, prior, exclude, extent)?;
         let search = seg.area_m2 >= SEARCH_MIN_AREA * self.extent.mean_area_m2;
-        let Some(pre) = pre else {
+        let Some(mut pre) = pre else {
             latency.preprocess_ms += ms(t_seg);
             return Ok(Outcome::NotFound);
         };
@@ -624,24 +642,19 @@ impl Pipeline {
         let mut position = fitted_t
             .or_else(|| self.position_from_depth(frame, &pre, surface, measured.as_ref(), t));
         if self.filters.is_none() {
-            if let (Some(d), Some(p)) = (&measured, &position) {
-                if !self.confirms(frame, &pre.codes, d, p)? {
-                    let t2 = Instant::now();
-                    let searched = match (search, network) {
-                        (true, Some(n)) => self.searched(frame, &pre.codes, &n, t)?,
-                        _ => None,
-                    };
-                    latency.fit_ms += ms(t2);
-                    let Some((d, p)) = searched else {
-                        self.codes = pre.codes;
-                        return Ok(match seg.centroid {
-                            Some(c) => Outcome::Refused(c),
-                            None => Outcome::NotFound,
-                        });
-                    };
-                    measured = Some(d);
-                    position = Some(p);
-                }
+            if let (Some(d), Some(p)) = (measured.take(), position.take()) {
+                let t2 = Instant::now();
+                let acquired = self.acquired(frame, &mut pre.codes, (d, p), network, search, t)?;
+                latency.fit_ms += ms(t2);
+                let Some((d, p)) = acquired else {
+                    self.codes = pre.codes;
+                    return Ok(match seg.centroid {
+                        Some(c) => Outcome::Refused(c),
+                        None => Outcome::NotFound,
+                    });
+                };
+                measured = Some(d);
+                position = Some(p);
             }
         }
         Ok(Outcome::Found(Box::new(Measurement {
@@ -709,23 +722,85 @@ impl Pipeline {
         m.layout.decode(&out, &ray).map_err(TrackError::Invalid)
     }
 
-    /// A first measurement that the acquisition test refused, searched for again: the depth
-    /// fit from all turns of a cube about the `network`'s rotation, its pose and centroid if
-    /// the test confirms it. The network's flips come first because the sponge's and the
-    /// box's shapes are nearly symmetric and only the colours (the test) tell their turns
-    /// apart; the search is for the views the network gets a quarter turn wrong (a hand over
-    /// the prop, the frame's border cutting it).
-    fn searched(
+    /// A refused first measurement fitted again without what lies in front of it: the pixels
+    /// in front of the prop at the fit's pose `d`, `p` are cleared from `codes`
+    /// ([`Pipeline::clear_in_front`]) and the pose fitted again from it; its pose and centroid
+    /// if the acquisition test confirms it. Without a state nothing tells a hand of the prop's
+    /// colours from the prop, and one in the mask pulls the fit off even from the true pose.
+    fn unoccluded(
         &mut self,
         frame: &CaptureFrame,
-        codes: &[u8],
-        network: &super::params::Decoded,
+        codes: &mut [u8],
+        d: &super::params::Decoded,
+        p: &Vec3,
         t: f64,
     ) -> Result<Option<(super::params::Decoded, Vec3)>, TrackError> {
-        let Some((d, p)) = self.depth_fit(frame, codes, Some(network), t, true)? else {
+        let pose = crate::render::Pose {
+            rotation: Quat::from_matrix(&d.rotation),
+            translation: *p,
+        };
+        let (cleared, total) = self.clear_in_front(frame, codes, &pose, &d.weights)?;
+        // A few pixels in front are the fit's error, not a hand: fitting again without them
+        // is only another start, and another chance for clutter of the prop's colours to pass.
+        if cleared == 0 || (cleared as f32) < MIN_OCCLUDER * total as f32 {
+            return Ok(None);
+        }
+        let Some((d, p)) = self.depth_fit(frame, codes, Some(d), t, false)? else {
             return Ok(None);
         };
         Ok(self.confirms(frame, codes, &d, &p)?.then_some((d, p)))
+    }
+
+    /// A first measurement (no filter state), `first` (the fit of the network's prediction:
+    /// rotation, shape and centroid), confirmed or found again: the acquisition test
+    /// ([`Pipeline::confirms`]) on it; refused, on its fit without what lies in front of it
+    /// ([`Pipeline::unoccluded`]); then, with `search` and the `network`'s prediction, the
+    /// depth fit from all turns of a cube about the network's rotation, tested the same two
+    /// ways. The network's flips come first because the sponge's and the box's shapes are
+    /// nearly symmetric and only the colours (the test) tell their turns apart; the search is
+    /// for the views the network gets a quarter turn wrong (a hand over the prop, the frame's
+    /// border cutting it). `codes` is the mask: with the occluders cleared when the pose
+    /// found needed it, unchanged when none is found.
+    fn acquired(
+        &mut self,
+        frame: &CaptureFrame,
+        codes: &mut Vec<u8>,
+        first: (super::params::Decoded, Vec3),
+        network: Option<super::params::Decoded>,
+        search: bool,
+        t: f64,
+    ) -> Result<Option<(super::params::Decoded, Vec3)>, TrackError> {
+        let mut kept = std::mem::take(&mut self.kept);
+        kept.clone_from(codes);
+        let mut found = self.confirmed(frame, codes, &kept, first, t)?;
+        if let (None, true, Some(n)) = (&found, search, &network) {
+            if let Some(m) = self.depth_fit(frame, codes, Some(n), t, true)? {
+                found = self.confirmed(frame, codes, &kept, m, t)?;
+            }
+        }
+        self.kept = kept;
+        Ok(found)
+    }
+
+    /// The fit `m` if the acquisition test confirms it, else its fit without what lies in
+    /// front of it if that is confirmed; `codes` is left as the confirmed pose needs it, or
+    /// restored to `kept`.
+    fn confirmed(
+        &mut self,
+        frame: &CaptureFrame,
+        codes: &mut [u8],
+        kept: &[u8],
+        m: (super::params::Decoded, Vec3),
+        t: f64,
+    ) -> Result<Option<(super::params::Decoded, Vec3)>, TrackError> {
+        if self.confirms(frame, codes, &m.0, &m.1)? {
+            return Ok(Some(m));
+        }
+        let found = self.unoccluded(frame, codes, &m.0, &m.1, t)?;
+        if found.is_none() {
+            codes.copy_from_slice(kept);
+        }
+        Ok(found)
     }
 
     /// The depth fit ([`super::refine`]) of the masked depth pixels: its rotation, shape and
@@ -953,8 +1028,18 @@ impl Pipeline {
         self.window = prior.map_or(full_window(frame.width, frame.height), |p| {
             p.window(&frame.intrinsics)
         });
-        vision::classify_in(
+        // The light changes slowly: estimated every few frames while tracked, on every frame
+        // while acquiring.
+        if self.opt.white_balance && (prior.is_none() || self.processed % BALANCE_EVERY == 1) {
+            self.balance = vision::Balance::estimate(&frame.rgb);
+        }
+        self.balance.apply_in(
             &frame.rgb,
+            (frame.width, frame.height, self.window),
+            &mut self.balanced,
+        );
+        vision::classify_in(
+            &self.balanced,
             (frame.width, frame.height, self.window),
             &self.prop.classifier,
             &mut self.codes,
@@ -992,7 +1077,7 @@ impl Pipeline {
             return Ok((None, seg));
         }
         match vision::crop_codes_in(
-            &frame.rgb,
+            &self.balanced,
             (frame.width, frame.height, self.window),
             codes,
             &self.prop.classifier,
@@ -1007,11 +1092,8 @@ impl Pipeline {
     }
 
     /// Clears the codes of pixels in front of the prop: with a filter state, the prop is
-    /// rendered at the state's prediction for this frame and every prop-coloured pixel whose
-    /// depth is over [`OCCLUDER_MARGIN_M`] nearer than the rendered surface (or, beside it,
-    /// than its nearest point) is taken for something between the camera and the prop (a
-    /// finger, whose colour the JPEG stream mixes with the prop's; a palm of a prop-like
-    /// colour) and left out of the mask and the fit. Returns the pixels cleared.
+    /// rendered at the state's prediction for this frame and the pixels in front of it cleared
+    /// ([`Pipeline::clear_in_front`]). Returns the pixels cleared.
     fn drop_occluders(
         &mut self,
         frame: &CaptureFrame,
@@ -1020,9 +1102,6 @@ impl Pipeline {
         let Some(f) = &self.filters else {
             return Ok(0);
         };
-        if frame.depth.is_empty() {
-            return Ok(0);
-        }
         let t = frame.timestamp_s;
         let dt = f.dt(t);
         let pose = crate::render::Pose {
@@ -1034,8 +1113,28 @@ impl Pipeline {
             .iter()
             .map(|k| (k.x + k.v * dt).clamp(-2.0, 2.0))
             .collect();
-        if !self.render_check(frame, &pose, &crate::blendshape::weights_of(&a), false)? {
-            return Ok(0);
+        let weights = crate::blendshape::weights_of(&a);
+        Ok(self.clear_in_front(frame, codes, &pose, &weights)?.0)
+    }
+
+    /// Clears the codes of the prop-coloured pixels in front of the prop rendered at `pose`
+    /// with blend `weights`: every one whose depth is over [`OCCLUDER_MARGIN_M`] nearer than
+    /// the rendered surface (or, beside it, than its nearest point) is taken for something
+    /// between the camera and the prop (a finger, whose colour the JPEG stream mixes with the
+    /// prop's; a palm of a prop-like colour) and left out of the mask and the fit. Clears
+    /// nothing without depth, or when over [`MAX_OCCLUDED`] of the mask would go and what
+    /// stays is under [`MIN_KEPT`] of the rendered prop (the pose is off, not the prop
+    /// hidden). Only the frame's window is looked at. Returns the pixels cleared (or that
+    /// would have been) and the mask's pixels.
+    fn clear_in_front(
+        &mut self,
+        frame: &CaptureFrame,
+        codes: &mut [u8],
+        pose: &crate::render::Pose,
+        weights: &[f32],
+    ) -> Result<(usize, usize), TrackError> {
+        if frame.depth.is_empty() || !self.render_check(frame, pose, weights, false)? {
+            return Ok((0, 0));
         }
         let model = &self.check;
         let margin = (OCCLUDER_MARGIN_M / frame.depth_scale.max(1e-6)) as i64;
@@ -1068,10 +1167,15 @@ impl Pipeline {
                 }
             }
         }
-        // More than hands hide means the prediction is off (the prop is in front of where the
-        // state puts it): clearing then would take the prop away from its own fit.
-        if cleared as f32 > MAX_OCCLUDED * total as f32 {
-            return Ok(0);
+        // More than hands hide, with too little left for the prop, means the pose is off (the
+        // prop is in front of where the state puts it): clearing then would take the prop away
+        // from its own fit. A prop mostly out of view under a hand keeps what is left of it.
+        let kept = total - cleared;
+        let rendered = model.frame.mask.iter().filter(|&&m| m != 0).count();
+        if cleared as f32 > MAX_OCCLUDED * total as f32
+            && (kept as f32) < MIN_KEPT * rendered as f32
+        {
+            return Ok((0, total));
         }
         for r in rows() {
             for (i, (k, &d)) in r
@@ -1083,7 +1187,7 @@ impl Pipeline {
                 }
             }
         }
-        Ok(cleared)
+        Ok((cleared, total))
     }
 
     /// Renders the prop at `pose` with blend `weights` into the check (only the window of the
@@ -1264,8 +1368,25 @@ const MAX_GAP_S: f64 = 0.5;
 /// 0.48. (A guard: its effect has not been measured apart from the search's.)
 pub const SEARCH_MIN_AREA: f32 = 0.35;
 
-/// Largest share of the mask the occlusion test clears (hands hide 10-40% of a held prop).
+/// Frames between the white balance's estimates while the prop is tracked (every frame while
+/// it is acquired): the room's light drifts over seconds.
+const BALANCE_EVERY: u64 = 4;
+
+/// Largest share of the mask the occlusion test clears (hands hide 10-40% of a held prop)
+/// unless what it leaves is at least [`MIN_KEPT`] of the rendered prop.
 const MAX_OCCLUDED: f32 = 0.45;
+
+/// Least share of a refused first measurement's mask that must lie in front of its fit for
+/// the acquisition to fit it again without them ([`Pipeline::unoccluded`]): hands cover
+/// 10-40% of a held prop (Spot under a hand, room 23: 23-32%), a fit a little off leaves a
+/// few pixels in front (a red panel of the demo sponge's colour, room 8: 5 of 3,645, which
+/// the refit then matched at an overlap of 0.58).
+const MIN_OCCLUDER: f32 = 0.05;
+
+/// Share of the rendered prop's pixels that the pixels left by the occlusion test must reach
+/// when it clears over [`MAX_OCCLUDED`] of the mask: the prop cut by the frame's border under
+/// a hand's fingers (Spot, room 7, frame 247: 17,000 px of it beside 14,000 px of fingers).
+const MIN_KEPT: f32 = 0.5;
 
 /// Most motion of the prop between the filters' last update and this frame that widens the
 /// segmentation's gate, metres: larger steps are not followed (the prop leaving the view

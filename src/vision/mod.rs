@@ -5,11 +5,13 @@
 //!
 //! Images are RGB8, row-major, row 0 at the top; pixel centres at integer coordinates.
 
+pub mod balance;
 pub mod calibrate;
 pub mod files;
 pub mod palette;
 pub mod segment;
 
+pub use balance::Balance;
 pub use calibrate::{calibrate_from_frame, calibrate_from_mesh, swatch, CalibrateOptions};
 pub use palette::{Classifier, ColourClass, Palette};
 
