@@ -406,8 +406,8 @@ pub struct Pipeline {
     kept: Vec<u8>,
     /// This frame's white balance ([`vision::Balance`]).
     balance: vision::Balance,
-    /// This frame's RGB8 white-balanced within `window` (0 outside): what is classified and
-    /// cropped.
+    /// This frame's RGB8 white-balanced within `window` (stale outside it): what is classified
+    /// and cropped.
     balanced: Vec<u8>,
     /// The window of this frame that preprocessing looked at (the prior's gate, or the whole
     /// frame): `codes` is 0 outside it.
