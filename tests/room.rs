@@ -49,6 +49,17 @@ fn track_prop(
     frames: u64,
     away: Option<Away>,
 ) -> Run {
+    track_with(p, scene, seed, frames, away, TrackerOptions::default())
+}
+
+fn track_with(
+    p: Arc<vrprops::prop::Prop>,
+    scene: Scene,
+    seed: u64,
+    frames: u64,
+    away: Option<Away>,
+    opt: TrackerOptions,
+) -> Run {
     let mut src = SyntheticSource::new(
         &p.mesh,
         &p.dataset_config(),
@@ -61,7 +72,7 @@ fn track_prop(
         },
     )
     .unwrap();
-    let mut pipe = Pipeline::new(p.clone(), TrackerOptions::default()).unwrap();
+    let mut pipe = Pipeline::new(p.clone(), opt).unwrap();
     let mut run = Run {
         frames: Vec::new(),
         hand_cover: Vec::new(),
@@ -140,10 +151,15 @@ fn the_prop_is_tracked_in_a_cluttered_room_with_hands_on_it() {
 #[test]
 fn spot_held_under_a_warm_lamp_is_acquired_and_tracked() {
     // Room seed 23 lights the scene at 3,270 K, and hands of Spot's own orange hold it: before
-    // the white balance and the acquisition's refit without occluders, none of 300 frames
-    // was acquired (Spot's white and grey were classified orange and brown).
+    // the white balance (on here, off by default) and the acquisition's refit without
+    // occluders, none of 300 frames was acquired (Spot's white and grey were classified
+    // orange and brown).
     let spot = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/spot.vrprop");
-    let run = track_prop(load(&spot), Scene::Room, 23, 40, None);
+    let balanced = TrackerOptions {
+        white_balance: true,
+        ..Default::default()
+    };
+    let run = track_with(load(&spot), Scene::Room, 23, 40, None, balanced);
     let first = run.frames.iter().position(|x| x.err.is_some());
     assert!(
         first.is_some_and(|f| f <= 20),

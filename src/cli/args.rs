@@ -397,9 +397,10 @@ pub struct TrackArgs {
     /// setting (prop.json `track.depth_fit`).
     #[arg(long, value_enum)]
     pub depth_fit: Option<OnOff>,
-    /// Divide the light's colour cast out of each frame before it is classified (on), or
-    /// trust the camera's white balance (off: a camera set by hand).
-    #[arg(long, value_enum, default_value = "on")]
+    /// Divide the light's colour cast out of each frame before it is classified (on: a
+    /// camera whose white balance is off under a warm or cool light), or trust the camera's
+    /// white balance (off, the default: docs/runtime.md says why).
+    #[arg(long, value_enum, default_value = "off")]
     pub white_balance: OnOff,
 }
 

@@ -127,7 +127,11 @@ pub struct TrackerOptions {
     /// How long capture waits for a frame.
     pub timeout: Duration,
     /// Divide the light's colour cast out of each frame before its pixels are classified
-    /// ([`vision::Balance`]): off for a camera whose white balance is set by hand.
+    /// ([`vision::Balance`]). Off by default: on, it turns a room's colours back to the
+    /// studio's, and there two props of one camera can take each other's colours (the
+    /// sponge's red and yellow hold Spot's brown and orange): tests/camera.rs's sponge beside
+    /// Spot in room 31 was then lost for its first 23 frames (docs/results.md). On for a
+    /// camera whose white balance is off under a warm or cool light.
     pub white_balance: bool,
     /// Refine each frame's rotation, position and shape by fitting the prop's shape model to
     /// the depth under the mask ([`super::refine`]), started from the network's prediction (or,
@@ -153,7 +157,7 @@ impl Default for TrackerOptions {
             acquire_iou: 0.5,
             lossless: false,
             timeout: Duration::from_secs(2),
-            white_balance: true,
+            white_balance: false,
             depth_fit: Some(RefineOptions::default()),
         }
     }
