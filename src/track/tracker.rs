@@ -649,7 +649,10 @@ impl Pipeline {
             if let (Some(d), Some(p)) = (measured.take(), position.take()) {
                 let t2 = Instant::now();
                 let acquired = self.acquired(frame, &mut pre.codes, (d, p), network, search, t)?;
-                latency.fit_ms += ms(t2);
+                // Without a depth fit there is no fit time, only the acquisition test's.
+                if self.fit.is_some() {
+                    latency.fit_ms += ms(t2);
+                }
                 let Some((d, p)) = acquired else {
                     self.codes = pre.codes;
                     return Ok(match seg.centroid {

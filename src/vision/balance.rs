@@ -1,7 +1,8 @@
 //! White balance of a frame before its pixels are classified: the colour cast of the room's
 //! light (a tungsten lamp at 3,200 K, a cool window at 7,500 K) estimated from the frame's
-//! near-grey pixels and divided out. The tracker estimates it every few frames and on every
-//! acquiring frame (`track::tracker`, `TrackerOptions::white_balance`).
+//! near-grey pixels and divided out. With `TrackerOptions::white_balance` on (off by default,
+//! `track::tracker` says why) the tracker estimates it every few frames and on every
+//! acquiring frame.
 //!
 //! Why: the palette's classes are colour directions; a cast turns every one of them. Spot's
 //! white, grey and black become its orange and brown under a 3,200 K light (room seed 23: of
