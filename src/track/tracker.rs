@@ -1386,7 +1386,7 @@ const MAX_OCCLUDED: f32 = 0.45;
 /// Least share of a refused first measurement's mask that must lie in front of its fit for
 /// the acquisition to fit it again without them ([`Pipeline::unoccluded`]): hands cover
 /// 10-40% of a held prop (Spot under a hand, room 23: 23-32%), a fit a little off leaves a
-/// few pixels in front (a red panel of the demo sponge's colour, room 8: 5 of 3,645, which
+/// few pixels in front (a red panel of the test sponge's colour, room 8: 5 of 3,645, which
 /// the refit then matched at an overlap of 0.58).
 const MIN_OCCLUDER: f32 = 0.05;
 
