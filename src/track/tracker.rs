@@ -411,7 +411,7 @@ pub struct Pipeline {
     /// This frame's white balance ([`vision::Balance`]).
     balance: vision::Balance,
     /// This frame's RGB8 white-balanced within `window` (stale outside it): what is classified
-    /// and cropped.
+    /// and cropped when `balance` changes anything (`balanced_rgb`).
     balanced: Vec<u8>,
     /// The window of this frame that preprocessing looked at (the prior's gate, or the whole
     /// frame): `codes` is 0 outside it.
@@ -1040,13 +1040,15 @@ impl Pipeline {
         if self.opt.white_balance && (prior.is_none() || self.processed % BALANCE_EVERY == 1) {
             self.balance = vision::Balance::estimate(&frame.rgb);
         }
-        self.balance.apply_in(
-            &frame.rgb,
-            (frame.width, frame.height, self.window),
-            &mut self.balanced,
-        );
+        if !self.balance.is_identity() {
+            self.balance.apply_in(
+                &frame.rgb,
+                (frame.width, frame.height, self.window),
+                &mut self.balanced,
+            );
+        }
         vision::classify_in(
-            &self.balanced,
+            balanced_rgb(&self.balance, &self.balanced, frame),
             (frame.width, frame.height, self.window),
             &self.prop.classifier,
             &mut self.codes,
@@ -1084,7 +1086,7 @@ impl Pipeline {
             return Ok((None, seg));
         }
         match vision::crop_codes_in(
-            &self.balanced,
+            balanced_rgb(&self.balance, &self.balanced, frame),
             (frame.width, frame.height, self.window),
             codes,
             &self.prop.classifier,
@@ -1458,6 +1460,20 @@ struct Measurement {
     measured: Option<super::params::Decoded>,
     /// Centroid, camera frame, metres.
     position: Option<Vec3>,
+}
+
+/// The frame's pixels as classified and cropped: white-balanced (`balanced`, within the
+/// window) or, when the `balance` changes nothing, the frame's own (no copy made).
+fn balanced_rgb<'a>(
+    balance: &vision::Balance,
+    balanced: &'a [u8],
+    frame: &'a CaptureFrame,
+) -> &'a [u8] {
+    if balance.is_identity() {
+        &frame.rgb
+    } else {
+        balanced
+    }
 }
 
 /// Whether a mask's pixels touch the border of a `w x h` frame (the prop partly out of view).
