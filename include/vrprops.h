@@ -8,7 +8,7 @@
 
 // Version of the C ABI. Bumped on any incompatible change to an exported signature or struct;
 // bindings (C#) refuse a library whose version differs from the one they were generated for.
-#define VRP_ABI_VERSION 5
+#define VRP_ABI_VERSION 6
 
 // Status codes returned by every C function that can fail. The numbers are fixed: new codes get
 // new numbers, and retired numbers are never reused.
@@ -195,6 +195,10 @@ typedef struct VrpSourceDesc {
   // ONNX Runtime library lacks, or that fails to start, falls back to the CPU; the tracker
   // says so ([`vrp_tracker_execution_provider`]).
   int32_t execution_provider;
+  // 1 (the default) to divide the light's colour cast out of each frame before its pixels
+  // are classified (the prop's palette holds its colours under a white light; a warm or
+  // cool room light moves its pixels out of them), 0 to trust the camera's white balance.
+  int32_t white_balance;
 } VrpSourceDesc;
 
 // A pose in the camera frame (OpenCV axes: x right, y down, z forward; metres).

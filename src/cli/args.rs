@@ -397,10 +397,10 @@ pub struct TrackArgs {
     /// setting (prop.json `track.depth_fit`).
     #[arg(long, value_enum)]
     pub depth_fit: Option<OnOff>,
-    /// Divide the light's colour cast out of each frame before it is classified (on: a
-    /// camera whose white balance is off under a warm or cool light), or trust the camera's
-    /// white balance (off, the default: docs/runtime.md says why).
-    #[arg(long, value_enum, default_value = "off")]
+    /// Divide the light's colour cast out of each frame before it is classified (on, the
+    /// default: the palette is the studio's colours, and a warm or cool light moves the
+    /// prop's pixels out of it), or trust the camera's white balance (off).
+    #[arg(long, value_enum, default_value = "on")]
     pub white_balance: OnOff,
 }
 

@@ -106,6 +106,10 @@ pub struct VrpSourceDesc {
     /// ONNX Runtime library lacks, or that fails to start, falls back to the CPU; the tracker
     /// says so ([`vrp_tracker_execution_provider`]).
     pub execution_provider: i32,
+    /// 1 (the default) to divide the light's colour cast out of each frame before its pixels
+    /// are classified (the prop's palette holds its colours under a white light; a warm or
+    /// cool room light moves its pixels out of them), 0 to trust the camera's white balance.
+    pub white_balance: i32,
 }
 
 /// A pose in the camera frame (OpenCV axes: x right, y down, z forward; metres).
@@ -456,6 +460,7 @@ pub unsafe extern "C" fn vrp_source_desc_default(out: *mut VrpSourceDesc) -> Vrp
             depth_fit: -1,
             fit_points: 0,
             execution_provider: VrpExecutionProvider::Cpu as i32,
+            white_balance: 1,
         }
     };
     VrpStatus::Ok
@@ -514,6 +519,7 @@ pub(crate) struct TrackingDesc {
     depth_fit: i32,
     fit_points: u32,
     execution_provider: i32,
+    white_balance: i32,
 }
 
 impl TrackingDesc {
@@ -524,6 +530,7 @@ impl TrackingDesc {
             depth_fit: d.depth_fit,
             fit_points: d.fit_points,
             execution_provider: d.execution_provider,
+            white_balance: d.white_balance,
         }
     }
 
@@ -561,11 +568,22 @@ impl TrackingDesc {
                     ),
                 )
             })?;
+        let white_balance = match self.white_balance {
+            0 => false,
+            1 => true,
+            v => {
+                return Err(err(
+                    VrpStatus::InvalidArgument,
+                    format!("source.white_balance {v} must be 0 (off) or 1 (on)"),
+                ))
+            }
+        };
         Ok(TrackerOptions {
             every: self.every.max(1),
             threads: self.threads as usize,
             provider,
             lossless,
+            white_balance,
             depth_fit: crate::track::refine::RefineOptions::from_settings(&settings),
             ..Default::default()
         })

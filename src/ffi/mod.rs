@@ -28,7 +28,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe, UnwindSafe};
 
 /// Version of the C ABI. Bumped on any incompatible change to an exported signature or struct;
 /// bindings (C#) refuse a library whose version differs from the one they were generated for.
-pub const VRP_ABI_VERSION: u32 = 5;
+pub const VRP_ABI_VERSION: u32 = 6;
 
 /// Status codes returned by every C function that can fail. The numbers are fixed: new codes get
 /// new numbers, and retired numbers are never reused.

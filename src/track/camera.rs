@@ -71,13 +71,20 @@ pub(crate) struct CameraCore {
     timeout: Duration,
     /// The camera is a synthetic scene: trackers join only before its first start.
     scene: bool,
-    /// Every tracker joined, with its prop's radius (metres), for [`Peers`].
+    /// Every tracker joined, with its prop, for [`Peers`].
     joined: Joined,
 }
 
-/// Every tracker joined to a camera (weakly: a tracker that goes away drops out) with its
-/// prop's radius, metres.
-type Joined = Arc<Mutex<Vec<(Weak<Shared>, f32)>>>;
+/// A tracker joined to a camera, weakly: one that goes away drops out.
+struct Member {
+    shared: Weak<Shared>,
+    prop: Weak<Prop>,
+    /// Its prop's radius, metres.
+    radius_m: f32,
+}
+
+/// Every tracker joined to a camera.
+type Joined = Arc<Mutex<Vec<Member>>>;
 
 /// The trackers on one camera as each one's acquisition sees the others: where their props
 /// are tracked now, so that a tracker acquiring its prop does not take another tracked prop
@@ -94,11 +101,16 @@ const PEER_GATE_RADII: f32 = 1.2;
 impl Peers {
     /// Gates around the props the other trackers measure or coast on now (states not stale).
     pub(crate) fn tracked_elsewhere(&self) -> Vec<Prior> {
-        let all = self.all.lock().clone();
-        all.iter()
-            .filter(|(w, _)| !Weak::ptr_eq(w, &self.me))
-            .filter_map(|(w, radius)| {
-                let sh = w.upgrade()?;
+        let others: Vec<(Arc<Shared>, f32)> = {
+            let all = self.all.lock();
+            all.iter()
+                .filter(|m| !Weak::ptr_eq(&m.shared, &self.me))
+                .filter_map(|m| Some((m.shared.upgrade()?, m.radius_m)))
+                .collect()
+        };
+        others
+            .iter()
+            .filter_map(|(sh, radius)| {
                 let g = sh.latest.lock();
                 let p = g.as_ref()?;
                 let (valid, status, _) = p.seen();
@@ -107,6 +119,16 @@ impl Peers {
                     gate_m: PEER_GATE_RADII * radius,
                 })
             })
+            .collect()
+    }
+
+    /// The props of the camera's other trackers, tracked or not, whose palettes claim what is
+    /// theirs ([`crate::vision::segment::drop_rivals`]).
+    pub(crate) fn rivals(&self) -> Vec<Arc<Prop>> {
+        let all = self.all.lock();
+        all.iter()
+            .filter(|m| !Weak::ptr_eq(&m.shared, &self.me) && m.shared.strong_count() > 0)
+            .filter_map(|m| m.prop.upgrade())
             .collect()
     }
 }
@@ -187,7 +209,7 @@ impl CameraCore {
         // must not use the camera up.
         let alive = {
             let mut joined = self.joined.lock();
-            joined.retain(|(w, _)| w.strong_count() > 0);
+            joined.retain(|m| m.shared.strong_count() > 0);
             joined.len()
         };
         if alive >= MAX_TRACKERS_PER_CAMERA {
@@ -210,9 +232,11 @@ impl CameraCore {
             Slot::Broken(why) => return Err(TrackError::Internal(why.clone())),
         }
         g.opened += 1;
-        self.joined
-            .lock()
-            .push((Arc::downgrade(sh), prop.manifest.radius_m));
+        self.joined.lock().push(Member {
+            shared: Arc::downgrade(sh),
+            prop: Arc::downgrade(prop),
+            radius_m: prop.manifest.radius_m,
+        });
         Ok(Peers {
             all: Arc::clone(&self.joined),
             me: Arc::downgrade(sh),

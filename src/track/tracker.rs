@@ -5,7 +5,9 @@
 //! 1. segmentation (`classify_frame`, `segment_frame`): the frame white-balanced
 //!    ([`crate::vision::Balance`], every [`BALANCE_EVERY`] frames while tracked and every
 //!    acquiring frame; [`TrackerOptions::white_balance`]), [`crate::vision::classify`] with the
-//!    prop's palette, then [`crate::vision::segment`]: the accepted pixels narrowed to the prop's depth
+//!    prop's palette, on a shared camera while acquiring without what another prop's palette
+//!    explains better (`drop_rivals`), then [`crate::vision::segment`]: the accepted pixels
+//!    narrowed to the prop's depth
 //!    component (near the filters' prediction when there is one, else the one of the prop's
 //!    size), so that things of the prop's colours elsewhere in a room are not the prop; then the
 //!    occlusion test (`drop_occluders`): pixels in front of the prop rendered at the prediction
@@ -127,11 +129,9 @@ pub struct TrackerOptions {
     /// How long capture waits for a frame.
     pub timeout: Duration,
     /// Divide the light's colour cast out of each frame before its pixels are classified
-    /// ([`vision::Balance`]). Off by default: on, it turns a room's colours back to the
-    /// studio's, and there two props of one camera can take each other's colours (the
-    /// sponge's red and yellow hold Spot's brown and orange): tests/camera.rs's sponge beside
-    /// Spot in room 31 was then lost for its first 23 frames (docs/results.md). On for a
-    /// camera whose white balance is off under a warm or cool light.
+    /// ([`vision::Balance`]): the classes are the studio's colours, and a warm or cool room
+    /// light moves a prop's pixels out of them (Spot under room 23's 3,270 K lamp was never
+    /// acquired without it). Off: trust the camera's own white balance.
     pub white_balance: bool,
     /// Refine each frame's rotation, position and shape by fitting the prop's shape model to
     /// the depth under the mask ([`super::refine`]), started from the network's prediction (or,
@@ -157,7 +157,7 @@ impl Default for TrackerOptions {
             acquire_iou: 0.5,
             lossless: false,
             timeout: Duration::from_secs(2),
-            white_balance: false,
+            white_balance: true,
             depth_fit: Some(RefineOptions::default()),
         }
     }
@@ -408,6 +408,9 @@ pub struct Pipeline {
     classified: Vec<u8>,
     /// The mask as segmented, kept while an acquisition clears occluders from it.
     kept: Vec<u8>,
+    /// Per pixel, nonzero where another prop's palette on a shared camera accepts it (while
+    /// acquiring: `drop_rivals`).
+    rival: Vec<u8>,
     /// This frame's white balance ([`vision::Balance`]).
     balance: vision::Balance,
     /// This frame's RGB8 white-balanced within `window` (stale outside it): what is classified
@@ -478,6 +481,7 @@ impl Pipeline {
             codes: Vec::new(),
             classified: Vec::new(),
             kept: Vec::new(),
+            rival: Vec::new(),
             balance: vision::Balance::default(),
             balanced: Vec::new(),
             window: [0; 4],
@@ -540,9 +544,15 @@ impl Pipeline {
         };
         let t = frame.timestamp_s;
         let prior = self.prior(frame);
-        // Acquiring on a shared camera: not where the camera's other props are tracked.
-        let exclude = match (&prior, &self.peers) {
-            (None, Some(p)) => p.tracked_elsewhere(),
+        // On a shared camera: not where the camera's other props are tracked, and while
+        // acquiring not what their palettes explain better.
+        let exclude = self
+            .peers
+            .as_ref()
+            .map(|p| p.tracked_elsewhere())
+            .unwrap_or_default();
+        let rivals = match (&prior, &self.peers) {
+            (None, Some(p)) => p.rivals(),
             _ => Vec::new(),
         };
         let candidates = if prior.is_none() {
@@ -557,6 +567,7 @@ impl Pipeline {
             // from the frame's classification, kept, not classified again.
             if candidate == 0 {
                 self.classify_frame(frame, prior.as_ref())?;
+                self.drop_rivals(frame, &rivals);
                 if candidates > 1 {
                     self.classified.clone_from(&self.codes);
                 }
@@ -1054,6 +1065,35 @@ impl Pipeline {
             &mut self.codes,
         )?;
         Ok(())
+    }
+
+    /// Clears from the codes what the palettes of `rivals` (the other props on a shared camera)
+    /// explain better ([`crate::vision::segment::drop_rivals`]), over the frame's window as
+    /// classified and white-balanced. Returns the pixels cleared.
+    fn drop_rivals(&mut self, frame: &CaptureFrame, rivals: &[Arc<Prop>]) -> usize {
+        if rivals.is_empty() || frame.depth.is_empty() {
+            return 0;
+        }
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        self.rival.clear();
+        self.rival.resize(w * h, 0);
+        let rgb = balanced_rgb(&self.balance, &self.balanced, frame);
+        for r in window_rows(self.window, w, h) {
+            let px = &rgb[3 * r.start..3 * r.end];
+            for (k, p) in self.rival[r].iter_mut().zip(px.chunks_exact(3)) {
+                let p = [p[0], p[1], p[2]];
+                *k = u8::from(rivals.iter().any(|q| q.classifier.code(p) != 0));
+            }
+        }
+        crate::vision::segment::drop_rivals(
+            &mut self.codes,
+            &self.rival,
+            &frame.depth,
+            frame.depth_scale,
+            &frame.intrinsics,
+            self.window,
+            &mut self.seg_scratch,
+        )
     }
 
     /// The classified codes narrowed to the prop by depth ([`crate::vision::segment`], with

@@ -19,7 +19,16 @@
 //!    [`FRONT_MARGIN_M`] nearer: fingers over the prop), the candidate of the largest component;
 //!    [`segment_excluding`] leaves out the components within given gates first (the other
 //!    props tracked from the same camera: a prop of similar colours and size is not taken for
-//!    this one).
+//!    this one), and with a prior those within another's gate that lie nearer its centre
+//!    than the prior's (a second prop brought near this one stays the other's).
+//!
+//!    On a shared camera, [`drop_rivals`] can run first, while acquiring: the depth
+//!    components of the pixels that this prop's or another prop's palette accepts, where the
+//!    other palette accepts over [`RIVAL_RATIO`] times as many pixels as this one, are the
+//!    other prop (Spot's white body around the brown patches that a red-and-yellow sponge's
+//!    palette also accepts) and are cleared from this prop's codes. Not while tracking: a hand
+//!    on the prop joins its component, and a palette that keeps skin (Spot's orange) then
+//!    claims more of it than the prop's own.
 //! 4. **Mask**: the chosen blocks' accepted pixels whose depth is missing or within the chosen
 //!    components' depth range (2 cm before, 4 cm behind), and the accepted pixels of depthless
 //!    blocks that touch a chosen block (one ring, so holes on the prop stay in the mask but a
@@ -46,6 +55,11 @@ pub const JOIN_PER_M: f32 = 0.03;
 /// A smaller component whose farthest block lies over this much nearer than the chosen
 /// component's nearest is in front of the prop (a hand's fingers), not a piece of it, metres.
 pub const FRONT_MARGIN_M: f32 = 0.01;
+
+/// A depth component whose pixels another prop's palette accepts this many times as often as
+/// this prop's is that prop ([`drop_rivals`]). Above 1, so that a component both palettes
+/// explain as well (two props of one colour) is left to the geometry of step 3.
+pub const RIVAL_RATIO: f32 = 1.25;
 
 /// What the prop is known to be.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -108,6 +122,10 @@ pub struct SegmentScratch {
     comps: Vec<Component>,
     label: Vec<u32>,
     roots: Vec<u32>,
+    /// [`drop_rivals`]: per pixel, bit 0 this palette's, bit 1 another's.
+    claims: Vec<u8>,
+    /// [`drop_rivals`]: per component, pixels of this palette and of the others.
+    tally: Vec<[u64; 2]>,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -149,8 +167,9 @@ pub fn segment(
     segment_excluding(codes, depth, scale, intrinsics, prop, prior, &[], scratch)
 }
 
-/// [`segment`], with the components whose 3-D centroid lies within any gate of `exclude` not
-/// chosen without a prior (where other tracked props are).
+/// [`segment`], with the components whose 3-D centroid lies within any gate of `exclude`
+/// (where other tracked props are) not chosen: without a prior none of them, with one those
+/// nearer the gate's centre than the prior's.
 #[allow(clippy::too_many_arguments)]
 pub fn segment_excluding(
     codes: &mut [u8],
@@ -202,6 +221,76 @@ pub fn segment_excluding(
         seg.centroid = Some(acc / total as f32);
     }
     seg
+}
+
+/// Clears from `codes` (this prop's class codes of a `width x height` frame, 0: not the prop)
+/// the depth components that other props' palettes explain better (module doc, step 3),
+/// looking only within `win` (the tracker's window; codes outside it are left as they are):
+/// `rival` (same size) is nonzero where another prop's palette accepts the pixel. Components
+/// are those of step 2 over the pixels that either accepts. Returns the pixels cleared; with
+/// no depth, or buffers of the wrong size, nothing is cleared.
+#[allow(clippy::too_many_arguments)]
+pub fn drop_rivals(
+    codes: &mut [u8],
+    rival: &[u8],
+    depth: &[u16],
+    scale: f32,
+    intrinsics: &Intrinsics,
+    win: Window,
+    scratch: &mut SegmentScratch,
+) -> usize {
+    let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
+    let n = w * h;
+    if depth.len() != n || codes.len() != n || rival.len() != n || scale.is_nan() || scale <= 0.0 {
+        return 0;
+    }
+    let mut claims = std::mem::take(&mut scratch.claims);
+    claims.clear();
+    claims.resize(n, 0);
+    for r in window_rows(win, w, h) {
+        for ((c, &k), &v) in claims[r.clone()]
+            .iter_mut()
+            .zip(&codes[r.clone()])
+            .zip(&rival[r])
+        {
+            *c = u8::from(k != 0) | (u8::from(v != 0) << 1);
+        }
+    }
+    let (bw, bh) = (w.div_ceil(BLOCK), h.div_ceil(BLOCK));
+    block_stats(&claims, depth, (w, h, win), bw, bh, scratch);
+    let comps = label_components(bw, bh, scale, scratch);
+    scratch.tally.clear();
+    scratch.tally.resize(comps, [0; 2]);
+    let (label, tally) = (&scratch.label, &mut scratch.tally);
+    for r in window_rows(win, w, h) {
+        let (y, x0) = (r.start / w, r.start % w);
+        let brow = &label[y / BLOCK * bw..][..bw];
+        for (x, &c) in (x0..).zip(&claims[r]) {
+            let l = brow[x / BLOCK];
+            if c != 0 && l != u32::MAX {
+                let t = &mut tally[l as usize];
+                t[0] += u64::from(c & 1);
+                t[1] += u64::from(c >> 1);
+            }
+        }
+    }
+    let rivals = |t: &[u64; 2]| t[1] as f32 > RIVAL_RATIO * t[0] as f32;
+    let mut cleared = 0;
+    if tally.iter().any(rivals) {
+        for r in window_rows(win, w, h) {
+            let (y, x0) = (r.start / w, r.start % w);
+            let brow = &label[y / BLOCK * bw..][..bw];
+            for (x, k) in (x0..).zip(&mut codes[r]) {
+                let l = brow[x / BLOCK];
+                if *k != 0 && l != u32::MAX && rivals(&tally[l as usize]) {
+                    *k = 0;
+                    cleared += 1;
+                }
+            }
+        }
+    }
+    scratch.claims = claims;
+    cleared
 }
 
 /// Zeroes the codes of a row-major `w x h` image outside `win`.
@@ -405,8 +494,19 @@ fn choose(
 ) -> Vec<u32> {
     let comps = &s.comps;
     if let Some(p) = prior {
+        // Another tracked prop near this one: what lies nearer its centre is its.
+        let theirs = |c: &Component| {
+            let mine = (c.centroid - p.position).norm();
+            exclude.iter().any(|e| {
+                let d = (c.centroid - e.position).norm();
+                d <= e.gate_m && d < mine
+            })
+        };
         return (0..comps.len() as u32)
-            .filter(|&i| (comps[i as usize].centroid - p.position).norm() <= p.gate_m)
+            .filter(|&i| {
+                let c = &comps[i as usize];
+                (c.centroid - p.position).norm() <= p.gate_m && !theirs(c)
+            })
             .collect();
     }
     let elsewhere = |c: &Component| {
@@ -576,6 +676,57 @@ mod tests {
     }
 
     #[test]
+    fn a_component_that_another_palette_explains_better_is_dropped() {
+        // Two patches at 0.5 and 0.6 m. The left one is another prop: its palette accepts all
+        // of it, this one's only every third column (its brown patches). The right one is this
+        // prop, which the other palette accepts half of.
+        let k = camera();
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut codes = vec![0u8; w * h];
+        let mut rival = vec![0u8; w * h];
+        let mut depth = vec![2500u16; w * h];
+        for y in 200..260 {
+            for x in 100..200 {
+                rival[y * w + x] = 1;
+                codes[y * w + x] = u8::from(x % 3 == 0);
+                depth[y * w + x] = 500;
+            }
+            for x in 400..480 {
+                codes[y * w + x] = 2;
+                rival[y * w + x] = u8::from(x % 2 == 0);
+                depth[y * w + x] = 600;
+            }
+        }
+        let before = codes.clone();
+        let mut s = SegmentScratch::default();
+        let whole = full_window(k.width, k.height);
+        let cleared = drop_rivals(&mut codes, &rival, &depth, 0.001, &k, whole, &mut s);
+        let ours_left = before[..].iter().filter(|&&c| c == 1).count();
+        assert_eq!(cleared, ours_left, "only the other prop's patch is cleared");
+        assert!(codes.iter().all(|&c| c != 1));
+        assert_eq!(codes.iter().filter(|&&c| c == 2).count(), 60 * 80);
+        // Without depth nothing is told apart, so nothing is cleared.
+        let mut again = before.clone();
+        assert_eq!(
+            drop_rivals(&mut again, &rival, &[], 0.001, &k, whole, &mut s),
+            0
+        );
+        assert_eq!(again, before);
+        // Outside the window nothing is looked at.
+        let left = [0, 0, 300, k.height];
+        let right = [300, 0, k.width - 300, k.height];
+        assert_eq!(
+            drop_rivals(&mut again, &rival, &depth, 0.001, &k, right, &mut s),
+            0
+        );
+        assert_eq!(again, before);
+        assert_eq!(
+            drop_rivals(&mut again, &rival, &depth, 0.001, &k, left, &mut s),
+            ours_left
+        );
+    }
+
+    #[test]
     fn a_piece_that_a_finger_split_off_stays_with_the_prop() {
         // The prop at 0.5 m, a finger's IR shadow (no depth) across it, the far piece of a
         // steeply turned prop at 0.56 m: its centroid is 7 cm from the near piece's, beyond
@@ -720,6 +871,52 @@ mod tests {
         );
         assert_eq!(seg.pixels, 0);
         assert!(codes.iter().all(|&c| c == 0));
+    }
+
+    #[test]
+    fn another_tracked_prop_within_the_gate_stays_the_others() {
+        // This prop at 0.5 m, a second one 8 cm to its right, both within this prior's gate:
+        // with the other tracked there, only this one is kept.
+        let k = camera();
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut codes0 = vec![0u8; w * h];
+        let mut depth = vec![2500u16; w * h];
+        for y in 200..240 {
+            for x in (300..340).chain(400..440) {
+                codes0[y * w + x] = 1;
+                depth[y * w + x] = 500;
+            }
+        }
+        let at = |x: f32| k.unproject(&crate::math::Vec2::new(x, 220.0), 0.5);
+        let prior = Prior {
+            position: at(320.0),
+            gate_m: 0.15,
+        };
+        let other = Prior {
+            position: at(420.0),
+            gate_m: 0.06,
+        };
+        let mut s = SegmentScratch::default();
+        let run = |exclude: &[Prior], s: &mut SegmentScratch| {
+            let mut codes = codes0.clone();
+            let seg = segment_excluding(
+                &mut codes,
+                &depth,
+                0.001,
+                &k,
+                &extent(),
+                Some(&prior),
+                exclude,
+                s,
+            );
+            (seg, codes)
+        };
+        let (seg, _) = run(&[], &mut s);
+        assert_eq!((seg.chosen, seg.pixels), (2, 2 * 40 * 40));
+        let (seg, codes) = run(&[other], &mut s);
+        assert_eq!((seg.chosen, seg.pixels), (1, 40 * 40));
+        assert_ne!(codes[220 * w + 320], 0);
+        assert_eq!(codes[220 * w + 420], 0);
     }
 
     #[test]

@@ -85,7 +85,7 @@ static int registration(void) {
     } while (0)
 
 int main(void) {
-    CHECK(vrp_abi_version() == 5 && VRP_ABI_VERSION == 5);
+    CHECK(vrp_abi_version() == 6 && VRP_ABI_VERSION == 6);
     const char *v = vrp_version();
     CHECK(v != NULL && strlen(v) > 0);
 

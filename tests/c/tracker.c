@@ -86,6 +86,7 @@ int main(int argc, char **argv) {
     CHECK(desc.threads == 1);
     CHECK(desc.depth_fit == -1 && desc.fit_points == 0);
     CHECK(desc.execution_provider == VRP_EXECUTION_PROVIDER_CPU);
+    CHECK(desc.white_balance == 1);
     VrpTracker *tr = NULL;
     CHECK(vrp_tracker_open(NULL, &desc, &tr) == VRP_STATUS_NULL_ARGUMENT && tr == NULL);
     CHECK(vrp_tracker_open(prop, NULL, &tr) == VRP_STATUS_NULL_ARGUMENT);
@@ -110,6 +111,12 @@ int main(int argc, char **argv) {
     desc.path = argv[3];
     desc.execution_provider = 7;
     CHECK(vrp_tracker_open(prop, &desc, &tr) == VRP_STATUS_INVALID_ARGUMENT && tr == NULL);
+    desc.execution_provider = VRP_EXECUTION_PROVIDER_CPU;
+    desc.white_balance = 2;
+    CHECK(vrp_tracker_open(prop, &desc, &tr) == VRP_STATUS_INVALID_ARGUMENT && tr == NULL);
+    last_error(msg, sizeof msg);
+    CHECK(strstr(msg, "white_balance") != NULL);
+    desc.white_balance = 1;
     desc.execution_provider = VRP_EXECUTION_PROVIDER_CUDA;
     CHECK(vrp_tracker_open(prop, &desc, &tr) == VRP_STATUS_OK && tr != NULL);
     if (tr != NULL) {

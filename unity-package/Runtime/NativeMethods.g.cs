@@ -457,6 +457,12 @@ namespace VrProps.Native
         ///  says so ([`vrp_tracker_execution_provider`]).
         /// </summary>
         public int execution_provider;
+        /// <summary>
+        ///  1 (the default) to divide the light's colour cast out of each frame before its pixels
+        ///  are classified (the prop's palette holds its colours under a white light; a warm or
+        ///  cool room light moves its pixels out of them), 0 to trust the camera's white balance.
+        /// </summary>
+        public int white_balance;
     }
 
     /// <summary>

@@ -69,6 +69,9 @@ namespace VrProps.Unity
         [Range(0, 50000)]
         public int fitPoints = 0;
 
+        [Tooltip("Divide the light's colour cast out of each frame before the prop's colours are looked for (the prop's palette holds its colours under a white light; a warm or cool room light moves them). Off: trust the camera's white balance.")]
+        public bool whiteBalance = true;
+
         [Tooltip("Where ONNX Runtime runs the network: CPU, CUDA (the onnxruntime-gpu library) or DirectML (Windows, onnxruntime-directml). One the packaged ONNX Runtime lacks falls back to the CPU with a warning in the console.")]
         public ExecutionProvider executionProvider = ExecutionProvider.Cpu;
 
@@ -236,6 +239,7 @@ namespace VrProps.Unity
                 DepthFit = depthFit,
                 FitPoints = fitPoints > 0 ? (uint)Math.Max(16, fitPoints) : 0u,
                 Provider = executionProvider,
+                WhiteBalance = whiteBalance,
             };
             switch (source)
             {

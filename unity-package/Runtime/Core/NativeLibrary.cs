@@ -14,7 +14,7 @@ namespace VrProps
     public static class VrPropsLibrary
     {
         /// <summary>The C ABI version these bindings were generated for (<c>VRP_ABI_VERSION</c>).</summary>
-        public const uint BindingsAbiVersion = 5;
+        public const uint BindingsAbiVersion = 6;
 
         static readonly object Gate = new object();
         static volatile bool checkedOk;

@@ -150,6 +150,8 @@ namespace VrProps
         public uint FitPoints;
         /// <summary>Where ONNX Runtime runs the network. One the loaded ONNX Runtime library lacks falls back to the CPU (see <see cref="VrPropTracker.ProviderNote"/>).</summary>
         public ExecutionProvider Provider = ExecutionProvider.Cpu;
+        /// <summary>Divide the light's colour cast out of each frame before the prop's colours are looked for (true, the default: the prop's palette holds its colours under a white light); false trusts the camera's white balance.</summary>
+        public bool WhiteBalance = true;
 
         /// <summary>Throws for settings no source accepts.</summary>
         /// <exception cref="ArgumentException">a recording or image source without a path; a path with a NUL.</exception>
@@ -186,6 +188,7 @@ namespace VrProps
             desc.depth_fit = DepthFit.HasValue ? (DepthFit.Value ? 1 : 0) : -1;
             desc.fit_points = FitPoints;
             desc.execution_provider = (int)Provider;
+            desc.white_balance = WhiteBalance ? 1 : 0;
             return desc;
         }
 
