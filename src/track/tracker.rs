@@ -28,7 +28,9 @@
 //!    without those pixels (`unoccluded`); one still refused is searched for again from all
 //!    turns of a cube, when the mask shows enough of the prop ([`SEARCH_MIN_AREA`]), and that
 //!    fit tested the same two ways; a candidate still refused hands over to the largest one
-//!    more than the prop's diameter in front of it ([`CANDIDATES_PER_FRAME`]);
+//!    more than the prop's diameter in front of it, then to the largest within the prop's
+//!    diameter of it, itself left out (the prop behind a hand of its colours:
+//!    [`CANDIDATES_PER_FRAME`]);
 //! 5. filtering: a constant-velocity Kalman filter per position axis and per shape coefficient,
 //!    slerp for the rotation; frames without a prediction take the filters' extrapolation.
 //!
@@ -526,7 +528,7 @@ impl Pipeline {
     /// the time from the frame's arrival to its publication. The steps are the module doc's:
     /// `classify_frame`, then `measure` (`segment_frame`, `predict_pose`, `depth_fit`,
     /// `position_from_depth`, and `confirms` on a first measurement), `measure` again from the
-    /// same classification for a second candidate while acquiring ([`CANDIDATES_PER_FRAME`]),
+    /// same classification for further candidates while acquiring ([`CANDIDATES_PER_FRAME`]),
     /// and `track` (`update_filters`,
     /// `publish`) or `missed`.
     pub fn process(
@@ -561,7 +563,20 @@ impl Pipeline {
             1
         };
         let mut extent = self.extent;
+        let mut behind = None;
         for candidate in 0..candidates {
+            // The third looks beside the first, which was refused (module doc, step 4).
+            let near = match (candidate, behind) {
+                (BESIDE_CANDIDATE, Some(best)) => Some(Prior {
+                    position: best,
+                    gate_m: 2.0 * self.extent.radius_m,
+                }),
+                (BESIDE_CANDIDATE, None) => break,
+                _ => None,
+            };
+            if candidate == BESIDE_CANDIDATE {
+                extent = self.extent;
+            }
             let t0 = Instant::now();
             // The segmentation clears the codes it does not keep: a later candidate starts
             // from the frame's classification, kept, not classified again.
@@ -575,11 +590,23 @@ impl Pipeline {
                 self.codes.clone_from(&self.classified);
             }
             latency.preprocess_ms += ms(t0);
-            match self.measure(frame, prior.as_ref(), &exclude, &extent, &mut latency)? {
+            let scope = Scope {
+                prior: prior.as_ref(),
+                exclude: &exclude,
+                near: near.as_ref(),
+                extent: &extent,
+            };
+            match self.measure(frame, scope, &mut latency)? {
                 Outcome::Found(m) => return self.track(frame, *m, latency, t_start),
                 // The next candidate only in front of the refused one (module doc, step 4).
-                Outcome::Refused(c) => extent.max_range_m = c.z - 2.0 * self.extent.radius_m,
-                Outcome::NotFound => break,
+                Outcome::Refused { centroid, best } => {
+                    if candidate == 0 {
+                        behind = best;
+                        extent.max_range_m = centroid.z - 2.0 * self.extent.radius_m;
+                    }
+                }
+                Outcome::NotFound if candidate == 0 => break,
+                Outcome::NotFound => {}
             }
         }
         Ok(self.missed(frame, t, latency, t_start))
@@ -605,14 +632,12 @@ impl Pipeline {
     fn measure(
         &mut self,
         frame: &CaptureFrame,
-        prior: Option<&Prior>,
-        exclude: &[Prior],
-        extent: &PropExtent,
+        scope: Scope<'_>,
         latency: &mut Latency,
     ) -> Result<Outcome, TrackError> {
         let t_seg = Instant::now();
         let t = frame.timestamp_s;
-        let (pre, seg) = self.segment_frame(frame, prior, exclude, extent)?;
+        let (pre, seg) = self.segment_frame(frame, scope)?;
         let search = seg.area_m2 >= SEARCH_MIN_AREA * self.extent.mean_area_m2;
         let Some(mut pre) = pre else {
             latency.preprocess_ms += ms(t_seg);
@@ -667,7 +692,10 @@ impl Pipeline {
                 let Some((d, p)) = acquired else {
                     self.codes = pre.codes;
                     return Ok(match seg.centroid {
-                        Some(c) => Outcome::Refused(c),
+                        Some(centroid) => Outcome::Refused {
+                            centroid,
+                            best: seg.best,
+                        },
                         None => Outcome::NotFound,
                     });
                 };
@@ -1103,9 +1131,7 @@ impl Pipeline {
     fn segment_frame(
         &mut self,
         frame: &CaptureFrame,
-        prior: Option<&Prior>,
-        exclude: &[Prior],
-        extent: &PropExtent,
+        scope: Scope<'_>,
     ) -> Result<(Option<vision::Preprocessed>, Segmented), TrackError> {
         let prop = Arc::clone(&self.prop);
         let m = &prop.manifest;
@@ -1115,9 +1141,10 @@ impl Pipeline {
             &frame.depth,
             frame.depth_scale,
             &frame.intrinsics,
-            extent,
-            prior,
-            exclude,
+            scope.extent,
+            scope.prior,
+            scope.exclude,
+            scope.near,
             &mut self.seg_scratch,
         );
         let hidden = self.drop_occluders(frame, &mut codes)?;
@@ -1467,22 +1494,42 @@ const FAIR_OUTSIDE: f32 = 0.2;
 const STATE_MARGIN: f32 = 0.8;
 
 /// Candidates measured per frame while acquiring (no filter state): the segmentation's
-/// largest plausible one and, when the acquisition test refuses it, the largest of those more
-/// than the prop's diameter nearer the camera. The prop is held in front of the room, so a
+/// largest plausible one; when the acquisition test refuses it, the largest of those more
+/// than the prop's diameter nearer the camera; then the largest within the prop's diameter of
+/// the refused one ([`BESIDE_CANDIDATE`]). The prop is held in front of the room, so a
 /// refused panel of its colours must not hide a prop before it (room 1102: a panel of 8,500 px
-/// at 0.93 m, the sponge at 0.5 m in three pieces of 7,100 px in all); one behind or beside
-/// the refused thing is no likelier the prop (a second candidate from anywhere took a 775 px
-/// patch at 1.34 m for the prop while it was out of view, and a panel at 1.41 m for the whole
-/// of room 23). Each costs a copy of the frame's classes, a segmentation, the network and a fit, on
-/// refused frames only.
-const CANDIDATES_PER_FRAME: usize = 2;
+/// at 0.93 m, the sponge at 0.5 m in three pieces of 7,100 px in all); one farther behind or
+/// beside the refused thing is no likelier the prop (a second candidate from anywhere took a
+/// 775 px patch at 1.34 m for the prop while it was out of view, and a panel at 1.41 m for the
+/// whole of room 23). Each costs a copy of the frame's classes, a segmentation, the network and
+/// a fit, on refused frames only.
+const CANDIDATES_PER_FRAME: usize = 3;
+
+/// The candidate ([`CANDIDATES_PER_FRAME`]) that, when the first was refused, is the largest
+/// plausible component within the prop's diameter of the first's largest one, that one left
+/// out: a hand of the prop's colours held in front of it is larger than the prop it hides
+/// (Spot in room 7: half of a 52,000 px first candidate was a palm at 0.37 m, the rest Spot
+/// behind it at 0.41-0.47 m, taken as the palm's piece; refused for 120 frames).
+const BESIDE_CANDIDATE: usize = 2;
+
+/// Where `Pipeline::measure` looks: the segmentation's prior (the filters' prediction), the
+/// gates of the other props tracked on the camera, the gate a candidate must lie within (the
+/// third's) and the prop's extent with the range of this candidate.
+#[derive(Clone, Copy)]
+struct Scope<'a> {
+    prior: Option<&'a Prior>,
+    exclude: &'a [Prior],
+    near: Option<&'a Prior>,
+    extent: &'a PropExtent,
+}
 
 /// What `Pipeline::measure` made of a frame.
 enum Outcome {
     /// The prop, measured.
     Found(Box<Measurement>),
-    /// A candidate that the acquisition test refused, at this centroid (camera frame, metres).
-    Refused(Vec3),
+    /// A candidate that the acquisition test refused, at `centroid`, its largest component at
+    /// `best` (camera frame, metres).
+    Refused { centroid: Vec3, best: Option<Vec3> },
     /// Nothing of the prop's colours and size.
     NotFound,
 }

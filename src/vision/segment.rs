@@ -108,6 +108,9 @@ pub struct Segmented {
     pub dropped: usize,
     /// Centroid of the kept components, camera frame, metres (`None`: nothing kept).
     pub centroid: Option<Vec3>,
+    /// Without a prior: the centroid of the candidate's largest component, the one the smaller
+    /// pieces were gathered around (camera frame, metres).
+    pub best: Option<Vec3>,
     /// Metric area of the kept components' blocks, m^2 (0 without depth).
     pub area_m2: f32,
 }
@@ -164,12 +167,24 @@ pub fn segment(
     prior: Option<&Prior>,
     scratch: &mut SegmentScratch,
 ) -> Segmented {
-    segment_excluding(codes, depth, scale, intrinsics, prop, prior, &[], scratch)
+    segment_excluding(
+        codes,
+        depth,
+        scale,
+        intrinsics,
+        prop,
+        prior,
+        &[],
+        None,
+        scratch,
+    )
 }
 
 /// [`segment`], with the components whose 3-D centroid lies within any gate of `exclude`
 /// (where other tracked props are) not chosen: without a prior none of them, with one those
-/// nearer the gate's centre than the prior's.
+/// nearer the gate's centre than the prior's. Without a prior, `near` (a refused candidate's
+/// [`Segmented::best`] and a gate) keeps the choice to the components within its gate, the
+/// one at its centre left out: the prop behind a hand of its colours that was taken first.
 #[allow(clippy::too_many_arguments)]
 pub fn segment_excluding(
     codes: &mut [u8],
@@ -179,6 +194,7 @@ pub fn segment_excluding(
     prop: &PropExtent,
     prior: Option<&Prior>,
     exclude: &[Prior],
+    near: Option<&Prior>,
     scratch: &mut SegmentScratch,
 ) -> Segmented {
     let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
@@ -200,7 +216,7 @@ pub fn segment_excluding(
     let accepted: usize = scratch.count.iter().map(|&c| c as usize).sum();
     let n = label_components(bw, bh, scale, scratch);
     measure_components(bw, n, scale, intrinsics, scratch);
-    let chosen = choose(prop, prior, exclude, scale, scratch);
+    let (chosen, best) = choose(prop, prior, exclude, near, scale, scratch);
     let keep = mask_of_chosen(codes, depth, (w, h, win), bw, bh, &chosen, scratch);
     let mut seg = Segmented {
         pixels: keep,
@@ -208,6 +224,7 @@ pub fn segment_excluding(
         chosen: chosen.len(),
         dropped: accepted - keep,
         centroid: None,
+        best: best.map(|b| scratch.comps[b].centroid),
         area_m2: 0.0,
     };
     let (mut acc, mut total) = (Vec3::zeros(), 0f64);
@@ -484,14 +501,20 @@ fn measure_components(bw: usize, n: usize, scale: f32, k: &Intrinsics, s: &mut S
     }
 }
 
-/// The components that are the prop (module doc, step 3).
+/// A component whose centroid lies this close to [`segment_excluding`]'s `near` centre is
+/// the refused candidate itself, metres (the same pixels give the same centroid).
+const SAME_CENTROID_M: f32 = 1e-3;
+
+/// The components that are the prop (module doc, step 3), and without a prior the index of
+/// the largest one.
 fn choose(
     prop: &PropExtent,
     prior: Option<&Prior>,
     exclude: &[Prior],
+    near: Option<&Prior>,
     scale: f32,
     s: &SegmentScratch,
-) -> Vec<u32> {
+) -> (Vec<u32>, Option<usize>) {
     let comps = &s.comps;
     if let Some(p) = prior {
         // Another tracked prop near this one: what lies nearer its centre is its.
@@ -502,13 +525,19 @@ fn choose(
                 d <= e.gate_m && d < mine
             })
         };
-        return (0..comps.len() as u32)
+        let kept = (0..comps.len() as u32)
             .filter(|&i| {
                 let c = &comps[i as usize];
                 (c.centroid - p.position).norm() <= p.gate_m && !theirs(c)
             })
             .collect();
+        return (kept, None);
     }
+    let refused =
+        |c: &Component| near.is_some_and(|n| (c.centroid - n.position).norm() <= SAME_CENTROID_M);
+    let beside = |c: &Component| {
+        near.is_none_or(|n| (c.centroid - n.position).norm() <= n.gate_m) && !refused(c)
+    };
     let elsewhere = |c: &Component| {
         exclude
             .iter()
@@ -520,6 +549,7 @@ fn choose(
             && a <= 3.0 * prop.mean_area_m2
             && c.centroid.z <= prop.max_range_m
             && elsewhere(c)
+            && beside(c)
     };
     // A candidate is a plausible component with the smaller ones whose centroids lie within
     // the prop's diameter of it: pieces of the prop that a finger or its IR shadow split off
@@ -530,23 +560,25 @@ fn choose(
     // Depth units (the scale is positive and finite: `segment_excluding` checks it).
     let front = (FRONT_MARGIN_M / scale).min(f32::from(u16::MAX)) as u16;
     let in_front = |i: usize, best: usize| comps[i].zmax.saturating_add(front) < comps[best].zmin;
-    let near = |best: usize, i: usize| {
+    let piece = |best: usize, i: usize| {
         i == best
             || ((comps[i].centroid - comps[best].centroid).norm() <= 2.0 * prop.radius_m
                 && comps[i].area_m2 as f32 <= prop.mean_area_m2
                 && !in_front(i, best)
-                && elsewhere(&comps[i]))
+                && elsewhere(&comps[i])
+                && !refused(&comps[i]))
     };
     let Some(best) = (0..comps.len())
         .filter(|&i| plausible(&comps[i]))
         .max_by_key(|&i| comps[i].pixels)
     else {
-        return Vec::new();
+        return (Vec::new(), None);
     };
-    (0..comps.len())
-        .filter(|&i| near(best, i))
+    let kept = (0..comps.len())
+        .filter(|&i| piece(best, i))
         .map(|i| i as u32)
-        .collect()
+        .collect();
+    (kept, Some(best))
 }
 
 /// Clears the codes outside the chosen components (module doc, step 4); returns the pixels
@@ -907,6 +939,7 @@ mod tests {
                 &extent(),
                 Some(&prior),
                 exclude,
+                None,
                 s,
             );
             (seg, codes)
@@ -917,6 +950,72 @@ mod tests {
         assert_eq!((seg.chosen, seg.pixels), (1, 40 * 40));
         assert_ne!(codes[220 * w + 320], 0);
         assert_eq!(codes[220 * w + 420], 0);
+    }
+
+    #[test]
+    fn beside_a_refused_hand_the_prop_behind_it_is_chosen() {
+        // A palm of the prop's colours at 0.37 m (100x80 px), the prop 8 cm behind it and
+        // partly hidden by it (50x60 px seen): the palm is the largest candidate, with the prop
+        // as its piece. Near the palm, the palm left out, the prop alone.
+        let k = camera();
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut codes0 = vec![0u8; w * h];
+        let mut depth = vec![2500u16; w * h];
+        for y in 200..280 {
+            for x in 200..300 {
+                codes0[y * w + x] = 1;
+                depth[y * w + x] = 370;
+            }
+        }
+        for y in 210..270 {
+            for x in 300..350 {
+                codes0[y * w + x] = 2;
+                depth[y * w + x] = 450;
+            }
+        }
+        let mut s = SegmentScratch::default();
+        let mut codes = codes0.clone();
+        let first = acquire(&mut codes, &depth);
+        assert_eq!((first.chosen, first.pixels), (2, 100 * 80 + 50 * 60));
+        let palm = first.best.unwrap();
+        assert!((palm.z - 0.37).abs() < 0.01, "{palm:?}");
+        let near = Prior {
+            position: palm,
+            gate_m: 2.0 * extent().radius_m,
+        };
+        let mut codes = codes0.clone();
+        let beside = segment_excluding(
+            &mut codes,
+            &depth,
+            0.001,
+            &k,
+            &extent(),
+            None,
+            &[],
+            Some(&near),
+            &mut s,
+        );
+        assert_eq!((beside.chosen, beside.pixels), (1, 50 * 60), "{beside:?}");
+        assert!(codes.iter().all(|&c| c != 1));
+        assert!((beside.best.unwrap().z - 0.45).abs() < 0.01);
+        // Nothing beside a prop alone: its own component is left out.
+        let alone = Prior {
+            position: beside.best.unwrap(),
+            gate_m: 0.1,
+        };
+        let mut only: Vec<u8> = codes0.iter().map(|&c| u8::from(c == 2) * 2).collect();
+        let none = segment_excluding(
+            &mut only,
+            &depth,
+            0.001,
+            &k,
+            &extent(),
+            None,
+            &[],
+            Some(&alone),
+            &mut s,
+        );
+        assert_eq!(none.pixels, 0, "{none:?}");
     }
 
     #[test]
