@@ -18,6 +18,10 @@ fn prop() -> Arc<vrprops::prop::Prop> {
     load(&test_prop())
 }
 
+fn spot() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/spot.vrprop")
+}
+
 fn load(path: &std::path::Path) -> Arc<vrprops::prop::Prop> {
     Arc::new(vrprops::prop::load(path).expect("the test prop loads"))
 }
@@ -151,15 +155,9 @@ fn the_prop_is_tracked_in_a_cluttered_room_with_hands_on_it() {
 #[test]
 fn spot_held_under_a_warm_lamp_is_acquired_and_tracked() {
     // Room seed 23 lights the scene at 3,270 K, and hands of Spot's own orange hold it: before
-    // the white balance (on here, off by default) and the acquisition's refit without
-    // occluders, none of 300 frames was acquired (Spot's white and grey were classified
-    // orange and brown).
-    let spot = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/spot.vrprop");
-    let balanced = TrackerOptions {
-        white_balance: true,
-        ..Default::default()
-    };
-    let run = track_with(load(&spot), Scene::Room, 23, 40, None, balanced);
+    // the white balance (the default) and the acquisition's refit without occluders, none of
+    // 300 frames was acquired (Spot's white and grey were classified orange and brown).
+    let run = track_prop(load(&spot()), Scene::Room, 23, 40, None);
     let first = run.frames.iter().position(|x| x.err.is_some());
     assert!(
         first.is_some_and(|f| f <= 20),
@@ -178,6 +176,35 @@ fn spot_held_under_a_warm_lamp_is_acquired_and_tracked() {
     assert!(tracked >= 0.5, "{tracked}");
     assert!(rot < 5.0, "rotation median {rot}");
     assert!(pos < 8.0, "position median {pos}");
+}
+
+#[test]
+fn spot_behind_a_palm_of_its_colours_is_acquired_and_a_jump_is_not_reported() {
+    // Room 101: a palm of Spot's orange before it; from frame 68 the fit jumped 4-10 cm onto
+    // the hand and was reported valid for 30 frames, up to 140 deg off.
+    let run = track_prop(load(&spot()), Scene::Room, 101, 100, None);
+    let first = run.frames.iter().position(|x| x.err.is_some());
+    let worst = run
+        .frames
+        .iter()
+        .filter_map(|f| f.err)
+        .fold((0f32, 0f32), |a, e| (a.0.max(e.0), a.1.max(e.1)));
+    eprintln!(
+        "Spot, room 101: first valid frame {first:?}, {:.0}% of in-view frames tracked, \
+         worst valid frame {:.1} deg, {:.1} mm",
+        100.0 * run.tracked_in_view(),
+        worst.0,
+        worst.1
+    );
+    assert!(
+        first.is_some_and(|f| f <= 10),
+        "first valid frame {first:?}"
+    );
+    assert!(run.tracked_in_view() >= 0.6, "{}", run.tracked_in_view());
+    assert!(
+        worst.1 < 30.0 && worst.0 < 30.0,
+        "a valid frame {worst:?} off"
+    );
 }
 
 #[test]

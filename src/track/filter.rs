@@ -46,6 +46,19 @@ impl Kalman1 {
         ];
     }
 
+    /// The normalised innovation squared `y^2 / S` that measurement `z` would have after
+    /// advancing by `dt` seconds, the filter left as it is.
+    pub fn innovation_after(&self, dt: f32, z: f32) -> f32 {
+        let mut k = *self;
+        k.predict(dt);
+        let y = z - k.x;
+        let s = k.p[0][0] + k.r;
+        if !(s.is_finite() && s > 0.0 && y.is_finite()) {
+            return 0.0;
+        }
+        y * y / s
+    }
+
     /// Fuses measurement `z`; returns the normalised innovation squared `y^2 / S`.
     pub fn update(&mut self, z: f32) -> f32 {
         let y = z - self.x;
@@ -137,6 +150,23 @@ mod tests {
         // Filtered error below the measurement noise (s.d. 0.1, variance 0.01).
         assert!(err / 99.0 < 0.004, "{}", err / 99.0);
         assert!((k.v - 0.5).abs() < 0.2, "{}", k.v);
+    }
+
+    #[test]
+    fn the_innovation_ahead_is_the_updates_and_leaves_the_filter() {
+        let mut k = Kalman1::new(1.0, 0.5, 4e-6);
+        for i in 1..10 {
+            k.predict(1.0 / 30.0);
+            k.update(1.0 + 0.01 * i as f32);
+        }
+        let before = k;
+        let ahead = k.innovation_after(1.0 / 30.0, 1.5);
+        assert_eq!(k, before);
+        k.predict(1.0 / 30.0);
+        assert_eq!(k.update(1.5), ahead);
+        // A jump of 5 cm in a frame is far outside the gate; the next step of the ramp is not.
+        assert!(ahead > 100.0, "{ahead}");
+        assert!(before.innovation_after(1.0 / 30.0, 1.1) < 1.0);
     }
 
     #[test]
