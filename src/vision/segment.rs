@@ -24,11 +24,12 @@
 //!
 //!    On a shared camera, [`drop_rivals`] can run first, while acquiring: the depth
 //!    components of the pixels that this prop's or another prop's palette accepts, where the
-//!    other palette accepts over [`RIVAL_RATIO`] times as many pixels as this one, are the
+//!    pixels only the other palette accepts outnumber this one's by [`RIVAL_RATIO`], are the
 //!    other prop (Spot's white body around the brown patches that a red-and-yellow sponge's
-//!    palette also accepts) and are cleared from this prop's codes. Not while tracking: a hand
-//!    on the prop joins its component, and a palette that keeps skin (Spot's orange) then
-//!    claims more of it than the prop's own.
+//!    palette also accepts) and are cleared from this prop's codes. Pixels both accept count
+//!    for neither: a hand on this prop, which Spot's palette keeps (its orange is skin's),
+//!    weighs against the whole prop, not against the part of it Spot's palette accepts too.
+//!    Not while tracking: the tracked prop's window is its own.
 //! 4. **Mask**: the chosen blocks' accepted pixels whose depth is missing or within the chosen
 //!    components' depth range (2 cm before, 4 cm behind), and the accepted pixels of depthless
 //!    blocks that touch a chosen block (one ring, so holes on the prop stay in the mask but a
@@ -56,9 +57,9 @@ pub const JOIN_PER_M: f32 = 0.03;
 /// component's nearest is in front of the prop (a hand's fingers), not a piece of it, metres.
 pub const FRONT_MARGIN_M: f32 = 0.01;
 
-/// A depth component whose pixels another prop's palette accepts this many times as often as
-/// this prop's is that prop ([`drop_rivals`]). Above 1, so that a component both palettes
-/// explain as well (two props of one colour) is left to the geometry of step 3.
+/// A depth component with this many times as many pixels that only another prop's palette
+/// accepts as pixels this prop's accepts is that prop ([`drop_rivals`]). Above 1, so that a
+/// component both palettes explain as well is left to the geometry of step 3.
 pub const RIVAL_RATIO: f32 = 1.25;
 
 /// What the prop is known to be.
@@ -127,7 +128,7 @@ pub struct SegmentScratch {
     roots: Vec<u32>,
     /// [`drop_rivals`]: per pixel, bit 0 this palette's, bit 1 another's.
     claims: Vec<u8>,
-    /// [`drop_rivals`]: per component, pixels of this palette and of the others.
+    /// [`drop_rivals`]: per component, pixels of this palette and of the others alone.
     tally: Vec<[u64; 2]>,
 }
 
@@ -244,8 +245,10 @@ pub fn segment_excluding(
 /// the depth components that other props' palettes explain better (module doc, step 3),
 /// looking only within `win` (the tracker's window; codes outside it are left as they are):
 /// `rival` (same size) is nonzero where another prop's palette accepts the pixel. Components
-/// are those of step 2 over the pixels that either accepts. Returns the pixels cleared; with
-/// no depth, or buffers of the wrong size, nothing is cleared.
+/// are those of step 2 over the pixels that either accepts; a component is the other prop's
+/// when the pixels only the others accept outnumber this palette's by [`RIVAL_RATIO`].
+/// Returns the pixels cleared; with no depth, or buffers of the wrong size, nothing is
+/// cleared.
 #[allow(clippy::too_many_arguments)]
 pub fn drop_rivals(
     codes: &mut [u8],
@@ -286,8 +289,9 @@ pub fn drop_rivals(
             let l = brow[x / BLOCK];
             if c != 0 && l != u32::MAX {
                 let t = &mut tally[l as usize];
+                // Pixels both palettes accept are no evidence either way.
                 t[0] += u64::from(c & 1);
-                t[1] += u64::from(c >> 1);
+                t[1] += u64::from(c == 2);
             }
         }
     }
@@ -710,8 +714,9 @@ mod tests {
     #[test]
     fn a_component_that_another_palette_explains_better_is_dropped() {
         // Two patches at 0.5 and 0.6 m. The left one is another prop: its palette accepts all
-        // of it, this one's only every third column (its brown patches). The right one is this
-        // prop, which the other palette accepts half of.
+        // of it, this one's only every third column (its brown patches), so twice as many are
+        // the other's alone. The right one is this prop, which the other palette accepts half
+        // of (none of it the other's alone).
         let k = camera();
         let (w, h) = (k.width as usize, k.height as usize);
         let mut codes = vec![0u8; w * h];
