@@ -1535,12 +1535,12 @@ const FAIR_OUTSIDE: f32 = 0.2;
 const STATE_MARGIN: f32 = 0.8;
 
 /// The position gate of a tracked prop: a measurement whose normalised innovation squared
-/// (mean over the three axes, [`Kalman1::innovation_after`]) exceeds this is not taken, and
-/// the frame counts as a miss, and the next frames are acquisitions (the full acquisition
-/// test), coasting on the state until one is found. A chi-square of one degree of freedom exceeds 10 with probability 0.0016. Over the
-/// 7,100 valid frames of the demo sponge's 16 and Spot's 8 room sequences, the 60 above it
-/// were all over 10 mm or 10 deg off (jumps onto a hand or clutter); of the 27 between 5
-/// and 10, 21 were.
+/// (mean over the three axes, [`Kalman1::innovation_after`]) exceeds this is not taken; the
+/// frame counts as a miss, and the next frames are acquisitions (the full acquisition test),
+/// coasting on the state until one is found. A chi-square of one degree of freedom exceeds
+/// 10 with probability 0.0016. Over the 7,100 valid frames of the demo sponge's 16 and Spot's
+/// 8 room sequences, the 60 above it were all over 10 mm or 10 deg off (jumps onto a hand or
+/// clutter); of the 27 between 5 and 10, 21 were.
 pub const MAX_POSITION_INNOVATION: f32 = 10.0;
 
 /// Candidates measured per frame while acquiring (no filter state): the segmentation's
@@ -1548,10 +1548,9 @@ pub const MAX_POSITION_INNOVATION: f32 = 10.0;
 /// than the prop's diameter nearer the camera; then the largest within the prop's diameter of
 /// the refused one ([`BESIDE_CANDIDATE`]). The prop is held in front of the room, so a
 /// refused panel of its colours must not hide a prop before it (room 1102: a panel of 8,500 px
-/// at 0.93 m, the sponge at 0.5 m in three pieces of 7,100 px in all); one farther behind or
-/// beside the refused thing is no likelier the prop (a second candidate from anywhere took a
-/// 775 px patch at 1.34 m for the prop while it was out of view, and a panel at 1.41 m for the
-/// whole of room 23). Each costs a copy of the frame's classes, a segmentation, the network and
+/// at 0.93 m, the sponge at 0.5 m in three pieces of 7,100 px in all); one from anywhere else
+/// is no likelier the prop (a second candidate from anywhere took a 775 px patch at 1.34 m
+/// for the prop while it was out of view, and a panel at 1.41 m for the whole of room 23). Each costs a copy of the frame's classes, a segmentation, the network and
 /// a fit, on refused frames only.
 const CANDIDATES_PER_FRAME: usize = 3;
 
