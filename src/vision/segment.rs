@@ -282,36 +282,42 @@ pub fn drop_rivals(
     scratch.tally.clear();
     scratch.tally.resize(comps, [0; 2]);
     let (label, tally) = (&scratch.label, &mut scratch.tally);
-    for r in window_rows(win, w, h) {
-        let (y, x0) = (r.start / w, r.start % w);
-        let brow = &label[y / BLOCK * bw..][..bw];
-        for (x, &c) in (x0..).zip(&claims[r]) {
-            let l = brow[x / BLOCK];
-            if c != 0 && l != u32::MAX {
-                let t = &mut tally[l as usize];
-                // Pixels both palettes accept are no evidence either way.
-                t[0] += u64::from(c & 1);
-                t[1] += u64::from(c == 2);
-            }
-        }
+    for (i, l) in labelled_pixels(win, (w, h), bw, label) {
+        let c = claims[i];
+        let t = &mut tally[l as usize];
+        // Pixels both palettes accept are no evidence either way.
+        t[0] += u64::from(c & 1);
+        t[1] += u64::from(c == 2);
     }
     let rivals = |t: &[u64; 2]| t[1] as f32 > RIVAL_RATIO * t[0] as f32;
     let mut cleared = 0;
     if tally.iter().any(rivals) {
-        for r in window_rows(win, w, h) {
-            let (y, x0) = (r.start / w, r.start % w);
-            let brow = &label[y / BLOCK * bw..][..bw];
-            for (x, k) in (x0..).zip(&mut codes[r]) {
-                let l = brow[x / BLOCK];
-                if *k != 0 && l != u32::MAX && rivals(&tally[l as usize]) {
-                    *k = 0;
-                    cleared += 1;
-                }
+        for (i, l) in labelled_pixels(win, (w, h), bw, label) {
+            if codes[i] != 0 && rivals(&tally[l as usize]) {
+                codes[i] = 0;
+                cleared += 1;
             }
         }
     }
     scratch.claims = claims;
     cleared
+}
+
+/// The pixels of `win` (in a row-major `w x h` image) that lie in a labelled block (`label`
+/// per block, `bw` blocks a row; `u32::MAX`: none): `(pixel index, component)`.
+fn labelled_pixels(
+    win: Window,
+    (w, h): (usize, usize),
+    bw: usize,
+    label: &[u32],
+) -> impl Iterator<Item = (usize, u32)> + '_ {
+    window_rows(win, w, h).flat_map(move |r| {
+        let brow = &label[r.start / w / BLOCK * bw..][..bw];
+        let x0 = r.start % w;
+        r.enumerate()
+            .map(move |(j, i)| (i, brow[(x0 + j) / BLOCK]))
+            .filter(|&(_, l)| l != u32::MAX)
+    })
 }
 
 /// Zeroes the codes of a row-major `w x h` image outside `win`.
@@ -661,6 +667,20 @@ mod tests {
         Intrinsics::d435_colour()
     }
 
+    /// Paints the rectangle `xs` x `ys` of a `w`-wide frame with class `code` at depth `z`.
+    fn patch(
+        (codes, depth): (&mut [u8], &mut [u16]),
+        w: usize,
+        xs: std::ops::Range<usize>,
+        ys: std::ops::Range<usize>,
+        (code, z): (u8, u16),
+    ) {
+        for y in ys {
+            codes[y * w + xs.start..y * w + xs.end].fill(code);
+            depth[y * w + xs.start..y * w + xs.end].fill(z);
+        }
+    }
+
     /// A frame with a prop-coloured patch at 0.5 m (the prop, 80x60 px) and a big one on the
     /// wall at 2.5 m (200x200 px), depth everywhere.
     fn scene() -> (Vec<u8>, Vec<u16>) {
@@ -668,17 +688,8 @@ mod tests {
         let (w, h) = (k.width as usize, k.height as usize);
         let mut codes = vec![0u8; w * h];
         let mut depth = vec![2500u16; w * h];
-        for y in 50..250 {
-            for x in 500..700 {
-                codes[y * w + x] = 1;
-            }
-        }
-        for y in 200..260 {
-            for x in 200..280 {
-                codes[y * w + x] = 2;
-                depth[y * w + x] = 500;
-            }
-        }
+        patch((&mut codes, &mut depth), w, 500..700, 50..250, (1, 2500));
+        patch((&mut codes, &mut depth), w, 200..280, 200..260, (2, 500));
         (codes, depth)
     }
 
@@ -918,12 +929,8 @@ mod tests {
         let (w, h) = (k.width as usize, k.height as usize);
         let mut codes0 = vec![0u8; w * h];
         let mut depth = vec![2500u16; w * h];
-        for y in 200..240 {
-            for x in (300..340).chain(400..440) {
-                codes0[y * w + x] = 1;
-                depth[y * w + x] = 500;
-            }
-        }
+        patch((&mut codes0, &mut depth), w, 300..340, 200..240, (1, 500));
+        patch((&mut codes0, &mut depth), w, 400..440, 200..240, (1, 500));
         let at = |x: f32| k.unproject(&crate::math::Vec2::new(x, 220.0), 0.5);
         let prior = Prior {
             position: at(320.0),
@@ -966,18 +973,8 @@ mod tests {
         let (w, h) = (k.width as usize, k.height as usize);
         let mut codes0 = vec![0u8; w * h];
         let mut depth = vec![2500u16; w * h];
-        for y in 200..280 {
-            for x in 200..300 {
-                codes0[y * w + x] = 1;
-                depth[y * w + x] = 370;
-            }
-        }
-        for y in 210..270 {
-            for x in 300..350 {
-                codes0[y * w + x] = 2;
-                depth[y * w + x] = 450;
-            }
-        }
+        patch((&mut codes0, &mut depth), w, 200..300, 200..280, (1, 370));
+        patch((&mut codes0, &mut depth), w, 300..350, 210..270, (2, 450));
         let mut s = SegmentScratch::default();
         let mut codes = codes0.clone();
         let first = acquire(&mut codes, &depth);
