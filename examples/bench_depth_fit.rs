@@ -219,9 +219,13 @@ fn run(
         let obs_wall = w0.elapsed().as_secs_f64();
         let res = match (&prev, mode) {
             (Some(p), "tracking") => match fit.options.correspondence {
-                Correspondence::Field => {
-                    fit.fit_tracked_with(&mut scratch, &obs, &p.rotation, &p.coefficients)
-                }
+                Correspondence::Field => fit.fit_tracked_with(
+                    &mut scratch,
+                    &obs,
+                    &p.rotation,
+                    Some(&p.translation),
+                    &p.coefficients,
+                ),
                 Correspondence::Kdtree => {
                     fit.fit_observed_with(&mut scratch, &obs, &p.rotation, &p.coefficients, false)
                 }

@@ -65,7 +65,11 @@
 //!
 //! Starts and budgets (field path; iterations x points, about 57 ns a point-iteration on the
 //! 2-core development machine): a frame of a tracked sequence starts from the filters' state
-//! with 3 iterations, the last on all points ([`DepthFit::fit_tracked_with`], about 1.3 ms);
+//! (their rotation, shape and predicted position; the position, not the one that puts the
+//! model's visible centroid on the observed points' centroid, because a hand over part of the
+//! prop or the frame's border cutting it moves that centroid by centimetres, and from there
+//! the fit slid onto a wrong pose that explained the part in view about as well: Spot, room
+//! seed 404, frames 92-97) with 3 iterations, the last on all points ([`DepthFit::fit_tracked_with`], about 1.3 ms);
 //! when that fit does not explain the points to the noise, the network's prediction is a
 //! second hypothesis with the warm budget, 2 pose + 6 full iterations
 //! ([`DepthFit::fit_predicted_with`], about 2 ms): the next frames' fits from the state
@@ -542,7 +546,12 @@ impl ShapeModel {
     }
 
     /// [`ShapeModel::initial_translation`] without allocating: every model point's deformed
-    /// triangle, weighted by its area seen along the mean viewing direction.
+    /// triangle, weighted by its area seen along the mean viewing direction. Where the frame's
+    /// border cuts the prop (some facing points project outside the image), the observed
+    /// points are those of the part in view only: the visible centroid is taken again over the
+    /// points that land in the image at the start found, [`BORDER_PASSES`] times. Without
+    /// that the start sits inward by up to half the cut part, and from there the fit slides
+    /// to a pose centimetres nearer that explains the part in view about as well.
     pub fn initial_translation_with(
         &self,
         obs: &Observed,
@@ -554,17 +563,38 @@ impl ShapeModel {
         }
         let mean_obs = obs.points.iter().sum::<Vec3>() / obs.len() as f32;
         let dir = rotation.transpose() * mean_obs.try_normalize(1e-9)?;
-        let (mut acc, mut total) = (Vec3::zeros(), 0f32);
-        for j in 0..self.points() {
-            let (x, e1, e2) = self.deformed_parts(j, a, true);
-            // Twice the triangle's area times its cosine to the view, facing the camera only.
-            let w = -e1.cross(&e2).dot(&dir);
-            if w > 0.0 {
+        let image = obs.camera.as_ref();
+        let mut t = None;
+        for _ in 0..=BORDER_PASSES {
+            let (mut acc, mut total, mut cut) = (Vec3::zeros(), 0f32, false);
+            for j in 0..self.points() {
+                let (x, e1, e2) = self.deformed_parts(j, a, true);
+                // Twice the triangle's area times its cosine to the view, facing the camera only.
+                let w = -e1.cross(&e2).dot(&dir);
+                if w <= 0.0 {
+                    continue;
+                }
+                if let (Some(k), Some(t)) = (image, t) {
+                    if !in_image(k, &(rotation * x + t)) {
+                        cut = true;
+                        continue;
+                    }
+                }
                 acc += x * w;
                 total += w;
             }
+            if !(total > 0.0 && total.is_finite()) {
+                return t;
+            }
+            let next = mean_obs - rotation * (acc / total);
+            // The first pass (all facing points) tells whether the border cuts at all.
+            let again = t.is_none() || cut;
+            t = Some(next);
+            if !again {
+                break;
+            }
         }
-        (total > 0.0 && total.is_finite()).then(|| mean_obs - rotation * (acc / total))
+        t
     }
 
     fn deformed(&self, a: &[f64], out: &mut Vec<Vec3>) {
@@ -580,6 +610,17 @@ impl ShapeModel {
     }
 }
 
+/// Passes of [`ShapeModel::initial_translation_with`] over the points in view when the frame's
+/// border cuts the prop (each moves the start outward; two settle it to a millimetre or so).
+const BORDER_PASSES: usize = 2;
+
+/// Whether the camera-frame point `p` projects into the `k.width x k.height` image.
+fn in_image(k: &Intrinsics, p: &Vec3) -> bool {
+    k.project(p).is_some_and(|px| {
+        px.x >= 0.0 && px.y >= 0.0 && px.x < k.width as f32 && px.y < k.height as f32
+    })
+}
+
 /// The observed points under the mask, camera frame, metres, with their class codes.
 #[derive(Debug, Clone, Default)]
 pub struct Observed {
@@ -587,6 +628,8 @@ pub struct Observed {
     class: Vec<u8>,
     /// Where the model must not be: the mask's distance transform and the depth around it.
     silhouette: silhouette::Silhouette,
+    /// The camera of the frame (its image bounds tell where the border cuts the prop).
+    camera: Option<Intrinsics>,
 }
 
 impl Observed {
@@ -641,6 +684,8 @@ impl Observed {
         self.points.clear();
         self.class.clear();
         self.silhouette.clear();
+        self.camera =
+            (intrinsics.width == width && intrinsics.height == height).then_some(*intrinsics);
         if depth.len() != w * h || codes.len() != w * h {
             return Err(RefineError::Invalid(format!(
                 "{} depth values and {} codes for a {width}x{height} frame",
@@ -967,7 +1012,7 @@ impl DepthFit {
                 field,
                 scratch,
                 obs,
-                rotation,
+                (rotation, None),
                 coefficients,
                 flips(try_flips && o.flips),
                 field::Budget {
@@ -1064,7 +1109,7 @@ impl DepthFit {
             field,
             scratch,
             obs,
-            rotation,
+            (rotation, None),
             coefficients,
             starts,
             field::Budget {
@@ -1076,15 +1121,19 @@ impl DepthFit {
         )
     }
 
-    /// The fit of a frame started from the filters' state (rotation, coefficients): one start,
+    /// The fit of a frame started from the filters' state (rotation, coefficients, and the
+    /// predicted `translation`, camera frame, metres; `None`: the start that puts the model's
+    /// visible centroid on the observed points'): one start,
     /// [`RefineOptions::tracking_rigid_iterations`] and
     /// [`RefineOptions::tracking_iterations`] on the field path (the k-d tree path: as
-    /// [`DepthFit::fit_observed`] without flips). `None` when too few points pair.
+    /// [`DepthFit::fit_observed`] without flips, from the centroid's start). `None` when too
+    /// few points pair.
     pub fn fit_tracked_with(
         &self,
         scratch: &mut FitScratch,
         obs: &Observed,
         rotation: &Mat3,
+        translation: Option<&Vec3>,
         coefficients: &[f32],
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
         match &self.field {
@@ -1092,7 +1141,7 @@ impl DepthFit {
                 field,
                 scratch,
                 obs,
-                rotation,
+                (rotation, translation),
                 coefficients,
                 flips(false),
                 field::Budget {
@@ -1107,7 +1156,8 @@ impl DepthFit {
     }
 
     /// The fit of a frame started from the network's prediction while the filters hold a
-    /// state: on the field path with the warm budget
+    /// state (`translation` as in [`DepthFit::fit_tracked_with`], the state's for a longer fit
+    /// of the state itself): on the field path with the warm budget
     /// ([`RefineOptions::warm_rigid_iterations`] and the next two), with `try_flips` also from
     /// the half turns; the k-d tree path and a tracker with no state use
     /// [`DepthFit::fit_observed_with`]. `None` when too few points pair.
@@ -1115,7 +1165,7 @@ impl DepthFit {
         &self,
         scratch: &mut FitScratch,
         obs: &Observed,
-        rotation: &Mat3,
+        (rotation, translation): (&Mat3, Option<&Vec3>),
         coefficients: &[f32],
         try_flips: bool,
     ) -> Result<Option<(Estimate, RefineReport)>, RefineError> {
@@ -1125,7 +1175,7 @@ impl DepthFit {
                 field,
                 scratch,
                 obs,
-                rotation,
+                (rotation, translation),
                 coefficients,
                 flips(try_flips && o.flips),
                 field::Budget {
@@ -1144,14 +1194,16 @@ impl DepthFit {
     /// ([`RefineOptions::screen_points`], [`RefineOptions::screen_iterations`]; for more than
     /// the four flips [`SEARCH_POINTS`] and [`SEARCH_ITERATIONS`]), then `budget`
     /// from the best of them (the first start, the prediction itself, wins unless another's
-    /// cost is below [`FLIP_MARGIN`] of the best); with one, `budget` from it.
+    /// cost is below [`FLIP_MARGIN`] of the best); with one, `budget` from it, at `translation`
+    /// when given ([`ShapeModel::initial_translation_with`] otherwise, and for every start of
+    /// several).
     #[allow(clippy::too_many_arguments)]
     fn fit_field(
         &self,
         field: &NearestField,
         s: &mut FitScratch,
         obs: &Observed,
-        rotation: &Mat3,
+        (rotation, translation): (&Mat3, Option<&Vec3>),
         coefficients: &[f32],
         starts: &[Mat3],
         budget: field::Budget,
@@ -1168,6 +1220,10 @@ impl DepthFit {
             let r = rotation * f;
             let Some(t) = self.model.initial_translation_with(obs, &r, &s.start_a) else {
                 return Ok(None);
+            };
+            let t = match translation {
+                Some(t) if starts.len() == 1 => *t,
+                _ => t,
             };
             let mut pose = field::Pose {
                 q: nalgebra::UnitQuaternion::from_matrix(&r.cast::<f64>()),
@@ -1851,7 +1907,13 @@ mod tests {
             assert_eq!((&e, rep), (&e2, rep2));
             // From the converged state, the tracking fit stays put.
             let (t, _) = fit
-                .fit_tracked_with(&mut s, &obs, &e.rotation, &e.coefficients)
+                .fit_tracked_with(
+                    &mut s,
+                    &obs,
+                    &e.rotation,
+                    Some(&e.translation),
+                    &e.coefficients,
+                )
                 .unwrap()
                 .unwrap();
             let rot = crate::track::params::geodesic_deg(&e.rotation, &truth_r);
@@ -1875,14 +1937,14 @@ mod tests {
             // (the flip a doubtful state tries): back within a few degrees of the truth.
             let flipped = start * Mat3::from_diagonal(&Vec3::new(1.0, -1.0, -1.0));
             let (w, _) = fit
-                .fit_predicted_with(&mut s, &obs, &flipped, &[0.0, 0.0], true)
+                .fit_predicted_with(&mut s, &obs, (&flipped, None), &[0.0, 0.0], true)
                 .unwrap()
                 .unwrap();
             let rot_w = crate::track::params::geodesic_deg(&w.rotation, &truth_r);
             assert!(rot_w < 5.0, "warm fit from the half turn: {rot_w} deg");
             // Without the half turns it cannot leave the flip.
             let (n, _) = fit
-                .fit_predicted_with(&mut s, &obs, &flipped, &[0.0, 0.0], false)
+                .fit_predicted_with(&mut s, &obs, (&flipped, None), &[0.0, 0.0], false)
                 .unwrap()
                 .unwrap();
             let rot_n = crate::track::params::geodesic_deg(&n.rotation, &truth_r);
@@ -1893,10 +1955,10 @@ mod tests {
                 .is_err());
             let nan = Mat3::from_element(f32::NAN);
             assert!(fit
-                .fit_tracked_with(&mut s, &obs, &nan, &[0.0, 0.0])
+                .fit_tracked_with(&mut s, &obs, &nan, None, &[0.0, 0.0])
                 .is_err());
             let none = fit
-                .fit_tracked_with(&mut s, &Observed::default(), &start, &[0.0, 0.0])
+                .fit_tracked_with(&mut s, &Observed::default(), &start, None, &[0.0, 0.0])
                 .unwrap();
             assert!(none.is_none());
         }
@@ -1987,6 +2049,93 @@ mod tests {
         );
     }
 
+    /// The sponge of [`sponge_seen`] moved right until the frame's border cuts it: the frame,
+    /// its codes and the true translation.
+    fn sponge_at_the_border() -> (Seen, Vec3) {
+        let mut seen = sponge_seen();
+        let pose = Pose {
+            rotation: seen.q,
+            translation: Vec3::new(0.32, 0.02, 0.5),
+        };
+        let f =
+            render::render(&seen.mesh, None, &pose, &seen.k, &RenderOptions::default()).unwrap();
+        seen.codes = codes_of(&f, &seen.classifier);
+        seen.f = f;
+        (seen, pose.translation)
+    }
+
+    #[test]
+    fn the_start_of_a_prop_cut_by_the_border_is_where_the_part_in_view_puts_it() {
+        let (seen, truth) = sponge_at_the_border();
+        let (w, h) = (seen.f.width as usize, seen.f.height as usize);
+        // The border cuts it: coded pixels on the last column.
+        assert!((0..h).any(|y| seen.codes[y * w + w - 1] != 0));
+        let fit = DepthFit::new(&seen.mesh, &seen.classifier, 2, RefineOptions::default()).unwrap();
+        let f = &seen.f;
+        let obs = fit
+            .observe(&f.depth, 0.001, &seen.codes, f.width, f.height, &seen.k)
+            .unwrap();
+        let r = seen.q.to_rotation_matrix().into_inner();
+        let t = fit
+            .model
+            .initial_translation_with(&obs, &r, &[0.0, 0.0])
+            .unwrap();
+        // The points of the part in view alone (no camera: the whole prop's visible centroid).
+        let mut blind = obs.clone();
+        blind.camera = None;
+        let t0 = fit
+            .model
+            .initial_translation_with(&blind, &r, &[0.0, 0.0])
+            .unwrap();
+        let (e, e0) = ((t - truth).norm(), (t0 - truth).norm());
+        eprintln!(
+            "start {:.1} mm off, {:.1} mm without the border",
+            1e3 * e,
+            1e3 * e0
+        );
+        assert!(e < 0.004 && e0 > 2.0 * e, "{e} {e0}");
+    }
+
+    #[test]
+    fn the_tracked_fit_starts_at_the_state_s_position_not_at_the_centroid_of_what_is_in_view() {
+        let (mut seen, truth) = sponge_at_the_border();
+        let (w, h) = (seen.f.width as usize, seen.f.height as usize);
+        // A hand's worth cleared from its lower half (the tracker clears what is in front).
+        let rows: Vec<usize> = (0..h)
+            .filter(|&y| (0..w).any(|x| seen.codes[y * w + x] != 0))
+            .collect();
+        let mid = rows[rows.len() / 2];
+        for k in &mut seen.codes[mid * w..] {
+            *k = 0;
+        }
+        let fit = DepthFit::new(&seen.mesh, &seen.classifier, 2, RefineOptions::default()).unwrap();
+        let f = &seen.f;
+        let obs = fit
+            .observe(&f.depth, 0.001, &seen.codes, f.width, f.height, &seen.k)
+            .unwrap();
+        let r = seen.q.to_rotation_matrix().into_inner();
+        let mut s = FitScratch::default();
+        let held = |t: Option<&Vec3>, s: &mut FitScratch| {
+            let (e, _) = fit
+                .fit_tracked_with(s, &obs, &r, t, &[0.0, 0.0])
+                .unwrap()
+                .unwrap();
+            (e.translation - truth).norm()
+        };
+        let (from_state, from_centroid) = (held(Some(&truth), &mut s), held(None, &mut s));
+        eprintln!(
+            "tracked fit {:.1} mm off from the state's position, {:.1} mm from the centroid",
+            1e3 * from_state,
+            1e3 * from_centroid
+        );
+        // What is in view is mostly one face, along which point-to-plane slides freely: the
+        // state's start keeps the slide to about half the centroid's.
+        assert!(
+            from_state < 0.015 && 1.5 * from_state < from_centroid,
+            "{from_state} {from_centroid}"
+        );
+    }
+
     #[test]
     fn a_pose_off_the_outline_sticks_out_of_the_mask_and_the_true_one_does_not() {
         let Seen {
@@ -2011,7 +2160,7 @@ mod tests {
         .unwrap();
         let truth = q.to_rotation_matrix().into_inner();
         let (_, near) = fit
-            .fit_tracked_with(&mut s, &obs, &truth, &[0.0, 0.0])
+            .fit_tracked_with(&mut s, &obs, &truth, None, &[0.0, 0.0])
             .unwrap()
             .unwrap();
         // A quarter turn about the camera's axis, pose only: the long side where the short was.
@@ -2019,7 +2168,7 @@ mod tests {
             .to_rotation_matrix()
             .into_inner();
         let (_, off) = fit
-            .fit_predicted_with(&mut s, &obs, &turned, &[0.0, 0.0], false)
+            .fit_predicted_with(&mut s, &obs, (&turned, None), &[0.0, 0.0], false)
             .unwrap()
             .unwrap();
         eprintln!(
@@ -2035,7 +2184,7 @@ mod tests {
         )
         .unwrap();
         let (_, blind) = fit
-            .fit_predicted_with(&mut s, &obs, &turned, &[0.0, 0.0], false)
+            .fit_predicted_with(&mut s, &obs, (&turned, None), &[0.0, 0.0], false)
             .unwrap()
             .unwrap();
         assert_eq!(blind.outside, 0.0, "{blind:?}");

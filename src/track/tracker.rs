@@ -913,11 +913,11 @@ impl Pipeline {
             let dt = (t - f.t).max(0.0) as f32;
             let r = f.rot.at(t).to_rotation_matrix().into_inner();
             let a: Vec<f32> = f.shape.iter().map(|k| k.x + k.v * dt).collect();
-            (r, a)
+            (r, f.position_at(t), a)
         });
         let mut from_state = match &start {
-            Some((r, a)) => fit
-                .fit_tracked_with(&mut self.fit_scratch, obs, r, a)
+            Some((r, p, a)) => fit
+                .fit_tracked_with(&mut self.fit_scratch, obs, r, Some(p), a)
                 .map_err(err)?,
             None => None,
         };
@@ -934,9 +934,9 @@ impl Pipeline {
         // A doubtful state also gets the warm budget from the same start: its few tracking
         // iterations cannot follow a fast turn (an edge-on sponge), and the network's start
         // is often further off there (docs/results.md, the outline test).
-        if let (true, Some((r, a))) = (doubtful, &start) {
+        if let (true, Some((r, p, a))) = (doubtful, &start) {
             let longer = fit
-                .fit_predicted_with(&mut self.fit_scratch, obs, r, a, false)
+                .fit_predicted_with(&mut self.fit_scratch, obs, (r, Some(p)), a, false)
                 .map_err(err)?;
             from_state = match (from_state, longer) {
                 (Some(s), Some(l)) => Some(if l.1.cost_m2 < s.1.cost_m2 { l } else { s }),
@@ -957,7 +957,7 @@ impl Pipeline {
                 if start.is_none() {
                     fit.fit_acquired_with(s, obs, &d.rotation, &a, search)
                 } else if !doubtful {
-                    fit.fit_predicted_with(s, obs, &d.rotation, &a, false)
+                    fit.fit_predicted_with(s, obs, (&d.rotation, None), &a, false)
                 } else {
                     fit.fit_observed_with(s, obs, &d.rotation, &a, true)
                 }
