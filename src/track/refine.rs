@@ -587,7 +587,8 @@ impl ShapeModel {
                 return t;
             }
             let next = mean_obs - rotation * (acc / total);
-            // The first pass (all facing points) tells whether the border cuts at all.
+            // The first pass takes every facing point; a pass that finds them all in view
+            // changed nothing and is the last.
             let again = t.is_none() || cut;
             t = Some(next);
             if !again {
