@@ -1779,12 +1779,18 @@ mod tests {
     /// [`sponge_seen`] with the default fit of two components and its observed points.
     fn sponge_observed() -> (Seen, DepthFit, Observed) {
         let seen = sponge_seen();
+        let (fit, obs) = fit_and_observed(&seen);
+        (seen, fit, obs)
+    }
+
+    /// The default fit of two components of `seen`'s mesh and the points of its codes.
+    fn fit_and_observed(seen: &Seen) -> (DepthFit, Observed) {
         let fit = DepthFit::new(&seen.mesh, &seen.classifier, 2, RefineOptions::default()).unwrap();
         let f = &seen.f;
         let obs = fit
             .observe(&f.depth, 0.001, &seen.codes, f.width, f.height, &seen.k)
             .unwrap();
-        (seen, fit, obs)
+        (fit, obs)
     }
 
     #[test]
@@ -2071,11 +2077,7 @@ mod tests {
         let (w, h) = (seen.f.width as usize, seen.f.height as usize);
         // The border cuts it: coded pixels on the last column.
         assert!((0..h).any(|y| seen.codes[y * w + w - 1] != 0));
-        let fit = DepthFit::new(&seen.mesh, &seen.classifier, 2, RefineOptions::default()).unwrap();
-        let f = &seen.f;
-        let obs = fit
-            .observe(&f.depth, 0.001, &seen.codes, f.width, f.height, &seen.k)
-            .unwrap();
+        let (fit, obs) = fit_and_observed(&seen);
         let r = seen.q.to_rotation_matrix().into_inner();
         let t = fit
             .model
@@ -2109,11 +2111,7 @@ mod tests {
         for k in &mut seen.codes[mid * w..] {
             *k = 0;
         }
-        let fit = DepthFit::new(&seen.mesh, &seen.classifier, 2, RefineOptions::default()).unwrap();
-        let f = &seen.f;
-        let obs = fit
-            .observe(&f.depth, 0.001, &seen.codes, f.width, f.height, &seen.k)
-            .unwrap();
+        let (fit, obs) = fit_and_observed(&seen);
         let r = seen.q.to_rotation_matrix().into_inner();
         let mut s = FitScratch::default();
         let held = |t: Option<&Vec3>, s: &mut FitScratch| {
