@@ -1330,8 +1330,15 @@ fn flips(on: bool) -> &'static [Mat3] {
 /// acquiring frames, up to three candidates each: 28-42 ms of fit instead of 59-93 ms).
 pub const SEARCH_POINTS: usize = 1000;
 
-/// Rigid iterations of the acquisition search's screening of each turn.
-pub const SEARCH_ITERATIONS: u32 = 4;
+/// Rigid iterations of the acquisition search's screening of each turn. Four left the right
+/// turn of Spot under a hand behind a wrong one: its fit from the true pose holds at a lower
+/// cost (room 505: 2.5e-5 against 4.4e-5 m^2, 4,940 against 3,112 inliers) but had not got
+/// there in four. With twelve, Spot's room sequences (seeds 7-505) have 4 bad frames of 2,400
+/// instead of 60, and seeds 2001-2008 205 instead of 309; the demo sponge's are the same but
+/// for one reacquisition in room 1203 taken at its near-symmetric half turn (21 bad frames
+/// instead of 3). The search finds more, panels of the prop's colours too, which
+/// the acquisition's excess test refuses (`tracker::MAX_EXCESS`).
+pub const SEARCH_ITERATIONS: u32 = 12;
 
 /// A half turn replaces the prediction's own fit when its cost is below this fraction of it.
 const FLIP_MARGIN: f32 = 0.8;

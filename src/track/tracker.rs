@@ -1385,7 +1385,9 @@ impl Pipeline {
     /// Whether a first measurement (no filter state yet) is the prop: the prop re-rendered at
     /// the measured rotation, shape and position must overlap the mask by
     /// [`TrackerOptions::acquire_iou`] (intersection over union of the pixels of the same
-    /// colour class; model pixels behind a nearer depth, a hand, are left out).
+    /// colour class; model pixels behind a nearer depth, a hand, are left out), and the mask
+    /// must not go on beside it at its depth for more than [`MAX_EXCESS`] of its pixels (a
+    /// panel of the prop's colours, which a fit covers with one face: [`excess`]).
     fn confirms(
         &mut self,
         frame: &CaptureFrame,
@@ -1411,7 +1413,17 @@ impl Pipeline {
             &self.prop.classifier,
             frame.width as usize,
         );
-        Ok(iou >= self.opt.acquire_iou)
+        if iou < self.opt.acquire_iou {
+            return Ok(false);
+        }
+        let beside = excess(
+            &self.check,
+            codes,
+            &frame.depth,
+            frame.depth_scale,
+            frame.width as usize,
+        );
+        Ok(beside <= MAX_EXCESS)
     }
 
     fn publish(&self, frame: &CaptureFrame, status: TrackStatus, t: f64) -> TrackState {
@@ -1476,6 +1488,18 @@ pub const MAX_THREADS: usize = 1024;
 /// The longest gap between frames (seconds) over which the filters' state is carried and
 /// extrapolated; after a longer one the prop is acquired afresh.
 const MAX_GAP_S: f64 = 0.5;
+
+/// Most of a first measurement's mask that may lie beside the prop at its fit, at its depth,
+/// as a share of the prop's rendered pixels ([`excess`]). Measured on room sequences (demo
+/// sponge seeds 7-1304 and 2001-2004, Spot's 7-505 and 2001-2008, the search at 12
+/// iterations): the 40 acquisitions of the prop itself 0.00-0.10; a panel of the test
+/// sponge's colours 0.7 m behind it (room 8, frame 85, after the prop came back into view),
+/// which the fit covered with one face at an overlap of 0.58, 0.42.
+const MAX_EXCESS: f32 = 0.25;
+
+/// How far beyond the prop's rendered depths a mask pixel still counts as at its depth
+/// ([`excess`]), metres: the D435's noise at 1.5 m is 5.5 mm s.d.
+const EXCESS_DEPTH_MARGIN_M: f32 = 0.01;
 
 /// Least share of the prop's mean projected area that a mask must show for the acquisition
 /// search (`Pipeline::searched`): a small patch of one of the prop's colours has too little
@@ -1660,6 +1684,40 @@ fn prefer(from_state: Option<Fitted>, from_net: Option<Fitted>, fair: bool) -> O
 /// prop and of the same class (a thing of one of the prop's colours does not pass for the
 /// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
 /// hand) are left out of the union.
+/// The mask's pixels outside the prop rendered in `model` whose depth lies within the rendered
+/// depths (nearest to farthest, widened by [`EXCESS_DEPTH_MARGIN_M`]), as a share of the
+/// rendered pixels. A held prop has background behind its outline and hands in front of it,
+/// so little of its mask lies beside it at its own depth; a panel of its colours larger than
+/// the prop, covered by one of its faces, leaves the rest of the panel there. 0 when nothing
+/// is rendered. `codes` and `depth` are the frame's (`width` pixels a row; depth in units of
+/// `scale` metres).
+fn excess(model: &Check, codes: &[u8], depth: &[u16], scale: f32, width: usize) -> f32 {
+    let [x0, y0, ww, wh] = model.window.map(|v| v as usize);
+    let rendered = model.frame.mask.iter().zip(&model.frame.depth);
+    let (mut near, mut far, mut count) = (u16::MAX, 0u16, 0usize);
+    for (_, &md) in rendered.filter(|(&m, _)| m != 0) {
+        near = near.min(md);
+        far = far.max(md);
+        count += 1;
+    }
+    if count == 0 || width == 0 {
+        return 0.0;
+    }
+    let margin = (EXCESS_DEPTH_MARGIN_M / scale.max(1e-6)).min(f32::from(u16::MAX)) as u16;
+    let span = near.saturating_sub(margin)..=far.saturating_add(margin);
+    let covered = |x: usize, y: usize| {
+        let (wx, wy) = (x.wrapping_sub(x0), y.wrapping_sub(y0));
+        wx < ww && wy < wh && model.frame.mask.get(wy * ww + wx).is_some_and(|&m| m != 0)
+    };
+    let beside = codes
+        .iter()
+        .zip(depth)
+        .enumerate()
+        .filter(|&(i, (&k, d))| k != 0 && span.contains(d) && !covered(i % width, i / width))
+        .count();
+    beside as f32 / count as f32
+}
+
 fn overlap(
     model: &Check,
     codes: &[u8],
@@ -2216,5 +2274,73 @@ pub fn truth_errors(st: &TrackState, gt: &crate::capture::GroundTruth) -> TruthE
         rotation_deg: q.angle_to(&gt.rotation).to_degrees(),
         position_m: distance(&st.position, &gt.translation),
         weight_mae,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 20 x 20 px prop rendered flat at 500 mm, its window at (10, 10) in a 60 x 60 frame.
+    fn square_check() -> Check {
+        let n = 20 * 20;
+        Check {
+            frame: crate::render::Frame {
+                width: 20,
+                height: 20,
+                rgb: vec![0; 3 * n],
+                depth: vec![500; n],
+                mask: vec![255; n],
+            },
+            window: [10, 10, 20, 20],
+            ..Check::default()
+        }
+    }
+
+    /// A 60 x 60 frame's codes and depth (mm): class 1 at `depth_mm` over the square
+    /// `[x0, x1) x [x0, x1)`, none elsewhere.
+    fn frame_with(x0: usize, x1: usize, depth_mm: u16) -> (Vec<u8>, Vec<u16>) {
+        let (mut codes, mut depth) = (vec![0u8; 3600], vec![2000u16; 3600]);
+        for y in x0..x1 {
+            for x in x0..x1 {
+                codes[y * 60 + x] = 1;
+                depth[y * 60 + x] = depth_mm;
+            }
+        }
+        (codes, depth)
+    }
+
+    #[test]
+    fn a_mask_the_prop_covers_has_no_excess() {
+        let (codes, depth) = frame_with(10, 30, 500);
+        assert_eq!(excess(&square_check(), &codes, &depth, 0.001, 60), 0.0);
+    }
+
+    #[test]
+    fn a_panel_of_the_prop_s_colours_at_its_depth_is_excess_and_is_refused() {
+        // A 40 x 40 panel at the prop's depth: 1,200 pixels beside its 400.
+        let (codes, depth) = frame_with(0, 40, 505);
+        let e = excess(&square_check(), &codes, &depth, 0.001, 60);
+        assert!((e - 3.0).abs() < 1e-6, "{e}");
+        assert!(e > MAX_EXCESS);
+    }
+
+    #[test]
+    fn mask_pixels_beside_the_prop_nearer_or_farther_than_it_are_not_excess() {
+        let check = square_check();
+        // A hand 25 mm in front of the prop, and a background 30 cm behind it.
+        for d in [475, 800] {
+            let (mut codes, mut depth) = frame_with(0, 40, d);
+            for y in 10..30 {
+                for x in 10..30 {
+                    codes[y * 60 + x] = 1;
+                    depth[y * 60 + x] = 500;
+                }
+            }
+            assert_eq!(excess(&check, &codes, &depth, 0.001, 60), 0.0, "at {d} mm");
+        }
+        // Nothing rendered: no share to take.
+        let (codes, depth) = frame_with(0, 40, 500);
+        assert_eq!(excess(&Check::default(), &codes, &depth, 0.001, 60), 0.0);
     }
 }
