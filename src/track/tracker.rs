@@ -23,7 +23,10 @@
 //!    shape instead;
 //! 4. a first measurement (at the start or after a loss) fits the pose alone, the shape held
 //!    at the mean ([`super::refine::DepthFit::fit_acquired_with`]), and is taken only when the
-//!    prop re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]); one refused
+//!    prop re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]: its classes
+//!    meet the mask's as the frame was balanced or under one of the locus lights,
+//!    `overlap_under_lights`) and the mask does not go on beside it at its depth (a panel of
+//!    its colours: `excess`); one refused
 //!    with over [`MIN_OCCLUDER`] of its mask in front of the fit (a hand) is fitted again
 //!    without those pixels (`unoccluded`); one still refused is searched for again from all
 //!    turns of a cube, when the mask shows enough of the prop ([`SEARCH_MIN_AREA`]), and that
@@ -124,7 +127,8 @@ pub struct TrackerOptions {
     /// reach), metres.
     pub max_range_m: f32,
     /// Least overlap (intersection over union, same colour class, pixels hidden by nearer
-    /// things left out) between the mask and the prop re-rendered at its measured pose for a
+    /// things left out; the best of the frame's balance and, with `white_balance`, the
+    /// locus lights) between the mask and the prop re-rendered at its measured pose for a
     /// first measurement (start or reacquisition) to be taken: things of the prop's colours
     /// that are not the prop fail it.
     pub acquire_iou: f32,
@@ -136,7 +140,9 @@ pub struct TrackerOptions {
     /// Divide the light's colour cast out of each frame before its pixels are classified
     /// ([`vision::Balance`]): the classes are the studio's colours, and a warm or cool room
     /// light moves a prop's pixels out of them (Spot under room 23's 3,270 K lamp was never
-    /// acquired without it). Off: trust the camera's own white balance.
+    /// acquired without it). On, the acquisition test also tries the lights of the locus
+    /// when the frame's balance fails it (`overlap_under_lights`). Off: trust the camera's
+    /// own white balance.
     pub white_balance: bool,
     /// Refine each frame's rotation, position and shape by fitting the prop's shape model to
     /// the depth under the mask ([`super::refine`]), started from the network's prediction (or,
@@ -422,6 +428,10 @@ pub struct Pipeline {
     rival: Vec<u8>,
     /// This frame's white balance ([`vision::Balance`]).
     balance: vision::Balance,
+    /// The corrections of the lights on the black-body locus that the acquisition test tries
+    /// when the frame's own balance fails it ([`overlap_under_lights`]); empty with
+    /// [`TrackerOptions::white_balance`] off. At most [`MAX_LIGHTS`].
+    lights: Vec<vision::Balance>,
     /// This frame's RGB8 white-balanced within `window` (stale outside it): what is classified
     /// and cropped when `balance` changes anything (`balanced_rgb`).
     balanced: Vec<u8>,
@@ -492,6 +502,11 @@ impl Pipeline {
             kept: Vec::new(),
             rival: Vec::new(),
             balance: vision::Balance::default(),
+            lights: if opt.white_balance {
+                locus_lights()
+            } else {
+                Vec::new()
+            },
             balanced: Vec::new(),
             window: [0; 4],
             seg_scratch: SegmentScratch::default(),
@@ -1385,7 +1400,8 @@ impl Pipeline {
     /// Whether a first measurement (no filter state yet) is the prop: the prop re-rendered at
     /// the measured rotation, shape and position must overlap the mask by
     /// [`TrackerOptions::acquire_iou`] (intersection over union of the pixels of the same
-    /// colour class; model pixels behind a nearer depth, a hand, are left out), and the mask
+    /// colour class; model pixels behind a nearer depth, a hand, are left out), as the frame
+    /// was balanced or under one of the locus lights ([`overlap_under_lights`]), and the mask
     /// must not go on beside it at its depth for more than [`MAX_EXCESS`] of its pixels (a
     /// panel of the prop's colours, which a fit covers with one face: [`excess`]).
     fn confirms(
@@ -1405,14 +1421,23 @@ impl Pipeline {
         if !self.render_check(frame, &pose, &d.weights, true)? {
             return Ok(false);
         }
-        let iou = overlap(
-            &self.check,
+        let seen = Sight {
             codes,
-            &frame.depth,
-            frame.depth_scale,
-            &self.prop.classifier,
-            frame.width as usize,
-        );
+            rgb: &frame.rgb,
+            depth: &frame.depth,
+            scale: frame.depth_scale,
+            width: frame.width as usize,
+        };
+        let classifier = &self.prop.classifier;
+        let mut iou = overlap(&self.check, &seen, classifier);
+        if iou < self.opt.acquire_iou {
+            iou = iou.max(overlap_under_lights(
+                &self.check,
+                &seen,
+                classifier,
+                &self.lights,
+            ));
+        }
         if iou < self.opt.acquire_iou {
             return Ok(false);
         }
@@ -1496,6 +1521,17 @@ const MAX_GAP_S: f64 = 0.5;
 /// sponge's colours 0.7 m behind it (room 8, frame 85, after the prop came back into view),
 /// which the fit covered with one face at an overlap of 0.58, 0.42.
 const MAX_EXCESS: f32 = 0.25;
+
+/// Lights tried by the acquisition test ([`overlap_under_lights`]): 2,500-10,000 K every
+/// [`LIGHT_STEP_K`].
+const MAX_LIGHTS: usize = 16;
+
+/// Step between the acquisition test's lights, kelvin: a step turns a grey's colour by
+/// 1-7 deg (4 deg at 5,000 K), so the nearest light is within 3.5 deg of the room's, well
+/// inside the classes' 22 deg tolerance (Spot's nearest two classes, white and orange, are
+/// 16 deg apart). Spot's right poses in rooms 2003 and 2008 met best at 5,500 and 5,750 K in
+/// steps of 250 K.
+const LIGHT_STEP_K: f32 = 500.0;
 
 /// How far beyond the prop's rendered depths a mask pixel still counts as at its depth
 /// ([`excess`]), metres: the D435's noise at 1.5 m is 5.5 mm s.d.
@@ -1718,43 +1754,122 @@ fn excess(model: &Check, codes: &[u8], depth: &[u16], scale: f32, width: usize) 
     beside as f32 / count as f32
 }
 
-fn overlap(
-    model: &Check,
-    codes: &[u8],
-    depth: &[u16],
+/// What the camera saw of a frame, for the acquisition test: the mask's class `codes` (0: not
+/// the mask), the raw RGB8, the depth (units of `scale` metres), `width` pixels a row.
+struct Sight<'a> {
+    codes: &'a [u8],
+    rgb: &'a [u8],
+    depth: &'a [u16],
     scale: f32,
-    classifier: &crate::vision::Classifier,
     width: usize,
-) -> f32 {
-    let (mut inter, mut model_px) = (0usize, 0usize);
-    let observed = codes.iter().filter(|&&k| k != 0).count();
-    let near_units = (0.015 / scale.max(1e-6)) as i64;
+}
+
+/// The rendered pixels of `model` that count in an overlap with `seen`, as
+/// `(window pixel, image pixel, observed code)`: all but those behind a nearer depth that the
+/// mask does not take (a hand).
+fn counted<'a>(
+    model: &'a Check,
+    seen: &'a Sight<'_>,
+) -> impl Iterator<Item = (usize, usize, u8)> + 'a {
+    let near_units = (0.015 / seen.scale.max(1e-6)) as i64;
     let [x0, y0, ww, _] = model.window.map(|v| v as usize);
-    for (j, (&m, &md)) in model.frame.mask.iter().zip(&model.frame.depth).enumerate() {
+    let rendered = model.frame.mask.iter().zip(&model.frame.depth).enumerate();
+    rendered.filter_map(move |(j, (&m, &md))| {
         if m == 0 || ww == 0 {
-            continue;
+            return None;
         }
-        let i = (y0 + j / ww) * width + x0 + j % ww;
-        let k = codes.get(i).copied().unwrap_or(0);
-        let d = depth.get(i).copied().unwrap_or(0);
+        let i = (y0 + j / ww) * seen.width + x0 + j % ww;
+        let k = seen.codes.get(i).copied().unwrap_or(0);
+        let d = seen.depth.get(i).copied().unwrap_or(0);
         let hidden = d != 0 && i64::from(md) - i64::from(d) > near_units;
-        if hidden && k == 0 {
-            continue;
-        }
-        model_px += 1;
-        // A check rendered without colour (the occluder test's) has no rgb: nothing matches.
-        if let (true, Some(p)) = (k != 0, model.frame.rgb.get(3 * j..3 * j + 3)) {
-            if classifier.code([p[0], p[1], p[2]]) == k {
-                inter += 1;
-            }
-        }
-    }
-    let union = model_px + observed - inter;
+        (!(hidden && k == 0)).then_some((j, i, k))
+    })
+}
+
+/// The class code of the prop rendered at window pixel `j` of `model` (0 for a check rendered
+/// without colour, the occluder test's: nothing matches it).
+fn rendered_code(model: &Check, classifier: &crate::vision::Classifier, j: usize) -> u8 {
+    model
+        .frame
+        .rgb
+        .get(3 * j..3 * j + 3)
+        .map_or(0, |p| classifier.code([p[0], p[1], p[2]]))
+}
+
+/// Intersection over union of two pixel sets, 0 when both are empty.
+fn iou_of(inter: usize, model_px: usize, observed: usize) -> f32 {
+    let union = model_px + observed - inter.min(model_px + observed);
     if union == 0 {
         0.0
     } else {
         inter as f32 / union as f32
     }
+}
+
+/// The overlap of the prop rendered in `model` with the mask of `seen`: intersection over
+/// union of the pixels where the observed class is the rendered one.
+fn overlap(model: &Check, seen: &Sight<'_>, classifier: &crate::vision::Classifier) -> f32 {
+    let observed = seen.codes.iter().filter(|&&k| k != 0).count();
+    let (mut inter, mut model_px) = (0usize, 0usize);
+    for (j, _, k) in counted(model, seen) {
+        model_px += 1;
+        if k != 0 && rendered_code(model, classifier, j) == k {
+            inter += 1;
+        }
+    }
+    iou_of(inter, model_px, observed)
+}
+
+/// The best [`overlap`] of the prop rendered in `model` with the mask of `seen` when the mask's
+/// pixels are classified again from the raw colours under each of `lights` (at most
+/// [`MAX_LIGHTS`]; 0 with none). The frame's own balance is a vote of the whole frame's greys,
+/// and a room can mislead it: room 2008 (Spot, a 5,060 K light) has too few greys for any
+/// correction, so most of Spot's white is seen orange; in room 2003 (5,900 K) a warm surface
+/// pulls it to 4,200 K. The prop at a right pose is a target of known colours that one light
+/// makes meet; a wrong pose mixes mismatches no single light undoes (room sequences of the
+/// demo sponge and Spot, seeds 7-1304 and 2001-2008: the best light gave no wrong pose over
+/// 0.45).
+fn overlap_under_lights(
+    model: &Check,
+    seen: &Sight<'_>,
+    classifier: &crate::vision::Classifier,
+    lights: &[crate::vision::Balance],
+) -> f32 {
+    let lights = &lights[..lights.len().min(MAX_LIGHTS)];
+    if lights.is_empty() {
+        return 0.0;
+    }
+    let observed = seen.codes.iter().filter(|&&k| k != 0).count();
+    let mut inter = [0usize; MAX_LIGHTS];
+    let mut model_px = 0usize;
+    for (j, i, k) in counted(model, seen) {
+        model_px += 1;
+        let Some(raw) = seen.rgb.get(3 * i..3 * i + 3) else {
+            continue;
+        };
+        let r = rendered_code(model, classifier, j);
+        if k == 0 || r == 0 {
+            continue;
+        }
+        for (light, n) in lights.iter().zip(inter.iter_mut()) {
+            if classifier.code(light.pixel([raw[0], raw[1], raw[2]])) == r {
+                *n += 1;
+            }
+        }
+    }
+    let best = inter[..lights.len()].iter().copied().max().unwrap_or(0);
+    iou_of(best, model_px, observed)
+}
+
+/// The corrections of lights along the black-body locus from [`vision::balance::MIN_K`] to
+/// [`vision::balance::MAX_K`], [`LIGHT_STEP_K`] apart.
+fn locus_lights() -> Vec<vision::Balance> {
+    use crate::vision::balance::{MAX_K, MIN_K};
+    (0..MAX_LIGHTS)
+        .map(|i| MIN_K + LIGHT_STEP_K * i as f32)
+        .take_while(|&k| k <= MAX_K)
+        .map(vision::Balance::for_light)
+        .collect()
 }
 
 /// The prop re-rendered at a pose for the occlusion and acquisition checks: only the window of
@@ -2308,6 +2423,108 @@ mod tests {
             }
         }
         (codes, depth)
+    }
+
+    /// Spot's two nearest classes, white and orange (16 deg apart), on the green screen.
+    fn white_and_orange() -> crate::vision::Classifier {
+        let class = |name: &str, albedo: [u8; 3], tolerance_deg: f32| crate::vision::ColourClass {
+            name: name.into(),
+            albedo,
+            tolerance_deg,
+            shade: [0.12, 2.0],
+            paint: albedo,
+        };
+        let palette = crate::vision::Palette {
+            background: class("background", [40, 170, 60], 24.0),
+            exclude: Vec::new(),
+            classes: vec![
+                class("white", [255, 238, 230], 22.0),
+                class("orange", [255, 198, 167], 22.0),
+            ],
+            min_intensity: 0.004,
+        };
+        crate::vision::Classifier::new(&palette).unwrap()
+    }
+
+    /// A 60 x 60 frame showing `albedo` (sRGB) under a light of `kelvin` at 0.8 of full light
+    /// over the square `[10, 30)^2`, at the check's depth, classified by `classifier`.
+    fn lit_square(
+        classifier: &crate::vision::Classifier,
+        albedo: impl Fn(usize) -> [u8; 3],
+        kelvin: f32,
+    ) -> (Vec<u8>, Vec<u8>, Vec<u16>) {
+        let gain = crate::dataset::augment::kelvin_to_linear_gain(kelvin);
+        let (mut rgb, mut codes, mut depth) =
+            (vec![0u8; 3 * 3600], vec![0u8; 3600], vec![0u16; 3600]);
+        for y in 10..30 {
+            for x in 10..30 {
+                let i = y * 60 + x;
+                let a = albedo(x).map(crate::render::decode_srgb8);
+                let c: [u8; 3] =
+                    std::array::from_fn(|c| crate::render::encode_srgb8(a[c] * gain[c] * 0.8));
+                rgb[3 * i..3 * i + 3].copy_from_slice(&c);
+                codes[i] = classifier.code(c);
+                depth[i] = 500;
+            }
+        }
+        (rgb, codes, depth)
+    }
+
+    #[test]
+    fn the_acquisition_test_finds_the_light_under_which_the_prop_s_colours_meet() {
+        let classifier = white_and_orange();
+        let mut check = square_check();
+        check.frame.rgb = [255, 238, 230].repeat(400);
+        // Spot's white under a 3,200 K lamp that the frame's balance missed: seen orange.
+        let (rgb, codes, depth) = lit_square(&classifier, |_| [255, 238, 230], 3200.0);
+        assert!(
+            codes[15 * 60 + 15] == 2,
+            "white under 3,200 K is seen orange"
+        );
+        let seen = Sight {
+            codes: &codes,
+            rgb: &rgb,
+            depth: &depth,
+            scale: 0.001,
+            width: 60,
+        };
+        assert!(overlap(&check, &seen, &classifier) < 0.1);
+        let lit = overlap_under_lights(&check, &seen, &classifier, &locus_lights());
+        assert!(lit > 0.95, "{lit}");
+        // With no lights (white balance off) only the frame's own classes count.
+        assert_eq!(overlap_under_lights(&check, &seen, &classifier, &[]), 0.0);
+    }
+
+    #[test]
+    fn no_one_light_makes_a_wrong_pose_s_colours_meet() {
+        let classifier = white_and_orange();
+        let (white, orange) = ([255, 238, 230], [255, 198, 167]);
+        // Rendered white on the left half and orange on the right; seen the other way round,
+        // under neutral light: a pose turned by a half turn.
+        let mut check = square_check();
+        check.frame.rgb = (0..400)
+            .flat_map(|j| if j % 20 < 10 { white } else { orange })
+            .collect();
+        let (rgb, codes, depth) =
+            lit_square(&classifier, |x| if x < 20 { orange } else { white }, 6500.0);
+        let seen = Sight {
+            codes: &codes,
+            rgb: &rgb,
+            depth: &depth,
+            scale: 0.001,
+            width: 60,
+        };
+        assert!(overlap(&check, &seen, &classifier) < 0.1);
+        let lit = overlap_under_lights(&check, &seen, &classifier, &locus_lights());
+        assert!(lit < 0.4, "{lit}");
+    }
+
+    #[test]
+    fn the_locus_lights_span_the_balance_s_range() {
+        let lights = locus_lights();
+        assert_eq!(lights.len(), MAX_LIGHTS);
+        assert_eq!(lights[0].kelvin, crate::vision::balance::MIN_K);
+        assert_eq!(lights[MAX_LIGHTS - 1].kelvin, crate::vision::balance::MAX_K);
     }
 
     #[test]

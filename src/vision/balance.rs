@@ -1,8 +1,10 @@
 //! White balance of a frame before its pixels are classified: the colour cast of the room's
 //! light (a tungsten lamp at 3,200 K, a cool window at 7,500 K) estimated from the frame's
-//! near-grey pixels and divided out. With `TrackerOptions::white_balance` on (off by default,
-//! `track::tracker` says why) the tracker estimates it every few frames and on every
-//! acquiring frame.
+//! near-grey pixels and divided out. With `TrackerOptions::white_balance` on (the default)
+//! the tracker estimates it every few frames and on every acquiring frame, and its
+//! acquisition test also tries the lights of the locus ([`Balance::for_light`]) on the prop
+//! re-rendered at a candidate pose, a target of known colours, where the frame's estimate
+//! fails (a room with few greys, or a warm surface filling it).
 //!
 //! Why: the palette's classes are colour directions; a cast turns every one of them. Spot's
 //! white, grey and black become its orange and brown under a 3,200 K light (room seed 23: of
@@ -225,10 +227,24 @@ impl Balance {
         else {
             return Balance::default();
         };
+        if std::env::var_os("VRP_DIAG").is_some() {
+            eprintln!(
+                "DIAG BALVOTES samples={samples} best={} k={} votes={} total_votes={}",
+                best,
+                kelvin_of(best),
+                smoothed(best),
+                votes.iter().sum::<u32>()
+            );
+        }
         if samples == 0 || (smoothed(best) as f32) < MIN_GREY_SHARE * samples as f32 {
             return Balance::default();
         }
-        let kelvin = kelvin_of(best);
+        Balance::for_light(kelvin_of(best))
+    }
+
+    /// The correction of a light of `kelvin` on the black-body locus: each channel divided by
+    /// the light's gain, scaled to keep a grey's luma.
+    pub fn for_light(kelvin: f32) -> Balance {
         let g = kelvin_to_linear_gain(kelvin);
         let inv = g.map(|v| 1.0 / v.max(1e-6));
         // Rec. 709 luma of the light's gains: the correction keeps a grey's brightness.
