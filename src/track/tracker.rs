@@ -1715,11 +1715,6 @@ fn prefer(from_state: Option<Fitted>, from_net: Option<Fitted>, fair: bool) -> O
     }
 }
 
-/// Intersection over union of the re-rendered prop `model` (its mask, depth and colours) and
-/// the observed class codes `codes`: a pixel counts for the intersection when both are the
-/// prop and of the same class (a thing of one of the prop's colours does not pass for the
-/// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
-/// hand) are left out of the union.
 /// The mask's pixels outside the prop rendered in `model` whose depth lies within the rendered
 /// depths (nearest to farthest, widened by [`EXCESS_DEPTH_MARGIN_M`]), as a share of the
 /// rendered pixels. A held prop has background behind its outline and hands in front of it,
@@ -1806,8 +1801,11 @@ fn iou_of(inter: usize, model_px: usize, observed: usize) -> f32 {
     }
 }
 
-/// The overlap of the prop rendered in `model` with the mask of `seen`: intersection over
-/// union of the pixels where the observed class is the rendered one.
+/// Intersection over union of the re-rendered prop `model` (its mask, depth and colours) and
+/// the mask's class codes in `seen`: a pixel counts for the intersection when both are the
+/// prop and of the same class (a thing of one of the prop's colours does not pass for the
+/// prop); model pixels where the observed depth is over 15 mm nearer (something in front: a
+/// hand) and that the mask does not take are left out of the union ([`counted`]).
 fn overlap(model: &Check, seen: &Sight<'_>, classifier: &crate::vision::Classifier) -> f32 {
     let observed = seen.codes.iter().filter(|&&k| k != 0).count();
     let (mut inter, mut model_px) = (0usize, 0usize);
@@ -1824,8 +1822,8 @@ fn overlap(model: &Check, seen: &Sight<'_>, classifier: &crate::vision::Classifi
 /// pixels are classified again from the raw colours under each of `lights` (at most
 /// [`MAX_LIGHTS`]; 0 with none). The frame's own balance is a vote of the whole frame's greys,
 /// and a room can mislead it: room 2008 (Spot, a 5,060 K light) has too few greys for any
-/// correction, so most of Spot's white is seen orange; in room 2003 (5,900 K) a warm surface
-/// pulls it to 4,200 K. The prop at a right pose is a target of known colours that one light
+/// correction, so most of Spot's white is seen orange; in room 2003 (5,900 K) it finds
+/// 4,200 K. The prop at a right pose is a target of known colours that one light
 /// makes meet; a wrong pose mixes mismatches no single light undoes (room sequences of the
 /// demo sponge and Spot, seeds 7-1304 and 2001-2008: the best light gave no wrong pose over
 /// 0.45).
