@@ -179,6 +179,22 @@ fn spot_held_under_a_warm_lamp_is_acquired_and_tracked() {
 }
 
 #[test]
+fn spot_under_a_light_the_frame_s_white_balance_misjudges_is_acquired_at_once() {
+    // Room 2003 lights the scene at 5,900 K and the frame's balance, a vote of its greys,
+    // finds 4,200 K: Spot's classes met nowhere, and the first valid frame was 50 until the
+    // acquisition test tried the lights of the locus.
+    let run = track_prop(load(&spot()), Scene::Room, 2003, 12, None);
+    let first = run.frames.iter().position(|x| x.err.is_some());
+    eprintln!(
+        "Spot, room 2003: first valid frame {first:?}, rotation median {:.2} deg",
+        run.rotation_median()
+    );
+    assert!(first.is_some_and(|f| f <= 3), "first valid frame {first:?}");
+    assert!(run.tracked_in_view() >= 0.7, "{}", run.tracked_in_view());
+    assert!(run.rotation_median() < 5.0, "{}", run.rotation_median());
+}
+
+#[test]
 fn spot_behind_a_palm_of_its_colours_is_acquired_and_a_jump_is_not_reported() {
     // Room 101: a palm of Spot's orange before it; from frame 68 the fit jumped 4-10 cm onto
     // the hand and was reported valid for 30 frames, up to 140 deg off.

@@ -4,7 +4,8 @@
 //! Per frame ([`Pipeline::process`]):
 //! 1. segmentation (`classify_frame`, `segment_frame`): the frame white-balanced
 //!    ([`crate::vision::Balance`], every [`BALANCE_EVERY`] frames while tracked and every
-//!    acquiring frame; [`TrackerOptions::white_balance`]), [`crate::vision::classify`] with the
+//!    acquiring frame, or, while tracked after an acquisition that only a locus light passed,
+//!    that light; [`TrackerOptions::white_balance`]), [`crate::vision::classify`] with the
 //!    prop's palette, on a shared camera while acquiring without what another prop's palette
 //!    explains better (`drop_rivals`), then [`crate::vision::segment`]: the accepted pixels
 //!    narrowed to the prop's depth
@@ -432,6 +433,10 @@ pub struct Pipeline {
     /// when the frame's own balance fails it ([`overlap_under_lights`]); empty with
     /// [`TrackerOptions::white_balance`] off. At most [`MAX_LIGHTS`].
     lights: Vec<vision::Balance>,
+    /// The locus light under which the prop was acquired, when the frame's own balance failed
+    /// the acquisition test and one of `lights` passed it: the frames' balance while the prop
+    /// is tracked, in place of the frame's estimate that failed; dropped when it is lost.
+    held_light: Option<vision::Balance>,
     /// This frame's RGB8 white-balanced within `window` (stale outside it): what is classified
     /// and cropped when `balance` changes anything (`balanced_rgb`).
     balanced: Vec<u8>,
@@ -507,6 +512,7 @@ impl Pipeline {
             } else {
                 Vec::new()
             },
+            held_light: None,
             balanced: Vec::new(),
             window: [0; 4],
             seg_scratch: SegmentScratch::default(),
@@ -1130,8 +1136,14 @@ impl Pipeline {
             p.window(&frame.intrinsics)
         });
         // The light changes slowly: estimated every few frames while tracked, on every frame
-        // while acquiring.
-        if self.opt.white_balance && (prior.is_none() || self.processed % BALANCE_EVERY == 1) {
+        // while acquiring; while tracked after an acquisition under a locus light, that light.
+        if prior.is_none() {
+            self.held_light = None;
+        }
+        if let Some(light) = self.held_light {
+            self.balance = light;
+        } else if self.opt.white_balance && (prior.is_none() || self.processed % BALANCE_EVERY == 1)
+        {
             self.balance = vision::Balance::estimate(&frame.rgb);
         }
         if !self.balance.is_identity() {
@@ -1430,13 +1442,13 @@ impl Pipeline {
         };
         let classifier = &self.prop.classifier;
         let mut iou = overlap(&self.check, &seen, classifier);
+        let mut light = None;
         if iou < self.opt.acquire_iou {
-            iou = iou.max(overlap_under_lights(
-                &self.check,
-                &seen,
-                classifier,
-                &self.lights,
-            ));
+            let (lit, best) = overlap_under_lights(&self.check, &seen, classifier, &self.lights);
+            if lit > iou {
+                iou = lit;
+                light = best.and_then(|i| self.lights.get(i)).copied();
+            }
         }
         if iou < self.opt.acquire_iou {
             return Ok(false);
@@ -1448,7 +1460,11 @@ impl Pipeline {
             frame.depth_scale,
             frame.width as usize,
         );
-        Ok(beside <= MAX_EXCESS)
+        let confirmed = beside <= MAX_EXCESS;
+        if confirmed {
+            self.held_light = light;
+        }
+        Ok(confirmed)
     }
 
     fn publish(&self, frame: &CaptureFrame, status: TrackStatus, t: f64) -> TrackState {
@@ -1820,7 +1836,7 @@ fn overlap(model: &Check, seen: &Sight<'_>, classifier: &crate::vision::Classifi
 
 /// The best [`overlap`] of the prop rendered in `model` with the mask of `seen` when the mask's
 /// pixels are classified again from the raw colours under each of `lights` (at most
-/// [`MAX_LIGHTS`]; 0 with none). The frame's own balance is a vote of the whole frame's greys,
+/// [`MAX_LIGHTS`]), and the index of the light that gave it (0 and `None` with none). The frame's own balance is a vote of the whole frame's greys,
 /// and a room can mislead it: room 2008 (Spot, a 5,060 K light) has too few greys for any
 /// correction, so most of Spot's white is seen orange; in room 2003 (5,900 K) it finds
 /// 4,200 K. The prop at a right pose is a target of known colours that one light
@@ -1832,10 +1848,10 @@ fn overlap_under_lights(
     seen: &Sight<'_>,
     classifier: &crate::vision::Classifier,
     lights: &[crate::vision::Balance],
-) -> f32 {
+) -> (f32, Option<usize>) {
     let lights = &lights[..lights.len().min(MAX_LIGHTS)];
     if lights.is_empty() {
-        return 0.0;
+        return (0.0, None);
     }
     let observed = seen.codes.iter().filter(|&&k| k != 0).count();
     let mut inter = [0usize; MAX_LIGHTS];
@@ -1855,8 +1871,9 @@ fn overlap_under_lights(
             }
         }
     }
-    let best = inter[..lights.len()].iter().copied().max().unwrap_or(0);
-    iou_of(best, model_px, observed)
+    let best = (0..lights.len()).max_by_key(|&i| inter[i]);
+    let n = best.map_or(0, |i| inter[i]);
+    (iou_of(n, model_px, observed), best)
 }
 
 /// The corrections of lights along the black-body locus from [`vision::balance::MIN_K`] to
@@ -2487,10 +2504,16 @@ mod tests {
             width: 60,
         };
         assert!(overlap(&check, &seen, &classifier) < 0.1);
-        let lit = overlap_under_lights(&check, &seen, &classifier, &locus_lights());
+        let lights = locus_lights();
+        let (lit, best) = overlap_under_lights(&check, &seen, &classifier, &lights);
         assert!(lit > 0.95, "{lit}");
+        let kelvin = best.map(|i| lights[i].kelvin).unwrap();
+        assert!((kelvin - 3200.0).abs() <= 1000.0, "{kelvin} K");
         // With no lights (white balance off) only the frame's own classes count.
-        assert_eq!(overlap_under_lights(&check, &seen, &classifier, &[]), 0.0);
+        assert_eq!(
+            overlap_under_lights(&check, &seen, &classifier, &[]),
+            (0.0, None)
+        );
     }
 
     #[test]
@@ -2513,7 +2536,7 @@ mod tests {
             width: 60,
         };
         assert!(overlap(&check, &seen, &classifier) < 0.1);
-        let lit = overlap_under_lights(&check, &seen, &classifier, &locus_lights());
+        let (lit, _) = overlap_under_lights(&check, &seen, &classifier, &locus_lights());
         assert!(lit < 0.4, "{lit}");
     }
 

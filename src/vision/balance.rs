@@ -4,7 +4,8 @@
 //! the tracker estimates it every few frames and on every acquiring frame, and its
 //! acquisition test also tries the lights of the locus ([`Balance::for_light`]) on the prop
 //! re-rendered at a candidate pose, a target of known colours, where the frame's estimate
-//! fails (a room with few greys, or a warm surface filling it).
+//! fails (a room with few greys, or a warm surface filling it), and keeps the light that
+//! passed while the prop stays tracked.
 //!
 //! Why: the palette's classes are colour directions; a cast turns every one of them. Spot's
 //! white, grey and black become its orange and brown under a 3,200 K light (room seed 23: of
