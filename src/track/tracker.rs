@@ -433,9 +433,10 @@ pub struct Pipeline {
     /// when the frame's own balance fails it ([`overlap_under_lights`]); empty with
     /// [`TrackerOptions::white_balance`] off. At most [`MAX_LIGHTS`].
     lights: Vec<vision::Balance>,
-    /// The locus light under which the prop was acquired, when the frame's own balance failed
-    /// the acquisition test and one of `lights` passed it: the frames' balance while the prop
-    /// is tracked, in place of the frame's estimate that failed; dropped when it is lost.
+    /// The locus light under which the prop was acquired, when under the frame's own balance
+    /// its classes hardly met ([`HOLD_LIGHT_BELOW`]) and one of `lights` passed the test: the
+    /// frames' balance while the prop is tracked, in place of the frame's estimate that
+    /// failed; dropped when it is lost.
     held_light: Option<vision::Balance>,
     /// This frame's RGB8 white-balanced within `window` (stale outside it): what is classified
     /// and cropped when `balance` changes anything (`balanced_rgb`).
@@ -1445,10 +1446,10 @@ impl Pipeline {
         let mut light = None;
         if iou < self.opt.acquire_iou {
             let (lit, best) = overlap_under_lights(&self.check, &seen, classifier, &self.lights);
-            if lit > iou {
-                iou = lit;
+            if iou < HOLD_LIGHT_BELOW * self.opt.acquire_iou {
                 light = best.and_then(|i| self.lights.get(i)).copied();
             }
+            iou = iou.max(lit);
         }
         if iou < self.opt.acquire_iou {
             return Ok(false);
@@ -1537,6 +1538,16 @@ const MAX_GAP_S: f64 = 0.5;
 /// sponge's colours 0.7 m behind it (room 8, frame 85, after the prop came back into view),
 /// which the fit covered with one face at an overlap of 0.58, 0.42.
 const MAX_EXCESS: f32 = 0.25;
+
+/// An acquisition that a locus light passed keeps that light while the prop is tracked
+/// (`Pipeline::held_light`) only when under the frame's own balance the overlap was below
+/// this share of [`TrackerOptions::acquire_iou`]: the frame's estimate was then wrong (Spot,
+/// room 3006: 0.09 under the frame's 3,450 K for a 4,470 K light, 0.54 under the best light;
+/// held, the 56 frames tracked over 10 deg off after the acquisition were gone), while an
+/// overlap just short of the test is a right estimate that a held light makes worse (the
+/// demo sponge, room 2002: 0.49 under the frame's 3,500 K for 3,580 K, 0.54 under the light;
+/// held, 39 frames went over 10 deg off instead of 1).
+const HOLD_LIGHT_BELOW: f32 = 0.5;
 
 /// Lights tried by the acquisition test ([`overlap_under_lights`]): 2,500-10,000 K every
 /// [`LIGHT_STEP_K`].
