@@ -1327,7 +1327,8 @@ fn flips(on: bool) -> &'static [Mat3] {
 /// Points of the acquisition search's screening of each of the 24 turns (at most
 /// [`RefineOptions::screen_points`]): on room sequences (seeds 11, 101, 505, 707, 1102, 1203)
 /// as good a choice as 4,000 points and 6 iterations, at under half the time (room 707's
-/// acquiring frames, up to three candidates each: 28-42 ms of fit instead of 59-93 ms).
+/// acquiring frames, up to three candidates each: 28-42 ms of fit instead of 59-93 ms; both
+/// measured with 4 screening iterations a turn, before [`SEARCH_ITERATIONS`] became 12).
 pub const SEARCH_POINTS: usize = 1000;
 
 /// Rigid iterations of the acquisition search's screening of each turn. Four left the right

@@ -4,8 +4,9 @@
 //! Per frame ([`Pipeline::process`]):
 //! 1. segmentation (`classify_frame`, `segment_frame`): the frame white-balanced
 //!    ([`crate::vision::Balance`], every [`BALANCE_EVERY`] frames while tracked and every
-//!    acquiring frame, or, while tracked after an acquisition that only a locus light passed,
-//!    that light; [`TrackerOptions::white_balance`]), [`crate::vision::classify`] with the
+//!    acquiring frame, or, while tracked after an acquisition that only a locus light passed
+//!    and under the frame's own balance hardly met ([`HOLD_LIGHT_BELOW`]), that light;
+//!    [`TrackerOptions::white_balance`]), [`crate::vision::classify`] with the
 //!    prop's palette, on a shared camera while acquiring without what another prop's palette
 //!    explains better (`drop_rivals`), then [`crate::vision::segment`]: the accepted pixels
 //!    narrowed to the prop's depth
@@ -436,7 +437,8 @@ pub struct Pipeline {
     /// The locus light under which the prop was acquired, when under the frame's own balance
     /// its classes hardly met ([`HOLD_LIGHT_BELOW`]) and one of `lights` passed the test: the
     /// frames' balance while the prop is tracked, in place of the frame's estimate that
-    /// failed; dropped when it is lost.
+    /// failed; dropped on the next frame without a filter state (lost, or reacquiring after
+    /// a jump).
     held_light: Option<vision::Balance>,
     /// This frame's RGB8 white-balanced within `window` (stale outside it): what is classified
     /// and cropped when `balance` changes anything (`balanced_rgb`).
@@ -1748,7 +1750,7 @@ fn prefer(from_state: Option<Fitted>, from_net: Option<Fitted>, fair: bool) -> O
 /// so little of its mask lies beside it at its own depth; a panel of its colours larger than
 /// the prop, covered by one of its faces, leaves the rest of the panel there. 0 when nothing
 /// is rendered. `codes` and `depth` are the frame's (`width` pixels a row; depth in units of
-/// `scale` metres).
+/// `scale` metres; the check's depth is in millimetres).
 fn excess(model: &Check, codes: &[u8], depth: &[u16], scale: f32, width: usize) -> f32 {
     let [x0, y0, ww, wh] = model.window.map(|v| v as usize);
     let rendered = model.frame.mask.iter().zip(&model.frame.depth);
@@ -1761,8 +1763,8 @@ fn excess(model: &Check, codes: &[u8], depth: &[u16], scale: f32, width: usize) 
     if count == 0 || width == 0 {
         return 0.0;
     }
-    let margin = (EXCESS_DEPTH_MARGIN_M / scale.max(1e-6)).min(f32::from(u16::MAX)) as u16;
-    let span = near.saturating_sub(margin)..=far.saturating_add(margin);
+    let margin = metres_to_units(EXCESS_DEPTH_MARGIN_M, scale);
+    let span = mm_to_units(near, scale) - margin..=mm_to_units(far, scale) + margin;
     let covered = |x: usize, y: usize| {
         let (wx, wy) = (x.wrapping_sub(x0), y.wrapping_sub(y0));
         wx < ww && wy < wh && model.frame.mask.get(wy * ww + wx).is_some_and(|&m| m != 0)
@@ -1771,9 +1773,21 @@ fn excess(model: &Check, codes: &[u8], depth: &[u16], scale: f32, width: usize) 
         .iter()
         .zip(depth)
         .enumerate()
-        .filter(|&(i, (&k, d))| k != 0 && span.contains(d) && !covered(i % width, i / width))
+        .filter(|&(i, (&k, &d))| {
+            k != 0 && span.contains(&i64::from(d)) && !covered(i % width, i / width)
+        })
         .count();
     beside as f32 / count as f32
+}
+
+/// A rendered depth (millimetres) in a frame's depth units of `scale` metres.
+fn mm_to_units(mm: u16, scale: f32) -> i64 {
+    metres_to_units(0.001 * f32::from(mm), scale)
+}
+
+/// A length (metres) in a frame's depth units of `scale` metres, rounded.
+fn metres_to_units(m: f32, scale: f32) -> i64 {
+    (f64::from(m) / f64::from(scale.max(1e-6))).round() as i64
 }
 
 /// What the camera saw of a frame, for the acquisition test: the mask's class `codes` (0: not
@@ -1793,7 +1807,7 @@ fn counted<'a>(
     model: &'a Check,
     seen: &'a Sight<'_>,
 ) -> impl Iterator<Item = (usize, usize, u8)> + 'a {
-    let near_units = (0.015 / seen.scale.max(1e-6)) as i64;
+    let near_units = metres_to_units(0.015, seen.scale);
     let [x0, y0, ww, _] = model.window.map(|v| v as usize);
     let rendered = model.frame.mask.iter().zip(&model.frame.depth).enumerate();
     rendered.filter_map(move |(j, (&m, &md))| {
@@ -1803,7 +1817,7 @@ fn counted<'a>(
         let i = (y0 + j / ww) * seen.width + x0 + j % ww;
         let k = seen.codes.get(i).copied().unwrap_or(0);
         let d = seen.depth.get(i).copied().unwrap_or(0);
-        let hidden = d != 0 && i64::from(md) - i64::from(d) > near_units;
+        let hidden = d != 0 && mm_to_units(md, seen.scale) - i64::from(d) > near_units;
         (!(hidden && k == 0)).then_some((j, i, k))
     })
 }

@@ -5,7 +5,8 @@
 //! acquisition test also tries the lights of the locus ([`Balance::for_light`]) on the prop
 //! re-rendered at a candidate pose, a target of known colours, where the frame's estimate
 //! fails (a room with few greys, or a warm surface filling it), and keeps the light that
-//! passed while the prop stays tracked.
+//! passed while the prop stays tracked when the frame's own balance hardly met the prop's
+//! classes.
 //!
 //! Why: the palette's classes are colour directions; a cast turns every one of them. Spot's
 //! white, grey and black become its orange and brown under a 3,200 K light (room seed 23: of
@@ -228,15 +229,6 @@ impl Balance {
         else {
             return Balance::default();
         };
-        if std::env::var_os("VRP_DIAG").is_some() {
-            eprintln!(
-                "DIAG BALVOTES samples={samples} best={} k={} votes={} total_votes={}",
-                best,
-                kelvin_of(best),
-                smoothed(best),
-                votes.iter().sum::<u32>()
-            );
-        }
         if samples == 0 || (smoothed(best) as f32) < MIN_GREY_SHARE * samples as f32 {
             return Balance::default();
         }
