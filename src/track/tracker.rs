@@ -1456,13 +1456,7 @@ impl Pipeline {
         if iou < self.opt.acquire_iou {
             return Ok(false);
         }
-        let beside = excess(
-            &self.check,
-            codes,
-            &frame.depth,
-            frame.depth_scale,
-            frame.width as usize,
-        );
+        let beside = excess(&self.check, &seen);
         let confirmed = beside <= MAX_EXCESS;
         if confirmed {
             self.held_light = light;
@@ -1749,9 +1743,9 @@ fn prefer(from_state: Option<Fitted>, from_net: Option<Fitted>, fair: bool) -> O
 /// rendered pixels. A held prop has background behind its outline and hands in front of it,
 /// so little of its mask lies beside it at its own depth; a panel of its colours larger than
 /// the prop, covered by one of its faces, leaves the rest of the panel there. 0 when nothing
-/// is rendered. `codes` and `depth` are the frame's (`width` pixels a row; depth in units of
-/// `scale` metres; the check's depth is in millimetres).
-fn excess(model: &Check, codes: &[u8], depth: &[u16], scale: f32, width: usize) -> f32 {
+/// is rendered (the check's depth is in millimetres, `seen`'s in its own units).
+fn excess(model: &Check, seen: &Sight<'_>) -> f32 {
+    let (codes, depth, scale, width) = (seen.codes, seen.depth, seen.scale, seen.width);
     let [x0, y0, ww, wh] = model.window.map(|v| v as usize);
     let rendered = model.frame.mask.iter().zip(&model.frame.depth);
     let (mut near, mut far, mut count) = (u16::MAX, 0u16, 0usize);
@@ -2452,6 +2446,17 @@ mod tests {
         }
     }
 
+    /// What a 60 x 60 frame with depth in millimetres shows.
+    fn sight<'a>(codes: &'a [u8], rgb: &'a [u8], depth: &'a [u16]) -> Sight<'a> {
+        Sight {
+            codes,
+            rgb,
+            depth,
+            scale: 0.001,
+            width: 60,
+        }
+    }
+
     /// A 60 x 60 frame's codes and depth (mm): class 1 at `depth_mm` over the square
     /// `[x0, x1) x [x0, x1)`, none elsewhere.
     fn frame_with(x0: usize, x1: usize, depth_mm: u16) -> (Vec<u8>, Vec<u16>) {
@@ -2521,13 +2526,7 @@ mod tests {
             codes[15 * 60 + 15] == 2,
             "white under 3,200 K is seen orange"
         );
-        let seen = Sight {
-            codes: &codes,
-            rgb: &rgb,
-            depth: &depth,
-            scale: 0.001,
-            width: 60,
-        };
+        let seen = sight(&codes, &rgb, &depth);
         assert!(overlap(&check, &seen, &classifier) < 0.1);
         let lights = locus_lights();
         let (lit, best) = overlap_under_lights(&check, &seen, &classifier, &lights);
@@ -2553,13 +2552,7 @@ mod tests {
             .collect();
         let (rgb, codes, depth) =
             lit_square(&classifier, |x| if x < 20 { orange } else { white }, 6500.0);
-        let seen = Sight {
-            codes: &codes,
-            rgb: &rgb,
-            depth: &depth,
-            scale: 0.001,
-            width: 60,
-        };
+        let seen = sight(&codes, &rgb, &depth);
         assert!(overlap(&check, &seen, &classifier) < 0.1);
         let (lit, _) = overlap_under_lights(&check, &seen, &classifier, &locus_lights());
         assert!(lit < 0.4, "{lit}");
@@ -2576,14 +2569,14 @@ mod tests {
     #[test]
     fn a_mask_the_prop_covers_has_no_excess() {
         let (codes, depth) = frame_with(10, 30, 500);
-        assert_eq!(excess(&square_check(), &codes, &depth, 0.001, 60), 0.0);
+        assert_eq!(excess(&square_check(), &sight(&codes, &[], &depth)), 0.0);
     }
 
     #[test]
     fn a_panel_of_the_prop_s_colours_at_its_depth_is_excess_and_is_refused() {
         // A 40 x 40 panel at the prop's depth: 1,200 pixels beside its 400.
         let (codes, depth) = frame_with(0, 40, 505);
-        let e = excess(&square_check(), &codes, &depth, 0.001, 60);
+        let e = excess(&square_check(), &sight(&codes, &[], &depth));
         assert!((e - 3.0).abs() < 1e-6, "{e}");
         assert!(e > MAX_EXCESS);
     }
@@ -2600,10 +2593,14 @@ mod tests {
                     depth[y * 60 + x] = 500;
                 }
             }
-            assert_eq!(excess(&check, &codes, &depth, 0.001, 60), 0.0, "at {d} mm");
+            assert_eq!(
+                excess(&check, &sight(&codes, &[], &depth)),
+                0.0,
+                "at {d} mm"
+            );
         }
         // Nothing rendered: no share to take.
         let (codes, depth) = frame_with(0, 40, 500);
-        assert_eq!(excess(&Check::default(), &codes, &depth, 0.001, 60), 0.0);
+        assert_eq!(excess(&Check::default(), &sight(&codes, &[], &depth)), 0.0);
     }
 }
