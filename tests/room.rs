@@ -195,6 +195,23 @@ fn spot_under_a_light_the_frame_s_white_balance_misjudges_is_acquired_at_once() 
 }
 
 #[test]
+fn spot_behind_fingers_of_its_colours_in_one_depth_component_with_it_is_acquired() {
+    // Room 3005: two fingers of Spot's orange lie 3-10 cm in front of it, as many pixels as
+    // Spot, and join its depth component; every fit of the whole was 30-70 deg off, and the
+    // first valid frame was 239 until the candidate with the fingers' layers peeled off and
+    // the acquisition test's exposure (Spot's white seen grey).
+    let run = track_prop(load(&spot()), Scene::Room, 3005, 12, None);
+    let first = run.frames.iter().position(|x| x.err.is_some());
+    eprintln!(
+        "Spot, room 3005: first valid frame {first:?}, rotation median {:.2} deg",
+        run.rotation_median()
+    );
+    assert!(first.is_some_and(|f| f <= 3), "first valid frame {first:?}");
+    assert!(run.tracked_in_view() >= 0.7, "{}", run.tracked_in_view());
+    assert!(run.rotation_median() < 5.0, "{}", run.rotation_median());
+}
+
+#[test]
 fn spot_behind_a_palm_of_its_colours_is_acquired_and_a_jump_is_not_reported() {
     // Room 101: a palm of Spot's orange before it; from frame 68 the fit jumped 4-10 cm onto
     // the hand and was reported valid for 30 frames, up to 140 deg off.

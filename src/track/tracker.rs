@@ -4,8 +4,9 @@
 //! Per frame ([`Pipeline::process`]):
 //! 1. segmentation (`classify_frame`, `segment_frame`): the frame white-balanced
 //!    ([`crate::vision::Balance`], every [`BALANCE_EVERY`] frames while tracked and every
-//!    acquiring frame, or, while tracked after an acquisition that only a locus light passed
-//!    and under the frame's own balance hardly met ([`HOLD_LIGHT_BELOW`]), that light;
+//!    acquiring frame, the last estimate kept when a frame has too few greys to vote, or,
+//!    while tracked after an acquisition that only a locus light passed and under the frame's
+//!    own balance hardly met ([`HOLD_LIGHT_BELOW`]), that light;
 //!    [`TrackerOptions::white_balance`]), [`crate::vision::classify`] with the
 //!    prop's palette, on a shared camera while acquiring without what another prop's palette
 //!    explains better (`drop_rivals`), then [`crate::vision::segment`]: the accepted pixels
@@ -26,16 +27,19 @@
 //! 4. a first measurement (at the start or after a loss) fits the pose alone, the shape held
 //!    at the mean ([`super::refine::DepthFit::fit_acquired_with`]), and is taken only when the
 //!    prop re-rendered at it overlaps the mask ([`TrackerOptions::acquire_iou`]: its classes
-//!    meet the mask's as the frame was balanced or under one of the locus lights,
-//!    `overlap_under_lights`) and the mask does not go on beside it at its depth (a panel of
+//!    meet the mask's as the frame was balanced or under one of the locus lights, as seen or
+//!    at the exposure the prop is seen at, `overlap_under_lights`) and the mask does not go on
+//!    beside it at its depth (a panel of
 //!    its colours: `excess`); one refused
 //!    with over [`MIN_OCCLUDER`] of its mask in front of the fit (a hand) is fitted again
 //!    without those pixels (`unoccluded`); one still refused is searched for again from all
 //!    turns of a cube, when the mask shows enough of the prop ([`SEARCH_MIN_AREA`]), and that
 //!    fit tested the same two ways; a candidate still refused hands over to the largest one
 //!    more than the prop's diameter in front of it, then to the largest within the prop's
-//!    diameter of it, itself left out (the prop behind a hand of its colours:
-//!    [`CANDIDATES_PER_FRAME`]);
+//!    diameter of it, itself left out (the prop behind a hand of its colours), then to the
+//!    first again with the depth layers in front of its largest peeled off (fingers of its
+//!    colours over it, one depth component with it: [`PEEL_CANDIDATE`],
+//!    [`crate::vision::segment::peel_front`]; [`CANDIDATES_PER_FRAME`]);
 //! 5. filtering: a tracked measurement whose position lies beyond the filters' gate
 //!    ([`MAX_POSITION_INNOVATION`]: a fit that jumped onto a hand or clutter) is a miss, and
 //!    the next frames are acquisitions coasting on the state; else a constant-velocity Kalman
@@ -68,7 +72,9 @@ use crate::capture::synthetic::Trajectory;
 use crate::capture::{CaptureError, CaptureFrame, FrameSource};
 use crate::math::{Quat, Vec3};
 use crate::prop::Prop;
-use crate::vision::segment::{segment_excluding, Prior, PropExtent, SegmentScratch, Segmented};
+use crate::vision::segment::{
+    peel_front, segment_excluding, Prior, PropExtent, SegmentScratch, Segmented,
+};
 use crate::vision::{self, VisionError};
 use serde::Serialize;
 use std::sync::Arc;
@@ -609,10 +615,10 @@ impl Pipeline {
                     position: best,
                     gate_m: 2.0 * self.extent.radius_m,
                 }),
-                (BESIDE_CANDIDATE, None) => break,
+                (BESIDE_CANDIDATE, None) => continue,
                 _ => None,
             };
-            if candidate == BESIDE_CANDIDATE {
+            if candidate >= BESIDE_CANDIDATE {
                 extent = self.extent;
             }
             let t0 = Instant::now();
@@ -633,6 +639,7 @@ impl Pipeline {
                 exclude: &exclude,
                 near: near.as_ref(),
                 extent: &extent,
+                peel: candidate == PEEL_CANDIDATE,
             };
             match self.measure(frame, scope, &mut latency)? {
                 Outcome::Found(m) => {
@@ -1147,7 +1154,11 @@ impl Pipeline {
             self.balance = light;
         } else if self.opt.white_balance && (prior.is_none() || self.processed % BALANCE_EVERY == 1)
         {
-            self.balance = vision::Balance::estimate(&frame.rgb);
+            // Too few greys to vote is no evidence of a white light: the last estimate stays
+            // (room 3006: 60 frames of a 4,470 K room left uncorrected lost Spot's white).
+            if let Some(b) = vision::Balance::try_estimate(&frame.rgb) {
+                self.balance = b;
+            }
         }
         if !self.balance.is_identity() {
             self.balance.apply_in(
@@ -1217,8 +1228,20 @@ impl Pipeline {
             scope.near,
             &mut self.seg_scratch,
         );
+        let peeled = if scope.peel {
+            peel_front(
+                &mut codes,
+                &frame.depth,
+                frame.depth_scale,
+                (frame.width as usize, frame.height as usize, self.window),
+                &mut self.seg_scratch,
+            )
+        } else {
+            0
+        };
         let hidden = self.drop_occluders(frame, &mut codes)?;
-        if seg.pixels.saturating_sub(hidden) < self.opt.min_mask_pixels {
+        let kept = seg.pixels.saturating_sub(hidden + peeled);
+        if (scope.peel && peeled == 0) || kept < self.opt.min_mask_pixels {
             self.codes = codes;
             return Ok((None, seg));
         }
@@ -1449,7 +1472,7 @@ impl Pipeline {
         if iou < self.opt.acquire_iou {
             let (lit, best) = overlap_under_lights(&self.check, &seen, classifier, &self.lights);
             if iou < HOLD_LIGHT_BELOW * self.opt.acquire_iou {
-                light = best.and_then(|i| self.lights.get(i)).copied();
+                light = best;
             }
             iou = iou.max(lit);
         }
@@ -1635,7 +1658,13 @@ pub const MAX_POSITION_INNOVATION: f32 = 10.0;
 /// is no likelier the prop (a second candidate from anywhere took a 775 px patch at 1.34 m
 /// for the prop while it was out of view, and a panel at 1.41 m for the whole of room 23). Each costs a copy of the frame's classes, a segmentation, the network and
 /// a fit, on refused frames only.
-const CANDIDATES_PER_FRAME: usize = 3;
+const CANDIDATES_PER_FRAME: usize = 4;
+
+/// The candidate ([`CANDIDATES_PER_FRAME`]) that, when the first was refused, is the first
+/// again with the depth layers in front of its largest peeled off
+/// ([`crate::vision::segment::peel_front`]): fingers of the prop's colours over it that
+/// joined its depth component (Spot in room 3005). Skipped when there is nothing to peel.
+const PEEL_CANDIDATE: usize = 3;
 
 /// The candidate ([`CANDIDATES_PER_FRAME`]) that, when the first was refused, is the largest
 /// plausible component within the prop's diameter of the first's largest one, that one left
@@ -1653,6 +1682,8 @@ struct Scope<'a> {
     exclude: &'a [Prior],
     near: Option<&'a Prior>,
     extent: &'a PropExtent,
+    /// The mask's layers in front of its largest cleared ([`PEEL_CANDIDATE`]).
+    peel: bool,
 }
 
 /// What `Pipeline::measure` made of a frame.
@@ -1855,25 +1886,41 @@ fn overlap(model: &Check, seen: &Sight<'_>, classifier: &crate::vision::Classifi
 
 /// The best [`overlap`] of the prop rendered in `model` with the mask of `seen` when the mask's
 /// pixels are classified again from the raw colours under each of `lights` (at most
-/// [`MAX_LIGHTS`]), and the index of the light that gave it (0 and `None` with none). The frame's own balance is a vote of the whole frame's greys,
-/// and a room can mislead it: room 2008 (Spot, a 5,060 K light) has too few greys for any
-/// correction, so most of Spot's white is seen orange; in room 2003 (5,900 K) it finds
-/// 4,200 K. The prop at a right pose is a target of known colours that one light
-/// makes meet; a wrong pose mixes mismatches no single light undoes (room sequences of the
-/// demo sponge and Spot, seeds 7-1304 and 2001-2008: the best light gave no wrong pose over
-/// 0.45).
+/// [`MAX_LIGHTS`]), as they are and with the exposure the prop is seen at ([`exposure_of`]),
+/// and the correction that gave it (`None` with no lights). The frame's own balance is a vote
+/// of the whole frame's greys, and a room can mislead it: room 2008 (Spot, a 5,060 K light)
+/// has too few greys for any correction, so most of Spot's white is seen orange; in room 2003
+/// (5,900 K) it finds 4,200 K. Spot's white, grey and black differ in brightness only, so an
+/// exposure the rendering does not share turns one into the next (room 3005 at the true pose:
+/// 6,100 of 9,900 white pixels seen grey). The prop at a right pose is a target of known
+/// colours that one light makes meet; a wrong pose mixes mismatches no single light undoes
+/// (room sequences of the demo sponge and Spot, seeds 7-1304 and 2001-2008: the best light gave
+/// no wrong pose over 0.45).
 fn overlap_under_lights(
     model: &Check,
     seen: &Sight<'_>,
     classifier: &crate::vision::Classifier,
     lights: &[crate::vision::Balance],
-) -> (f32, Option<usize>) {
+) -> (f32, Option<vision::Balance>) {
     let lights = &lights[..lights.len().min(MAX_LIGHTS)];
     if lights.is_empty() {
         return (0.0, None);
     }
+    let gain = exposure_of(model, seen);
+    let exposed: [vision::Balance; MAX_LIGHTS] = std::array::from_fn(|i| {
+        lights
+            .get(i)
+            .map_or_else(vision::Balance::default, |l| l.exposed(gain))
+    });
+    // An exposure within 5% of the rendering's adds nothing but hypotheses.
+    let tried = if gain.ln().abs() < 0.05 {
+        0
+    } else {
+        lights.len()
+    };
+    let hypotheses = || lights.iter().chain(&exposed[..tried]);
     let observed = seen.codes.iter().filter(|&&k| k != 0).count();
-    let mut inter = [0usize; MAX_LIGHTS];
+    let mut inter = [0usize; 2 * MAX_LIGHTS];
     let mut model_px = 0usize;
     for (j, i, k) in counted(model, seen) {
         model_px += 1;
@@ -1884,15 +1931,63 @@ fn overlap_under_lights(
         if k == 0 || r == 0 {
             continue;
         }
-        for (light, n) in lights.iter().zip(inter.iter_mut()) {
+        for (light, n) in hypotheses().zip(inter.iter_mut()) {
             if classifier.code(light.pixel([raw[0], raw[1], raw[2]])) == r {
                 *n += 1;
             }
         }
     }
-    let best = (0..lights.len()).max_by_key(|&i| inter[i]);
+    let best = (0..lights.len() + tried).max_by_key(|&i| inter[i]);
     let n = best.map_or(0, |i| inter[i]);
-    (iou_of(n, model_px, observed), best)
+    (
+        iou_of(n, model_px, observed),
+        best.and_then(|i| hypotheses().nth(i)).copied(),
+    )
+}
+
+/// Bins of [`exposure_of`]'s histogram of log luma ratios, over [-2, 2].
+const EXPOSURE_BINS: usize = 80;
+
+/// The gain that brings the mask's raw pixels in `seen` to the brightness of the prop rendered
+/// in `model` over the pixels both cover: the inverse of the median ratio of their Rec. 709
+/// lumas (linear light), binned by 0.05 in its logarithm; 1 when they share none. The room's
+/// exposure drifts and its key light is not the rendering's.
+fn exposure_of(model: &Check, seen: &Sight<'_>) -> f32 {
+    let luma = |p: &[u8]| {
+        let l = [p[0], p[1], p[2]].map(crate::render::decode_srgb8);
+        0.2126 * l[0] + 0.7152 * l[1] + 0.0722 * l[2]
+    };
+    let mut hist = [0u32; EXPOSURE_BINS];
+    let mut n = 0u32;
+    for (j, i, k) in counted(model, seen) {
+        let (Some(r), Some(o)) = (
+            model.frame.rgb.get(3 * j..3 * j + 3),
+            seen.rgb.get(3 * i..3 * i + 3),
+        ) else {
+            continue;
+        };
+        let (lr, lo) = (luma(r), luma(o));
+        if k == 0 || lr < 1e-3 || lo < 1e-3 {
+            continue;
+        }
+        let x = (lo / lr).ln();
+        let bin = ((x + 2.0) * EXPOSURE_BINS as f32 / 4.0).clamp(0.0, EXPOSURE_BINS as f32 - 1.0);
+        hist[bin as usize] += 1;
+        n += 1;
+    }
+    if n == 0 {
+        return 1.0;
+    }
+    let mut acc = 0;
+    let median = hist
+        .iter()
+        .position(|&c| {
+            acc += c;
+            2 * acc >= n
+        })
+        .unwrap_or(EXPOSURE_BINS / 2);
+    let x = (median as f32 + 0.5) * 4.0 / EXPOSURE_BINS as f32 - 2.0;
+    (-x).exp()
 }
 
 /// The corrections of lights along the black-body locus from [`vision::balance::MIN_K`] to
@@ -2491,12 +2586,43 @@ mod tests {
         crate::vision::Classifier::new(&palette).unwrap()
     }
 
+    /// Spot's white and grey, which differ in brightness only, on the green screen.
+    fn white_and_grey() -> crate::vision::Classifier {
+        let class = |name: &str, albedo: [u8; 3]| crate::vision::ColourClass {
+            name: name.into(),
+            albedo,
+            tolerance_deg: 22.0,
+            shade: [0.12, 2.0],
+            paint: albedo,
+        };
+        let palette = crate::vision::Palette {
+            background: class("background", [40, 170, 60]),
+            exclude: Vec::new(),
+            classes: vec![
+                class("white", [255, 238, 230]),
+                class("grey", [125, 125, 125]),
+            ],
+            min_intensity: 0.004,
+        };
+        crate::vision::Classifier::new(&palette).unwrap()
+    }
+
     /// A 60 x 60 frame showing `albedo` (sRGB) under a light of `kelvin` at 0.8 of full light
     /// over the square `[10, 30)^2`, at the check's depth, classified by `classifier`.
     fn lit_square(
         classifier: &crate::vision::Classifier,
         albedo: impl Fn(usize) -> [u8; 3],
         kelvin: f32,
+    ) -> (Vec<u8>, Vec<u8>, Vec<u16>) {
+        lit_square_at(classifier, albedo, kelvin, 0.8)
+    }
+
+    /// [`lit_square`] at `level` of full light.
+    fn lit_square_at(
+        classifier: &crate::vision::Classifier,
+        albedo: impl Fn(usize) -> [u8; 3],
+        kelvin: f32,
+        level: f32,
     ) -> (Vec<u8>, Vec<u8>, Vec<u16>) {
         let gain = crate::dataset::augment::kelvin_to_linear_gain(kelvin);
         let (mut rgb, mut codes, mut depth) =
@@ -2506,7 +2632,7 @@ mod tests {
                 let i = y * 60 + x;
                 let a = albedo(x).map(crate::render::decode_srgb8);
                 let c: [u8; 3] =
-                    std::array::from_fn(|c| crate::render::encode_srgb8(a[c] * gain[c] * 0.8));
+                    std::array::from_fn(|c| crate::render::encode_srgb8(a[c] * gain[c] * level));
                 rgb[3 * i..3 * i + 3].copy_from_slice(&c);
                 codes[i] = classifier.code(c);
                 depth[i] = 500;
@@ -2531,13 +2657,31 @@ mod tests {
         let lights = locus_lights();
         let (lit, best) = overlap_under_lights(&check, &seen, &classifier, &lights);
         assert!(lit > 0.95, "{lit}");
-        let kelvin = best.map(|i| lights[i].kelvin).unwrap();
+        let kelvin = best.map(|b| b.kelvin).unwrap();
         assert!((kelvin - 3200.0).abs() <= 1000.0, "{kelvin} K");
         // With no lights (white balance off) only the frame's own classes count.
-        assert_eq!(
-            overlap_under_lights(&check, &seen, &classifier, &[]),
-            (0.0, None)
-        );
+        let (none, light) = overlap_under_lights(&check, &seen, &classifier, &[]);
+        assert_eq!((none, light.is_none()), (0.0, true));
+    }
+
+    #[test]
+    fn the_acquisition_test_finds_the_exposure_the_prop_is_seen_at() {
+        let classifier = white_and_grey();
+        let mut check = square_check();
+        check.frame.rgb = [255, 238, 230].repeat(400);
+        // Spot's white seen at a tenth of the rendering's brightness: grey.
+        let (rgb, codes, depth) = lit_square_at(&classifier, |_| [255, 238, 230], 6500.0, 0.1);
+        assert_eq!(codes[15 * 60 + 15], 2, "a dark white is seen grey");
+        let seen = sight(&codes, &rgb, &depth);
+        assert!(exposure_of(&check, &seen) > 4.0);
+        assert!(overlap(&check, &seen, &classifier) < 0.1);
+        let (lit, best) = overlap_under_lights(&check, &seen, &classifier, &locus_lights());
+        assert!(lit > 0.95, "{lit}");
+        assert!(best.unwrap().gains.iter().all(|&g| g > 2.0));
+        // Seen as bright as rendered: no exposure to find.
+        let (rgb, codes, depth) = lit_square_at(&classifier, |_| [255, 238, 230], 6500.0, 1.0);
+        let gain = exposure_of(&check, &sight(&codes, &rgb, &depth));
+        assert!((gain - 1.0).abs() < 0.05, "{gain}");
     }
 
     #[test]

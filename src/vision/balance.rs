@@ -203,6 +203,12 @@ impl Balance {
     /// The balance of an RGB8 image (module doc); none when too few of its pixels lie near
     /// the locus.
     pub fn estimate(rgb: &[u8]) -> Balance {
+        Balance::try_estimate(rgb).unwrap_or_default()
+    }
+
+    /// The balance of an RGB8 image (module doc); `None` when too few of its pixels lie near
+    /// the locus to tell its light (no evidence of a white light either).
+    pub fn try_estimate(rgb: &[u8]) -> Option<Balance> {
         let locus = Locus::get();
         let mut votes = [0u32; LOCUS_STEPS];
         let mut samples = 0u32;
@@ -225,14 +231,11 @@ impl Balance {
             let hi = (i + 2).min(LOCUS_STEPS);
             votes[lo..hi].iter().sum::<u32>()
         };
-        let Some(best) = (0..LOCUS_STEPS).max_by_key(|&i| (smoothed(i), std::cmp::Reverse(i)))
-        else {
-            return Balance::default();
-        };
+        let best = (0..LOCUS_STEPS).max_by_key(|&i| (smoothed(i), std::cmp::Reverse(i)))?;
         if samples == 0 || (smoothed(best) as f32) < MIN_GREY_SHARE * samples as f32 {
-            return Balance::default();
+            return None;
         }
-        Balance::for_light(kelvin_of(best))
+        Some(Balance::for_light(kelvin_of(best)))
     }
 
     /// The correction of a light of `kelvin` on the black-body locus: each channel divided by
@@ -243,6 +246,11 @@ impl Balance {
         // Rec. 709 luma of the light's gains: the correction keeps a grey's brightness.
         let luma = 0.2126 * g[0] + 0.7152 * g[1] + 0.0722 * g[2];
         Balance::with_gains(kelvin, inv.map(|v| v * luma))
+    }
+
+    /// This correction with every channel's gain scaled by `gain` as well (an exposure).
+    pub fn exposed(&self, gain: f32) -> Balance {
+        Balance::with_gains(self.kelvin, self.gains.map(|g| g * gain))
     }
 
     /// Whether the balance changes nothing.
@@ -331,6 +339,9 @@ mod tests {
         let green: Vec<u8> = (0..10_000).flat_map(|_| [40u8, 170, 60]).collect();
         assert!(Balance::estimate(&green).is_identity());
         assert!(Balance::estimate(&[]).is_identity());
+        // No estimate at all, which a tracker keeps its last one for.
+        assert!(Balance::try_estimate(&green).is_none());
+        assert!(Balance::try_estimate(&room(3200.0)).is_some());
     }
 
     #[test]

@@ -130,6 +130,8 @@ pub struct SegmentScratch {
     claims: Vec<u8>,
     /// [`drop_rivals`]: per component, pixels of this palette and of the others alone.
     tally: Vec<[u64; 2]>,
+    /// [`peel_front`]: pixels per depth bin.
+    hist: Vec<u64>,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -301,6 +303,100 @@ pub fn drop_rivals(
     }
     scratch.claims = claims;
     cleared
+}
+
+/// Width of a bin of [`peel_front`]'s depth histogram, metres.
+pub const PEEL_BIN_M: f32 = 0.005;
+
+/// A bin of [`peel_front`]'s histogram with at most this fraction of the mask's pixels is a
+/// valley between two layers (the flying pixels between a finger and the prop behind it fill
+/// one with about 0.05%; the prop's own surface fills every bin it spans with over 0.5%).
+pub const PEEL_VALLEY: f32 = 0.002;
+
+/// Bins of [`peel_front`]'s histogram: 5 m at 5 mm; depths beyond fall into the last.
+const PEEL_BINS: usize = 1024;
+
+/// Clears from a mask (`codes` of a `w x h` frame, 0: not the prop; only `win` is looked at)
+/// the depth layers in front of its largest one: the depths of its pixels (`depth`, `scale`
+/// metres per unit) binned by [`PEEL_BIN_M`] from the nearest, the bins split into layers at
+/// valleys (bins with at most [`PEEL_VALLEY`] of the pixels), and every pixel nearer than
+/// the layer with the most pixels cleared. Fingers of the prop's colours over it lie in thin
+/// layers 2-10 cm in front of it and join its depth component; without a filter state only
+/// this tells them from it (Spot in room 3005: two fingers at 0.41-0.45 m, 20,000 px, over
+/// Spot's 20,000 px at 0.47-0.60 m, pulled every fit 30-70 deg off). A part of the prop
+/// nearer than a gap in its own depths goes too; the fit and the acquisition test judge what
+/// is left. Pixels without depth are kept. Returns the pixels cleared: 0 when the largest
+/// layer is the nearest, or with no depth or buffers of the wrong size.
+pub fn peel_front(
+    codes: &mut [u8],
+    depth: &[u16],
+    scale: f32,
+    (w, h, win): (usize, usize, Window),
+    scratch: &mut SegmentScratch,
+) -> usize {
+    if depth.len() != w * h || codes.len() != w * h || scale.is_nan() || scale <= 0.0 {
+        return 0;
+    }
+    let bin = (PEEL_BIN_M / scale).clamp(1.0, f32::from(u16::MAX)) as u32;
+    let in_mask = |k: u8, d: u16| k != 0 && d != 0;
+    let nearest = window_rows(win, w, h)
+        .flat_map(|r| codes[r.clone()].iter().zip(&depth[r]))
+        .filter(|(&k, &d)| in_mask(k, d))
+        .map(|(_, &d)| d)
+        .min();
+    let Some(nearest) = nearest else {
+        return 0;
+    };
+    let index = |d: u16| (u32::from(d - nearest) / bin).min(PEEL_BINS as u32 - 1) as usize;
+    let hist = &mut scratch.hist;
+    hist.clear();
+    hist.resize(PEEL_BINS, 0);
+    let mut total = 0u64;
+    for r in window_rows(win, w, h) {
+        for (&k, &d) in codes[r.clone()].iter().zip(&depth[r]) {
+            if in_mask(k, d) {
+                hist[index(d)] += 1;
+                total += 1;
+            }
+        }
+    }
+    let Some(start) = largest_layer(hist, (total as f32 * PEEL_VALLEY) as u64) else {
+        return 0;
+    };
+    if start == 0 {
+        return 0;
+    }
+    let mut cleared = 0;
+    for r in window_rows(win, w, h) {
+        for (k, &d) in codes[r.clone()].iter_mut().zip(&depth[r]) {
+            if in_mask(*k, d) && index(d) < start {
+                *k = 0;
+                cleared += 1;
+            }
+        }
+    }
+    cleared
+}
+
+/// The first bin of the layer of `hist` with the most pixels, layers being the runs of bins
+/// with over `valley` pixels; `None` when no bin has.
+fn largest_layer(hist: &[u64], valley: u64) -> Option<usize> {
+    let (mut best, mut best_sum) = (None, 0u64);
+    let (mut start, mut sum) = (0usize, 0u64);
+    for (i, &c) in hist.iter().chain(std::iter::once(&0)).enumerate() {
+        if c > valley {
+            if sum == 0 {
+                start = i;
+            }
+            sum += c;
+        } else if sum > 0 {
+            if sum > best_sum {
+                (best, best_sum) = (Some(start), sum);
+            }
+            sum = 0;
+        }
+    }
+    best
 }
 
 /// The pixels of `win` (in a row-major `w x h` image) that lie in a labelled block (`label`
@@ -796,6 +892,80 @@ mod tests {
         assert_eq!(seg.chosen, 2, "{seg:?}");
         assert_ne!(codes[230 * w + 290], 0, "the far piece was dropped");
         assert_ne!(codes[230 * w + 230], 0);
+    }
+
+    /// A 200 x 100 px prop whose depth runs from 480 to 529 mm down it (a turned surface),
+    /// and over it, with their own depth, two finger strips at `fingers` mm (x 100-140 and
+    /// 160-200, y 60-200: partly beyond it); the frame is [`camera`]'s, depth in millimetres.
+    fn held(fingers: [u16; 2]) -> (Vec<u8>, Vec<u16>) {
+        let (w, h) = (848usize, 480usize);
+        let mut codes = vec![0u8; w * h];
+        let mut depth = vec![0u16; w * h];
+        for y in 100..200 {
+            for x in 100..300 {
+                codes[y * w + x] = 1;
+                depth[y * w + x] = 480 + (y - 100) as u16 / 2;
+            }
+        }
+        for (xs, z) in [(100..140, fingers[0]), (160..200, fingers[1])] {
+            patch((&mut codes, &mut depth), w, xs, 60..200, (2, z));
+        }
+        (codes, depth)
+    }
+
+    fn peel(codes: &mut [u8], depth: &[u16]) -> usize {
+        let mut s = SegmentScratch::default();
+        peel_front(
+            codes,
+            depth,
+            0.001,
+            (848, 480, full_window(848, 480)),
+            &mut s,
+        )
+    }
+
+    #[test]
+    fn fingers_in_front_of_the_prop_are_peeled_off_down_to_it() {
+        // Two fingers at 420 and 445 mm, in front of a prop from 480 mm: both peeled, the prop
+        // kept whole.
+        let (codes, depth) = held([420, 445]);
+        let mut peeled = codes.clone();
+        let fingers = codes.iter().filter(|&&k| k == 2).count();
+        assert_eq!(peel(&mut peeled, &depth), fingers);
+        assert!(peeled.iter().all(|&k| k != 2));
+        assert_eq!(
+            peeled.iter().filter(|&&k| k == 1).count(),
+            codes.iter().filter(|&&k| k == 1).count()
+        );
+        // Pixels without depth stay.
+        let mut holed = depth.clone();
+        holed[150 * 848 + 120] = 0;
+        let mut peeled = codes.clone();
+        peel(&mut peeled, &holed);
+        assert_eq!(peeled[150 * 848 + 120], 2);
+    }
+
+    #[test]
+    fn a_mask_whose_nearest_layer_is_its_largest_is_not_peeled() {
+        // The prop alone: one layer.
+        let (mut codes, mut depth) = held([0, 0]);
+        for (k, d) in codes.iter_mut().zip(&mut depth) {
+            if *k == 2 {
+                (*k, *d) = (0, 0);
+            }
+        }
+        let kept = codes.clone();
+        assert_eq!(peel(&mut codes, &depth), 0);
+        assert_eq!(codes, kept);
+        // Fingers within the prop's depth are part of its layer: nothing to peel.
+        let (mut codes, depth) = held([500, 520]);
+        assert_eq!(peel(&mut codes, &depth), 0);
+        // A palm larger than the prop in front of it: the nearest layer is the largest, and
+        // nothing says which is the prop.
+        let (w, mut codes, mut depth) = (848usize, vec![0u8; 848 * 480], vec![0u16; 848 * 480]);
+        patch((&mut codes, &mut depth), w, 100..400, 50..250, (2, 400));
+        patch((&mut codes, &mut depth), w, 400..450, 50..100, (1, 500));
+        assert_eq!(peel(&mut codes, &depth), 0);
     }
 
     #[test]
