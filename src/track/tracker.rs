@@ -1306,7 +1306,9 @@ impl Pipeline {
             return Ok((0, 0));
         }
         let model = &self.check;
-        let margin = (OCCLUDER_MARGIN_M / frame.depth_scale.max(1e-6)) as i64;
+        // The check renders millimetres; the frame's depth is in units of `depth_scale`.
+        let scale = frame.depth_scale;
+        let margin = metres_to_units(OCCLUDER_MARGIN_M, scale);
         // Beside the rendered prop, in front of its nearest point: a palm holding it.
         let nearest = model
             .frame
@@ -1314,7 +1316,7 @@ impl Pipeline {
             .iter()
             .zip(&model.frame.depth)
             .filter(|(&m, _)| m != 0)
-            .map(|(_, &md)| i64::from(md))
+            .map(|(_, &md)| mm_to_units(md, scale))
             .min()
             .unwrap_or(0);
         let w = frame.width as usize;
@@ -1322,7 +1324,7 @@ impl Pipeline {
             let d = i64::from(d);
             d != 0
                 && match model.depth_at(i % w, i / w) {
-                    Some(md) => i64::from(md) - d > margin,
+                    Some(md) => mm_to_units(md, scale) - d > margin,
                     None => nearest - d > margin,
                 }
         };
