@@ -35,6 +35,10 @@
 //!    blocks that touch a chosen block (one ring, so holes on the prop stay in the mask but a
 //!    shadowed wall beside it does not).
 //!
+//! While acquiring, the tracker can also peel a refused candidate's mask ([`peel_front`]):
+//! the depth layers in front of its largest one cleared (fingers of the prop's colours in one
+//! component with it).
+//!
 //! Frames without depth keep the colour mask. Threading: pure functions over the caller's
 //! buffers; [`SegmentScratch`] is reused across frames so nothing is allocated per frame.
 
