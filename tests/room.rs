@@ -183,10 +183,16 @@ fn spot_under_a_light_the_frame_s_white_balance_misjudges_is_acquired_at_once() 
     // Room 2003 lights the scene at 5,900 K and the frame's balance, a vote of its greys,
     // finds 4,200 K: Spot's classes met nowhere, and the first valid frame was 50 until the
     // acquisition test tried the lights of the locus.
-    let run = track_prop(load(&spot()), Scene::Room, 2003, 12, None);
+    spot_is_acquired_at_once(2003);
+}
+
+/// Spot in room `seed`, 12 frames: valid by frame 3, then tracked in 70% of the in-view
+/// frames, rotation median under 5 deg.
+fn spot_is_acquired_at_once(seed: u64) {
+    let run = track_prop(load(&spot()), Scene::Room, seed, 12, None);
     let first = run.frames.iter().position(|x| x.err.is_some());
     eprintln!(
-        "Spot, room 2003: first valid frame {first:?}, rotation median {:.2} deg",
+        "Spot, room {seed}: first valid frame {first:?}, rotation median {:.2} deg",
         run.rotation_median()
     );
     assert!(first.is_some_and(|f| f <= 3), "first valid frame {first:?}");
@@ -200,15 +206,7 @@ fn spot_behind_fingers_of_its_colours_in_one_depth_component_with_it_is_acquired
     // Spot, and join its depth component; every fit of the whole was 30-70 deg off, and the
     // first valid frame was 239 until the candidate with the fingers' layers peeled off and
     // the acquisition test's exposure (Spot's white seen grey).
-    let run = track_prop(load(&spot()), Scene::Room, 3005, 12, None);
-    let first = run.frames.iter().position(|x| x.err.is_some());
-    eprintln!(
-        "Spot, room 3005: first valid frame {first:?}, rotation median {:.2} deg",
-        run.rotation_median()
-    );
-    assert!(first.is_some_and(|f| f <= 3), "first valid frame {first:?}");
-    assert!(run.tracked_in_view() >= 0.7, "{}", run.tracked_in_view());
-    assert!(run.rotation_median() < 5.0, "{}", run.rotation_median());
+    spot_is_acquired_at_once(3005);
 }
 
 #[test]

@@ -1156,7 +1156,7 @@ impl Pipeline {
         {
             // Too few greys to vote is no evidence of a white light: the last estimate stays
             // (room 3006: 60 frames of a 4,470 K room left uncorrected lost Spot's white).
-            if let Some(b) = vision::Balance::try_estimate(&frame.rgb) {
+            if let Some(b) = vision::Balance::estimate(&frame.rgb) {
                 self.balance = b;
             }
         }
@@ -1909,18 +1909,15 @@ fn overlap_under_lights(
         return (0.0, None);
     }
     let gain = exposure_of(model, seen);
-    let exposed: [vision::Balance; MAX_LIGHTS] = std::array::from_fn(|i| {
-        lights
-            .get(i)
-            .map_or_else(vision::Balance::default, |l| l.exposed(gain))
-    });
     // An exposure within 5% of the rendering's adds nothing but hypotheses.
     let tried = if gain.ln().abs() < 0.05 {
         0
     } else {
         lights.len()
     };
-    let hypotheses = || lights.iter().chain(&exposed[..tried]);
+    let exposed: [Option<vision::Balance>; MAX_LIGHTS] =
+        std::array::from_fn(|i| lights.get(i).filter(|_| i < tried).map(|l| l.exposed(gain)));
+    let hypotheses = || lights.iter().chain(exposed.iter().flatten());
     let observed = seen.codes.iter().filter(|&&k| k != 0).count();
     let mut inter = [0usize; 2 * MAX_LIGHTS];
     let mut model_px = 0usize;
@@ -1955,10 +1952,8 @@ const EXPOSURE_BINS: usize = 80;
 /// lumas (linear light), binned by 0.05 in its logarithm; 1 when they share none. The room's
 /// exposure drifts and its key light is not the rendering's.
 fn exposure_of(model: &Check, seen: &Sight<'_>) -> f32 {
-    let luma = |p: &[u8]| {
-        let l = [p[0], p[1], p[2]].map(crate::render::decode_srgb8);
-        0.2126 * l[0] + 0.7152 * l[1] + 0.0722 * l[2]
-    };
+    let luma =
+        |p: &[u8]| vision::balance::luma([p[0], p[1], p[2]].map(crate::render::decode_srgb8));
     let mut hist = [0u32; EXPOSURE_BINS];
     let mut n = 0u32;
     for (j, i, k) in counted(model, seen) {

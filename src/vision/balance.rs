@@ -154,6 +154,11 @@ fn chroma(l: [f32; 3]) -> [f32; 2] {
 /// light (0.08: about 8% in each ratio).
 const LOCUS_DIST: f32 = 0.08;
 
+/// The Rec. 709 luma of a linear RGB colour.
+pub fn luma(linear: [f32; 3]) -> f32 {
+    0.2126 * linear[0] + 0.7152 * linear[1] + 0.0722 * linear[2]
+}
+
 /// A frame's white balance: per-channel lookup tables from the frame's sRGB values to
 /// corrected ones.
 #[derive(Clone, Copy)]
@@ -200,15 +205,9 @@ impl Balance {
         }
     }
 
-    /// The balance of an RGB8 image (module doc); none when too few of its pixels lie near
-    /// the locus.
-    pub fn estimate(rgb: &[u8]) -> Balance {
-        Balance::try_estimate(rgb).unwrap_or_default()
-    }
-
     /// The balance of an RGB8 image (module doc); `None` when too few of its pixels lie near
     /// the locus to tell its light (no evidence of a white light either).
-    pub fn try_estimate(rgb: &[u8]) -> Option<Balance> {
+    pub fn estimate(rgb: &[u8]) -> Option<Balance> {
         let locus = Locus::get();
         let mut votes = [0u32; LOCUS_STEPS];
         let mut samples = 0u32;
@@ -243,8 +242,8 @@ impl Balance {
     pub fn for_light(kelvin: f32) -> Balance {
         let g = kelvin_to_linear_gain(kelvin);
         let inv = g.map(|v| 1.0 / v.max(1e-6));
-        // Rec. 709 luma of the light's gains: the correction keeps a grey's brightness.
-        let luma = 0.2126 * g[0] + 0.7152 * g[1] + 0.0722 * g[2];
+        // The luma of the light's gains: the correction keeps a grey's brightness.
+        let luma = luma(g);
         Balance::with_gains(kelvin, inv.map(|v| v * luma))
     }
 
@@ -318,7 +317,7 @@ mod tests {
     #[test]
     fn a_tungsten_cast_is_found_and_divided_out() {
         let rgb = room(3200.0);
-        let b = Balance::estimate(&rgb);
+        let b = Balance::estimate(&rgb).unwrap();
         assert!((b.kelvin - 3200.0).abs() <= 300.0, "{b:?}");
         let grey = b.pixel([rgb[0], rgb[1], rgb[2]]).map(decode_srgb8);
         assert!(angle_deg(grey, [1.0; 3]) < 2.0, "{grey:?}");
@@ -329,7 +328,7 @@ mod tests {
 
     #[test]
     fn a_neutral_light_is_left_nearly_alone() {
-        let b = Balance::estimate(&room(6500.0));
+        let b = Balance::estimate(&room(6500.0)).unwrap();
         assert!((b.kelvin - 6500.0).abs() <= 300.0, "{b:?}");
         assert!(b.gains.iter().all(|g| (g - 1.0).abs() < 0.05), "{b:?}");
     }
@@ -337,11 +336,10 @@ mod tests {
     #[test]
     fn a_frame_of_saturated_colour_is_not_corrected() {
         let green: Vec<u8> = (0..10_000).flat_map(|_| [40u8, 170, 60]).collect();
-        assert!(Balance::estimate(&green).is_identity());
-        assert!(Balance::estimate(&[]).is_identity());
         // No estimate at all, which a tracker keeps its last one for.
-        assert!(Balance::try_estimate(&green).is_none());
-        assert!(Balance::try_estimate(&room(3200.0)).is_some());
+        assert!(Balance::estimate(&green).is_none());
+        assert!(Balance::estimate(&[]).is_none());
+        assert!(Balance::estimate(&room(3200.0)).is_some());
     }
 
     #[test]
